@@ -1,0 +1,1 @@
+"""Command-line tools composing the numerical core (offline simulation, comparisons)."""

@@ -1,0 +1,69 @@
+"""Start installed ROS 2 executables as ``ros2 run`` does, and stop them as ``ros2 launch`` does.
+
+``ros2 run PKG EXE`` resolves ``<prefix of PKG>/lib/PKG/EXE`` through the ament index;
+``ros2 launch`` stops its processes with SIGINT, then escalates to SIGTERM and SIGKILL.
+"""
+
+import os
+import signal
+import subprocess
+from typing import List, Optional
+
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+
+def find_executable(package: str, executable: str) -> str:
+    """Path of ``executable`` of ``package``, as ``ros2 run`` finds it."""
+    try:
+        prefix = get_package_prefix(package)
+    except PackageNotFoundError:
+        raise FileNotFoundError(f"package '{package}' not found in the ament index "
+                                '(AMENT_PREFIX_PATH); source scripts/env.sh or '
+                                'install/setup.bash') from None
+    path = os.path.join(prefix, 'lib', package, executable)
+    if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f"no executable '{executable}' in package '{package}' "
+                                f'(looked for {path})')
+    return path
+
+
+class NodeProcess:
+    """One node as its own process, its output in a log file."""
+
+    def __init__(self, name: str, package: str, executable: str, ros_args: List[str],
+                 log_path: str):
+        self.name = name
+        self.command = [find_executable(package, executable), '--ros-args', *ros_args]
+        self.log_path = log_path
+        self.process: Optional[subprocess.Popen] = None
+
+    def start(self) -> None:
+        """Start the process (stdout and stderr to the log file)."""
+        log = open(self.log_path, 'wb')
+        self.process = subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT,
+                                        stdin=subprocess.DEVNULL)
+        log.close()
+
+    def poll(self) -> Optional[int]:
+        """Exit code if the process has ended, else None."""
+        return self.process.poll()
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout`` seconds; the exit code."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.process.poll() is not None:
+                break
+            self.process.send_signal(sig)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        return self.process.wait()
+
+    def log_tail(self, lines: int = 15) -> str:
+        """The last lines of the process output."""
+        try:
+            with open(self.log_path, encoding='utf-8', errors='replace') as f:
+                return ''.join(f.readlines()[-lines:])
+        except OSError:
+            return ''

@@ -1,0 +1,96 @@
+"""Feedback linearization, fuzzy compensation, adaptation with projection, validation."""
+
+import pytest
+
+from fuzzy_fl_controller.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
+                                             gains)
+from truss_plant.model import restoring_force
+from truss_plant.parameters import ParameterError
+
+
+def test_binomial_gains():
+    assert gains(0.6) == pytest.approx((0.36, 1.2))
+
+
+def test_fl_law_is_minus_f_hat_minus_pd():
+    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'fl'})
+    x, v = 0.62, -0.03
+    out = ctl.compute(x, v)
+    f_hat = -0.05 * v - restoring_force(x, 0.69, 100.0, 11500.0, 0.866)
+    e, ed = x - 0.68, v
+    assert out.force == pytest.approx(-f_hat - 0.36 * e - 1.2 * ed, rel=1e-14)
+    assert out.s == pytest.approx(1.2 * ed + 0.36 * e)
+    assert out.disturbance_estimate == 0.0
+
+
+def test_fuzzy_law_subtracts_d_hat():
+    fl = FuzzyFeedbackLinearization.from_dict({'mode': 'fl'})
+    fz = FuzzyFeedbackLinearization.from_dict({'mode': 'fuzzy'})
+    a, b = fl.compute(0.7, 0.01), fz.compute(0.7, 0.01)
+    assert b.disturbance_estimate > 0.0           # s > 0 fires the positive rules
+    assert b.force == pytest.approx(a.force - b.disturbance_estimate, rel=1e-14)
+    assert sum(b.activations) == pytest.approx(1.0)
+
+
+def test_off_mode_gives_zero_force_but_reports_errors():
+    out = FuzzyFeedbackLinearization.from_dict({'mode': 'off'}).compute(0.3, 0.0)
+    assert out.force == 0.0
+    assert out.error == pytest.approx(0.3 - 0.68)
+
+
+def test_saturation_is_flagged():
+    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'fl', 'force_limit': 0.01})
+    out = ctl.compute(0.3, 0.0)
+    assert out.saturated and out.force == 0.01 and out.force_unsaturated > 0.01
+
+
+def test_adaptation_starts_at_zero_and_follows_the_law():
+    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive'})
+    first = ctl.compute(0.69, 0.0)
+    assert first.rule_outputs == [0.0] * 6 and first.disturbance_estimate == 0.0
+    s = first.s
+    t_c = ctl.config.control_period
+    expected = [50.0 * s * p * t_c for p in first.activations]
+    assert ctl.adaptive_outputs == pytest.approx(expected)
+
+
+def test_projection_holds_the_rule_outputs_within_the_bound():
+    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive', 'adaptation_rate': 1e6,
+                                                'output_bound': 0.02})
+    for x in (0.9, 0.4, 0.9, 0.75, 0.5):
+        ctl.compute(x, 0.0)
+        assert max(abs(d) for d in ctl.adaptive_outputs) <= 0.02
+    assert max(abs(d) for d in ctl.adaptive_outputs) == 0.02
+
+
+def test_reconfigure_keeps_adaptive_state_and_validates():
+    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive'})
+    ctl.compute(0.75, 0.0)
+    learned = list(ctl.adaptive_outputs)
+    ctl.reconfigure(mode='fl', **{'lambda': 0.8})
+    assert ctl.config.mode == 'fl' and ctl.config.lam == 0.8
+    assert ctl.adaptive_outputs == learned
+    with pytest.raises(ParameterError, match="'lambda' = 0.0"):
+        ctl.reconfigure(**{'lambda': 0.0})
+    assert ctl.config.lam == 0.8   # a rejected change leaves the config as it was
+
+
+@pytest.mark.parametrize('values, pattern', [
+    ({'mode': 'pid'}, r"'mode' = 'pid'.*one of 'off', 'fl', 'fuzzy', 'adaptive'"),
+    ({'mode': False}, r"'mode' = False.*write 'off'"),
+    ({'lambda': -0.1}, r"'lambda' = -0.1.*> 0"),
+    ({'fuzzy_centers': [0.0, 0.1, 0.05]}, r"'fuzzy_centers'.*strictly increasing"),
+    ({'fuzzy_outputs': [0.1, 0.2]}, r"'fuzzy_outputs'.*one output per centre \(6 values"),
+    ({'control_rate_factor': 0}, r"'control_rate_factor' = 0"),
+    ({'x_desired': [0.68]}, r"'x_desired'.*length 2"),
+    ({'lamda': 0.6}, r"'lamda'.*not a parameter of fuzzy_fl_controller"),
+    ({'adaptation_rate': 'fast'}, r"'adaptation_rate' = 'fast'.*finite double"),
+])
+def test_invalid_parameters_are_rejected_with_a_clear_error(values, pattern):
+    with pytest.raises(ParameterError, match=pattern):
+        ControllerConfig.from_dict(values)
+
+
+def test_config_round_trips_through_its_parameter_dict():
+    cfg = ControllerConfig.from_dict({'mode': 'adaptive', 'lambda': 0.7})
+    assert ControllerConfig.from_dict(cfg.as_dict()) == cfg

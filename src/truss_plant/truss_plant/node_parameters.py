@@ -1,0 +1,39 @@
+"""Parameters of the ROS nodes beyond the physical model: timing, handshake, safety.
+
+Pure data (no rclpy): the offline tools validate a parameter file with the same lists the
+nodes declare. ``TIMING_PARAMS`` belong in the ``/**`` section of a parameter file, since
+plant and controller must agree on them.
+"""
+
+from truss_plant.model import CONTROL_RATE_FACTOR, PLANT_PARAMS
+from truss_plant.parameters import BOOL, DOUBLE, INTEGER, STRING, ParamSpec
+
+TIME_MODES = ('lockstep', 'realtime')
+
+TIMING_PARAMS = [
+    ParamSpec('time_mode', STRING, 'lockstep', "'lockstep': the plant waits at each control "
+              "instant for the command answering that step (deterministic, as fast as the "
+              "machine allows); 'realtime': both nodes run on timers, nobody waits.",
+              choices=TIME_MODES, read_only=True),
+    ParamSpec('seconds_per_tau', DOUBLE, 1.0, 'Seconds of ROS time per unit of '
+              'nondimensional time tau (the time scale of stamps, /clock and realtime timers).',
+              minimum=0.0, exclusive_minimum=True, read_only=True),
+    CONTROL_RATE_FACTOR,
+]
+
+PLANT_NODE_ONLY_PARAMS = [
+    ParamSpec('periods', DOUBLE, 0.0, 'Forcing periods 2 pi/Omega to simulate, then stop '
+              'stepping (0: run until shut down).', minimum=0.0, read_only=True),
+    ParamSpec('lockstep_timeout', DOUBLE, 1.0, 'Lockstep: wall seconds to wait for the command '
+              'answering a control instant; then the step counts as timed out and the plant '
+              'goes on with safe_force.', minimum=0.0, exclusive_minimum=True),
+    ParamSpec('safe_force', DOUBLE, 0.0, 'Force applied when no valid command is available '
+              '(lockstep timeout).', minimum=-1e3, maximum=1e3),
+    ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
+              'topic to wait for before the first step (controller, recorder, ...).',
+              minimum=0, maximum=100, read_only=True),
+    ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with every state.',
+              read_only=True),
+]
+
+PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS

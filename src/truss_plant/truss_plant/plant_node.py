@@ -1,0 +1,203 @@
+"""``truss_plant`` node: the simulated SMA two-bar truss.
+
+Steps the core model (RK4, h = pi/(plant_rate_factor Omega)), publishes the state of every
+step on ``/truss/state`` (and ``/clock``), and holds the latest force command (zero-order
+hold). ``time_mode`` chooses the stepping:
+
+* ``lockstep``: after the state of a control instant (every plant_rate_factor /
+  control_rate_factor steps) the plant sets ``command_requested`` and waits for the
+  ForceCommand with that step index, then integrates the next control interval. A command
+  with any other step index is ignored and counted. If no answer comes within
+  ``lockstep_timeout`` wall seconds the instant counts as timed out and the plant goes on
+  with ``safe_force`` (before the first answer it re-sends the state instead: the
+  controller may still be starting).
+* ``realtime``: a steady wall-clock timer at h * seconds_per_tau; each tick integrates as
+  many steps as wall time asks for, so the average rate never drifts; ticks that had to
+  catch up count as late cycles. Commands are applied as they arrive.
+"""
+
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from truss_msgs.msg import ForceCommand, TrussState
+
+from truss_plant.integrator import TrussSimulator
+from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
+from truss_plant.node_parameters import PLANT_NODE_PARAMS
+from truss_plant.parameters import pick
+from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
+                                       STATE_TOPIC, declare_validated, finite,
+                                       on_parameter_change, spin_node, stamp_from_tau)
+
+
+def _check_plant(values: dict) -> None:
+    PlantConfig.from_dict(pick(PLANT_PARAMS, values))
+    decimation(values['plant_rate_factor'], values['control_rate_factor'])
+
+
+class TrussPlantNode(Node):
+    """The simulated plant; see the module docstring for the two time modes."""
+
+    def __init__(self):
+        super().__init__('truss_plant')
+        self.params = declare_validated(self, PLANT_NODE_PARAMS, _check_plant)
+        on_parameter_change(self, PLANT_NODE_PARAMS, lambda: self.params, _check_plant,
+                            self.params.update)
+        p = self.params
+        config = PlantConfig.from_dict(pick(PLANT_PARAMS, p))
+        self.sim = TrussSimulator(config)
+        self.decimation = decimation(p['plant_rate_factor'], p['control_rate_factor'])
+        self.total_steps = config.steps_for_periods(p['periods']) if p['periods'] > 0 else None
+        self.lockstep = p['time_mode'] == 'lockstep'
+        self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
+                             commands_invalid=0, timeouts=0, resent=0, late_cycles=0)
+
+        self.state_pub = self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
+                          if p['publish_clock'] else None)
+        self.create_subscription(ForceCommand, COMMAND_TOPIC, self._on_command, LOOP_QOS)
+
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.waiting_step = None      # lockstep: step index of the command we wait for
+        self.deadline = 0.0
+        self.answered_once = False
+        self.started = False
+        self.finished = False
+        self.start_time = 0.0
+        self.ready_since = None
+        self.wall_period = self.sim.h * p['seconds_per_tau']
+        self.gate = self.create_timer(0.01, self._wait_for_peers, clock=self.steady)
+        self.get_logger().info(
+            f"{p['time_mode']}: h = {self.sim.h:.6g} tau, {self.decimation} steps per "
+            f'control sample, ' + (f'{self.total_steps} steps' if self.total_steps else
+                                   'until shut down') + f"; waiting for "
+            f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
+
+    # --- start-up -----------------------------------------------------------------------
+    def _wait_for_peers(self) -> None:
+        ready = (self.state_pub.get_subscription_count() >= self.params['expected_subscribers']
+                 and (self.params['expected_subscribers'] == 0
+                      or self.count_publishers(COMMAND_TOPIC) > 0))
+        now = time.monotonic()
+        if not ready:
+            self.ready_since = None
+            return
+        if self.ready_since is None:
+            self.ready_since = now        # let discovery settle in both directions
+        if now - self.ready_since < 0.2:
+            return
+        self.gate.cancel()
+        self.started = True
+        self.get_logger().info('peers matched, stepping')
+        if self.lockstep:
+            self._publish_current(request=True)
+            self.deadline = now + self.params['lockstep_timeout']
+            self.create_timer(min(0.01, self.params['lockstep_timeout'] / 4), self._on_watchdog,
+                              clock=self.steady)
+        else:
+            self.start_time = now
+            self.create_timer(self.wall_period, self._on_tick, clock=self.steady)
+
+    # --- publishing ---------------------------------------------------------------------
+    def _state_msg(self, request: bool) -> TrussState:
+        sim = self.sim
+        msg = TrussState()
+        msg.header.stamp = stamp_from_tau(sim.tau, self.params['seconds_per_tau'])
+        msg.step = sim.step_index
+        msg.tau = sim.tau
+        msg.x = sim.x
+        msg.x_dot = sim.x_dot
+        msg.force = sim.last_step_force
+        msg.command_requested = request
+        return msg
+
+    def _publish_current(self, request: bool) -> None:
+        msg = self._state_msg(request)
+        self.state_pub.publish(msg)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=msg.header.stamp))
+        self.counters['published'] += 1
+        if request:
+            self.waiting_step = msg.step
+
+    def _finish(self) -> None:
+        self.finished = True
+        self.waiting_step = None
+        c = self.counters
+        self.get_logger().info(
+            f"run complete: {self.sim.step_index} steps, tau = {self.sim.tau:.6g}; "
+            + ', '.join(f'{k} {v}' for k, v in c.items()))
+
+    # --- lockstep -----------------------------------------------------------------------
+    def _advance(self, force: float) -> None:
+        """Hold ``force`` over one control interval, publishing every state."""
+        self.sim.apply_force(force)
+        self.waiting_step = None
+        for i in range(self.decimation):
+            self.sim.step()
+            if self.total_steps is not None and self.sim.step_index >= self.total_steps:
+                self._finish()
+                return
+            self._publish_current(request=(i == self.decimation - 1))
+        self.deadline = time.monotonic() + self.params['lockstep_timeout']
+
+    def _on_watchdog(self) -> None:
+        if self.waiting_step is None or time.monotonic() < self.deadline:
+            return
+        if not self.answered_once:
+            self.counters['resent'] += 1
+            self.state_pub.publish(self._state_msg(request=True))
+            self.deadline = time.monotonic() + self.params['lockstep_timeout']
+            return
+        self.counters['timeouts'] += 1
+        self.get_logger().warn(
+            f'no command for step {self.waiting_step} within '
+            f"{self.params['lockstep_timeout']:g} s: going on with safe_force = "
+            f"{self.params['safe_force']:g} ({self.counters['timeouts']} timeouts)",
+            throttle_duration_sec=1.0)
+        self._advance(self.params['safe_force'])
+
+    # --- realtime -----------------------------------------------------------------------
+    def _on_tick(self) -> None:
+        if self.finished:
+            return
+        due = int((time.monotonic() - self.start_time) / self.wall_period) + 1
+        behind = due - self.sim.step_index
+        if behind > 1:
+            self.counters['late_cycles'] += 1
+        for _ in range(max(behind, 0)):
+            if self.total_steps is not None and self.sim.step_index >= self.total_steps:
+                self._finish()
+                return
+            self._publish_current(request=False)
+            self.sim.step()
+
+    # --- commands -----------------------------------------------------------------------
+    def _on_command(self, msg: ForceCommand) -> None:
+        if not finite(msg.force):
+            self.counters['commands_invalid'] += 1
+            self.get_logger().warn(f'ignored a non-finite force command ({msg.force})',
+                                   throttle_duration_sec=1.0)
+            return
+        if not self.lockstep:
+            if self.started and not self.finished:
+                self.sim.apply_force(msg.force)
+                self.counters['commands_applied'] += 1
+            return
+        if self.waiting_step is None or msg.step != self.waiting_step:
+            self.counters['commands_ignored'] += 1
+            return
+        self.answered_once = True
+        self.counters['commands_applied'] += 1
+        self._advance(msg.force)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run truss_plant plant_node``."""
+    return spin_node(TrussPlantNode, 'truss_plant', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

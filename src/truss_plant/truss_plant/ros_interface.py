@@ -1,0 +1,171 @@
+"""The ROS side of the plant/controller boundary: topic names, QoS, parameter plumbing.
+
+Shared by every node of the stack (plant, controller, recorder, tools) so that the contract
+is written once.
+
+QoS, and why:
+
+* ``/truss/state`` and ``/truss/force_command``: RELIABLE, KEEP_LAST 100, VOLATILE. Reliable
+  because in lockstep a lost sample stalls the handshake and a recorder must see every step;
+  depth 100 covers a burst of 20 control intervals without dropping; volatile because a late
+  joiner must never act on an old state or an old force.
+* ``/truss/controller_status``: RELIABLE, KEEP_LAST 100, VOLATILE (diagnostics for the
+  recorder; nobody controls from it).
+* ``/clock``: RELIABLE, KEEP_LAST 1 (rclpy's time source subscribes best effort, which a
+  reliable publisher serves); only the newest time matters.
+"""
+
+import math
+from typing import Any, Callable, Optional, Sequence
+
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from truss_plant.parameters import (BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, STRING, ParamSpec,
+                                    validate)
+
+STATE_TOPIC = '/truss/state'
+COMMAND_TOPIC = '/truss/force_command'
+STATUS_TOPIC = '/truss/controller_status'
+CLOCK_TOPIC = '/clock'
+
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+STATUS_QOS = LOOP_QOS
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+_ROS_TYPES = {DOUBLE: ParameterType.PARAMETER_DOUBLE,
+              DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
+              INTEGER: ParameterType.PARAMETER_INTEGER,
+              STRING: ParameterType.PARAMETER_STRING,
+              BOOL: ParameterType.PARAMETER_BOOL}
+
+# parameters every rclpy node has, or that rclpy reads itself
+_ROS_OWN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+class StartupError(RuntimeError):
+    """Raised by a node constructor when it cannot start; main() exits non-zero."""
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """ParameterDescriptor for ``spec``: description, accepted values, range, read-only.
+
+    Parameters are declared with ``dynamic_typing`` so that ``1000`` in a YAML file is
+    accepted for a double; the type and every bound are then enforced by the spec.
+    """
+    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type],
+                            description=spec.description,
+                            additional_constraints=spec.accepted(),
+                            read_only=spec.read_only, dynamic_typing=True)
+    if spec.type == INTEGER and spec.minimum is not None and spec.maximum is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.minimum),
+                                        to_value=int(spec.maximum), step=1)]
+    return d
+
+
+def declare_validated(node: Node, specs: Sequence[ParamSpec],
+                      check: Optional[Callable[[dict], Any]] = None) -> dict:
+    """Declare ``specs`` on ``node`` from its overrides and return the validated values.
+
+    Unknown parameters in the node's parameter file or ``-p`` overrides, invalid values, and
+    a failing ``check(values)`` raise :class:`StartupError` naming parameter, value and the
+    accepted range: the node stops before it publishes anything.
+    """
+    known = {spec.name for spec in specs}
+    unknown = sorted(name for name in node._parameter_overrides  # the node's --params-file
+                     if name not in known and name not in _ROS_OWN_PARAMETERS
+                     and not name.startswith('qos_overrides.'))
+    if unknown:
+        raise StartupError(f"unknown parameter '{unknown[0]}' for node {node.get_name()}; "
+                           'known: ' + ', '.join(sorted(known)))
+    for spec in specs:
+        node.declare_parameter(spec.name, spec.default, descriptor(spec))
+    values = {spec.name: node.get_parameter(spec.name).value for spec in specs}
+    try:
+        result = validate(specs, values, owner=node.get_name())
+        if check is not None:
+            check(result)
+    except ValueError as exc:
+        raise StartupError(str(exc)) from None
+    return result
+
+
+def on_parameter_change(node: Node, specs: Sequence[ParamSpec], current: Callable[[], dict],
+                        check: Callable[[dict], Any], apply: Callable[[dict], None]) -> None:
+    """Validate run-time parameter changes with ``check`` and ``apply`` them once set.
+
+    ``check(values)`` receives the merged parameter dict and raises ValueError to reject the
+    change (the reason is returned to the caller of set_parameters); ``apply(changes)`` is
+    called after rclpy has stored the new values.
+    """
+    by_name = {spec.name: spec for spec in specs}
+
+    def validate_change(parameters) -> SetParametersResult:
+        merged = dict(current())
+        try:
+            for p in parameters:
+                if p.name in by_name:
+                    merged[p.name] = by_name[p.name].coerce(p.value)
+            check(merged)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def apply_change(parameters) -> None:
+        changes = {p.name: by_name[p.name].coerce(p.value)
+                   for p in parameters if p.name in by_name}
+        if changes:
+            apply(changes)
+            node.get_logger().info('parameters changed: ' + ', '.join(
+                f'{k}={v!r}' for k, v in changes.items()))
+
+    node.add_on_set_parameters_callback(validate_change)
+    node.add_post_set_parameters_callback(apply_change)
+
+
+def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
+    """builtin_interfaces/Time of simulation time tau * seconds_per_tau (from t = 0)."""
+    t = tau * seconds_per_tau
+    sec = math.floor(t)
+    nanosec = int(round((t - sec) * 1e9))
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=int(sec), nanosec=nanosec)
+
+
+def finite(*values: float) -> bool:
+    """True if every value is a finite number."""
+    return all(math.isfinite(v) for v in values)
+
+
+
+def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None) -> int:
+    """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
+
+    Returns the process exit code: 0 after Ctrl-C or SIGTERM (node destroyed, no traceback),
+    2 when the node could not start (bad parameters).
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_class()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as exc:
+        rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -59,6 +59,12 @@ class FuzzyFLControllerNode(Node):
             f"{self.params['time_mode']}: mode {self.controller.config.mode}, control period "
             f'{self.controller.config.control_period:.6g} tau')
 
+    def destroy_node(self) -> None:
+        """Log the counters once, then destroy."""
+        self.get_logger().info('shutting down; ' + ', '.join(
+            f'{k} {v}' for k, v in self.counters.items()))
+        super().destroy_node()
+
     def _apply_changes(self, changes: dict) -> None:
         self.params.update(changes)
         self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))

@@ -75,6 +75,12 @@ class TrussPlantNode(Node):
                                    'until shut down') + f"; waiting for "
             f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
 
+    def destroy_node(self) -> None:
+        """Log the counters once, then destroy."""
+        self.get_logger().info('shutting down; ' + ', '.join(
+            f'{k} {v}' for k, v in self.counters.items()))
+        super().destroy_node()
+
     # --- start-up -----------------------------------------------------------------------
     def _wait_for_peers(self) -> None:
         ready = (self.state_pub.get_subscription_count() >= self.params['expected_subscribers']

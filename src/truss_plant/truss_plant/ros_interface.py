@@ -16,14 +16,16 @@ QoS, and why:
 """
 
 import math
+import signal
 from typing import Any, Callable, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from truss_plant.parameters import (BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, STRING, ParamSpec,
@@ -148,23 +150,38 @@ def finite(*values: float) -> bool:
 
 
 
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None) -> int:
     """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
 
-    Returns the process exit code: 0 after Ctrl-C or SIGTERM (node destroyed, no traceback),
-    2 when the node could not start (bad parameters).
+    SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
+    with SIGINT ignored, as background jobs are); the node is destroyed while its context
+    is still valid, so its last log lines reach /rosout, and the exit code is 0. The
+    executor wakes at least every 0.1 s to notice a signal. A node that cannot start
+    (bad parameters) exits with code 2.
     """
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, _raise_keyboard_interrupt)
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    executor = SingleThreadedExecutor()
     try:
         node = node_class()
-        rclpy.spin(node)
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
         rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')
         return 2
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

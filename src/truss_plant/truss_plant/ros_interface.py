@@ -150,7 +150,8 @@ def finite(*values: float) -> bool:
 
 
 
-def _raise_keyboard_interrupt(signum, frame):
+def raise_keyboard_interrupt(signum, frame):
+    """Signal handler: end the process's main loop as Ctrl-C does."""
     raise KeyboardInterrupt
 
 
@@ -164,7 +165,7 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     (bad parameters) exits with code 2.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, _raise_keyboard_interrupt)
+    previous = {sig: signal.signal(sig, raise_keyboard_interrupt)
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     executor = SingleThreadedExecutor()

@@ -15,6 +15,7 @@ metrics.json (as scripts/simulate writes them) and one log file per process.
 import argparse
 import math
 import os
+import signal
 import sys
 import threading
 import time
@@ -24,6 +25,7 @@ import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from truss_msgs.msg import TrussState
 
 from fuzzy_fl_controller import scenario
@@ -32,7 +34,7 @@ from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.tools.processes import NodeProcess
 from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_from_tree,
                                                 write_outputs)
-from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC, raise_keyboard_interrupt
 
 NODES = [  # (process name, package, executable): the launch file mirrors this list
     ('truss_plant', 'truss_plant', 'plant_node'),
@@ -90,7 +92,10 @@ def run(args) -> int:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
 
-    rclpy.init()
+    # Ctrl-C and SIGTERM end the run as ros2 launch does: every process gets SIGINT
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
     observer = StateObserver()
     executor = SingleThreadedExecutor()
     executor.add_node(observer)
@@ -118,6 +123,8 @@ def run(args) -> int:
     except KeyboardInterrupt:
         failures.append('interrupted')
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):    # stopping escalates by itself
+            signal.signal(sig, signal.SIG_IGN)
         if args.progress:
             print(file=sys.stderr)
         for p in processes:

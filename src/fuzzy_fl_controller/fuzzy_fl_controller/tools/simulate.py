@@ -15,7 +15,7 @@ from typing import List, Optional
 import numpy as np
 
 from fuzzy_fl_controller import scenario
-from fuzzy_fl_controller.closed_loop import Trajectory, simulate
+from fuzzy_fl_controller.closed_loop import Trajectory, check_compatible, simulate
 from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
@@ -54,6 +54,11 @@ def configs_from_tree(tree: dict):
                                  owner=scenario.CONTROLLER_NODE)
     plant = PlantConfig.from_dict(pick(PLANT_PARAMS, plant_values))
     controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, controller_values))
+    for name in ('control_rate_factor', 'time_mode', 'seconds_per_tau'):
+        if plant_values[name] != controller_values[name]:
+            raise ValueError(f'{name} differs between the nodes ({plant_values[name]!r} and '
+                             f'{controller_values[name]!r}): set it once, under /**')
+    check_compatible(plant, controller)
     return plant, controller
 
 

@@ -29,6 +29,7 @@ setup(
     entry_points={
         'console_scripts': [
             'controller_node = fuzzy_fl_controller.controller_node:main',
+            'recorder_node = fuzzy_fl_controller.recorder_node:main',
             'simulate = fuzzy_fl_controller.tools.simulate:main',
             'compare = fuzzy_fl_controller.tools.compare:main',
         ],

@@ -16,6 +16,7 @@ be changed while running; invalid values are rejected with the reason.
 
 import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
@@ -23,7 +24,7 @@ from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
                                              ControllerConfig, FuzzyFeedbackLinearization)
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from truss_plant.parameters import pick
-from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
+from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
                                        STATUS_TOPIC, declare_validated, finite,
                                        on_parameter_change, spin_node)
 
@@ -46,10 +47,16 @@ class FuzzyFLControllerNode(Node):
                              late_cycles=0)
         self.command_pub = self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
         self.status_pub = self.create_publisher(ControllerStatus, STATUS_TOPIC, STATUS_QOS)
-        self.create_subscription(TrussState, STATE_TOPIC, self._on_state, LOOP_QOS)
+        # newest state only: lockstep's request is the last state before the plant waits
+        self.create_subscription(TrussState, STATE_TOPIC, self._on_state, LATEST_QOS)
         self.last_command = None
         self.latest_state = None
         self.lockstep = self.params['time_mode'] == 'lockstep'
+        self.pending_request = None
+        self.matched = False
+        if self.lockstep:
+            self.create_timer(0.01, self._answer_pending,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         if not self.lockstep:
             period = self.controller.config.control_period * self.params['seconds_per_tau']
             self.period = period
@@ -83,6 +90,23 @@ class FuzzyFLControllerNode(Node):
             self.counters['repeated_requests'] += 1
             self.command_pub.publish(self.last_command)
             return
+        self.pending_request = msg
+        self._answer_pending()
+
+    def _subscribers_matched(self) -> bool:
+        n = self.params['expected_subscribers']
+        return (self.command_pub.get_subscription_count() >= n
+                and self.status_pub.get_subscription_count() >= n - 1)
+
+    def _answer_pending(self) -> None:
+        """Lockstep: answer the open request once every expected subscriber is matched."""
+        if self.pending_request is None:
+            return
+        if not self.matched:
+            self.matched = self._subscribers_matched()
+            if not self.matched:
+                return
+        msg, self.pending_request = self.pending_request, None
         self._control(msg, msg.header.stamp)
 
     def _on_timer(self) -> None:

@@ -2,6 +2,15 @@
 
 from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS
 from truss_plant.node_parameters import TIMING_PARAMS
+from truss_plant.parameters import INTEGER, ParamSpec
+
+CONTROLLER_NODE_ONLY_PARAMS = [
+    ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the '
+              'command topic (the plant, recorders) to wait for before answering a request, '
+              'so that nobody misses the first commands; the status topic must have one '
+              'fewer (everyone but the plant).', minimum=0, maximum=100, read_only=True),
+]
 
 CONTROLLER_NODE_PARAMS = CONTROLLER_PARAMS + [
-    spec for spec in TIMING_PARAMS if spec.name not in {s.name for s in CONTROLLER_PARAMS}]
+    spec for spec in TIMING_PARAMS if spec.name not in {s.name for s in CONTROLLER_PARAMS}
+] + CONTROLLER_NODE_ONLY_PARAMS

@@ -12,6 +12,7 @@ from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
 DOUBLE = 'double'
 DOUBLE_ARRAY = 'double[]'
+STRING_ARRAY = 'string[]'
 INTEGER = 'integer'
 STRING = 'string'
 BOOL = 'bool'
@@ -59,6 +60,7 @@ class ParamSpec:
             parts.append('one of ' + ', '.join(repr(c) for c in self.choices))
         else:
             parts.append('an array of finite numbers' if self.type == DOUBLE_ARRAY
+                         else 'an array of strings' if self.type == STRING_ARRAY
                          else f'a finite {self.type}' if self.type in (DOUBLE, INTEGER)
                          else f'a {self.type}')
         if self.length is not None:
@@ -106,6 +108,13 @@ class ParamSpec:
             if not isinstance(value, bool):
                 raise TypeError
             return value
+        if self.type == STRING_ARRAY:
+            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+                raise TypeError
+            items = list(value)
+            if not all(isinstance(v, str) for v in items):
+                raise TypeError
+            return items
         if self.type == DOUBLE_ARRAY:
             if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
                 raise TypeError

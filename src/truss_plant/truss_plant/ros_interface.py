@@ -28,17 +28,20 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from truss_plant.parameters import (BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, STRING, ParamSpec,
-                                    validate)
+from truss_plant.parameters import (BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, STRING, STRING_ARRAY,
+                                    ParamSpec, validate)
 
 STATE_TOPIC = '/truss/state'
 COMMAND_TOPIC = '/truss/force_command'
 STATUS_TOPIC = '/truss/controller_status'
 CLOCK_TOPIC = '/clock'
 
-LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
 STATUS_QOS = LOOP_QOS
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -48,6 +51,7 @@ _ROS_TYPES = {DOUBLE: ParameterType.PARAMETER_DOUBLE,
               DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
               INTEGER: ParameterType.PARAMETER_INTEGER,
               STRING: ParameterType.PARAMETER_STRING,
+              STRING_ARRAY: ParameterType.PARAMETER_STRING_ARRAY,
               BOOL: ParameterType.PARAMETER_BOOL}
 
 # parameters every rclpy node has, or that rclpy reads itself
@@ -161,7 +165,9 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are); the node is destroyed while its context
     is still valid, so its last log lines reach /rosout, and the exit code is 0. The
-    executor wakes at least every 0.1 s to notice a signal. A node that cannot start
+    executor wakes at least every 0.1 s to notice a signal. (rclpy's EventsExecutor is
+    faster, but here it lost every message of one of two publishing processes in lockstep
+    runs; see the benchmarks.) A node that cannot start
     (bad parameters) exits with code 2.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -5,69 +5,75 @@
 
 What ``ros2 launch fuzzy_fl_controller experiment.launch.py`` does on a full install, for
 machines without ros2launch: it writes the effective parameter file DIR/parameters.yaml,
-starts ``truss_plant/plant_node`` and ``fuzzy_fl_controller/controller_node`` (found through
-the ament index, as ``ros2 run`` finds them) with ``--ros-args --params-file``, observes
-``/truss/state`` until the run has covered N forcing periods, stops every process with SIGINT
-and exits non-zero, naming the process, if any of them failed. DIR gets trajectory.csv and
-metrics.json (as scripts/simulate writes them) and one log file per process.
+starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and the
+``plant_node`` (found through the ament index, as ``ros2 run`` finds them) with
+``--ros-args --params-file``, follows ``/clock`` until the run has covered N forcing
+periods, stops every process with SIGINT (the recorder last) and exits non-zero, naming the
+process, if any of them failed, or, in lockstep, if a message is missing from the recording.
+DIR also gets trajectory.csv and metrics.json computed from the recording (as
+scripts/simulate writes them) and one log file per process.
 """
 
 import argparse
-import math
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
 from typing import List, Optional
 
-import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from truss_msgs.msg import TrussState
+from rosgraph_msgs.msg import Clock
 
 from fuzzy_fl_controller import scenario
-from fuzzy_fl_controller.closed_loop import Trajectory
+from fuzzy_fl_controller.log_reader import read_run
 from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.tools.processes import NodeProcess
 from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_from_tree,
                                                 write_outputs)
-from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC, raise_keyboard_interrupt
+from truss_plant.model import decimation
+from truss_plant.ros_interface import CLOCK_QOS, CLOCK_TOPIC, raise_keyboard_interrupt
 
 NODES = [  # (process name, package, executable): the launch file mirrors this list
-    ('truss_plant', 'truss_plant', 'plant_node'),
+    ('mcap_recorder', 'fuzzy_fl_controller', 'recorder_node'),
     ('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node'),
+    ('truss_plant', 'truss_plant', 'plant_node'),
 ]
 
 
-class StateObserver(Node):
-    """Collects every state sample the plant publishes."""
+class ClockWatcher(Node):
+    """Follows /clock, the plant's simulation time, to see how far the run has come."""
 
     def __init__(self):
-        super().__init__('experiment_observer')
-        self.samples = {}
-        self.create_subscription(TrussState, STATE_TOPIC, self._on_state, LOOP_QOS)
+        super().__init__('experiment_clock_watcher')
+        self.ns = -1
+        self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
 
-    def _on_state(self, msg: TrussState) -> None:
-        self.samples[msg.step] = (msg.tau, msg.x, msg.x_dot, msg.force)
+    def _on_clock(self, msg: Clock) -> None:
+        self.ns = max(self.ns, msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
 
-    def last_step(self) -> int:
-        return max(self.samples) if self.samples else -1
 
-    def trajectory(self, n_steps: int) -> Trajectory:
-        steps = sorted(s for s in self.samples if s < n_steps)
-        rows = np.array([self.samples[s] for s in steps]).reshape(-1, 4)
-        return Trajectory(rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3],
-                          np.full(len(steps), math.nan))
+def git_revision() -> str:
+    """The project's git revision (with '-dirty' for uncommitted changes), or 'unknown'."""
+    root = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
+    try:
+        rev = subprocess.run(['git', '-C', root, 'describe', '--always', '--dirty',
+                              '--abbrev=12'], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return 'unknown'
+    return rev.stdout.strip() if rev.returncode == 0 else 'unknown'
 
 
 def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode: str,
                          periods: float) -> dict:
     """The parameter file of the run: the user's, the overrides, the mode and the length."""
     extra = [f'/**.time_mode={mode}', f'truss_plant.periods={periods!r}',
-             'truss_plant.expected_subscribers=2']   # the controller and the observer
+             'truss_plant.expected_subscribers=2',            # the controller, the recorder
+             'fuzzy_fl_controller.expected_subscribers=2']    # the plant, the recorder
     return scenario.apply_overrides(scenario.load_parameter_file(params_file),
                                     overrides + extra)
 
@@ -84,21 +90,34 @@ def run(args) -> int:
     with open(params_path, 'w', encoding='utf-8') as f:
         f.write(scenario.to_parameter_yaml(tree))
     n_steps = plant.steps_for_periods(args.periods)
+    mcap_path = os.path.join(args.out, 'run.mcap')
+    if os.path.exists(mcap_path):
+        print(f'run_experiment: error: {mcap_path} exists; choose a new --out',
+              file=sys.stderr)
+        return 2
+    recorder_args = ['-p', f'output:={mcap_path}', '-p', f'run_parameters_file:={params_path}',
+                     '-p', 'run_metadata:=[' + ','.join(
+                         f"'{k}={v}'" for k, v in (('time_mode', args.mode),
+                                                  ('periods', args.periods),
+                                                  ('git_revision', git_revision()))) + ']']
     try:
-        processes = [NodeProcess(name, pkg, exe, ['--params-file', params_path],
+        processes = [NodeProcess(name, pkg, exe, recorder_args if name == 'mcap_recorder'
+                                 else ['--params-file', params_path],
                                  os.path.join(args.out, f'{name}.log'))
                      for name, pkg, exe in NODES]
     except FileNotFoundError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
+    last_sample_ns = int(round((n_steps - 1) * plant.step_size
+                               * tree_value(tree, 'seconds_per_tau', 1.0) * 1e9))
 
     # Ctrl-C and SIGTERM end the run as ros2 launch does: every process gets SIGINT
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, raise_keyboard_interrupt)
     signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
-    observer = StateObserver()
+    watcher = ClockWatcher()
     executor = SingleThreadedExecutor()
-    executor.add_node(observer)
+    executor.add_node(watcher)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
     failures = []
@@ -106,20 +125,21 @@ def run(args) -> int:
     try:
         for p in processes:
             p.start()
-        while observer.last_step() < n_steps - 1:
+        while watcher.ns < last_sample_ns - 1000:
             time.sleep(0.1)
             dead = [p for p in processes if p.poll() is not None]
             if dead:
                 failures += [f'{p.name} exited early with code {p.poll()}' for p in dead]
                 break
             if time.monotonic() - start > args.timeout:
-                failures.append(f'timed out after {args.timeout:g} s at step '
-                                f'{observer.last_step()} of {n_steps}')
+                failures.append(f'timed out after {args.timeout:g} s at simulation time '
+                                f'{max(watcher.ns, 0) / 1e9:g} s')
                 break
             if args.progress:
-                tau = max(observer.last_step(), 0) * plant.step_size
-                print(f'\r{args.mode}: tau {tau:8.1f} / {n_steps * plant.step_size:.1f}',
-                      end='', file=sys.stderr, flush=True)
+                frac = max(watcher.ns, 0) / max(last_sample_ns, 1)
+                print(f'\r{args.mode}: tau {frac * n_steps * plant.step_size:8.1f} / '
+                      f'{n_steps * plant.step_size:.1f}', end='', file=sys.stderr, flush=True)
+        time.sleep(0.3)     # let the last messages reach the recorder
     except KeyboardInterrupt:
         failures.append('interrupted')
     finally:
@@ -127,31 +147,44 @@ def run(args) -> int:
             signal.signal(sig, signal.SIG_IGN)
         if args.progress:
             print(file=sys.stderr)
-        for p in processes:
+        for p in reversed(processes):          # the recorder last, after the loop is quiet
             if p.process is not None:
                 code = p.stop()
                 if code != 0 and not any(f.startswith(p.name) for f in failures):
                     failures.append(f'{p.name} exited with code {code}')
         executor.shutdown()
         spinner.join(5.0)
-        traj = observer.trajectory(n_steps)
-        observer.destroy_node()
+        watcher.destroy_node()
         rclpy.try_shutdown()
 
-    missing = n_steps - len(traj.x)
-    if len(traj.x):
-        metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
-        write_outputs(args.out, traj, metrics, scenario.to_parameter_yaml(tree))
-        print(f'{len(traj.x)} of {n_steps} states observed in '
-              f'{time.monotonic() - start:.1f} s; outputs in {args.out}')
-    if args.mode == 'lockstep' and missing and not failures:
-        failures.append(f'{missing} state messages missing')
+    if os.path.exists(mcap_path):
+        log = read_run(mcap_path)
+        traj = log.trajectory()
+        if len(traj.x):
+            metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+            write_outputs(args.out, traj, metrics, scenario.to_parameter_yaml(tree))
+        n_states, n_commands = len(traj.x), len(log.commands['step'])
+        print(f'{n_states} states, {n_commands} commands recorded in '
+              f'{time.monotonic() - start:.1f} s: {mcap_path}')
+        expected_commands = n_steps // decimation(plant.plant_rate_factor,
+                                                  controller.config.control_rate_factor)
+        if args.mode == 'lockstep' and not failures and (
+                n_states != n_steps or n_commands != expected_commands):
+            failures.append(f'messages lost: {n_states} of {n_steps} states, {n_commands} of '
+                            f'{expected_commands} commands recorded')
+    elif not failures:
+        failures.append(f'no recording at {mcap_path}')
     for f in failures:
         print(f'run_experiment: FAILED: {f}', file=sys.stderr)
         for p in processes:
             if f.startswith(p.name):
                 print(f'--- last lines of {p.log_path}:\n{p.log_tail()}', file=sys.stderr)
     return 1 if failures else 0
+
+
+def tree_value(tree: dict, name: str, default):
+    """A timing parameter as both nodes see it (the plant's entry wins over /**)."""
+    return scenario.node_parameters(tree, scenario.PLANT_NODE).get(name, default)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

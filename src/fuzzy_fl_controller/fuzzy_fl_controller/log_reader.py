@@ -1,0 +1,74 @@
+"""Read a recorded run (MCAP, rosbag2 flavour) back into arrays for analysis and checks."""
+
+from dataclasses import dataclass, field
+from typing import Dict, List
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+
+from fuzzy_fl_controller.closed_loop import Trajectory
+
+STATE_FIELDS = ('step', 'tau', 'x', 'x_dot', 'force')
+
+
+@dataclass
+class RunLog:
+    """The truss topics of one recorded run, one array per field, in recorded order."""
+
+    path: str
+    states: Dict[str, np.ndarray]
+    commands: Dict[str, np.ndarray]
+    status: Dict[str, np.ndarray]
+    metadata: Dict[str, Dict[str, str]]
+    counts: Dict[str, int] = field(default_factory=dict)
+
+    def trajectory(self) -> Trajectory:
+        """The state samples in step order, as scripts/simulate writes them."""
+        order = np.argsort(self.states['step'], kind='stable')
+        s = {k: v[order] for k, v in self.states.items()}
+        return Trajectory(s['tau'], s['x'], s['x_dot'], s['force'],
+                          np.full(len(order), np.nan))
+
+
+def read_run(path: str) -> RunLog:
+    """Decode the state, command and status messages and the metadata of a run file.
+
+    Reads files whose recorder was killed too (no summary): every complete chunk counts.
+    """
+    rows: Dict[str, List] = {'/truss/state': [], '/truss/force_command': [],
+                             '/truss/controller_status': []}
+    counts: Dict[str, int] = {}
+    metadata: Dict[str, Dict[str, str]] = {}
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, message, msg in reader.iter_decoded_messages(log_time_order=False):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == '/truss/state':
+                rows[channel.topic].append((msg.step, msg.tau, msg.x, msg.x_dot, msg.force,
+                                            message.log_time, message.publish_time))
+            elif channel.topic == '/truss/force_command':
+                rows[channel.topic].append((msg.step, msg.force, message.log_time))
+            elif channel.topic == '/truss/controller_status':
+                rows[channel.topic].append((msg.step, msg.error, msg.s,
+                                            msg.disturbance_estimate, msg.force,
+                                            float(msg.saturated), msg.mode))
+        f.seek(0)
+        try:
+            for record in make_reader(f).iter_metadata():
+                metadata[record.name] = dict(record.metadata)
+        except Exception:   # a killed recorder leaves no summary: metadata then unknown
+            metadata = {}
+    states = _columns(rows['/truss/state'], STATE_FIELDS + ('log_time', 'publish_time'))
+    commands = _columns(rows['/truss/force_command'], ('step', 'force', 'log_time'))
+    status = _columns(rows['/truss/controller_status'],
+                      ('step', 'error', 's', 'disturbance_estimate', 'force', 'saturated',
+                       'mode'))
+    return RunLog(path, states, commands, status, metadata, counts)
+
+
+def _columns(rows: List[tuple], names) -> Dict[str, np.ndarray]:
+    if not rows:
+        return {n: np.array([]) for n in names}
+    cols = list(zip(*rows))
+    return {n: np.array(c) for n, c in zip(names, cols)}

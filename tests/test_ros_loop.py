@@ -146,14 +146,17 @@ def _call_set_parameters(node, target, parameters):
 
 def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, tmp_path):
     from rclpy.parameter import Parameter
-    from truss_msgs.msg import ControllerStatus, TrussState
-    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+    from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
+                                           STATUS_TOPIC)
     params = tmp_path / 'controller.yaml'
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n'
                       '    mode: fl\n    lambda: 0.8\n    x_desired: [0.5, 0.0]\n')
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', str(params))
     statuses = []
     ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
+    # the controller answers once its command topic has a subscriber (here: the probe)
+    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, lambda m: None, LOOP_QOS)
     state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
     step = [0]
 

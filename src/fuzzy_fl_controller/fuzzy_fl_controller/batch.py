@@ -157,9 +157,9 @@ class PlantBatch:
 
     def take(self, index) -> 'PlantBatch':
         """The scenarios ``index`` (slice, integer or boolean array) as a new batch."""
-        return replace(self, **{k: np.atleast_1d(getattr(self, k)[index]) if k != 'initial_state'
-                                else np.atleast_2d(self.initial_state[index])
-                                for k in self._PER_SCENARIO + ('initial_state',)})
+        per = {k: np.atleast_1d(getattr(self, k)[index]) for k in self._PER_SCENARIO}
+        per['initial_state'] = np.atleast_2d(self.initial_state[index])
+        return replace(self, **per)
 
     def config(self, i: int) -> PlantConfig:
         """Scenario ``i`` as a scalar-core PlantConfig."""
@@ -542,9 +542,10 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
         raise ValueError(f'controller omega = {controller.omega:g} differs from plant omega = '
                          f'{plant.omega:g}')
     n_dec = decimation(plant.plant_rate_factor, controller.control_rate_factor)
-    n = PlantConfig(TrussParams(1, 0, plant.omega, 0, 1, 0, 1), (0.0, 0.0),
-                    plant.plant_rate_factor).steps_for_periods(periods)
     m = len(plant)
+    if m == 0:
+        raise ValueError('simulate_batch needs at least one scenario')
+    n = plant.config(0).steps_for_periods(periods)
     truss = _Truss(plant)
     law = _Controller(controller)
     snaps = _Snaps(truss.x)

@@ -1,7 +1,10 @@
-"""Print the README parameter table, generated from the parameter specifications.
+"""The README parameter table, generated from the parameter specifications.
 
-    python -m fuzzy_fl_controller.tools.param_table
+    python -m fuzzy_fl_controller.tools.param_table            # print it
+    python -m fuzzy_fl_controller.tools.param_table README.md  # replace it in the file
 """
+
+import sys
 
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
@@ -35,5 +38,17 @@ def table() -> str:
     return '\n'.join(lines)
 
 
+def update(path: str) -> None:
+    """Replace the block between BEGIN and END in ``path`` with the current table."""
+    with open(path, encoding='utf-8') as f:
+        text = f.read()
+    start, end = text.index(BEGIN), text.index(END) + len(END)
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(text[:start] + table() + text[end:])
+
+
 if __name__ == '__main__':
-    print(table())
+    if len(sys.argv) > 1:
+        update(sys.argv[1])
+    else:
+        print(table())

@@ -32,6 +32,8 @@ setup(
             'recorder_node = fuzzy_fl_controller.recorder_node:main',
             'simulate = fuzzy_fl_controller.tools.simulate:main',
             'compare = fuzzy_fl_controller.tools.compare:main',
+            'run_experiment = fuzzy_fl_controller.tools.run_experiment:main',
+            'demo = fuzzy_fl_controller.tools.demo:main',
         ],
     },
 )

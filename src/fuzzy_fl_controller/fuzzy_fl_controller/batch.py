@@ -39,15 +39,16 @@ diagram (the stroboscopic Poincare map x(2 pi n / Omega)) and the largest Lyapun
 Nothing here imports rclpy.
 """
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 import math
 from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
+from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, MODES, ControllerConfig,
                                              FuzzyFeedbackLinearization)
-from fuzzy_fl_controller.metrics import METRIC_KEYS
+from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
 from truss_plant.model import PLANT_PARAMS, PlantConfig, TrussParams, decimation
 from truss_plant.parameters import ParameterError, ParamSpec
 
@@ -163,8 +164,8 @@ class PlantBatch:
 
     def config(self, i: int) -> PlantConfig:
         """Scenario ``i`` as a scalar-core PlantConfig."""
-        truss = TrussParams(omega=self.omega, **{k: float(getattr(self, k)[i])
-                                                  for k in self._PER_SCENARIO})
+        values = {k: float(getattr(self, k)[i]) for k in self._PER_SCENARIO}
+        truss = TrussParams(omega=self.omega, **values)
         return PlantConfig(truss, tuple(float(v) for v in self.initial_state[i]),
                            self.plant_rate_factor)
 
@@ -449,8 +450,10 @@ class _Controller:
         self.outputs[fuzzy] = ctl.fuzzy_outputs[fuzzy]
         self._flat = self.outputs.reshape(-1)                            # a view
         self._row0 = np.arange(m) * n_rules
+        self.all_adaptive = len(self.adaptive) == m
         self.u = np.zeros(m)
         self._r, self._eps, self._e2, self._g = (np.empty(m) for _ in range(4))
+        self._work = tuple(np.empty(m) for _ in range(12))
 
     def compute(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Saturated force u of every scenario for the sampled (x, x'); then adapt D_hat.
@@ -461,25 +464,33 @@ class _Controller:
         u <- min(max(u, -u_max), u_max); adaptive: D_hat_r <- clip(D_hat_r + T_c vartheta s
         psi_r, -D_max, D_max).
         """
-        e = x - self.x_d
-        e_dot = v - self.x_d_dot
-        k0e = self.k0 * e
-        k1e = self.k1 * e_dot
-        s = k1e + k0e
-        n = len(self.centers)
-        r = np.searchsorted(self.centers, s, side='right') - 1
-        np.clip(r, 0, n - 2, out=r)
-        w = (s - self.centers[r]) / self.widths[r]
+        e, e_dot, k0e, k1e, s, w, psi_lo, t, d_lo, d_hi, d_hat, u = self._work
+        np.subtract(x, self.x_d, out=e)
+        np.subtract(v, self.x_d_dot, out=e_dot)
+        np.multiply(self.k0, e, out=k0e)
+        np.multiply(self.k1, e_dot, out=k1e)
+        np.add(k1e, k0e, out=s)                      # s = k1 e' + k0 e
+        lo = np.searchsorted(self.centers, s, side='right')
+        lo -= 1
+        np.clip(lo, 0, len(self.centers) - 2, out=lo)
+        np.take(self.centers, lo, out=t)
+        np.subtract(s, t, out=w)
+        np.take(self.widths, lo, out=t)
+        w /= t
         np.clip(w, 0.0, 1.0, out=w)                  # borders: psi_1 = 1 or psi_N = 1
-        psi_lo = 1.0 - w
-        lo = self._row0 + r
-        d_lo = self._flat[lo]
-        d_hi = self._flat[lo + 1]
-        d_hat = psi_lo * d_lo + w * d_hi             # sum(psi_r D_hat_r): two rules fire
+        np.subtract(1.0, w, out=psi_lo)
+        lo += self._row0                             # flat index of D_hat[m, r]
+        np.take(self._flat, lo, out=d_lo)
+        lo += 1
+        np.take(self._flat, lo, out=d_hi)
+        np.multiply(psi_lo, d_lo, out=d_hat)
+        np.multiply(w, d_hi, out=t)
+        d_hat += t                                   # sum(psi_r D_hat_r): two rules fire
         g_hat = restoring_force_into(x, self.th1, self.neg_a2, self.a3, self.bb, self._g,
                                      self._r, self._eps, self._e2)
-        f_hat = self.neg_xi * v - g_hat              # f_hat = -xi_hat x' - g_hat(x)
-        u = -f_hat
+        np.multiply(self.neg_xi, v, out=u)
+        u -= g_hat                                   # f_hat = -xi_hat x' - g_hat(x)
+        np.negative(u, out=u)
         u -= k0e
         u -= k1e
         u -= d_hat
@@ -487,11 +498,20 @@ class _Controller:
             u[self.off] = 0.0
         np.maximum(u, self.neg_limit, out=u)
         np.minimum(u, self.limit, out=self.u)
-        a = self.adaptive
-        if len(a):
+        if self.all_adaptive:
+            np.multiply(self.rate, s, out=t)         # T_c vartheta s
+            for d, p in ((d_hi, w), (d_lo, psi_lo)):
+                np.multiply(t, p, out=p)
+                d += p
+                np.maximum(d, self.neg_bound, out=d)
+                np.minimum(d, self.bound, out=d)
+                self._flat[lo] = d
+                lo -= 1
+        elif len(self.adaptive):
+            a = self.adaptive
             gain = self.rate[a] * s[a]
             lo_a = lo[a]
-            for idx, d, p in ((lo_a, d_lo[a], psi_lo[a]), (lo_a + 1, d_hi[a], w[a])):
+            for idx, d, p in ((lo_a - 1, d_lo[a], psi_lo[a]), (lo_a, d_hi[a], w[a])):
                 d = d + gain * p
                 np.maximum(d, self.neg_bound[a], out=d)
                 np.minimum(d, self.bound[a], out=d)
@@ -597,8 +617,6 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
 def scalar_reference(plant: PlantBatch, controller: ControllerBatch, i: int,
                      periods: float) -> Dict[str, float]:
     """Scenario ``i`` run by the scalar core: compute_metrics(closed_loop.simulate(...))."""
-    from fuzzy_fl_controller.closed_loop import simulate
-    from fuzzy_fl_controller.metrics import compute_metrics
     cfg = controller.config(i)
     traj = simulate(plant.config(i), FuzzyFeedbackLinearization(cfg), periods)
     return compute_metrics(traj.x, traj.force, cfg.x_desired[0])

@@ -24,9 +24,10 @@ from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
                                              ControllerConfig, FuzzyFeedbackLinearization)
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from truss_plant.parameters import pick
-from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                       STATUS_TOPIC, declare_validated, finite,
-                                       on_parameter_change, spin_node)
+from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
+                                       STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher,
+                                       declare_validated, finite, on_parameter_change,
+                                       spin_node)
 
 
 def _check_controller(values: dict) -> None:
@@ -45,8 +46,11 @@ class FuzzyFLControllerNode(Node):
                             _check_controller, self._apply_changes)
         self.counters = dict(commands=0, repeated_requests=0, states_invalid=0,
                              late_cycles=0)
-        self.command_pub = self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
-        self.status_pub = self.create_publisher(ControllerStatus, STATUS_TOPIC, STATUS_QOS)
+        lockstep = self.params['time_mode'] == 'lockstep'
+        self.command_pub = FlowControlledPublisher(
+            self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS), wait=lockstep)
+        self.status_pub = FlowControlledPublisher(
+            self.create_publisher(ControllerStatus, STATUS_TOPIC, STATUS_QOS), wait=lockstep)
         # newest state only: lockstep's request is the last state before the plant waits
         self.create_subscription(TrussState, STATE_TOPIC, self._on_state, LATEST_QOS)
         self.last_command = None

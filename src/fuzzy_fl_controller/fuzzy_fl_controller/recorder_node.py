@@ -18,6 +18,7 @@ import os
 import struct
 import time
 
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -172,7 +173,7 @@ class McapRecorderNode(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run fuzzy_fl_controller recorder_node``."""
-    return spin_node(McapRecorderNode, 'mcap_recorder', args)
+    return spin_node(McapRecorderNode, 'mcap_recorder', args, executor_class=EventsExecutor)
 
 
 if __name__ == '__main__':

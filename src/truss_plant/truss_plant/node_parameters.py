@@ -32,7 +32,8 @@ PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
               'topic to wait for before the first step (controller, recorder, ...).',
               minimum=0, maximum=100, read_only=True),
-    ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with every state.',
+    ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with the state of '
+              'every control instant.',
               read_only=True),
 ]
 

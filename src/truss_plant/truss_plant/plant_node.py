@@ -28,8 +28,9 @@ from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import pick
 from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
-                                       STATE_TOPIC, declare_validated, finite,
-                                       on_parameter_change, spin_node, stamp_from_tau)
+                                       STATE_TOPIC, FlowControlledPublisher,
+                                       declare_validated, finite, on_parameter_change,
+                                       spin_node, stamp_from_tau)
 
 
 def _check_plant(values: dict) -> None:
@@ -54,7 +55,9 @@ class TrussPlantNode(Node):
         self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
                              commands_invalid=0, timeouts=0, resent=0, late_cycles=0)
 
-        self.state_pub = self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+        self.state_pub = FlowControlledPublisher(
+            self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
+            wait=p['time_mode'] == 'lockstep')
         self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
                           if p['publish_clock'] else None)
         self.create_subscription(ForceCommand, COMMAND_TOPIC, self._on_command, LOOP_QOS)
@@ -122,7 +125,7 @@ class TrussPlantNode(Node):
     def _publish_current(self, request: bool) -> None:
         msg = self._state_msg(request)
         self.state_pub.publish(msg)
-        if self.clock_pub is not None:
+        if self.clock_pub is not None and msg.step % self.decimation == 0:
             self.clock_pub.publish(ClockMsg(clock=msg.header.stamp))
         self.counters['published'] += 1
         if request:
@@ -132,6 +135,8 @@ class TrussPlantNode(Node):
         self.finished = True
         self.waiting_step = None
         c = self.counters
+        c['states_dropped'] = self.state_pub.dropped
+        c['publish_retries'] = self.state_pub.retries
         self.get_logger().info(
             f"run complete: {self.sim.step_index} steps, tau = {self.sim.tau:.6g}; "
             + ', '.join(f'{k} {v}' for k, v in c.items()))

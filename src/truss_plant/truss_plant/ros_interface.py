@@ -3,26 +3,27 @@
 Shared by every node of the stack (plant, controller, recorder, tools) so that the contract
 is written once.
 
-QoS, and why:
+QoS, and why (see the README's topic contract):
 
-* ``/truss/state`` and ``/truss/force_command``: RELIABLE, KEEP_LAST 100, VOLATILE. Reliable
-  because in lockstep a lost sample stalls the handshake and a recorder must see every step;
-  depth 100 covers a burst of 20 control intervals without dropping; volatile because a late
-  joiner must never act on an old state or an old force.
-* ``/truss/controller_status``: RELIABLE, KEEP_LAST 100, VOLATILE (diagnostics for the
-  recorder; nobody controls from it).
-* ``/clock``: RELIABLE, KEEP_LAST 1 (rclpy's time source subscribes best effort, which a
-  reliable publisher serves); only the newest time matters.
+* ``/truss/state``, ``/truss/force_command``, ``/truss/controller_status``: RELIABLE,
+  KEEP_ALL, VOLATILE (``LOOP_QOS``): in lockstep a lost sample stalls the handshake and a
+  recorder must see every step; :class:`FlowControlledPublisher` turns a full history into
+  backpressure (lockstep) or a counted drop (realtime). Volatile: a late joiner must never
+  act on an old state or force.
+* the controller's state subscription: RELIABLE, KEEP_LAST 1 (``LATEST_QOS``).
+* ``/clock``: RELIABLE, KEEP_LAST 1; only the newest time matters.
 """
 
 import math
 import signal
+import time
 from typing import Any, Callable, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -138,6 +139,44 @@ def on_parameter_change(node: Node, specs: Sequence[ParamSpec], current: Callabl
     node.add_post_set_parameters_callback(apply_change)
 
 
+class FlowControlledPublisher:
+    """A publisher on a reliable KEEP_ALL topic that survives a slow subscriber.
+
+    When a subscriber (a recorder, say) lags so far that the writer's history is full, the
+    middleware's publish fails after its blocking time. With ``wait`` (lockstep) the sample
+    is offered again until it goes out: the loop runs at the pace of its slowest reader and
+    loses nothing. Without (realtime) the sample is dropped and counted in ``dropped``.
+    """
+
+    def __init__(self, publisher, wait: bool, give_up_after: float = 60.0):
+        self.publisher = publisher
+        self.wait = wait
+        self.give_up_after = give_up_after
+        self.dropped = 0
+        self.retries = 0
+
+    def publish(self, msg) -> bool:
+        """Publish ``msg``; False if it was dropped."""
+        deadline = None
+        while True:
+            try:
+                self.publisher.publish(msg)
+                return True
+            except _rclpy.RCLError:
+                if not self.wait:
+                    self.dropped += 1
+                    return False
+                now = time.monotonic()
+                deadline = deadline or now + self.give_up_after
+                if now > deadline:
+                    raise
+                self.retries += 1
+
+    def get_subscription_count(self) -> int:
+        """Matched subscriptions of the underlying publisher."""
+        return self.publisher.get_subscription_count()
+
+
 def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
     """builtin_interfaces/Time of simulation time tau * seconds_per_tau (from t = 0)."""
     t = tau * seconds_per_tau
@@ -159,7 +198,8 @@ def raise_keyboard_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None) -> int:
+def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
+              executor_class: Callable = SingleThreadedExecutor) -> int:
     """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
@@ -171,10 +211,10 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     (bad parameters) exits with code 2.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, raise_keyboard_interrupt)
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, raise_keyboard_interrupt)
     node = None
-    executor = SingleThreadedExecutor()
+    executor = executor_class()
     try:
         node = node_class()
         executor.add_node(node)
@@ -186,8 +226,9 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
         rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')
         return 2
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        # while cleaning up, a second Ctrl-C is ignored and SIGTERM ends the process at once
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         executor.shutdown()
         if node is not None:
             node.destroy_node()

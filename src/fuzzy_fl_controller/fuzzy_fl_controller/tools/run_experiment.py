@@ -108,7 +108,9 @@ def run(args) -> int:
     except FileNotFoundError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
-    last_sample_ns = int(round((n_steps - 1) * plant.step_size
+    # /clock ticks at control instants: the run is complete at the last one before N
+    n_dec = decimation(plant.plant_rate_factor, controller.config.control_rate_factor)
+    last_sample_ns = int(round((n_steps - n_dec) * plant.step_size
                                * tree_value(tree, 'seconds_per_tau', 1.0) * 1e9))
 
     # Ctrl-C and SIGTERM end the run as ros2 launch does: every process gets SIGINT
@@ -166,8 +168,7 @@ def run(args) -> int:
         n_states, n_commands = len(traj.x), len(log.commands['step'])
         print(f'{n_states} states, {n_commands} commands recorded in '
               f'{time.monotonic() - start:.1f} s: {mcap_path}')
-        expected_commands = n_steps // decimation(plant.plant_rate_factor,
-                                                  controller.config.control_rate_factor)
+        expected_commands = n_steps // n_dec
         if args.mode == 'lockstep' and not failures and (
                 n_states != n_steps or n_commands != expected_commands):
             failures.append(f'messages lost: {n_states} of {n_steps} states, {n_commands} of '

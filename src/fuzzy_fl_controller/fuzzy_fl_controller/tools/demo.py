@@ -1,0 +1,78 @@
+"""scripts/demo: the main job. The paper case over ROS 2 in lockstep, every mode recorded.
+
+    demo [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
+         [--runs-dir DIR]
+
+For each mode (off, fl, fuzzy, adaptive) runs scripts/run_experiment in lockstep (plant,
+controller and recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``,
+then scripts/analyze over all recordings into ``runs/<timestamp>/analysis/``, and prints
+the comparison table and the paths.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import List, Optional
+
+from fuzzy_fl_controller.control_law import MODES
+from fuzzy_fl_controller.tools.compare import format_table
+from fuzzy_fl_controller.tools.simulate import add_scenario_arguments
+
+ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
+
+
+def new_run_dir(base: str) -> str:
+    """A fresh ``base/<timestamp>`` directory (a suffix if two demos start in one second)."""
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    path, n = os.path.join(base, stamp), 1
+    while os.path.exists(path):
+        n += 1
+        path = os.path.join(base, f'{stamp}-{n}')
+    os.makedirs(path)
+    return path
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog='demo', description=__doc__.split('\n')[0])
+    add_scenario_arguments(parser)
+    parser.add_argument('--periods', type=float, default=40.0,
+                        help='forcing periods per run (default: 40, the paper case)')
+    parser.add_argument('--modes', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--runs-dir', default=os.path.join(ROOT, 'runs'),
+                        help='where the timestamped run directory goes (default: runs/)')
+    args = parser.parse_args(argv)
+    params = args.params or os.path.join(ROOT, 'config', 'paper.yaml')
+    run_dir = new_run_dir(args.runs_dir)
+    print(f'demo: {len(args.modes)} runs of {args.periods:g} periods into {run_dir}',
+          file=sys.stderr)
+    rows, recordings = {}, []
+    for mode in args.modes:
+        out = os.path.join(run_dir, mode)
+        cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+               '--params', params, '--mode', 'lockstep', '--periods', str(args.periods),
+               '--out', out, '--set', f"fuzzy_fl_controller.mode='{mode}'"]
+        for override in args.overrides:
+            cmd += ['--set', override]
+        if subprocess.run(cmd).returncode != 0:
+            print(f'demo: the {mode} run failed; see {out}/*.log', file=sys.stderr)
+            return 1
+        with open(os.path.join(out, 'metrics.json'), encoding='utf-8') as f:
+            rows[mode] = json.load(f)
+        recordings.append(os.path.join(out, 'run.mcap'))
+    analysis = os.path.join(run_dir, 'analysis')
+    result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.analyze',
+                             *recordings, '--out', analysis], stdout=subprocess.DEVNULL)
+    if result.returncode != 0:
+        print('demo: the analysis failed', file=sys.stderr)
+        return 1
+    print(format_table(rows))
+    print(f'\nrecordings: {", ".join(os.path.relpath(r) for r in recordings)}')
+    print(f'analysis:   {os.path.relpath(os.path.join(analysis, "index.md"))}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

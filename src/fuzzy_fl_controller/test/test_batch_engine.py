@@ -1,0 +1,215 @@
+"""The vectorized batch engine against the scalar core; the sweep command line."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fuzzy_fl_controller import batch
+from fuzzy_fl_controller.closed_loop import simulate
+from fuzzy_fl_controller.control_law import ControllerConfig, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.tools import sweep
+from truss_plant import chaos
+from truss_plant.model import PlantConfig
+from truss_plant.parameters import ParameterError
+
+TOL = 1e-9
+PLANT = PlantConfig.from_dict({})
+CONTROLLER = ControllerConfig.from_dict({})
+
+
+def _heterogeneous(m: int = 12):
+    """m scenarios differing in every per-scenario parameter; modes cycle through all four."""
+    rng = np.random.default_rng(7)
+    modes = ['off', 'fl', 'fuzzy', 'adaptive'] * (m // 4)
+    x0 = rng.uniform(-0.8, 0.8, m)
+    x0[0] = 0.0                        # snap_through_count must skip x = 0 samples
+    plants = batch.PlantBatch.from_config(
+        PLANT, alpha2=124 * rng.uniform(0.8, 1.2, m), alpha3=14500 * rng.uniform(0.8, 1.2, m),
+        gamma=rng.uniform(0.01, 0.08, m), xi=rng.uniform(0.03, 0.08, m),
+        theta=rng.uniform(0.65, 0.72, m), b=rng.uniform(0.85, 0.88, m),
+        initial_state=np.column_stack([x0, rng.uniform(-0.1, 0.1, m)]))
+    force_limit = np.full(m, 10.0)
+    force_limit[1] = 0.005             # an fl scenario that saturates (also in the last half)
+    rate = rng.uniform(10, 100, m)
+    rate[3] = 1e5                      # an adaptive scenario pinned at the projection bound
+    ctls = batch.ControllerBatch.from_config(
+        CONTROLLER, mode=modes, lam=rng.uniform(0.4, 0.9, m),
+        alpha2_hat=rng.uniform(90, 130, m), alpha3_hat=rng.uniform(1.1e4, 1.6e4, m),
+        theta=rng.uniform(0.66, 0.71, m), b=rng.uniform(0.86, 0.87, m),
+        xi=rng.uniform(0.04, 0.06, m),
+        x_desired=np.column_stack([rng.uniform(0.6, 0.75, m), np.zeros(m)]),
+        fuzzy_outputs=np.sort(rng.uniform(-0.06, 0.06, (m, 6)), axis=1),
+        adaptation_rate=rate, output_bound=rng.uniform(0.02, 0.06, m),
+        force_limit=force_limit)
+    return plants, ctls
+
+
+def test_batch_reproduces_the_scalar_core_in_all_modes():
+    plants, ctls = _heterogeneous()
+    periods = 4
+    result = batch.simulate_batch(plants, ctls, periods)
+    worst = 0.0
+    for i in range(len(plants)):
+        cfg = ctls.config(i)
+        controller = FuzzyFeedbackLinearization(cfg)
+        traj = simulate(plants.config(i), controller, periods)
+        ref = compute_metrics(traj.x, traj.force, cfg.x_desired[0])
+        got = result.row(i)
+        assert set(got) == set(METRIC_KEYS)
+        assert got['snap_through_count'] == ref['snap_through_count'], (i, cfg.mode)
+        for k in METRIC_KEYS:
+            assert abs(got[k] - ref[k]) <= TOL, (i, cfg.mode, k, got[k], ref[k])
+            worst = max(worst, abs(got[k] - ref[k]))
+        np.testing.assert_allclose(result.final_state[i], [traj.x[-1], traj.x_dot[-1]],
+                                   rtol=0, atol=TOL)
+        if cfg.mode == 'adaptive':
+            np.testing.assert_allclose(result.rule_outputs[i], controller.adaptive_outputs,
+                                       rtol=0, atol=TOL)
+    # the scenarios exercise what they are meant to
+    snaps = result.metrics['snap_through_count']
+    assert snaps[ctls.mode == 0].max() > 0, 'some uncontrolled truss should snap through'
+    assert result.metrics['max_abs_force'][1] == 0.005
+    assert np.max(np.abs(result.rule_outputs[3])) == ctls.output_bound[3]
+    assert worst < TOL
+
+
+def test_projection_keeps_the_adaptive_outputs_within_the_bound():
+    m = 4
+    plants = batch.PlantBatch.from_config(PLANT, size=m, gamma=[0.0, 0.02, 0.05, 0.1])
+    ctls = batch.ControllerBatch.from_config(CONTROLLER, size=m, mode='adaptive',
+                                             adaptation_rate=1e6, output_bound=[0.01, 0.02,
+                                                                                0.03, 0.04])
+    result = batch.simulate_batch(plants, ctls, 1)
+    bound = ctls.output_bound[:, None]
+    assert np.all(np.abs(result.rule_outputs) <= bound)
+    assert np.all(np.max(np.abs(result.rule_outputs), axis=1) == ctls.output_bound)
+    ctl = FuzzyFeedbackLinearization(ctls.config(2))
+    simulate(plants.config(2), ctl, 1)
+    np.testing.assert_allclose(result.rule_outputs[2], ctl.adaptive_outputs, rtol=0, atol=TOL)
+
+
+def test_one_mode_per_batch_and_mixed_modes_agree():
+    plants = batch.PlantBatch.from_config(PLANT, size=3, gamma=[0.02, 0.04, 0.06])
+    mixed = batch.simulate_batch(plants.take(np.array([0, 1, 2, 0, 1, 2])),
+                                 batch.ControllerBatch.from_config(
+                                     CONTROLLER, mode=['fl'] * 3 + ['fuzzy'] * 3), 1)
+    fl = batch.simulate_batch(plants, batch.ControllerBatch.from_config(
+        CONTROLLER, size=3, mode='fl'), 1)
+    for k in METRIC_KEYS:
+        np.testing.assert_array_equal(mixed.metrics[k][:3], fl.metrics[k])
+    assert not np.array_equal(mixed.metrics['rms_error'][3:], fl.metrics['rms_error'])
+
+
+def test_invalid_scenario_is_rejected_with_its_index():
+    with pytest.raises(ParameterError, match=r"'b'.*scenario 2"):
+        batch.PlantBatch.from_config(PLANT, b=[0.8, 0.9, 1.5])
+    with pytest.raises(ParameterError, match=r"'mode'"):
+        batch.ControllerBatch.from_config(CONTROLLER, mode=['fl', 'fast'])
+    with pytest.raises(ParameterError, match=r"'force_limit'.*scenario 1"):
+        batch.ControllerBatch.from_config(CONTROLLER, force_limit=[1.0, 0.0])
+
+
+def test_poincare_map_and_lyapunov_exponent_match_truss_plant_chaos():
+    gammas = [0.02, 0.05]
+    plants = batch.PlantBatch.from_config(PLANT, gamma=gammas)
+    xs, vs = batch.poincare_batch(plants, periods=4, transient_periods=2)
+    lle = batch.largest_lyapunov_batch(plants, periods=3, transient_periods=1)
+    for i in range(len(gammas)):
+        points = chaos.poincare_section(plants.config(i), periods=4, transient_periods=2)
+        np.testing.assert_allclose(xs[i], [p[0] for p in points], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vs[i], [p[1] for p in points], rtol=0, atol=1e-12)
+    ref = chaos.largest_lyapunov_exponent(plants.config(1), periods=3, transient_periods=1)
+    assert abs(lle[1] - ref) <= TOL, (lle[1], ref)
+    assert lle[0] != lle[1]
+
+
+def _read_csv(path):
+    with open(path, newline='') as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def test_sweep_montecarlo_command_line(tmp_path):
+    out = tmp_path / 'mc'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'fuzzy_fl_controller.tools.sweep', 'montecarlo',
+         '--scenarios', '8', '--periods', '2', '--jobs', '2', '--seed', '3', '--check', '2',
+         '--gamma-spread', '0.1', '--out', str(out)],
+        capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    header, rows = _read_csv(out / 'montecarlo.csv')
+    assert header == ['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
+    assert len(rows) == 8 * 3
+    assert sorted({r[1] for r in rows}) == ['adaptive', 'fl', 'fuzzy']
+    alpha2 = np.array([float(r[2]) for r in rows[:8]])
+    assert np.all((alpha2 >= 0.8 * 124) & (alpha2 <= 1.2 * 124)) and len(set(alpha2)) == 8
+    assert len({r[4] for r in rows[:8]}) == 8       # gamma spread applied
+    assert (out / 'montecarlo.png').stat().st_size > 0
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['runs'] == 24
+    assert summary['check']['max_abs_deviation_all'] <= TOL
+    assert 'scalar check' in proc.stdout and 'montecarlo: 8 scenarios' in proc.stdout
+    assert 'runs' in proc.stderr                    # the progress bar goes to stderr
+
+
+@pytest.mark.parametrize('command,csv_name,columns', [
+    ('bifurcation', 'bifurcation.csv', ['gamma', 'period', 'x', 'x_dot']),
+    ('lyapunov', 'lyapunov.csv', ['gamma', 'lle']),
+])
+def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
+    out = tmp_path / command
+    assert sweep.main([command, '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '3',
+                       '--transient', '1', '--periods', '2', '--jobs', '1', '--quiet',
+                       '--out', str(out)]) == 0
+    header, rows = _read_csv(out / csv_name)
+    assert header == columns
+    assert len(rows) == (3 * 2 if command == 'bifurcation' else 3)
+    assert [float(r[0]) for r in rows][::2 if command == 'bifurcation' else 1] == \
+        pytest.approx([0.01, 0.03, 0.05])
+    assert (out / csv_name.replace('.csv', '.png')).stat().st_size > 0
+    assert command in capsys.readouterr().out
+
+
+def test_split_covers_every_index_once():
+    for total, jobs in ((1, 2), (7, 2), (10000, 2), (30001, 3)):
+        parts = sweep.split(total, jobs)
+        assert len(parts) % jobs == 0 or total < jobs
+        assert np.array_equal(np.concatenate([np.arange(total)[p] for p in parts]),
+                              np.arange(total))
+        assert max(p.stop - p.start for p in parts) <= sweep.CHUNK_MAX
+
+
+def test_solve_ivp_peer_holds_the_force_per_interval_like_the_core():
+    pytest.importorskip('scipy')
+    from fuzzy_fl_controller.tools.bench import ivp_closed_loop
+    ref = simulate(PLANT, FuzzyFeedbackLinearization(CONTROLLER), 1)
+    x, v, force, nfev = ivp_closed_loop(PLANT, FuzzyFeedbackLinearization(CONTROLLER), 1,
+                                        'DOP853', 1e-12, 1e-14)
+    assert nfev > 0
+    held = force[1:1 + 5 * ((len(force) - 1) // 5)].reshape(-1, 5)   # u held per interval
+    assert force[0] == 0.0 and np.all(held == held[:, :1])
+    np.testing.assert_allclose(force, ref.force, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(x, ref.x, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(v, ref.x_dot, rtol=0, atol=1e-11)
+
+
+def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
+    from fuzzy_fl_controller.tools import bench
+    out = tmp_path / 'bench' / 'results.json'
+    out.parent.mkdir()
+    out.write_text(json.dumps({'sections': {'lockstep': {'kept': True}}}))
+    assert bench.main(['--quick', '--sizes', '1', '--methods', '--jobs', '1',
+                       '--out', str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc['sections']['lockstep'] == {'kept': True}          # other sections kept
+    core = doc['sections']['core']
+    assert core['scalar']['runs_per_second'] > 0
+    assert [b['M'] for b in core['batch']] == [1]
+    assert {'load_average', 'cpu_count', 'python', 'numpy'} <= set(doc['machine'])
+    assert 'runs/s' in capsys.readouterr().out
+    assert [b.key for b in bench.BENCHMARKS] == ['core']

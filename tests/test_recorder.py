@@ -1,0 +1,145 @@
+"""MCAP recording: rosbag2-compatible format, nothing lost, readable after a SIGKILL."""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+import yaml
+
+from conftest import PAPER_YAML
+from fuzzy_fl_controller.closed_loop import simulate
+from fuzzy_fl_controller.log_reader import read_run
+from fuzzy_fl_controller.mcap_format import truss_typestore
+from fuzzy_fl_controller.tools.processes import find_executable
+from fuzzy_fl_controller.tools.simulate import load_scenario
+
+PERIODS = 40
+
+
+@pytest.fixture(scope='module')
+def paper_run(tmp_path_factory):
+    """One 40-period lockstep run of the paper case (fuzzy), recorded by run_experiment."""
+    out = tmp_path_factory.mktemp('paper_run')
+    result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+                             '--params', PAPER_YAML, '--periods', str(PERIODS), '--out',
+                             str(out), '--no-progress'], capture_output=True, text=True,
+                            timeout=900)
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def test_a_40_period_run_holds_every_state_and_command_once(paper_run):
+    log = read_run(str(paper_run / 'run.mcap'))
+    assert not log.truncated
+    assert list(log.states['step']) == list(range(80000))       # one per plant step
+    assert list(log.commands['step']) == list(range(0, 80000, 5))  # one per control step
+    assert len(log.status['step']) == 16000
+
+
+def test_recorded_states_decode_to_exactly_what_the_plant_computed(paper_run):
+    plant, controller, _ = load_scenario(PAPER_YAML, [])
+    ref = simulate(plant, controller, PERIODS)
+    traj = read_run(str(paper_run / 'run.mcap')).trajectory()
+    assert np.array_equal(traj.x, ref.x) and np.array_equal(traj.x_dot, ref.x_dot)
+    assert np.array_equal(traj.force, ref.force) and np.array_equal(traj.tau, ref.tau)
+
+
+def test_rosbags_and_mcap_ros2_read_the_same_messages(paper_run):
+    path = paper_run / 'run.mcap'
+    with open(path, 'rb') as f:
+        by_mcap = [(ch.topic, m.log_time, msg) for _, ch, m, msg in
+                   make_reader(f, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages(topics=['/truss/force_command'])]
+    with AnyReader([Path(path)], default_typestore=truss_typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic == '/truss/force_command']
+        by_rosbags = [(c.topic, t, reader.deserialize(raw, c.msgtype))
+                      for c, t, raw in reader.messages(connections=conns)]
+    assert len(by_mcap) == len(by_rosbags) == 16000
+    for (_, t1, a), (_, t2, b) in zip(by_mcap, by_rosbags):
+        assert t1 == t2 and a.step == b.step and a.force == b.force
+        assert (a.header.stamp.sec, a.header.stamp.nanosec) == (b.header.stamp.sec,
+                                                                b.header.stamp.nanosec)
+
+
+def test_file_has_the_rosbag2_layout(paper_run):
+    with open(paper_run / 'run.mcap', 'rb') as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == 'ros2'
+    schemas = {s.name: s for s in summary.schemas.values()}
+    state = schemas['truss_msgs/msg/TrussState']
+    assert state.encoding == 'ros2msg'
+    text = state.data.decode()
+    assert 'bool command_requested' in text
+    assert '=' * 80 + '\nMSG: std_msgs/Header\n' in text
+    assert '=' * 80 + '\nMSG: builtin_interfaces/Time\n' in text
+    for channel in summary.channels.values():
+        assert channel.message_encoding == 'cdr'
+        qos = yaml.safe_load(channel.metadata['offered_qos_profiles'])
+        assert qos and qos[0]['reliability'] == 'reliable'
+    stats = summary.statistics
+    assert stats.message_count == sum(stats.channel_message_counts.values()) > 112000
+    bag = yaml.safe_load(metadata['rosbag2']['serialized_metadata'])
+    assert bag['storage_identifier'] == 'mcap' and bag['version'] == 9
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in bag['topics_with_message_count']}
+    assert counts['/truss/state'] == 80000 and counts['/truss/force_command'] == 16000
+    assert all(t['topic_metadata']['type_description_hash'].startswith('RIHS01_')
+               for t in bag['topics_with_message_count'])
+
+
+def test_run_provenance_is_stored(paper_run):
+    log = read_run(str(paper_run / 'run.mcap'))
+    assert log.metadata['run_parameters']['yaml'] == (paper_run / 'parameters.yaml').read_text()
+    assert log.metadata['run']['time_mode'] == 'lockstep'
+    assert log.metadata['run']['git_revision'] not in ('', 'unknown')
+
+
+def test_times_are_receive_time_and_header_stamp(paper_run):
+    log = read_run(str(paper_run / 'run.mcap'))
+    stamps = np.round(log.states['tau'] * 1e9).astype(np.int64)   # seconds_per_tau = 1
+    assert np.max(np.abs(log.states['publish_time'] - stamps)) <= 1
+    assert np.all(np.diff(log.states['log_time']) >= 0)
+    assert abs(log.states['log_time'][0] / 1e9 - time.time()) < 3600
+
+
+def test_killed_recorder_leaves_a_readable_file(tmp_path):
+    out = tmp_path / 'killed.mcap'
+    env = dict(os.environ)
+    recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
+                                 '--ros-args', '-p', f'output:={out}',
+                                 '-p', 'flush_period:=0.5'], env=env)
+    plant = subprocess.Popen([find_executable('truss_plant', 'plant_node'), '--ros-args',
+                              '--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
+                              '-p', 'expected_subscribers:=0', '-p', 'seconds_per_tau:=0.05'])
+    try:
+        time.sleep(4.0)
+        recorder.send_signal(signal.SIGKILL)
+        recorder.wait(10)
+    finally:
+        plant.send_signal(signal.SIGINT)
+        assert plant.wait(10) == 0
+    log = read_run(str(out))
+    steps = log.states['step']
+    assert log.truncated and len(steps) > 100          # at least ~3 s of a 3 kHz stream
+    assert np.array_equal(steps, np.arange(steps[0], steps[0] + len(steps)))  # no gaps
+
+
+def test_recorder_refuses_to_overwrite(tmp_path):
+    out = tmp_path / 'exists.mcap'
+    out.write_bytes(b'keep me')
+    result = subprocess.run([find_executable('fuzzy_fl_controller', 'recorder_node'),
+                             '--ros-args', '-p', f'output:={out}'], capture_output=True,
+                            text=True, timeout=30)
+    assert result.returncode == 2 and 'the file exists' in result.stderr
+    assert out.read_bytes() == b'keep me'

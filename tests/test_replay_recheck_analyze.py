@@ -1,0 +1,199 @@
+"""scripts/replay, scripts/recheck and scripts/analyze on short recorded lockstep runs."""
+
+import json
+import struct
+import subprocess
+import sys
+
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+
+from conftest import PAPER_YAML, spin_until
+from fuzzy_fl_controller import mcap_format
+from fuzzy_fl_controller.closed_loop import simulate
+from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.tools import analyze, recheck, replay
+from fuzzy_fl_controller.tools.simulate import load_scenario
+from truss_plant.chaos import poincare_section
+
+PERIODS = 2
+MODES = ('fl', 'fuzzy', 'off')
+TOPICS = ('/truss/state', '/truss/force_command', '/truss/controller_status', '/clock')
+
+
+def _mode_override(mode):
+    return f"fuzzy_fl_controller.mode='{mode}'"
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    """One recorded lockstep run of PERIODS forcing periods per mode: {mode: run.mcap}."""
+    paths = {}
+    for mode in MODES:
+        out = tmp_path_factory.mktemp(f'run_{mode}')
+        result = subprocess.run(
+            [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+             PAPER_YAML, '--periods', str(PERIODS), '--out', str(out), '--no-progress',
+             '--timeout', '60', '--set', _mode_override(mode)],
+            capture_output=True, text=True, timeout=120)
+        assert result.returncode == 0, result.stderr
+        paths[mode] = str(out / 'run.mcap')
+    return paths
+
+
+def recorded_messages(path):
+    """{topic: [serialized message, ...]} in log-time order, straight from the file."""
+    out = {}
+    with open(path, 'rb') as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            out.setdefault(channel.topic, []).append(message.data)
+    return out
+
+
+def replay_into(node, path, *args):
+    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    got = {t: [] for t in TOPICS}
+    for topic in TOPICS:
+        cls = replay.message_class(mcap_format.TRUSS_TOPIC_TYPES[topic])
+        node.create_subscription(cls, topic, lambda data, t=topic: got[t].append(data), qos,
+                                 raw=True)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'fuzzy_fl_controller.tools.replay', path, '--rate', '50',
+         '--wait-for-subscribers', '1', '--wait-for-all-acked', '20000', *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        spin_until(node, lambda: proc.poll() is not None, timeout=60)
+        spin_until(node, lambda: False, timeout=0.3)      # whatever is still on its way
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        _, err = proc.communicate(timeout=10)
+    return got, proc.returncode, err
+
+
+# ----------------------------------------------------------------- replay
+
+
+def test_replay_delivers_every_message_in_order(runs, ros_node):
+    path = runs['fuzzy']
+    got, code, err = replay_into(ros_node, path)
+    assert code == 0, err
+    ref = recorded_messages(path)
+    assert len(ref['/truss/state']) == PERIODS * 2000
+    for topic in TOPICS:         # the recorded /clock is replayed like any topic
+        assert len(got[topic]) == len(ref[topic]), topic
+        assert got[topic] == ref[topic], topic
+
+
+def test_replay_topics_filter_and_playback_clock(runs, ros_node):
+    path = runs['fl']
+    got, code, err = replay_into(ros_node, path, '--topics', '/truss/force_command',
+                                 '--clock', '100')
+    assert code == 0, err
+    ref = recorded_messages(path)
+    assert got['/truss/force_command'] == ref['/truss/force_command']
+    assert got['/truss/state'] == [] and got['/truss/controller_status'] == []
+    with open(path, 'rb') as f:
+        stats = make_reader(f).get_summary().statistics
+    clock = [sec * 10**9 + nsec for sec, nsec in
+             (struct.unpack_from('<iI', data, 4) for data in got['/clock'])]
+    assert len(clock) >= 2
+    # the playback time (recorded log time), not the recorded simulation-time /clock
+    assert clock[0] == stats.message_start_time and clock[-1] == stats.message_end_time
+    assert all(a <= b for a, b in zip(clock, clock[1:]))
+
+
+def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, capsys):
+    assert replay.main([str(tmp_path / 'nope.mcap')]) == 2
+    assert 'nope.mcap: no such file' in capsys.readouterr().err
+    assert replay.main([runs['fl'], '--topics', '/truss/state', '/nope']) == 2
+    assert "topic '/nope' is not in" in capsys.readouterr().err
+    garbage = tmp_path / 'garbage.mcap'
+    garbage.write_bytes(b'not an mcap file at all')
+    assert replay.main([str(garbage)]) == 2
+    assert 'is not an MCAP file' in capsys.readouterr().err
+
+
+def test_replay_qos_follows_the_recorded_offers(runs):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
+    recording = replay.Recording(runs['fl'])
+    state = recording.channels['/truss/state'].qos   # offers recorded without a history
+    assert (state.reliability, state.durability, state.history) == (
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_ALL)
+    offered = mcap_format.offered_qos_yaml([mcap_format.qos('keep_last', 7, 'best_effort',
+                                                            'transient_local')])
+    q = replay.publisher_qos(offered)
+    assert (q.reliability, q.durability, q.history, q.depth) == (
+        ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.TRANSIENT_LOCAL,
+        HistoryPolicy.KEEP_LAST, 7)
+    assert replay.publisher_qos('[not: yaml') is replay.LOOP_QOS
+
+
+# ----------------------------------------------------------------- recheck
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_recheck_of_an_unmodified_run_reproduces_every_command(runs, mode, capsys):
+    assert recheck.main([runs[mode]]) == 0
+    assert 'max |du|: 0 ' in capsys.readouterr().out
+    report = recheck.recheck(runs[mode])
+    assert report['max_abs_delta'] == 0.0 and report['first_divergence'] is None
+    assert report['compared'] == PERIODS * 400 and report['mode'] == mode
+
+
+def test_recheck_with_another_lambda_diverges(runs, tmp_path, capsys):
+    out = tmp_path / 'recheck.json'
+    code = recheck.main([runs['fuzzy'], '--set', 'fuzzy_fl_controller.lambda=0.8',
+                         '--json', str(out)])
+    assert code == 1
+    assert 'first divergence: step 0, tau 0' in capsys.readouterr().out
+    report = json.loads(out.read_text())
+    assert not report['within_tolerance'] and report['max_abs_delta'] > 1e-3
+    assert report['first_divergence']['step'] == 0
+
+
+# ----------------------------------------------------------------- analyze
+
+
+@pytest.fixture(scope='module')
+def analysis(runs, tmp_path_factory):
+    out = tmp_path_factory.mktemp('analysis')
+    assert analyze.main([runs[m] for m in MODES] + ['--out', str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_analysis_metrics_equal_simulate(analysis, mode):
+    plant, controller, _ = load_scenario(PAPER_YAML, [_mode_override(mode)])
+    traj = simulate(plant, controller, PERIODS)
+    expected = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+    got = json.loads((analysis / mode / 'metrics.json').read_text())
+    assert set(got) == set(METRIC_KEYS)
+    for key in METRIC_KEYS:
+        assert abs(got[key] - expected[key]) <= 1e-9, key
+
+
+def test_analysis_writes_the_figures_and_the_index(analysis):
+    pngs = ['figure3_fl.png', 'figure4_fuzzy.png', 'tracking_error.png', 'fl/x_u.png',
+            'fuzzy/x_u.png', 'off/x_u.png', 'off/phase_portrait.png', 'off/poincare.png',
+            'off/potential.png']
+    for rel in pngs:
+        data = (analysis / rel).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, rel
+    index = (analysis / 'index.md').read_text()
+    for rel in pngs:
+        assert f']({rel})' in index, rel
+    for mode in MODES:
+        assert f'| {mode} | {mode} | lockstep | {PERIODS * 2000} |' in index
+
+
+def test_poincare_section_of_the_off_run_is_the_stroboscopic_map(runs):
+    run = analyze.load_run(runs['off'])
+    points = analyze.poincare_points(run)
+    reference = np.array([run.plant.initial_state]
+                         + poincare_section(run.plant, PERIODS - 1))
+    assert points.shape == (PERIODS, 2)
+    assert np.max(np.abs(points - reference)) <= 1e-9

@@ -1,9 +1,11 @@
 """scripts/replay, scripts/recheck and scripts/analyze on short recorded lockstep runs."""
 
 import json
+import signal
 import struct
 import subprocess
 import sys
+import time
 
 from mcap.reader import make_reader
 import numpy as np
@@ -115,6 +117,24 @@ def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, c
     garbage.write_bytes(b'not an mcap file at all')
     assert replay.main([str(garbage)]) == 2
     assert 'is not an MCAP file' in capsys.readouterr().err
+
+
+def test_replay_loop_stops_cleanly_on_sigint(runs):
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'fuzzy_fl_controller.tools.replay', runs['off'], '--loop',
+         '--rate', '20'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdin=subprocess.DEVNULL)
+    try:
+        assert any('[mcap_player]: playing' in line for line in iter(proc.stderr.readline, ''))
+        time.sleep(0.5)                           # a pass takes about 0.1 s: it loops
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    interrupted = [line for line in err.splitlines() if 'interrupted after' in line]
+    assert interrupted and int(interrupted[0].split()[-2]) > 2 * PERIODS * 2000
 
 
 def test_replay_qos_follows_the_recorded_offers(runs):

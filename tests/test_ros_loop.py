@@ -1,5 +1,6 @@
 """The closed loop over ROS 2: executables, lockstep determinism, realtime rates, parameters."""
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -73,39 +74,39 @@ def _child_pid(parent, name, timeout):
     return None
 
 
-def test_runner_names_the_process_that_failed(tmp_path):
+@contextlib.contextmanager
+def long_run(tmp_path):
+    """A 1000-period lockstep run_experiment in the background; killed if still running."""
     cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
            PAPER_YAML, '--out', str(tmp_path), '--no-progress', '--periods', '1000']
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               stdin=subprocess.DEVNULL)
     try:
+        yield runner
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+            runner.wait(30)
+
+
+def test_runner_names_the_process_that_failed(tmp_path):
+    with long_run(tmp_path) as runner:
         victim = _child_pid(runner.pid, 'controller_node', 30)
         assert victim is not None
         time.sleep(2.0)                      # mid-run
         os.kill(victim, 9)
         _, err = runner.communicate(timeout=60)
-    finally:
-        if runner.poll() is None:
-            runner.send_signal(2)
-            runner.wait(30)
     assert runner.returncode == 1
     assert 'FAILED: fuzzy_fl_controller exited early with code -9' in err
 
 
 def test_runner_stops_everything_on_sigint(tmp_path):
-    cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
-           PAPER_YAML, '--out', str(tmp_path), '--no-progress', '--periods', '1000']
-    runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              stdin=subprocess.DEVNULL)
-    try:
+    with long_run(tmp_path) as runner:
         plant = _child_pid(runner.pid, 'plant_node', 30)
         assert plant is not None
         time.sleep(2.0)
         runner.send_signal(2)
         _, err = runner.communicate(timeout=60)
-    finally:
-        if runner.poll() is None:
-            runner.kill()
     assert 'FAILED: interrupted' in err and runner.returncode == 1
     assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1
     assert 'shutting down' in (tmp_path / 'truss_plant.log').read_text()
@@ -209,3 +210,16 @@ def test_bad_parameter_stops_the_node_with_a_reason(tmp_path, package, executabl
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 2
     assert pattern in result.stderr + result.stdout
+
+
+def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):
+    with long_run(tmp_path) as runner:
+        plant = _child_pid(runner.pid, 'plant_node', 30)
+        assert plant is not None
+        runner.kill()
+        runner.wait(30)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and subprocess.run(
+                ['ps', '-p', str(plant)], capture_output=True).returncode == 0:
+            time.sleep(0.2)
+    assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1

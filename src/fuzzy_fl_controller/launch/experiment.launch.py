@@ -1,9 +1,10 @@
 """The closed loop on a full ROS 2 install: what scripts/run_experiment starts here.
 
     ros2 launch fuzzy_fl_controller experiment.launch.py \
-        params_file:=/path/to/paper.yaml time_mode:=lockstep periods:=40
+        params_file:=/path/to/paper.yaml time_mode:=lockstep periods:=40 output:=run.mcap
 
-Mirrors the process list of fuzzy_fl_controller/tools/run_experiment.py (NODES). The plant
+Mirrors the process list of fuzzy_fl_controller/tools/run_experiment.py (NODES): recorder,
+controller, plant, with the same handshake counts. The plant
 stops stepping after ``periods`` forcing periods (0: runs until Ctrl-C). No ros2launch
 exists on PyPI, so this file is installed but not run by this project's tests.
 """
@@ -29,11 +30,19 @@ def generate_launch_description():
                               description="'lockstep' or 'realtime'"),
         DeclareLaunchArgument('periods', default_value='0.0',
                               description='forcing periods to simulate (0: until Ctrl-C)'),
-        Node(package='truss_plant', executable='plant_node', name='truss_plant',
-             parameters=[params_file, time_mode,
-                         {'periods': LaunchConfiguration('periods')}],
+        DeclareLaunchArgument('output', default_value='run.mcap',
+                              description='MCAP file the recorder writes (must not exist)'),
+        Node(package='fuzzy_fl_controller', executable='recorder_node', name='mcap_recorder',
+             parameters=[{'output': LaunchConfiguration('output'),
+                          'run_parameters_file': params_file}],
              output='screen'),
         Node(package='fuzzy_fl_controller', executable='controller_node',
-             name='fuzzy_fl_controller', parameters=[params_file, time_mode],
+             name='fuzzy_fl_controller',
+             parameters=[params_file, time_mode, {'expected_subscribers': 2}],
+             output='screen'),
+        Node(package='truss_plant', executable='plant_node', name='truss_plant',
+             parameters=[params_file, time_mode,
+                         {'periods': LaunchConfiguration('periods'),
+                          'expected_subscribers': 2}],
              output='screen'),
     ])

@@ -27,6 +27,15 @@ def find_executable(package: str, executable: str) -> str:
     return path
 
 
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM when the runner dies, even by SIGKILL (Linux prctl)."""
+    try:
+        import ctypes
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass   # not Linux: orphans are then possible, as with ros2 launch
+
+
 class NodeProcess:
     """One node as its own process, its output in a log file."""
 
@@ -41,7 +50,8 @@ class NodeProcess:
         """Start the process (stdout and stderr to the log file)."""
         log = open(self.log_path, 'wb')
         self.process = subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT,
-                                        stdin=subprocess.DEVNULL)
+                                        stdin=subprocess.DEVNULL,
+                                        preexec_fn=_die_with_parent)
         log.close()
 
     def poll(self) -> Optional[int]:

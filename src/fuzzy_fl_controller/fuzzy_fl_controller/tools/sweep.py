@@ -141,7 +141,7 @@ def cmd_bifurcation(args) -> int:
                             repr(float(vs[i, n]))])
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 5))
-    ax.plot(np.repeat(plants.gamma, args.periods), xs.ravel(), ',k', alpha=0.6)
+    ax.plot(np.repeat(plants.gamma, args.periods), xs.ravel(), '.k', ms=1.5, alpha=0.6)
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_ylabel('x at tau = 2 pi n / Omega')
     ax.set_title(f'Bifurcation diagram of the uncontrolled truss ({args.periods} periods '

@@ -24,6 +24,8 @@ TIMING_PARAMS = [
 PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('periods', DOUBLE, 0.0, 'Forcing periods 2 pi/Omega to simulate, then stop '
               'stepping (0: run until shut down).', minimum=0.0, read_only=True),
+    ParamSpec('shutdown_when_done', BOOL, False, 'Exit (code 0) once the configured periods '
+              'are simulated, instead of idling until shut down.', read_only=True),
     ParamSpec('lockstep_timeout', DOUBLE, 1.0, 'Lockstep: wall seconds to wait for the command '
               'answering a control instant; then the step counts as timed out and the plant '
               'goes on with safe_force.', minimum=0.0, exclusive_minimum=True),

@@ -68,6 +68,8 @@ class TrussPlantNode(Node):
         self.answered_once = False
         self.started = False
         self.finished = False
+        self.done = False             # ends the spin (shutdown_when_done)
+        self.next_progress = 0
         self.start_time = 0.0
         self.ready_since = None
         self.wall_period = self.sim.h * p['seconds_per_tau']
@@ -130,6 +132,10 @@ class TrussPlantNode(Node):
         self.counters['published'] += 1
         if request:
             self.waiting_step = msg.step
+        if self.total_steps and msg.step >= self.next_progress:
+            self.get_logger().info(f'progress: tau {msg.tau:.1f} of '
+                                   f'{self.total_steps * self.sim.h:.1f}')
+            self.next_progress += max(self.total_steps // 20, 1)
 
     def _finish(self) -> None:
         self.finished = True
@@ -140,6 +146,7 @@ class TrussPlantNode(Node):
         self.get_logger().info(
             f"run complete: {self.sim.step_index} steps, tau = {self.sim.tau:.6g}; "
             + ', '.join(f'{k} {v}' for k, v in c.items()))
+        self.done = self.params['shutdown_when_done']
 
     # --- lockstep -----------------------------------------------------------------------
     def _advance(self, force: float) -> None:

@@ -218,7 +218,7 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     try:
         node = node_class()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not getattr(node, 'done', False):
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

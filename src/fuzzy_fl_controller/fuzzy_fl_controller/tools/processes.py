@@ -70,6 +70,18 @@ class NodeProcess:
                 continue
         return self.process.wait()
 
+    def last_line_with(self, marker: str) -> str:
+        """The text after ``marker`` on the last log line that has it ('' if none yet)."""
+        found = ''
+        try:
+            with open(self.log_path, encoding='utf-8', errors='replace') as f:
+                for line in f:
+                    if marker in line:
+                        found = line.split(marker, 1)[1].strip()
+        except OSError:
+            pass
+        return found
+
     def log_tail(self, lines: int = 15) -> str:
         """The last lines of the process output."""
         try:

@@ -7,8 +7,9 @@ What ``ros2 launch fuzzy_fl_controller experiment.launch.py`` does on a full ins
 machines without ros2launch: it writes the effective parameter file DIR/parameters.yaml,
 starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and the
 ``plant_node`` (found through the ament index, as ``ros2 run`` finds them) with
-``--ros-args --params-file``, follows ``/clock`` until the run has covered N forcing
-periods, stops every process with SIGINT (the recorder last) and exits non-zero, naming the
+``--ros-args --params-file``, lets the plant simulate N forcing periods (it exits when done,
+``shutdown_when_done``; its log shows the tau covered), stops the other processes with
+SIGINT (the recorder last) and exits non-zero, naming the
 process, if any of them failed, or, in lockstep, if a message is missing from the recording.
 DIR also gets trajectory.csv and metrics.json computed from the recording (as
 scripts/simulate writes them) and one log file per process.
@@ -19,15 +20,9 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from typing import List, Optional
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
-from rosgraph_msgs.msg import Clock
 
 from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import read_run
@@ -36,25 +31,13 @@ from fuzzy_fl_controller.tools.processes import NodeProcess
 from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_from_tree,
                                                 write_outputs)
 from truss_plant.model import decimation
-from truss_plant.ros_interface import CLOCK_QOS, CLOCK_TOPIC, raise_keyboard_interrupt
+from truss_plant.ros_interface import raise_keyboard_interrupt
 
 NODES = [  # (process name, package, executable): the launch file mirrors this list
     ('mcap_recorder', 'fuzzy_fl_controller', 'recorder_node'),
     ('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node'),
     ('truss_plant', 'truss_plant', 'plant_node'),
 ]
-
-
-class ClockWatcher(Node):
-    """Follows /clock, the plant's simulation time, to see how far the run has come."""
-
-    def __init__(self):
-        super().__init__('experiment_clock_watcher')
-        self.ns = -1
-        self.create_subscription(Clock, CLOCK_TOPIC, self._on_clock, CLOCK_QOS)
-
-    def _on_clock(self, msg: Clock) -> None:
-        self.ns = max(self.ns, msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
 
 
 def git_revision() -> str:
@@ -72,6 +55,7 @@ def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode:
                          periods: float) -> dict:
     """The parameter file of the run: the user's, the overrides, the mode and the length."""
     extra = [f'/**.time_mode={mode}', f'truss_plant.periods={periods!r}',
+             'truss_plant.shutdown_when_done=true',            # the plant ends the run
              'truss_plant.expected_subscribers=2',            # the controller, the recorder
              'fuzzy_fl_controller.expected_subscribers=2']    # the plant, the recorder
     return scenario.apply_overrides(scenario.load_parameter_file(params_file),
@@ -108,39 +92,29 @@ def run(args) -> int:
     except FileNotFoundError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
-    # /clock ticks at control instants: the run is complete at the last one before N
-    n_dec = decimation(plant.plant_rate_factor, controller.config.control_rate_factor)
-    last_sample_ns = int(round((n_steps - n_dec) * plant.step_size
-                               * tree_value(tree, 'seconds_per_tau', 1.0) * 1e9))
-
-    # Ctrl-C and SIGTERM end the run as ros2 launch does: every process gets SIGINT
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, raise_keyboard_interrupt)
-    watcher = ClockWatcher()
-    executor = SingleThreadedExecutor()
-    executor.add_node(watcher)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    signal.signal(signal.SIGINT, raise_keyboard_interrupt)   # Ctrl-C and SIGTERM end the
+    signal.signal(signal.SIGTERM, raise_keyboard_interrupt)  # run as ros2 launch does
+    plant_process = processes[-1]
     failures = []
+    shown = ''
     start = time.monotonic()
     try:
         for p in processes:
             p.start()
-        while watcher.ns < last_sample_ns - 1000:
+        while plant_process.poll() is None:         # the plant exits once the periods are simulated
             time.sleep(0.1)
-            dead = [p for p in processes if p.poll() is not None]
+            dead = [p for p in processes[:-1] if p.poll() is not None]
             if dead:
                 failures += [f'{p.name} exited early with code {p.poll()}' for p in dead]
                 break
             if time.monotonic() - start > args.timeout:
-                failures.append(f'timed out after {args.timeout:g} s at simulation time '
-                                f'{max(watcher.ns, 0) / 1e9:g} s')
+                failures.append(f'timed out after {args.timeout:g} s')
                 break
-            if args.progress:
-                frac = max(watcher.ns, 0) / max(last_sample_ns, 1)
-                print(f'\r{args.mode}: tau {frac * n_steps * plant.step_size:8.1f} / '
-                      f'{n_steps * plant.step_size:.1f}', end='', file=sys.stderr, flush=True)
+            if args.progress and plant_process.last_line_with('progress: ') != shown:
+                shown = plant_process.last_line_with('progress: ')
+                print(f'\r{args.mode}: {shown}', end='', file=sys.stderr, flush=True)
+        if plant_process.poll() not in (None, 0):
+            failures.append(f'{plant_process.name} exited with code {plant_process.poll()}')
         time.sleep(0.3)     # let the last messages reach the recorder
     except KeyboardInterrupt:
         failures.append('interrupted')
@@ -154,10 +128,6 @@ def run(args) -> int:
                 code = p.stop()
                 if code != 0 and not any(f.startswith(p.name) for f in failures):
                     failures.append(f'{p.name} exited with code {code}')
-        executor.shutdown()
-        spinner.join(5.0)
-        watcher.destroy_node()
-        rclpy.try_shutdown()
 
     if os.path.exists(mcap_path):
         log = read_run(mcap_path)
@@ -168,7 +138,8 @@ def run(args) -> int:
         n_states, n_commands = len(traj.x), len(log.commands['step'])
         print(f'{n_states} states, {n_commands} commands recorded in '
               f'{time.monotonic() - start:.1f} s: {mcap_path}')
-        expected_commands = n_steps // n_dec
+        expected_commands = n_steps // decimation(plant.plant_rate_factor,
+                                                  controller.config.control_rate_factor)
         if args.mode == 'lockstep' and not failures and (
                 n_states != n_steps or n_commands != expected_commands):
             failures.append(f'messages lost: {n_states} of {n_steps} states, {n_commands} of '
@@ -181,11 +152,6 @@ def run(args) -> int:
             if f.startswith(p.name):
                 print(f'--- last lines of {p.log_path}:\n{p.log_tail()}', file=sys.stderr)
     return 1 if failures else 0
-
-
-def tree_value(tree: dict, name: str, default):
-    """A timing parameter as both nodes see it (the plant's entry wins over /**)."""
-    return scenario.node_parameters(tree, scenario.PLANT_NODE).get(name, default)
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -34,6 +34,11 @@ setup(
             'compare = fuzzy_fl_controller.tools.compare:main',
             'run_experiment = fuzzy_fl_controller.tools.run_experiment:main',
             'demo = fuzzy_fl_controller.tools.demo:main',
+            'replay = fuzzy_fl_controller.tools.replay:main',
+            'recheck = fuzzy_fl_controller.tools.recheck:main',
+            'analyze = fuzzy_fl_controller.tools.analyze:main',
+            'sweep = fuzzy_fl_controller.tools.sweep:main',
+            'bench = fuzzy_fl_controller.tools.bench:main',
         ],
     },
 )

@@ -1,9 +1,7 @@
 """Acceptance: the paper's case over 40 forcing periods against the reference numbers."""
 
-import json
 import math
 import os
-import subprocess
 
 import numpy as np
 import pytest

@@ -46,7 +46,7 @@ class FuzzyFLControllerNode(Node):
                             _check_controller, self._apply_changes)
         self.counters = dict(commands=0, repeated_requests=0, states_invalid=0,
                              late_cycles=0)
-        lockstep = self.params['time_mode'] == 'lockstep'
+        self.lockstep = lockstep = self.params['time_mode'] == 'lockstep'
         self.command_pub = FlowControlledPublisher(
             self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS), wait=lockstep)
         self.status_pub = FlowControlledPublisher(
@@ -55,7 +55,6 @@ class FuzzyFLControllerNode(Node):
         self.create_subscription(TrussState, STATE_TOPIC, self._on_state, LATEST_QOS)
         self.last_command = None
         self.latest_state = None
-        self.lockstep = self.params['time_mode'] == 'lockstep'
         self.pending_request = None
         self.matched = False
         if self.lockstep:

@@ -120,14 +120,18 @@ def _gamma_chunks(plants: batch.PlantBatch, jobs: int) -> List[batch.PlantBatch]
     return [plants.take(p) for p in split(len(plants), min(jobs, max(1, len(plants) // 64)))]
 
 
-def cmd_bifurcation(args) -> int:
+def _run_over_gamma(args, kernel, label: str):
+    """(plants, start time, per-chunk results) of ``kernel`` over the gamma grid."""
     plants = _gamma_plants(args)
     t0 = time.perf_counter()
     chunks = _gamma_chunks(plants, args.jobs)
-    results = run_chunks(batch.poincare_batch,
-                         [(c, args.periods, args.transient) for c in chunks],
-                         [len(c) for c in chunks], args.jobs, 'bifurcation', 'gamma',
-                         not args.quiet)
+    results = run_chunks(kernel, [(c, args.periods, args.transient) for c in chunks],
+                         [len(c) for c in chunks], args.jobs, label, 'gamma', not args.quiet)
+    return plants, t0, results
+
+
+def cmd_bifurcation(args) -> int:
+    plants, t0, results = _run_over_gamma(args, batch.poincare_batch, 'bifurcation')
     xs = np.concatenate([r[0] for r in results])
     vs = np.concatenate([r[1] for r in results])
     wall = time.perf_counter() - t0
@@ -159,13 +163,7 @@ def cmd_bifurcation(args) -> int:
 
 
 def cmd_lyapunov(args) -> int:
-    plants = _gamma_plants(args)
-    t0 = time.perf_counter()
-    chunks = _gamma_chunks(plants, args.jobs)
-    results = run_chunks(batch.largest_lyapunov_batch,
-                         [(c, args.periods, args.transient) for c in chunks],
-                         [len(c) for c in chunks], args.jobs, 'lyapunov', 'gamma',
-                         not args.quiet)
+    plants, t0, results = _run_over_gamma(args, batch.largest_lyapunov_batch, 'lyapunov')
     lle = np.concatenate(results)
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)

@@ -194,8 +194,39 @@ def finite(*values: float) -> bool:
 
 
 def raise_keyboard_interrupt(signum, frame):
-    """Signal handler: end the process's main loop as Ctrl-C does."""
+    """Signal handler: end the process's main loop as Ctrl-C does (tools without a node)."""
     raise KeyboardInterrupt
+
+
+class StopRequest:
+    """SIGINT/SIGTERM recorded as a flag that a node's main loop polls.
+
+    A handler that raised ``KeyboardInterrupt`` could fire while rclpy's C code runs Python
+    (the generated message conversion calls the field setters) and surface there as
+    ``RuntimeError: Unable to convert call argument '0'``, a crash with exit code 1. The
+    flag ends the loop between callbacks instead, and a guard condition wakes the executor
+    at once.
+    """
+
+    def __init__(self) -> None:
+        self.signum: Optional[int] = None
+        self._guard = None
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+    def install(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def wake(self, node: Node) -> None:
+        """Trigger a guard condition of ``node`` on the next signal (wakes spin_once)."""
+        self._guard = node.create_guard_condition(lambda: None)
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = signum
+        if self._guard is not None:
+            self._guard.trigger()
 
 
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
@@ -203,24 +234,24 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
-    with SIGINT ignored, as background jobs are); the node is destroyed while its context
-    is still valid, so its last log lines reach /rosout, and the exit code is 0. The
-    executor wakes at least every 0.1 s to notice a signal. (rclpy's EventsExecutor is
-    faster, but here it lost every message of one of two publishing processes in lockstep
-    runs; see the benchmarks.) A node that cannot start
-    (bad parameters) exits with code 2.
+    with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`);
+    the node is destroyed while its context is still valid, so its last log lines reach
+    /rosout, and the exit code is 0. (rclpy's EventsExecutor is faster, but here it lost
+    every message of one of two publishing processes in lockstep runs; see the benchmarks.)
+    A node that cannot start (bad parameters) exits with code 2.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, raise_keyboard_interrupt)
+    stop = StopRequest()
+    stop.install()
     node = None
     executor = executor_class()
     try:
         node = node_class()
+        stop.wake(node)
         executor.add_node(node)
-        while rclpy.ok() and not getattr(node, 'done', False):
+        while rclpy.ok() and not stop and not getattr(node, 'done', False):
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except StartupError as exc:
         rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')

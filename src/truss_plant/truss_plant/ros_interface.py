@@ -204,13 +204,12 @@ class StopRequest:
     A handler that raised ``KeyboardInterrupt`` could fire while rclpy's C code runs Python
     (the generated message conversion calls the field setters) and surface there as
     ``RuntimeError: Unable to convert call argument '0'``, a crash with exit code 1. The
-    flag ends the loop between callbacks instead, and a guard condition wakes the executor
-    at once.
+    flag ends the loop between callbacks instead; the loop wakes at least every 0.1 s.
+    (A guard condition would wake it at once, but rclpy's EventsExecutor rejects them.)
     """
 
     def __init__(self) -> None:
         self.signum: Optional[int] = None
-        self._guard = None
 
     def __bool__(self) -> bool:
         return self.signum is not None
@@ -219,14 +218,8 @@ class StopRequest:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handle)
 
-    def wake(self, node: Node) -> None:
-        """Trigger a guard condition of ``node`` on the next signal (wakes spin_once)."""
-        self._guard = node.create_guard_condition(lambda: None)
-
     def _handle(self, signum, frame) -> None:
         self.signum = signum
-        if self._guard is not None:
-            self._guard.trigger()
 
 
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
@@ -234,8 +227,8 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
-    with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`);
-    the node is destroyed while its context is still valid, so its last log lines reach
+    with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
+    within 0.1 s; the node is destroyed while its context is still valid, so its last log lines reach
     /rosout, and the exit code is 0. (rclpy's EventsExecutor is faster, but here it lost
     every message of one of two publishing processes in lockstep runs; see the benchmarks.)
     A node that cannot start (bad parameters) exits with code 2.
@@ -247,7 +240,6 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     executor = executor_class()
     try:
         node = node_class()
-        stop.wake(node)
         executor.add_node(node)
         while rclpy.ok() and not stop and not getattr(node, 'done', False):
             executor.spin_once(timeout_sec=0.1)

@@ -29,6 +29,7 @@ setup(
     entry_points={
         'console_scripts': [
             'plant_node = truss_plant.plant_node:main',
+            'driver_node = truss_plant.driver_node:main',
         ],
     },
 )

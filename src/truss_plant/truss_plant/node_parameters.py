@@ -29,8 +29,15 @@ PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('lockstep_timeout', DOUBLE, 1.0, 'Lockstep: wall seconds to wait for the command '
               'answering a control instant; then the step counts as timed out and the plant '
               'goes on with safe_force.', minimum=0.0, exclusive_minimum=True),
+    ParamSpec('command_timeout', DOUBLE, 0.25, 'Realtime: wall seconds without a valid '
+              'command after which the plant applies safe_force, until commands return.',
+              minimum=0.0, exclusive_minimum=True),
     ParamSpec('safe_force', DOUBLE, 0.0, 'Force applied when no valid command is available '
-              '(lockstep timeout).', minimum=-1e3, maximum=1e3),
+              '(lockstep timeout, realtime command_timeout, before the first command).',
+              minimum=-1e3, maximum=1e3),
+    ParamSpec('command_limit', DOUBLE, 100.0, 'Commands with |force| above this are rejected '
+              '(counted as invalid), so a bad message cannot make the state non-finite; keep '
+              "the controller's force_limit below it.", minimum=0.0, exclusive_minimum=True),
     ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
               'topic to wait for before the first step (controller, recorder, ...).',
               minimum=0, maximum=100, read_only=True),

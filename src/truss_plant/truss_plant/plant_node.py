@@ -1,8 +1,11 @@
-"""``truss_plant`` node: the simulated SMA two-bar truss.
+"""``truss_plant`` node: the plant side of the loop, around a :class:`TrussAdapter`.
 
-Steps the core model (RK4, h = pi/(plant_rate_factor Omega)), publishes the state of every
-step on ``/truss/state`` (and ``/clock``), and holds the latest force command (zero-order
-hold). ``time_mode`` chooses the stepping:
+All ROS work is here, all I/O behind the adapter (:mod:`truss_plant.adapter`): this node
+reads the adapter once per plant step (h = pi/(plant_rate_factor Omega)), publishes every
+sample on ``/truss/state`` (and ``/clock``), and writes the latest valid force command to
+the adapter (zero-order hold). ``plant_node`` runs it with the exact simulated truss;
+``driver_node`` (:mod:`truss_plant.driver_node`) with the simulated hardware adapter, and is
+the template for a hardware driver. ``time_mode`` chooses the stepping:
 
 * ``lockstep``: after the state of a control instant (every plant_rate_factor /
   control_rate_factor steps) the plant sets ``command_requested`` and waits for the
@@ -13,24 +16,32 @@ hold). ``time_mode`` chooses the stepping:
   controller may still be starting).
 * ``realtime``: a steady wall-clock timer at h * seconds_per_tau; each tick integrates as
   many steps as wall time asks for, so the average rate never drifts; ticks that had to
-  catch up count as late cycles. Commands are applied as they arrive.
+  catch up count as late cycles. Commands are applied as they arrive; one answering an
+  older step than the last applied is out of order and ignored. If no valid command came
+  for ``command_timeout`` wall seconds (or none yet), the plant applies ``safe_force`` and
+  keeps publishing; it resumes with the next valid command.
+
+Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
+in both modes. Counters are logged at shutdown.
 """
 
 import time
+from typing import Callable, List
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ForceCommand, TrussState
 
-from truss_plant.integrator import TrussSimulator
+from truss_plant.adapter import SimulatedTruss, TrussAdapter
 from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
-from truss_plant.parameters import pick
+from truss_plant.parameters import ParamSpec, pick
 from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
-                                       STATE_TOPIC, FlowControlledPublisher,
+                                       STATE_TOPIC, FlowControlledPublisher, StartupError,
                                        declare_validated, finite, on_parameter_change,
                                        spin_node, stamp_from_tau)
+from truss_plant.watchdog import Watchdog
 
 
 def _check_plant(values: dict) -> None:
@@ -38,22 +49,42 @@ def _check_plant(values: dict) -> None:
     decimation(values['plant_rate_factor'], values['control_rate_factor'])
 
 
-class TrussPlantNode(Node):
-    """The simulated plant; see the module docstring for the two time modes."""
+def simulated_truss(params: dict) -> TrussAdapter:
+    """The adapter of ``plant_node``: the exact simulated truss of the parameters."""
+    return SimulatedTruss(PlantConfig.from_dict(pick(PLANT_PARAMS, params)))
 
-    def __init__(self):
+
+class TrussPlantNode(Node):
+    """The plant side; see the module docstring for the two time modes.
+
+    ``make_adapter(params)`` builds the adapter from the validated parameters
+    (``PLANT_NODE_PARAMS`` plus ``extra_params``, the adapter's own).
+    """
+
+    def __init__(self, make_adapter: Callable[[dict], TrussAdapter] = simulated_truss,
+                 extra_params: List[ParamSpec] = ()):
         super().__init__('truss_plant')
-        self.params = declare_validated(self, PLANT_NODE_PARAMS, _check_plant)
-        on_parameter_change(self, PLANT_NODE_PARAMS, lambda: self.params, _check_plant,
-                            self.params.update)
+        specs = PLANT_NODE_PARAMS + list(extra_params)
+        self.params = declare_validated(self, specs, _check_plant)
+        on_parameter_change(self, specs, lambda: self.params, _check_plant, self.params.update)
         p = self.params
         config = PlantConfig.from_dict(pick(PLANT_PARAMS, p))
-        self.sim = TrussSimulator(config)
+        self.lockstep = p['time_mode'] == 'lockstep'
+        self.adapter = make_adapter(p)
+        if self.lockstep and not self.adapter.simulated:
+            raise StartupError(f'time_mode lockstep needs a simulated adapter; '
+                               f'{type(self.adapter).__name__} is hardware: use realtime')
+        self.h = self.adapter.step_size
+        self.step_index = -1          # of the last sample read
+        self.sample = None
         self.decimation = decimation(p['plant_rate_factor'], p['control_rate_factor'])
         self.total_steps = config.steps_for_periods(p['periods']) if p['periods'] > 0 else None
-        self.lockstep = p['time_mode'] == 'lockstep'
         self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
-                             commands_invalid=0, timeouts=0, resent=0, late_cycles=0)
+                             commands_invalid=0, commands_out_of_order=0, timeouts=0,
+                             resent=0, late_cycles=0, command_lapses=0)
+        self.command_watchdog = Watchdog(p['command_timeout'])
+        self.last_applied_step = -1
+        self.adapter.write(p['safe_force'])
 
         self.state_pub = FlowControlledPublisher(
             self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
@@ -72,18 +103,19 @@ class TrussPlantNode(Node):
         self.next_progress = 0
         self.start_time = 0.0
         self.ready_since = None
-        self.wall_period = self.sim.h * p['seconds_per_tau']
+        self.wall_period = self.h * p['seconds_per_tau']
         self.gate = self.create_timer(0.01, self._wait_for_peers, clock=self.steady)
         self.get_logger().info(
-            f"{p['time_mode']}: h = {self.sim.h:.6g} tau, {self.decimation} steps per "
+            f"{p['time_mode']}: {type(self.adapter).__name__}, h = {self.h:.6g} tau, {self.decimation} steps per "
             f'control sample, ' + (f'{self.total_steps} steps' if self.total_steps else
                                    'until shut down') + f"; waiting for "
             f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
 
     def destroy_node(self) -> None:
-        """Log the counters once, then destroy."""
+        """Log the counters once, release the adapter, then destroy."""
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
+        self.adapter.close()
         super().destroy_node()
 
     # --- start-up -----------------------------------------------------------------------
@@ -103,6 +135,7 @@ class TrussPlantNode(Node):
         self.started = True
         self.get_logger().info('peers matched, stepping')
         if self.lockstep:
+            self._read()
             self._publish_current(request=True)
             self.deadline = now + self.params['lockstep_timeout']
             self.create_timer(min(0.01, self.params['lockstep_timeout'] / 4), self._on_watchdog,
@@ -110,17 +143,28 @@ class TrussPlantNode(Node):
         else:
             self.start_time = now
             self.create_timer(self.wall_period, self._on_tick, clock=self.steady)
+            self.create_timer(min(0.01, self.params['command_timeout'] / 4),
+                              self._on_command_watchdog, clock=self.steady)
 
     # --- publishing ---------------------------------------------------------------------
+    def _read(self) -> None:
+        """Take the next sample from the adapter (one plant step on)."""
+        self.sample = self.adapter.read()
+        self.step_index += 1
+
+    @property
+    def tau(self) -> float:
+        """tau = step h of the last sample (no accumulated rounding)."""
+        return self.step_index * self.h
+
     def _state_msg(self, request: bool) -> TrussState:
-        sim = self.sim
         msg = TrussState()
-        msg.header.stamp = stamp_from_tau(sim.tau, self.params['seconds_per_tau'])
-        msg.step = sim.step_index
-        msg.tau = sim.tau
-        msg.x = sim.x
-        msg.x_dot = sim.x_dot
-        msg.force = sim.last_step_force
+        msg.header.stamp = stamp_from_tau(self.tau, self.params['seconds_per_tau'])
+        msg.step = self.step_index
+        msg.tau = self.tau
+        msg.x = self.sample.x
+        msg.x_dot = self.sample.x_dot
+        msg.force = self.sample.force
         msg.command_requested = request
         return msg
 
@@ -134,7 +178,7 @@ class TrussPlantNode(Node):
             self.waiting_step = msg.step
         if self.total_steps and msg.step >= self.next_progress:
             self.get_logger().info(f'progress: tau {msg.tau:.1f} of '
-                                   f'{self.total_steps * self.sim.h:.1f}')
+                                   f'{self.total_steps * self.h:.1f}')
             self.next_progress += max(self.total_steps // 20, 1)
 
     def _finish(self) -> None:
@@ -144,20 +188,20 @@ class TrussPlantNode(Node):
         c['states_dropped'] = self.state_pub.dropped
         c['publish_retries'] = self.state_pub.retries
         self.get_logger().info(
-            f"run complete: {self.sim.step_index} steps, tau = {self.sim.tau:.6g}; "
+            f"run complete: {self.step_index} steps, tau = {self.tau:.6g}; "
             + ', '.join(f'{k} {v}' for k, v in c.items()))
         self.done = self.params['shutdown_when_done']
 
     # --- lockstep -----------------------------------------------------------------------
     def _advance(self, force: float) -> None:
         """Hold ``force`` over one control interval, publishing every state."""
-        self.sim.apply_force(force)
+        self.adapter.write(force)
         self.waiting_step = None
         for i in range(self.decimation):
-            self.sim.step()
-            if self.total_steps is not None and self.sim.step_index >= self.total_steps:
+            if self.total_steps is not None and self.step_index + 1 >= self.total_steps:
                 self._finish()
                 return
+            self._read()
             self._publish_current(request=(i == self.decimation - 1))
         self.deadline = time.monotonic() + self.params['lockstep_timeout']
 
@@ -182,27 +226,49 @@ class TrussPlantNode(Node):
         if self.finished:
             return
         due = int((time.monotonic() - self.start_time) / self.wall_period) + 1
-        behind = due - self.sim.step_index
+        behind = due - (self.step_index + 1)
         if behind > 1:
             self.counters['late_cycles'] += 1
         for _ in range(max(behind, 0)):
-            if self.total_steps is not None and self.sim.step_index >= self.total_steps:
+            if self.total_steps is not None and self.step_index + 1 >= self.total_steps:
                 self._finish()
                 return
+            self._read()
             self._publish_current(request=False)
-            self.sim.step()
+
+    def _on_command_watchdog(self) -> None:
+        """Realtime: safe_force while commands are stale (counted once per outage)."""
+        if self.finished:
+            return
+        lapses = self.command_watchdog.lapses
+        if self.command_watchdog.expired(time.monotonic()):
+            self.adapter.write(self.params['safe_force'])
+            if self.command_watchdog.lapses > lapses:
+                self.counters['command_lapses'] += 1
+                self.get_logger().warn(
+                    f"no valid command for {self.params['command_timeout']:g} s: applying "
+                    f"safe_force = {self.params['safe_force']:g} until commands return")
 
     # --- commands -----------------------------------------------------------------------
     def _on_command(self, msg: ForceCommand) -> None:
-        if not finite(msg.force):
+        if not (finite(msg.force) and abs(msg.force) <= self.params['command_limit']):
             self.counters['commands_invalid'] += 1
-            self.get_logger().warn(f'ignored a non-finite force command ({msg.force})',
-                                   throttle_duration_sec=1.0)
+            self.get_logger().warn(
+                f"ignored a force command outside the finite range |u| <= "
+                f"{self.params['command_limit']:g} ({msg.force}; "
+                f"{self.counters['commands_invalid']} so far)", throttle_duration_sec=1.0)
             return
         if not self.lockstep:
-            if self.started and not self.finished:
-                self.sim.apply_force(msg.force)
-                self.counters['commands_applied'] += 1
+            if not self.started or self.finished:
+                return
+            if msg.step < self.last_applied_step:
+                self.counters['commands_out_of_order'] += 1
+                return
+            self.last_applied_step = msg.step
+            if self.command_watchdog.feed(time.monotonic()):
+                self.get_logger().info('commands are back: applying them again')
+            self.adapter.write(msg.force)
+            self.counters['commands_applied'] += 1
             return
         if self.waiting_step is None or msg.step != self.waiting_step:
             self.counters['commands_ignored'] += 1

@@ -1,0 +1,49 @@
+"""``driver_node``: the template of a hardware driver for the truss (node name ``truss_plant``).
+
+Same topics, messages, QoS, parameters and behaviour as ``plant_node`` (the node is
+:class:`truss_plant.plant_node.TrussPlantNode`, where all the ROS work lives); only the
+adapter differs. Here it is :class:`truss_plant.adapter.SimulatedTruss` with the hardware
+imperfections of ``ADAPTER_PARAMS`` (sensor noise, quantization, measurement latency,
+actuator saturation and lag), so the controller can be tried against sensing and actuation
+as real hardware brings them::
+
+    ros2 run truss_plant driver_node --ros-args --params-file config/paper.yaml \\
+        -p sensor_noise:="[0.002, 0.005]" -p actuator_time_constant:=0.05
+
+To drive a real truss:
+
+1. subclass :class:`truss_plant.adapter.TrussAdapter`: ``read()`` samples the sensors and
+   returns a ``Measurement`` (x = X/L0, dx/dtau and the actuator force applied, all
+   nondimensional), ``write(force)`` commands the actuator, ``close()`` leaves it at zero
+   force, ``step_size`` is the sample period h in tau;
+2. declare its parameters as ``ParamSpec`` entries (validated at start-up and listed in the
+   README table like all others) and return the adapter from ``make_adapter``;
+3. run it with ``time_mode: realtime`` (lockstep needs a simulated adapter) and check it with
+   ``scripts/check_plant`` before the controller is connected (docs/interface.md).
+"""
+
+from truss_plant.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss, TrussAdapter
+from truss_plant.model import PLANT_PARAMS, PlantConfig
+from truss_plant.parameters import pick
+from truss_plant.plant_node import TrussPlantNode
+from truss_plant.ros_interface import spin_node
+
+
+def make_adapter(params: dict) -> TrussAdapter:
+    """The adapter of this driver from its validated parameters (replace for hardware)."""
+    return SimulatedTruss(PlantConfig.from_dict(pick(PLANT_PARAMS, params)),
+                          Imperfections.from_dict(pick(ADAPTER_PARAMS, params)))
+
+
+def make_node() -> TrussPlantNode:
+    """The driver node: the plant node around this driver's adapter and parameters."""
+    return TrussPlantNode(make_adapter, ADAPTER_PARAMS)
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run truss_plant driver_node``."""
+    return spin_node(make_node, 'truss_plant', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

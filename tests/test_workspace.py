@@ -45,6 +45,7 @@ EXPECTED_FIELDS = {
         'force_unsaturated': 'double',
         'force': 'double',
         'saturated': 'boolean',
+        'fault': 'string',
     },
 }
 

@@ -132,6 +132,7 @@ class ControlOutput:
     disturbance_estimate: float
     activations: List[float]
     rule_outputs: List[float]
+    fault: str = ''           # why this is the safe command (see fuzzy_fl_controller.safety)
 
 
 class FuzzyFeedbackLinearization:

@@ -10,8 +10,19 @@ Subscribes ``/truss/state``, publishes ``/truss/force_command`` and
   ``use_sim_time``) computes the force from the newest state received (latest-state
   semantics); late timer cycles are counted.
 
-``mode``, ``lambda``, ``fuzzy_outputs`` (and the adaptation and saturation parameters) can
-be changed while running; invalid values are rejected with the reason.
+Safety (:mod:`fuzzy_fl_controller.safety`): a non-finite state or one outside
+``state_bounds`` is rejected; a lockstep request carrying it is answered with the safe command
+(zero force, the reason in the status's ``fault``), and in realtime it does not count as a
+fresh state. In realtime, while no valid state came for ``state_timeout`` wall seconds the
+controller publishes the safe command every control period; it resumes with the next valid
+state. A state whose step index is older than the newest one is out of order and ignored,
+unless the states had lapsed (a restarted plant starts again at step 0). Every rejected
+input is counted; the counters go to ``/diagnostics`` every second and to the log at
+shutdown.
+
+``mode``, ``lambda``, ``fuzzy_outputs``, ``state_bounds`` (and the adaptation and
+saturation parameters) can be changed while running; invalid values are rejected with the
+reason.
 """
 
 import time
@@ -23,11 +34,16 @@ from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
                                              ControllerConfig, FuzzyFeedbackLinearization)
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.safety import SafeController, state_fault
 from truss_plant.parameters import pick
 from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
-                                       STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher,
-                                       declare_validated, finite, on_parameter_change,
-                                       spin_node)
+                                       STATUS_QOS, STATUS_TOPIC, CounterDiagnostics,
+                                       FlowControlledPublisher, declare_validated,
+                                       on_parameter_change, spin_node)
+from truss_plant.watchdog import Watchdog
+
+FAULT_COUNTERS = ('states_non_finite', 'states_out_of_bounds', 'states_out_of_order',
+                  'safe_commands', 'state_lapses', 'late_cycles')
 
 
 def _check_controller(values: dict) -> None:
@@ -42,10 +58,15 @@ class FuzzyFLControllerNode(Node):
         self.params = declare_validated(self, CONTROLLER_NODE_PARAMS, _check_controller)
         self.controller = FuzzyFeedbackLinearization.from_dict(
             pick(CONTROLLER_PARAMS, self.params))
+        self.safe = SafeController(self.controller, self.params['state_bounds'])
         on_parameter_change(self, CONTROLLER_NODE_PARAMS, lambda: self.params,
                             _check_controller, self._apply_changes)
-        self.counters = dict(commands=0, repeated_requests=0, states_invalid=0,
-                             late_cycles=0)
+        self.counters = dict(commands=0, repeated_requests=0, saturated=0,
+                             **{k: 0 for k in FAULT_COUNTERS})
+        self.state_watchdog = Watchdog(self.params['state_timeout'])
+        self.newest_step = -1
+        self.newest_stamp_ns = -1
+        self.diagnostics = CounterDiagnostics(self, self.counters, FAULT_COUNTERS)
         self.lockstep = lockstep = self.params['time_mode'] == 'lockstep'
         self.command_pub = FlowControlledPublisher(
             self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS), wait=lockstep)
@@ -78,17 +99,46 @@ class FuzzyFLControllerNode(Node):
     def _apply_changes(self, changes: dict) -> None:
         self.params.update(changes)
         self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
+        self.safe.state_bounds = tuple(self.params['state_bounds'])
+        self.state_watchdog.timeout = self.params['state_timeout']
 
     def _on_state(self, msg: TrussState) -> None:
-        if not finite(msg.x, msg.x_dot, msg.tau):
-            self.counters['states_invalid'] += 1
-            self.get_logger().warn('ignored a non-finite state', throttle_duration_sec=1.0)
+        now = time.monotonic()
+        fault = state_fault(msg.x, msg.x_dot, self.params['state_bounds'])
+        if fault is not None:
+            key = 'states_non_finite' if fault == 'state_non_finite' else 'states_out_of_bounds'
+            self.counters[key] += 1
+            self.get_logger().warn(
+                f'rejected the state of step {msg.step} (x = {msg.x}, x_dot = {msg.x_dot}): '
+                f"{fault.replace('_', ' ')}; {self.counters[key]} so far",
+                throttle_duration_sec=1.0)
+            if self.lockstep and msg.command_requested:
+                self._request(msg)      # answered with the safe command
             return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        older = msg.step < self.newest_step or stamp_ns < self.newest_stamp_ns
+        if older and not self.state_watchdog.expired(now):
+            self.counters['states_out_of_order'] += 1
+            self.get_logger().warn(
+                f'ignored the state of step {msg.step}: older (step or stamp) than that of '
+                f'step {self.newest_step}', throttle_duration_sec=1.0)
+            return
+        if older:
+            self.get_logger().info(f'states restart at step {msg.step} after a lapse: '
+                                   'a new plant')
+            self.last_command = None
+        if self.state_watchdog.feed(now):
+            self.get_logger().info('fresh states are back: controlling again')
+        self.newest_step = msg.step
+        self.newest_stamp_ns = stamp_ns
         if not self.lockstep:
             self.latest_state = msg
             return
-        if not msg.command_requested:
-            return
+        if msg.command_requested:
+            self._request(msg)
+
+    def _request(self, msg: TrussState) -> None:
+        """Lockstep: answer (or re-answer) the plant's request for step ``msg.step``."""
         if self.last_command is not None and self.last_command.step == msg.step:
             self.counters['repeated_requests'] += 1
             self.command_pub.publish(self.last_command)
@@ -117,17 +167,35 @@ class FuzzyFLControllerNode(Node):
         if self.last_tick is not None and now - self.last_tick > 1.5 * self.period:
             self.counters['late_cycles'] += 1
         self.last_tick = now
-        if self.latest_state is not None:
-            self._control(self.latest_state, self.get_clock().now().to_msg())
+        if self.latest_state is None:
+            return                      # no plant seen yet: nothing to command
+        stamp = self.get_clock().now().to_msg()
+        lapses = self.state_watchdog.lapses
+        if self.state_watchdog.expired(now):
+            if self.state_watchdog.lapses > lapses:
+                self.counters['state_lapses'] += 1
+                self.get_logger().warn(
+                    f"no valid state for {self.params['state_timeout']:g} s: publishing the "
+                    'safe command (zero force) until fresh states return')
+            self._publish(self.safe.safe('state_stale'), self.latest_state.step, stamp)
+        else:
+            self._control(self.latest_state, stamp)
 
     def _control(self, state: TrussState, stamp) -> None:
-        out = self.controller.compute(state.x, state.x_dot)
+        self._publish(self.safe.compute(state.x, state.x_dot), state.step, stamp)
+
+    def _publish(self, out: ControlOutput, step: int, stamp) -> None:
+        """Publish the command and the status of one control sample."""
+        if out.fault:
+            self.counters['safe_commands'] += 1
+        if out.saturated:
+            self.counters['saturated'] += 1
         cmd = ForceCommand()
         cmd.header.stamp = stamp
-        cmd.step = state.step
+        cmd.step = step
         cmd.force = out.force
         self.command_pub.publish(cmd)
-        self.status_pub.publish(self._status(out, state.step, stamp))
+        self.status_pub.publish(self._status(out, step, stamp))
         self.last_command = cmd
         self.counters['commands'] += 1
 
@@ -145,6 +213,7 @@ class FuzzyFLControllerNode(Node):
         msg.force_unsaturated = out.force_unsaturated
         msg.force = out.force
         msg.saturated = out.saturated
+        msg.fault = out.fault
         return msg
 
 

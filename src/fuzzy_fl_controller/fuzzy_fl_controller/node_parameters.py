@@ -1,6 +1,7 @@
-"""Parameters of the controller node: the control law's plus timing and safety (pure data)."""
+"""Parameters of the controller node: the control law's, timing, safety (pure data)."""
 
 from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS
+from fuzzy_fl_controller.safety import SAFETY_PARAMS
 from truss_plant.node_parameters import TIMING_PARAMS
 from truss_plant.parameters import INTEGER, ParamSpec
 
@@ -13,4 +14,4 @@ CONTROLLER_NODE_ONLY_PARAMS = [
 
 CONTROLLER_NODE_PARAMS = CONTROLLER_PARAMS + [
     spec for spec in TIMING_PARAMS if spec.name not in {s.name for s in CONTROLLER_PARAMS}
-] + CONTROLLER_NODE_ONLY_PARAMS
+] + SAFETY_PARAMS + CONTROLLER_NODE_ONLY_PARAMS

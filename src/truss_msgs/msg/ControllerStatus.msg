@@ -35,3 +35,8 @@ float64 force
 
 # True if force_unsaturated was clipped to produce force.
 bool saturated
+
+# Why force is the safe command (zero) instead of the control law's output; '' when the law
+# produced it. One of 'state_non_finite', 'state_out_of_bounds' (the state was rejected),
+# 'state_stale' (no valid state within state_timeout), 'force_non_finite'.
+string fault

@@ -12,6 +12,7 @@ QoS, and why (see the README's topic contract):
   act on an old state or force.
 * the controller's state subscription: RELIABLE, KEEP_LAST 1 (``LATEST_QOS``).
 * ``/clock``: RELIABLE, KEEP_LAST 1; only the newest time matters.
+* ``/diagnostics``: the default depth 10, as diagnostic_aggregator and rqt expect.
 """
 
 import math
@@ -20,9 +21,11 @@ import time
 from typing import Any, Callable, Optional, Sequence
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -36,6 +39,7 @@ STATE_TOPIC = '/truss/state'
 COMMAND_TOPIC = '/truss/force_command'
 STATUS_TOPIC = '/truss/controller_status'
 CLOCK_TOPIC = '/clock'
+DIAGNOSTICS_TOPIC = '/diagnostics'
 
 LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -175,6 +179,36 @@ class FlowControlledPublisher:
     def get_subscription_count(self) -> int:
         """Matched subscriptions of the underlying publisher."""
         return self.publisher.get_subscription_count()
+
+
+class CounterDiagnostics:
+    """Publishes a node's counters on ``/diagnostics`` once per wall second.
+
+    One DiagnosticStatus named after the node, a KeyValue per counter; the level is WARN
+    while any of ``fault_keys`` is non-zero (bad input was counted), else OK.
+    """
+
+    def __init__(self, node: Node, counters: dict, fault_keys: Sequence[str],
+                 hardware_id: str = '', period: float = 1.0):
+        self.node = node
+        self.counters = counters
+        self.fault_keys = tuple(fault_keys)
+        self.hardware_id = hardware_id
+        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish(self) -> None:
+        """Send the counters now."""
+        faults = {k: self.counters.get(k, 0) for k in self.fault_keys
+                  if self.counters.get(k, 0)}
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if faults else DiagnosticStatus.OK,
+            name=self.node.get_fully_qualified_name(), hardware_id=self.hardware_id,
+            message=(', '.join(f'{k} {v}' for k, v in faults.items()) if faults else 'ok'),
+            values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(msg)
 
 
 def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:

@@ -22,7 +22,7 @@ the template for a hardware driver. ``time_mode`` chooses the stepping:
   keeps publishing; it resumes with the next valid command.
 
 Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
-in both modes. Counters are logged at shutdown.
+in both modes. The counters go to ``/diagnostics`` every second and to the log at shutdown.
 """
 
 import time
@@ -38,10 +38,15 @@ from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import ParamSpec, pick
 from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
-                                       STATE_TOPIC, FlowControlledPublisher, StartupError,
+                                       STATE_TOPIC, CounterDiagnostics,
+                                       FlowControlledPublisher, StartupError,
                                        declare_validated, finite, on_parameter_change,
                                        spin_node, stamp_from_tau)
 from truss_plant.watchdog import Watchdog
+
+
+FAULT_COUNTERS = ('commands_ignored', 'commands_invalid', 'commands_out_of_order', 'timeouts',
+                  'late_cycles', 'command_lapses')
 
 
 def _check_plant(values: dict) -> None:
@@ -82,6 +87,8 @@ class TrussPlantNode(Node):
         self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
                              commands_invalid=0, commands_out_of_order=0, timeouts=0,
                              resent=0, late_cycles=0, command_lapses=0)
+        self.diagnostics = CounterDiagnostics(self, self.counters, FAULT_COUNTERS,
+                                              hardware_id=type(self.adapter).__name__)
         self.command_watchdog = Watchdog(p['command_timeout'])
         self.last_applied_step = -1
         self.adapter.write(p['safe_force'])

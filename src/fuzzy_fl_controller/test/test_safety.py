@@ -1,0 +1,92 @@
+"""The controller's safety layer, with property-based tests (hypothesis) over the core."""
+
+import math
+
+from hypothesis import given, settings, strategies as st
+import pytest
+
+from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControllerConfig,
+                                             FuzzyFeedbackLinearization, MODES)
+from fuzzy_fl_controller.safety import SAFETY_PARAMS, SafeController, state_fault
+from truss_plant.parameters import ParameterError, validate
+
+BOUNDS = (-1.5, 1.5, -20.0, 20.0)
+finite_in_bounds = st.tuples(st.floats(BOUNDS[0], BOUNDS[1]), st.floats(BOUNDS[2], BOUNDS[3]))
+positive = st.floats(1e-6, 1e6)
+
+
+def test_state_checks_name_the_fault():
+    assert state_fault(0.3, 0.0, BOUNDS) is None
+    assert state_fault(float('nan'), 0.0, BOUNDS) == 'state_non_finite'
+    assert state_fault(0.0, float('-inf'), BOUNDS) == 'state_non_finite'
+    assert state_fault(1.6, 0.0, BOUNDS) == 'state_out_of_bounds'
+    assert state_fault(0.0, -25.0, BOUNDS) == 'state_out_of_bounds'
+
+
+def test_a_rejected_state_gets_the_safe_command_and_leaves_adaptation_alone():
+    law = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive'})
+    safe = SafeController(law, BOUNDS)
+    law.compute(0.5, 0.0)
+    before = list(law.adaptive_outputs)
+    for x, v in ((float('nan'), 0.0), (1e300, 0.0), (0.0, float('inf'))):
+        out = safe.compute(x, v)
+        assert out.force == 0.0 and out.fault.startswith('state_')
+        assert all(math.isfinite(f) for f in (out.error, out.error_dot, out.s))
+    assert law.adaptive_outputs == before
+    assert safe.compute(0.5, 0.0).fault == ''
+
+
+def test_extreme_estimates_never_give_a_non_finite_force():
+    law = FuzzyFeedbackLinearization.from_dict({'alpha2_hat': 1e308, 'alpha3_hat': 1e308})
+    out = SafeController(law, BOUNDS).compute(1.4, 19.0)
+    assert math.isfinite(out.force) and abs(out.force) <= law.config.force_limit
+
+
+@settings(max_examples=300, deadline=None)
+@given(state=finite_in_bounds, mode=st.sampled_from(MODES), lam=positive,
+       limit=st.floats(1e-3, 1e3), alpha2=st.floats(0.0, 1e6), alpha3=st.floats(0.0, 1e8),
+       theta=st.floats(1e-3, 10.0), b=st.floats(1e-3, 1.0), steps=st.integers(1, 5))
+def test_any_state_within_bounds_gives_a_finite_force_within_the_limit(
+        state, mode, lam, limit, alpha2, alpha3, theta, b, steps):
+    law = FuzzyFeedbackLinearization.from_dict(
+        {'mode': mode, 'lambda': lam, 'force_limit': limit, 'alpha2_hat': alpha2,
+         'alpha3_hat': alpha3, 'theta': theta, 'b': b})
+    safe = SafeController(law, BOUNDS)
+    for _ in range(steps):                       # adaptation state included
+        out = safe.compute(*state)
+        assert math.isfinite(out.force) and abs(out.force) <= limit
+        assert out.saturated == (out.force != out.force_unsaturated)
+
+
+bad_numbers = st.sampled_from([float('nan'), float('inf'), float('-inf')])
+
+
+@settings(max_examples=200, deadline=None)
+@given(data=st.data())
+def test_any_invalid_parameter_raises_an_error_that_names_it(data):
+    """An out-of-range, non-finite or wrongly typed value of any parameter is refused."""
+    specs = [s for s in CONTROLLER_PARAMS + SAFETY_PARAMS]
+    spec = data.draw(st.sampled_from(specs))
+    candidates = [st.just('not a number') if spec.type != 'string' else st.just(12.5)]
+    if spec.type == 'double':
+        candidates.append(bad_numbers)
+        if spec.minimum is not None:
+            candidates.append(st.floats(-1e9, spec.minimum, exclude_max=not
+                                        spec.exclusive_minimum).filter(
+                lambda v: v < spec.minimum or (spec.exclusive_minimum and v == spec.minimum)))
+        if spec.maximum is not None:
+            candidates.append(st.floats(spec.maximum, 1e9, exclude_min=True))
+    if spec.type == 'double[]':
+        candidates.append(st.lists(bad_numbers, min_size=1, max_size=6))
+        if spec.length is not None:
+            candidates.append(st.lists(st.floats(-1.0, 1.0), min_size=spec.length + 1,
+                                       max_size=spec.length + 3))
+    if spec.type == 'string':
+        candidates.append(st.text(min_size=1).filter(lambda t: t not in (spec.choices or ())))
+    value = data.draw(st.one_of(*candidates))
+    values = {spec.name: value}
+    with pytest.raises(ParameterError) as info:
+        validate(CONTROLLER_PARAMS + SAFETY_PARAMS, values, owner='fuzzy_fl_controller')
+        ControllerConfig.from_dict({k: v for k, v in values.items()
+                                    if k in {s.name for s in CONTROLLER_PARAMS}})
+    assert spec.name in str(info.value)

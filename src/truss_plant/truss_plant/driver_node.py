@@ -37,7 +37,7 @@ def make_adapter(params: dict) -> TrussAdapter:
 
 def make_node() -> TrussPlantNode:
     """The driver node: the plant node around this driver's adapter and parameters."""
-    return TrussPlantNode(make_adapter, ADAPTER_PARAMS)
+    return TrussPlantNode(make_adapter, ADAPTER_PARAMS)   # declares DRIVER_NODE_PARAMS
 
 
 def main(args=None) -> int:

@@ -5,6 +5,7 @@ nodes declare. ``TIMING_PARAMS`` belong in the ``/**`` section of a parameter fi
 plant and controller must agree on them.
 """
 
+from truss_plant.adapter import ADAPTER_PARAMS
 from truss_plant.model import CONTROL_RATE_FACTOR, PLANT_PARAMS
 from truss_plant.parameters import BOOL, DOUBLE, INTEGER, STRING, ParamSpec
 
@@ -47,3 +48,6 @@ PLANT_NODE_ONLY_PARAMS = [
 ]
 
 PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS
+
+# driver_node (the driver template) declares the adapter's parameters too
+DRIVER_NODE_PARAMS = PLANT_NODE_PARAMS + ADAPTER_PARAMS

@@ -2,8 +2,9 @@
 
     analyze FILE.mcap ... --out DIR [--params FILE]
 
-Per run (named by its control mode, or by the file stem when the mode is unknown; a repeated
-name gets a suffix _2, _3, ...): DIR/<run>/metrics.json with the keys scripts/simulate
+Per run (named by its control mode, or by the file stem when the mode is unknown; ``_hw``
+appended for a driver_node run with simulated hardware imperfections; a repeated name gets a
+suffix _2, _3, ...): DIR/<run>/metrics.json with the keys scripts/simulate
 writes (:func:`fuzzy_fl_controller.metrics.compute_metrics` of the recorded states, x_d from
 the run's parameters) and DIR/<run>/x_u.png (x(τ) and u(τ)); for an uncontrolled run (mode
 'off') also its phase portrait, its Poincaré section at the forcing period and the potential
@@ -31,7 +32,9 @@ from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.log_reader import RunLog, read_run
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
 from fuzzy_fl_controller.tools.simulate import configs_from_tree
+from truss_plant.adapter import ADAPTER_PARAMS
 from truss_plant.model import PlantConfig, potential, unforced_equilibria
+from truss_plant.node_parameters import DRIVER_NODE_PARAMS
 
 FIGURE_DPI = 110
 
@@ -82,7 +85,7 @@ def load_run(path: str, params_file: Optional[str] = None) -> AnalyzedRun:
     if len(traj.x) == 0:
         raise ValueError(f'{path}: no /truss/state message recorded')
     tree = _parameter_tree(log, params_file)
-    plant, controller = configs_from_tree(tree)
+    plant, controller = configs_from_tree(tree, DRIVER_NODE_PARAMS)  # plant or driver log
     if 'run_parameters' in log.metadata:
         mode = controller.config.mode
     elif len(log.status['mode']):
@@ -95,7 +98,11 @@ def load_run(path: str, params_file: Optional[str] = None) -> AnalyzedRun:
     steps = np.sort(log.states['step'].astype(np.int64), kind='stable')
     metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
     stem = os.path.splitext(os.path.basename(path))[0]
-    return AnalyzedRun(mode or stem, path, mode, time_mode, plant, controller, traj, steps,
+    name = mode or stem
+    if any(plant_params.get(spec.name, spec.default) != spec.default
+           for spec in ADAPTER_PARAMS):
+        name += '_hw'          # driver_node with simulated hardware imperfections
+    return AnalyzedRun(name, path, mode, time_mode, plant, controller, traj, steps,
                        metrics, {})
 
 

@@ -1,12 +1,14 @@
 """scripts/demo: the main job. The paper case over ROS 2 in lockstep, every mode recorded.
 
     demo [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
-         [--runs-dir DIR]
+         [--no-hardware] [--runs-dir DIR]
 
 For each mode (off, fl, fuzzy, adaptive) runs scripts/run_experiment in lockstep (plant,
-controller and recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``,
-then scripts/analyze over all recordings into ``runs/<timestamp>/analysis/``, and prints
-the comparison table and the paths.
+controller and recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``;
+then, unless ``--no-hardware``, the fuzzy controller once more against ``driver_node``
+with the simulated hardware of ``HARDWARE`` (noisy, quantized sensing and a lagging
+actuator) into ``runs/<timestamp>/fuzzy_hw/``; then scripts/analyze over all recordings
+into ``runs/<timestamp>/analysis/``. Prints the comparison table and the paths.
 """
 
 import argparse
@@ -22,6 +24,11 @@ from fuzzy_fl_controller.tools.compare import format_table
 from fuzzy_fl_controller.tools.simulate import add_scenario_arguments
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
+
+# the simulated hardware of the fuzzy_hw run (driver_node's adapter parameters)
+HARDWARE = ['truss_plant.sensor_noise=[0.001, 0.002]', 'truss_plant.noise_seed=1',
+            'truss_plant.sensor_resolution=[0.0001, 0.0]',
+            'truss_plant.actuator_time_constant=0.01']
 
 
 def new_run_dir(base: str) -> str:
@@ -41,26 +48,31 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--periods', type=float, default=40.0,
                         help='forcing periods per run (default: 40, the paper case)')
     parser.add_argument('--modes', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--no-hardware', dest='hardware', action='store_false',
+                        help='skip the fuzzy run against driver_node with simulated hardware')
     parser.add_argument('--runs-dir', default=os.path.join(ROOT, 'runs'),
                         help='where the timestamped run directory goes (default: runs/)')
     args = parser.parse_args(argv)
     params = args.params or os.path.join(ROOT, 'config', 'paper.yaml')
     run_dir = new_run_dir(args.runs_dir)
-    print(f'demo: {len(args.modes)} runs of {args.periods:g} periods into {run_dir}',
+    runs = [(mode, mode, 'plant_node', []) for mode in args.modes]
+    if args.hardware and 'fuzzy' in args.modes:
+        runs.append(('fuzzy_hw', 'fuzzy', 'driver_node', HARDWARE))
+    print(f'demo: {len(runs)} runs of {args.periods:g} periods into {run_dir}',
           file=sys.stderr)
     rows, recordings = {}, []
-    for mode in args.modes:
-        out = os.path.join(run_dir, mode)
+    for name, mode, plant, hardware in runs:
+        out = os.path.join(run_dir, name)
         cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
                '--params', params, '--mode', 'lockstep', '--periods', str(args.periods),
-               '--out', out, '--set', f"fuzzy_fl_controller.mode='{mode}'"]
-        for override in args.overrides:
+               '--out', out, '--plant', plant, '--set', f"fuzzy_fl_controller.mode='{mode}'"]
+        for override in hardware + args.overrides:
             cmd += ['--set', override]
         if subprocess.run(cmd).returncode != 0:
-            print(f'demo: the {mode} run failed; see {out}/*.log', file=sys.stderr)
+            print(f'demo: the {name} run failed; see {out}/*.log', file=sys.stderr)
             return 1
         with open(os.path.join(out, 'metrics.json'), encoding='utf-8') as f:
-            rows[mode] = json.load(f)
+            rows[name] = json.load(f)
         recordings.append(os.path.join(out, 'run.mcap'))
     analysis = os.path.join(run_dir, 'analysis')
     result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.analyze',

@@ -31,6 +31,7 @@ import numpy as np
 from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import RunLog, read_run
 from fuzzy_fl_controller.tools.simulate import configs_from_tree
+from truss_plant.node_parameters import DRIVER_NODE_PARAMS
 
 DEFAULT_TOLERANCE = 1e-12
 
@@ -80,7 +81,7 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
     except OSError as exc:
         raise RecheckError(f'cannot read {path}: {exc.strerror}') from None
     tree, source = run_parameter_tree(log, params_file, list(overrides))
-    _, controller = configs_from_tree(tree)
+    _, controller = configs_from_tree(tree, DRIVER_NODE_PARAMS)  # plant or driver log
     lockstep = time_mode(log, tree) == 'lockstep'
 
     states = log.states

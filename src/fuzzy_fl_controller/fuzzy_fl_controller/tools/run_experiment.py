@@ -1,7 +1,7 @@
 """scripts/run_experiment: the closed loop over ROS 2, each node its own process.
 
     run_experiment --params FILE [--set NODE.PARAM=VALUE ...] --mode lockstep|realtime
-                   --periods N --out DIR
+                   --periods N --out DIR [--plant plant_node|driver_node]
 
 What ``ros2 launch fuzzy_fl_controller experiment.launch.py`` does on a full install, for
 machines without ros2launch: it writes the effective parameter file DIR/parameters.yaml,
@@ -12,7 +12,9 @@ starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and
 SIGINT (the recorder last) and exits non-zero, naming the
 process, if any of them failed, or, in lockstep, if a message is missing from the recording.
 DIR also gets trajectory.csv and metrics.json computed from the recording (as
-scripts/simulate writes them) and one log file per process.
+scripts/simulate writes them) and one log file per process. ``--plant driver_node`` runs
+the driver template with its simulated hardware adapter instead of the exact plant (its
+parameters, e.g. ``--set truss_plant.sensor_noise=[0.001,0.002]``, are validated too).
 """
 
 import argparse
@@ -31,6 +33,7 @@ from fuzzy_fl_controller.tools.processes import NodeProcess
 from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_from_tree,
                                                 write_outputs)
 from truss_plant.model import decimation
+from truss_plant.node_parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
 from truss_plant.ros_interface import raise_keyboard_interrupt
 
 NODES = [  # (process name, package, executable): the launch file mirrors this list
@@ -38,6 +41,8 @@ NODES = [  # (process name, package, executable): the launch file mirrors this l
     ('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node'),
     ('truss_plant', 'truss_plant', 'plant_node'),
 ]
+PLANT_EXECUTABLES = {'plant_node': PLANT_NODE_PARAMS,   # executable: parameters it declares
+                     'driver_node': DRIVER_NODE_PARAMS}
 
 
 def git_revision() -> str:
@@ -66,7 +71,8 @@ def run(args) -> int:
     os.makedirs(args.out, exist_ok=True)
     try:
         tree = build_parameter_tree(args.params, args.overrides, args.mode, args.periods)
-        plant, controller = configs_from_tree(tree)   # validate everything before starting
+        # validate everything before starting
+        plant, controller = configs_from_tree(tree, PLANT_EXECUTABLES[args.plant])
     except ValueError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
@@ -84,11 +90,14 @@ def run(args) -> int:
                          f"'{k}={v}'" for k, v in (('time_mode', args.mode),
                                                   ('periods', args.periods),
                                                   ('git_revision', git_revision()))) + ']']
+    executables = {name: exe for name, _, exe in NODES}
+    executables['truss_plant'] = args.plant
     try:
-        processes = [NodeProcess(name, pkg, exe, recorder_args if name == 'mcap_recorder'
+        processes = [NodeProcess(name, pkg, executables[name],
+                                 recorder_args if name == 'mcap_recorder'
                                  else ['--params-file', params_path],
                                  os.path.join(args.out, f'{name}.log'))
-                     for name, pkg, exe in NODES]
+                     for name, pkg, _ in NODES]
     except FileNotFoundError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
@@ -162,6 +171,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--periods', type=float, required=True,
                         help='forcing periods 2 pi/Omega to run')
     parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    parser.add_argument('--plant', choices=sorted(PLANT_EXECUTABLES), default='plant_node',
+                        help='plant-side executable of truss_plant (default: plant_node; '
+                        'driver_node: the driver template with simulated hardware)')
     parser.add_argument('--no-progress', dest='progress', action='store_false',
                         help='do not show the tau covered while running')
     parser.add_argument('--timeout', type=float, default=3600.0,

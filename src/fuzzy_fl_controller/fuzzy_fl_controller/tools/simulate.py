@@ -38,15 +38,19 @@ def load_scenario(params_file: Optional[str], overrides: List[str]):
     return configs_from_tree(tree) + (tree,)
 
 
-def configs_from_tree(tree: dict):
-    """(plant config, controller) from a parameter tree; every node parameter validated."""
+def configs_from_tree(tree: dict, plant_specs=PLANT_NODE_PARAMS):
+    """(plant config, controller) from a parameter tree; every node parameter validated.
+
+    ``plant_specs``: the parameters the plant-side node declares (``driver_node`` adds
+    the adapter's).
+    """
     unknown = sorted(set(tree) - {scenario.WILDCARD, scenario.PLANT_NODE,
                                   scenario.CONTROLLER_NODE})
     if unknown:
         raise scenario.ParameterFileError(
             f"parameters for unknown node '{unknown[0]}'; nodes are "
             f'{scenario.PLANT_NODE}, {scenario.CONTROLLER_NODE} and {scenario.WILDCARD}')
-    plant_values = validate(PLANT_NODE_PARAMS,
+    plant_values = validate(plant_specs,
                             scenario.node_parameters(tree, scenario.PLANT_NODE),
                             owner=scenario.PLANT_NODE)
     controller_values = validate(CONTROLLER_NODE_PARAMS,

@@ -38,7 +38,10 @@ def spin_until(node, predicate, timeout: float) -> bool:
 
 @pytest.fixture
 def node_processes(tmp_path):
-    """Start installed node executables; on teardown stop them and check a clean exit."""
+    """Start installed node executables; on teardown stop them and check a clean exit.
+
+    A test that kills a process on purpose sets its ``expected_exit_code``.
+    """
     from fuzzy_fl_controller.tools.processes import NodeProcess
     started = []
 
@@ -52,4 +55,6 @@ def node_processes(tmp_path):
     yield start
     codes = {p.name: p.stop() for p in started}
     for p in started:
-        assert codes[p.name] == 0, f'{p.name} exited with {codes[p.name]}:\n{p.log_tail()}'
+        expected = getattr(p, 'expected_exit_code', 0)
+        assert codes[p.name] == expected, \
+            f'{p.name} exited with {codes[p.name]}:\n{p.log_tail()}'

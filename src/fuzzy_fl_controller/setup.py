@@ -39,6 +39,7 @@ setup(
             'analyze = fuzzy_fl_controller.tools.analyze:main',
             'sweep = fuzzy_fl_controller.tools.sweep:main',
             'bench = fuzzy_fl_controller.tools.bench:main',
+            'check_plant = fuzzy_fl_controller.tools.check_plant:main',
         ],
     },
 )

@@ -1,0 +1,158 @@
+"""scripts/check_plant against the simulated plant (both time modes) and a broken plant."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import PAPER_YAML, ROOT
+
+CLAUSES = ['topic types', 'qos', 'rate', 'jitter', 'monotonic', 'command response',
+           'handshake']
+BROKEN_PLANT = os.path.join(ROOT, 'tests', 'broken_plant.py')
+# h = pi / 500 tau per plant step; this scale makes it 10 ms of wall time (plant at 100 Hz),
+# a rate whose default jitter bound (5 ms) a loaded two-core machine holds
+SECONDS_PER_TAU_100HZ = 0.01 / (math.pi / 500.0)
+
+
+def check_plant(tmp_path, *args, timeout=90):
+    """Run the check as a subprocess; (exit code, report dict or None, stdout + stderr)."""
+    report = tmp_path / 'report.json'
+    cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.check_plant', '--params',
+           PAPER_YAML, '--json', str(report), *args]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    data = json.loads(report.read_text()) if report.exists() else None
+    return result.returncode, data, result.stdout + result.stderr
+
+
+def verdicts(report):
+    return {c['name']: c['passed'] for c in report['clauses']}
+
+
+def test_simulated_plant_conforms_in_lockstep(node_processes, tmp_path):
+    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                   '-p', 'expected_subscribers:=1')
+    code, report, out = check_plant(tmp_path, '--duration', '3')
+    assert code == 0, out
+    assert report['mode'] == 'lockstep' and report['passed'], out
+    assert list(verdicts(report)) == CLAUSES
+    assert all(verdicts(report).values()), out
+    assert 'PASS (all clauses)' in out
+    by_name = {c['name']: c for c in report['clauses']}
+    assert by_name['jitter']['note'] == 'n/a'
+    assert '0 states within 0.3 s' in by_name['handshake']['measured']
+
+
+def test_simulated_plant_conforms_in_realtime(node_processes, tmp_path):
+    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                   '-p', 'expected_subscribers:=1', '-p', 'time_mode:=realtime',
+                   '-p', f'seconds_per_tau:={SECONDS_PER_TAU_100HZ!r}')
+    # The default bound (half a period) does not survive other suites sharing the two
+    # cores: a stalled tick of the plant is caught up with two states at once, |dt - period|
+    # = one period. 1.5 periods tolerates such bursts, not longer stalls; the default
+    # bound itself is tested on synthetic arrivals below.
+    args = ('--set', "/**.time_mode='realtime'",
+            '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}',
+            '--max-jitter-us', '15000')
+    code, report, out = check_plant(tmp_path, *args)
+    if [name for name, ok in verdicts(report).items() if not ok] == ['jitter']:
+        code, report, out = check_plant(tmp_path, *args)    # one more window
+    assert code == 0, out
+    assert report['mode'] == 'realtime', out
+    assert all(verdicts(report).values()), out
+    rate = next(c for c in report['clauses'] if c['name'] == 'rate')
+    assert rate['requirement'].startswith('100 Hz')
+
+
+@pytest.mark.parametrize('faults, failing', [
+    ('qos,stamp,force', {'qos', 'monotonic', 'command response'}),
+    ('skip', {'monotonic', 'handshake'}),
+    ('anystep', {'handshake', 'command response'}),
+])
+def test_broken_plant_fails_exactly_the_broken_clauses(tmp_path, faults, failing):
+    log = open(tmp_path / 'broken_plant.log', 'wb')
+    plant = subprocess.Popen([sys.executable, BROKEN_PLANT, '--faults', faults], stdout=log,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    log.close()
+    try:
+        code, report, out = check_plant(tmp_path, '--duration', '2')
+    finally:
+        plant.terminate()
+        plant.wait(10)
+    assert code == 1, out
+    assert report['mode'] == 'lockstep' and not report['passed']
+    assert {name for name, ok in verdicts(report).items() if not ok} == failing, out
+    assert f"FAIL ({len(failing)} of 7" in out
+
+
+def test_no_plant_fails_every_clause(tmp_path):
+    code, report, out = check_plant(tmp_path, '--timeout', '1')
+    assert code == 1, out
+    assert not any(verdicts(report).values())
+    assert 'no publisher on /truss/state within 1 s' in out
+
+
+def test_refuses_to_run_next_to_a_controller(ros_node, tmp_path):
+    from truss_msgs.msg import ForceCommand
+    ros_node.create_publisher(ForceCommand, '/truss/force_command', 10)
+    code, report, out = check_plant(tmp_path, '--timeout', '3')
+    assert code == 2 and report is None
+    assert '/test_probe publishes /truss/force_command: stop the controller first' in out
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--duration', '0'], "argument --duration: '0' must be a positive finite number"),
+    (['--timeout', 'soon'], "argument --timeout: 'soon' is not a number"),
+    (['--mode', 'fast'], "argument --mode: invalid choice: 'fast'"),
+    (['--set', 'truss_plant.omega=-1'], 'omega'),
+    (['--set', 'truss_plant.plant_rate_factor=999.0'],
+     'plant_rate_factor / control_rate_factor = 999 / 200'),
+    (['--params', '/nonexistent.yaml'], 'cannot read parameter file /nonexistent.yaml'),
+])
+def test_bad_usage_exits_2_naming_the_problem(tmp_path, args, message):
+    code, report, out = check_plant(tmp_path, *args)
+    assert code == 2 and report is None
+    assert message in out
+
+
+def test_help_says_no_controller_may_run():
+    result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.check_plant',
+                             '--help'], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 0
+    assert 'no controller may run at the same time' in ' '.join(result.stdout.split())
+
+
+def _realtime_observation(intervals_us):
+    """A realtime Observation whose states arrive after the given intervals."""
+    from fuzzy_fl_controller.tools.check_plant import Observation
+    from truss_msgs.msg import TrussState
+    t = [10**18]
+    for dt in intervals_us:
+        t.append(t[-1] + int(dt * 1000))
+    obs = Observation(mode='realtime', window=(t[0], t[-1] + 1))
+    obs.states = [(a, TrussState(step=k)) for k, a in enumerate(t)]
+    obs.sent = list(t)
+    return obs
+
+
+def test_jitter_default_bound_is_half_a_period():
+    from fuzzy_fl_controller.tools.check_plant import Timing, clause_jitter, clause_rate
+    timing = Timing(h=math.pi / 500, decimation=5, seconds_per_tau=SECONDS_PER_TAU_100HZ,
+                    time_mode='realtime', lockstep_timeout=1.0)
+    steady = [10000 + (400 if k % 2 else -400) for k in range(500)]
+    assert clause_jitter(_realtime_observation(steady), timing, None).passed
+    assert clause_rate(_realtime_observation(steady), timing).passed
+    # 2 % of the ticks caught up late: a burst of two states each
+    bursty = list(steady)
+    for k in range(0, 500, 50):
+        bursty[k], bursty[k + 1] = 20000, 0
+    jitter = clause_jitter(_realtime_observation(bursty), timing, None)
+    assert not jitter.passed and jitter.requirement.endswith('< 5000 us')
+    assert clause_jitter(_realtime_observation(bursty), timing, 15000.0).passed
+    assert clause_rate(_realtime_observation(bursty), timing).passed
+    slow = [10300] * 500                         # 3 % slow: rate fails, jitter does not
+    assert not clause_rate(_realtime_observation(slow), timing).passed
+    assert clause_jitter(_realtime_observation(slow), timing, None).passed

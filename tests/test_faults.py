@@ -236,3 +236,34 @@ def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(ros_node,
     assert int(counters()['commands_ignored']) >= 1002       # wrong, repeated, stale burst
     assert counters()['_level'] == DiagnosticStatus.WARN     # faults were counted
     assert plant.poll() is None
+
+
+def test_realtime_plant_applies_safe_force_while_commands_are_stale(ros_node, node_processes):
+    """kill -9 of the controller in realtime: within command_timeout the plant applies
+    safe_force and keeps publishing; commands of a restarted controller apply again."""
+    from truss_msgs.msg import TrussState
+    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    states = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+    controller = node_processes('fuzzy_fl_controller', 'controller_node', *realtime,
+                                name='controller_1')
+    node_processes('truss_plant', 'plant_node', *realtime, '-p', 'expected_subscribers:=2',
+                   '-p', 'safe_force:=0.0123', '-p', 'command_timeout:=0.2')
+    safe = 0.0123
+
+    def recent(n, pred):
+        return len(states) >= n and all(pred(s.force) for s in states[-n:])
+
+    assert spin_until(ros_node, lambda: recent(50, lambda f: f != safe), 20.0)
+    _kill9(controller)
+    killed_at = len(states)
+    assert spin_until(ros_node, lambda: recent(50, lambda f: f == safe), 5.0)
+    # the plant went on publishing through the outage, step after step
+    steps = [s.step for s in states[killed_at - 10:]]
+    assert steps == list(range(steps[0], steps[0] + len(steps)))
+    stale_after = next(i for i in range(killed_at, len(states)) if states[i].force == safe)
+    assert (stale_after - killed_at) * np.pi / 500 < 0.2 + 0.3   # tau = wall s here
+    node_processes('fuzzy_fl_controller', 'controller_node', *realtime, name='controller_2')
+    assert spin_until(ros_node, lambda: recent(50, lambda f: f != safe), 20.0)
+    assert all(math.isfinite(s.x) for s in states)

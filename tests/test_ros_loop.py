@@ -199,6 +199,12 @@ def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, 
     ('fuzzy_fl_controller', 'controller_node', 'lambda', '-1.0', "'lambda' = -1.0"),
     ('fuzzy_fl_controller', 'controller_node', 'lamda', '0.5', "unknown parameter 'lamda'"),
     ('truss_plant', 'plant_node', 'time_mode', 'fast', "'time_mode' = 'fast'"),
+    ('truss_plant', 'plant_node', 'command_timeout', '0.0', "'command_timeout' = 0.0"),
+    ('truss_plant', 'driver_node', 'sensor_noise', '[-0.1, 0.0]', "'sensor_noise'"),
+    ('truss_plant', 'plant_node', 'sensor_noise', '[0.1, 0.0]',
+     "unknown parameter 'sensor_noise'"),
+    ('fuzzy_fl_controller', 'controller_node', 'state_bounds', '[1.0, -1.0, -5.0, 5.0]',
+     'x_min < x_max'),
 ])
 def test_bad_parameter_stops_the_node_with_a_reason(tmp_path, package, executable, param,
                                                     value, pattern):
@@ -210,6 +216,20 @@ def test_bad_parameter_stops_the_node_with_a_reason(tmp_path, package, executabl
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 2
     assert pattern in result.stderr + result.stdout
+
+
+@pytest.mark.parametrize('content', ['fuzzy_fl_controller:\n  ros__parameters:\n    mode: [fl\n',
+                                     None])
+def test_unreadable_parameter_file_stops_the_node_with_a_reason(tmp_path, content):
+    params = tmp_path / 'broken.yaml'
+    if content is not None:
+        params.write_text(content)
+    result = subprocess.run([find_executable('fuzzy_fl_controller', 'controller_node'),
+                             '--ros-args', '--params-file', str(params)],
+                            capture_output=True, text=True, timeout=30)
+    assert result.returncode == 2
+    assert 'cannot start' in result.stderr and str(params) in result.stderr
+    assert 'Traceback' not in result.stderr
 
 
 def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):

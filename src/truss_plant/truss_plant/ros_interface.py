@@ -17,6 +17,7 @@ QoS, and why (see the README's topic contract):
 
 import math
 import signal
+import sys
 import time
 from typing import Any, Callable, Optional, Sequence
 
@@ -265,9 +266,14 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     within 0.1 s; the node is destroyed while its context is still valid, so its last log lines reach
     /rosout, and the exit code is 0. (rclpy's EventsExecutor is faster, but here it lost
     every message of one of two publishing processes in lockstep runs; see the benchmarks.)
-    A node that cannot start (bad parameters) exits with code 2.
+    A node that cannot start (a parameter file rcl cannot read, bad parameters) exits with
+    code 2.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except _rclpy.RCLError as exc:      # e.g. a --params-file that is missing or not YAML
+        print(f'[FATAL] [{name}]: cannot start: {exc}', file=sys.stderr)
+        return 2
     stop = StopRequest()
     stop.install()
     node = None

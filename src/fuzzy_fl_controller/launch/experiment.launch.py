@@ -1,7 +1,8 @@
 """The closed loop on a full ROS 2 install: what scripts/run_experiment starts here.
 
     ros2 launch fuzzy_fl_controller experiment.launch.py \
-        params_file:=/path/to/paper.yaml time_mode:=lockstep periods:=40 output:=run.mcap
+        params_file:=/path/to/paper.yaml time_mode:=lockstep periods:=40 output:=run.mcap \
+        plant:=plant_node     # or driver_node (the driver template, simulated hardware)
 
 Mirrors the process list of fuzzy_fl_controller/tools/run_experiment.py (NODES): recorder,
 controller, plant, with the same handshake counts. The plant
@@ -32,6 +33,9 @@ def generate_launch_description():
                               description='forcing periods to simulate (0: until Ctrl-C)'),
         DeclareLaunchArgument('output', default_value='run.mcap',
                               description='MCAP file the recorder writes (must not exist)'),
+        DeclareLaunchArgument('plant', default_value='plant_node',
+                              description="plant-side executable of truss_plant: 'plant_node' "
+                              "or 'driver_node'"),
         Node(package='fuzzy_fl_controller', executable='recorder_node', name='mcap_recorder',
              parameters=[{'output': LaunchConfiguration('output'),
                           'run_parameters_file': params_file}],
@@ -40,7 +44,7 @@ def generate_launch_description():
              name='fuzzy_fl_controller',
              parameters=[params_file, time_mode, {'expected_subscribers': 2}],
              output='screen'),
-        Node(package='truss_plant', executable='plant_node', name='truss_plant',
+        Node(package='truss_plant', executable=LaunchConfiguration('plant'), name='truss_plant',
              parameters=[params_file, time_mode,
                          {'periods': LaunchConfiguration('periods'),
                           'expected_subscribers': 2}],

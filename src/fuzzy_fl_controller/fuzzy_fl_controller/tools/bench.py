@@ -1,22 +1,34 @@
 """scripts/bench: benchmarks against the floor; writes bench/results.json and prints tables.
 
-    bench [--sections KEY ...] [--periods P] [--sizes M ...] [--repeat R] [--jobs J]
-          [--methods RK45 DOP853 ...] [--quick] [--out FILE]
+    bench [--sections KEY ...] [--periods P] [--round-trips N] [--messages M] [--duration S]
+          [--sizes M ...] [--repeat R] [--jobs J] [--methods RK45 DOP853 ...] [--quick]
+          [--out FILE]
 
 Sections are functions registered in ``BENCHMARKS`` (key, title, run, table); each run writes
 its own key into the JSON (results of sections not run are kept), next to the machine state
 (load average, CPU count and model, Python/numpy/scipy versions). Implemented:
 
+* ``middleware`` (section 1): round trip between two processes with the project's messages
+  (TrussState with command_requested from A, the ForceCommand of that step back from an echo
+  process B), median and p99 over ``--round-trips`` (2000), for rclpy's
+  SingleThreadedExecutor and EventsExecutor on either side; no-loss throughput (reliable
+  KEEP_ALL, received == sent) per receiving executor (``--messages``, 20000).
+* ``lockstep`` (section 2): ``run_experiment --mode lockstep`` of the paper case with the
+  recorder (``--periods``, 40: 80,000 states, 16,000 control steps): wall time, real-time
+  factor, messages in the MCAP, and the loop time over section 1's floor (SingleThreadedExecutor
+  median round trip x control steps; from this run, else from the results file).
+* ``realtime`` (section 3): plant at 1 kHz, control at 200 Hz for ``--duration`` (10 s):
+  achieved rates, period jitter and state-to-command latency at a subscriber in this
+  process, late cycles from the nodes' shutdown lines.
 * ``core`` (section 4, the core alone): paper runs per second (config/paper.yaml, mode fuzzy,
   40 forcing periods) of the scalar core (closed_loop.simulate), of the vectorized batch
   engine at M = 1, 100, 1000, 10000 scenarios per call and over ``--jobs`` processes, and of
   scipy.integrate.solve_ivp closed loops (the force held over each control interval, so
   integrated interval by interval) at the tolerance that matches the RK4's trajectory error.
 
-Sections 1-3 (middleware round trip, lockstep loop, realtime jitter) need ROS and are to be
-added as further ``@benchmark`` functions.
+The ROS sections start their processes with localhost-only discovery
+(ROS_AUTOMATIC_DISCOVERY_RANGE, as scripts/env.sh sets it) in ROS_DOMAIN_ID.
 """
-
 import argparse
 from dataclasses import dataclass
 import datetime
@@ -100,6 +112,290 @@ def _best_of(repeat: int, func: Callable[[], object]) -> float:
         func()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+# ----------------------------------------------------------------- sections 1-3: over ROS
+
+
+def _percentiles_us(values_ns) -> dict:
+    """Median, p99, mean, min and max of nanosecond values, in microseconds."""
+    v = np.asarray(values_ns, dtype=float) * 1e-3
+    if not len(v):
+        return {'count': 0, 'p50_us': None, 'p99_us': None, 'mean_us': None,
+                'min_us': None, 'max_us': None}
+    return {'count': int(len(v)), 'p50_us': float(np.median(v)),
+            'p99_us': float(np.percentile(v, 99)), 'mean_us': float(np.mean(v)),
+            'min_us': float(np.min(v)), 'max_us': float(np.max(v))}
+
+
+def _ros_environment() -> None:
+    """Localhost discovery unless the caller chose otherwise (scripts/env.sh sets it)."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def _fmt(value, spec: str = '.0f') -> str:
+    return '-' if value is None else format(value, spec)
+
+
+def middleware_table(r: dict) -> str:
+    """Round trips per executor pair, then no-loss throughput per receiving executor."""
+    lines = [f"{r['round_trips']} round trips per pair (after {r['warmup']} not counted): "
+             'TrussState(command_requested=True) from process A, ForceCommand of the same '
+             'step back from echo process B, one message in flight; QoS LOOP_QOS',
+             '| pinging side (A) | echo side (B) | median us | p99 us | min us | max us |',
+             '|---|---|---|---|---|---|']
+    for pair in r['pairs']:
+        lines.append(f"| {pair['ping']} | {pair['echo']} | {_fmt(pair['p50_us'])} | "
+                     f"{_fmt(pair['p99_us'])} | {_fmt(pair['min_us'])} | "
+                     f"{_fmt(pair['max_us'])} |")
+    lines += ['', f"throughput: {r['throughput_messages']} TrussState from A (published as "
+              'fast as a reliable KEEP_ALL writer takes them) to B, counted by B',
+              '| receiving executor (B) | sent | received | lost | messages/s | '
+              's in publish() |', '|---|---|---|---|---|---|']
+    for t in r['throughput']:
+        lines.append(f"| {t['executor']} | {t['sent']} | {_fmt(t['received'], 'd')} | "
+                     f"{_fmt(t['lost'], 'd')} | {_fmt(t.get('messages_per_second'))} | "
+                     f"{_fmt(t.get('publish_seconds'), '.2f')} |")
+    lines.append(
+        f"floor (A and B SingleThreadedExecutor, as the project's nodes): median "
+        f"{r['floor_median_us']:.0f} us. Limits: per message rclpy's Python executor (wait set "
+        'rebuilt for every spin_once, the callback and the message conversion in Python) on '
+        'both sides, far above the DDS transport; the EventsExecutor dispatches in C++ but '
+        "is still driven here by the nodes' spin_once loop (spin_node). Throughput is bound by "
+        "the receiver's Python callback rate; the publisher blocks when the writer history "
+        'is full (backpressure, no loss by design). Two cores shared with the other load.')
+    return '\n'.join(lines)
+
+
+@benchmark('middleware', '1. Middleware: round trip and throughput between two processes',
+           middleware_table)
+def bench_middleware(opts) -> dict:
+    """Section 1: round trip (both executors on either side) and no-loss throughput."""
+    from fuzzy_fl_controller.tools import bench_ros
+    _ros_environment()
+    executors = list(bench_ros.EXECUTORS)
+    result = {'round_trips': opts.round_trips, 'warmup': 50,
+              'throughput_messages': opts.messages, 'pairs': [], 'throughput': [],
+              'echo_processes': []}
+    for echo_executor in executors:
+        with bench_ros.start_echo(echo_executor) as echo:
+            for ping_executor in executors:
+                try:
+                    ns = bench_ros.measure_round_trips(ping_executor, opts.round_trips,
+                                                       warmup=result['warmup'])
+                    pair = {'ping': ping_executor, 'echo': echo_executor,
+                            **_percentiles_us(ns)}
+                except RuntimeError as exc:
+                    pair = {'ping': ping_executor, 'echo': echo_executor,
+                            **_percentiles_us([]), 'error': str(exc)}
+                result['pairs'].append(pair)
+            result['throughput'].append({'executor': echo_executor,
+                                         **bench_ros.measure_throughput(opts.messages)})
+        result['echo_processes'].append(echo.stop())
+    floor = [p for p in result['pairs'] if p['ping'] == p['echo'] == 'SingleThreadedExecutor']
+    result['floor_median_us'] = floor[0]['p50_us']
+    return result
+
+
+def _floor_round_trip_us(opts) -> tuple:
+    """Section 1's SingleThreadedExecutor median: from this run, else from the results file."""
+    this_run = getattr(opts, 'results', {}).get('middleware')
+    if this_run and this_run.get('floor_median_us'):
+        return this_run['floor_median_us'], 'section 1 of this run'
+    try:
+        with open(opts.out, encoding='utf-8') as f:
+            earlier = json.load(f)['sections']['middleware']
+        return earlier['floor_median_us'], f"section 1 of an earlier run ({earlier['timestamp']})"
+    except (OSError, ValueError, KeyError):
+        return None, 'section 1 not run'
+
+
+def lockstep_table(r: dict) -> str:
+    """Wall time, real-time factor, message counts and the ratio to the round-trip floor."""
+    ratio = r['ratio_loop_to_floor']
+    lines = [f"case: {r['case']}",
+             '| quantity | value | floor / expected |', '|---|---|---|',
+             f"| wall time, whole run_experiment (start-up, discovery, shutdown, reading) | "
+             f"{r['wall_seconds']:.2f} s | |",
+             f"| loop time (first to last state received by the recorder) | "
+             f"{r['loop_seconds']:.2f} s | {_fmt(r['floor_seconds'], '.2f')} s = "
+             f"{r['control_steps']} control steps x {_fmt(r['floor_round_trip_us'])} us |",
+             f"| loop time / floor (target <= 1.5) | {_fmt(ratio, '.2f')} | "
+             f"floor from {r['floor_source']} |",
+             f"| real-time factor (simulated {r['simulated_seconds']:.1f} s / loop time) | "
+             f"{r['real_time_factor_loop']:.1f} | whole run: {r['real_time_factor_wall']:.1f} |",
+             f"| control steps per second of loop time | "
+             f"{r['control_steps'] / r['loop_seconds']:.0f} | "
+             f"{_fmt(r['floor_round_trip_us'] and 1e6 / r['floor_round_trip_us'])} "
+             'at the floor |',
+             f"| states in the MCAP | {r['states_recorded']} | {r['states_expected']} |",
+             f"| commands in the MCAP | {r['commands_recorded']} | {r['commands_expected']} |",
+             f"| plant: timeouts, publish retries | {r['plant_counters'].get('timeouts')}, "
+             f"{r['plant_counters'].get('publish_retries')} | 0, 0 |",
+             'Limits: each control step is one round trip plant -> controller -> plant, plus '
+             f"{r['decimation'] - 1} further states per step that the plant publishes and "
+             'the recorder (a third Python process) must take; the plant waits for the '
+             'recorder only through backpressure. Python executors in all three processes '
+             'share two cores; the floor counts the round trip alone.']
+    if r.get('exit_code'):
+        lines.append(f"run_experiment FAILED (exit {r['exit_code']}): {r.get('stderr_tail')}")
+    return '\n'.join(lines)
+
+
+@benchmark('lockstep', '2. Lockstep over ROS: the paper case with the recorder', lockstep_table)
+def bench_lockstep(opts) -> dict:
+    """Section 2: run_experiment --mode lockstep; wall time, messages, ratio to the floor."""
+    import tempfile
+    from fuzzy_fl_controller.log_reader import read_run
+    from fuzzy_fl_controller.tools.bench_ros import shutdown_counters
+    from truss_plant.model import decimation
+    _ros_environment()
+    plant, cfg = _paper_case('fuzzy')
+    n_dec = decimation(plant.plant_rate_factor, cfg.control_rate_factor)
+    steps = plant.steps_for_periods(opts.periods)
+    seconds_per_tau = _paper_parameter('seconds_per_tau', 1.0)
+    result = {'case': f'config/paper.yaml, mode fuzzy, {opts.periods:g} forcing periods '
+                      f'({steps} plant steps, {steps // n_dec} control steps), lockstep, '
+                      'with the recorder',
+              'periods': opts.periods, 'states_expected': steps,
+              'control_steps': steps // n_dec, 'commands_expected': steps // n_dec,
+              'decimation': n_dec, 'seconds_per_tau': seconds_per_tau,
+              'simulated_seconds': steps * plant.step_size * seconds_per_tau}
+    with tempfile.TemporaryDirectory(prefix='bench_lockstep_') as out:
+        cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+               PAPER_YAML, '--mode', 'lockstep', '--periods', repr(opts.periods),
+               '--out', out, '--no-progress']
+        t0 = time.perf_counter()
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, cwd=ROOT)
+        result['wall_seconds'] = time.perf_counter() - t0
+        result['exit_code'] = run.returncode
+        result['stderr_tail'] = run.stderr.strip().splitlines()[-5:]
+        log = read_run(os.path.join(out, 'run.mcap'))
+        with open(os.path.join(out, 'truss_plant.log'), encoding='utf-8',
+                  errors='replace') as f:
+            lines = [ln.split('shutting down; ', 1)[1] for ln in f if 'shutting down; ' in ln]
+        result['plant_counters'] = shutdown_counters(lines[-1]) if lines else {}
+    t = log.states['log_time']
+    result['states_recorded'] = int(len(log.states['step']))
+    result['commands_recorded'] = int(len(log.commands['step']))
+    result['loop_seconds'] = float(t.max() - t.min()) * 1e-9 if len(t) > 1 else math.nan
+    result['real_time_factor_loop'] = result['simulated_seconds'] / result['loop_seconds']
+    result['real_time_factor_wall'] = result['simulated_seconds'] / result['wall_seconds']
+    floor_us, source = _floor_round_trip_us(opts)
+    result['floor_round_trip_us'], result['floor_source'] = floor_us, source
+    result['floor_seconds'] = floor_us and floor_us * 1e-6 * result['control_steps']
+    result['ratio_loop_to_floor'] = (floor_us and result['loop_seconds']
+                                     / result['floor_seconds'])
+    result['ratio_wall_to_floor'] = (floor_us and result['wall_seconds']
+                                     / result['floor_seconds'])
+    return result
+
+
+def _paper_parameter(name: str, default):
+    """A ``/**`` parameter of config/paper.yaml (``default`` when the file lacks it)."""
+    from fuzzy_fl_controller import scenario
+    tree = scenario.load_parameter_file(PAPER_YAML if os.path.exists(PAPER_YAML) else None)
+    return tree.get('/**', {}).get(name, default)
+
+
+def realtime_table(r: dict) -> str:
+    """Rates and jitter per topic, state-to-command latency, late cycles."""
+    lines = [f"case: {r['case']}",
+             '| topic | nominal Hz | achieved Hz | jitter p50 us | jitter p99 us | '
+             'jitter max us |', '|---|---|---|---|---|---|']
+    for topic in ('state', 'command'):
+        t = r[topic]
+        j = t['jitter']
+        lines.append(f"| {t['topic']} | {t['nominal_hz']:.0f} | {t['rate_hz']:.1f} | "
+                     f"{_fmt(j['p50_us'])} | {_fmt(j['p99_us'])} | {_fmt(j['max_us'])} |")
+    lat = r['latency']
+    lines += [f"state-to-command latency (command arrival - arrival of the state of its step, "
+              f"{lat['count']} commands): p50 {_fmt(lat['p50_us'])} us, p99 "
+              f"{_fmt(lat['p99_us'])} us, max {_fmt(lat['max_us'])} us; commands whose state "
+              f"was not seen: {r['latency_unmatched']}",
+              f"late cycles (nodes' shutdown lines, whole run of {r['run_seconds']:.1f} s with "
+              f"start-up: {r['counters']['plant'].get('published')} states published): plant "
+              f"{r['late_cycles']['plant']}, controller {r['late_cycles']['controller']}; "
+              'p99 jitter target < 1000 us: '
+              + ', '.join(f"{r[k]['topic']} "
+                          + ('met' if (r[k]['jitter']['p99_us'] or math.inf) < 1000 else 'NOT met')
+                          for k in ('state', 'command')),
+              'Jitter = |inter-arrival - nominal| at a subscriber in the bench process, so it '
+              "includes the bench's own Python executor (one callback per spin_once). The "
+              "latency includes the wait for the controller's timer, which is not in phase "
+              'with the plant (0 to 1 ms: it takes the newest state). Limits: '
+              "the plant's and controller's timers are rclpy timers dispatched by the Python "
+              'executor (no real-time scheduling, no CPU isolation); the plant catches up '
+              'missed ticks by publishing several states at once (a late cycle), which shows '
+              'as near-zero and double-period inter-arrivals. Two cores shared with the '
+              'other load.']
+    return '\n'.join(lines)
+
+
+@benchmark('realtime', '3. Realtime over ROS: plant 1 kHz, control 200 Hz', realtime_table)
+def bench_realtime(opts) -> dict:
+    """Section 3: achieved rates, period jitter, state-to-command latency, late cycles."""
+    import tempfile
+    from fuzzy_fl_controller.tools.bench_ros import TopicRecorder, shutdown_counters
+    from fuzzy_fl_controller.tools.processes import NodeProcess
+    from truss_plant.model import decimation
+    _ros_environment()
+    plant, cfg = _paper_case('fuzzy')
+    seconds_per_tau = 0.001 / plant.step_size            # one plant step = 1 ms
+    state_period = plant.step_size * seconds_per_tau
+    command_period = state_period * decimation(plant.plant_rate_factor,
+                                               cfg.control_rate_factor)
+    args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
+            '-p', f'seconds_per_tau:={seconds_per_tau!r}']
+    warmup = 0.5
+    result = {'case': f'config/paper.yaml, mode fuzzy, time_mode realtime, seconds_per_tau '
+                      f'{seconds_per_tau:.6g} (plant step 1 ms), {opts.duration:g} s window '
+                      f'after {warmup:g} s of running',
+              'seconds_per_tau': seconds_per_tau, 'duration': opts.duration}
+    recorder = TopicRecorder()
+    with tempfile.TemporaryDirectory(prefix='bench_realtime_') as logs:
+        nodes = [NodeProcess('controller', 'fuzzy_fl_controller', 'controller_node', args,
+                             os.path.join(logs, 'controller.log')),
+                 NodeProcess('plant', 'truss_plant', 'plant_node',
+                             args + ['-p', 'expected_subscribers:=2'],
+                             os.path.join(logs, 'plant.log'))]
+        t_run = time.perf_counter()
+        try:
+            for node in nodes:
+                node.start()
+            if not recorder.ros.spin_for(30.0, lambda: len(recorder.commands) > 0):
+                raise RuntimeError('realtime: no command within 30 s:\n'
+                                   + nodes[1].log_tail() + nodes[0].log_tail())
+            t_start = time.perf_counter_ns() + int(warmup * 1e9)
+            t_end = t_start + int(opts.duration * 1e9)
+            recorder.ros.spin_for(warmup + opts.duration + 0.2,
+                                  lambda: time.perf_counter_ns() > t_end + int(0.1e9))
+        finally:
+            codes = {node.name: node.stop() for node in reversed(nodes)
+                     if node.process is not None}
+            result['run_seconds'] = time.perf_counter() - t_run
+            recorder.close()
+        counters = {node.name: shutdown_counters(node.last_line_with('shutting down; '))
+                    for node in nodes}
+    result['exit_codes'] = codes
+    result['counters'] = counters
+    result['late_cycles'] = {name: counters[name].get('late_cycles') for name in counters}
+    states = np.array(recorder.states, dtype=np.int64).reshape(-1, 2)
+    commands = np.array(recorder.commands, dtype=np.int64).reshape(-1, 2)
+    for key, topic, arrivals, nominal in (('state', '/truss/state', states, state_period),
+                                          ('command', '/truss/force_command', commands,
+                                           command_period)):
+        t = arrivals[(arrivals[:, 0] >= t_start) & (arrivals[:, 0] < t_end), 0]
+        result[key] = {'topic': topic, 'nominal_hz': 1.0 / nominal,
+                       'received': int(len(t)), 'rate_hz': len(t) / opts.duration,
+                       'jitter': _percentiles_us(np.abs(np.diff(t) - nominal * 1e9))}
+    in_window = commands[(commands[:, 0] >= t_start) & (commands[:, 0] < t_end)]
+    index = np.searchsorted(states[:, 1], in_window[:, 1], side='right') - 1
+    matched = ((index >= 0) & (states[np.maximum(index, 0), 1] == in_window[:, 1])
+               if len(states) else np.zeros(len(in_window), dtype=bool))
+    result['latency'] = _percentiles_us(in_window[matched, 0] - states[index[matched], 0])
+    result['latency_unmatched'] = int(np.count_nonzero(~matched))
+    return result
 
 
 # ----------------------------------------------------------------- section 4: the core alone
@@ -289,6 +585,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--sections', nargs='+', choices=keys, default=keys)
     parser.add_argument('--periods', type=float, default=40.0,
                         help='forcing periods per run (default: 40, the paper case)')
+    parser.add_argument('--round-trips', type=int, default=2000,
+                        help='middleware: round trips per executor pair (default: 2000)')
+    parser.add_argument('--messages', type=int, default=20000,
+                        help='middleware: messages per throughput run (default: 20000)')
+    parser.add_argument('--duration', type=float, default=10.0,
+                        help='realtime: seconds measured (default: 10)')
     parser.add_argument('--sizes', type=int, nargs='+', default=[1, 100, 1000, 10000],
                         help='scenarios per batch call (default: 1 100 1000 10000)')
     parser.add_argument('--repeat', type=int, default=3, help='best of R (default: 3)')
@@ -297,17 +599,21 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--methods', nargs='*', default=['RK45', 'DOP853'],
                         help='solve_ivp methods (default: RK45 DOP853; none to skip)')
     parser.add_argument('--quick', action='store_true',
-                        help='smoke run: 2 periods, M up to 100, once')
+                        help='smoke run: 2 periods, M up to 100, once, 300 round trips, '
+                        '3000 messages, 3 s realtime')
     parser.add_argument('--out', default=os.path.join(ROOT, 'bench', 'results.json'))
     opts = parser.parse_args(argv)
     if opts.quick:
         opts.periods, opts.repeat = 2.0, 1
         opts.sizes = [m for m in opts.sizes if m <= 100] or [1]
+        opts.round_trips, opts.messages = min(opts.round_trips, 300), min(opts.messages, 3000)
+        opts.duration = min(opts.duration, 3.0)
     machine = machine_state()
     print(f"machine: {machine['cpu_count']} x {machine['cpu_model']}, load average "
           + ' '.join(f'{v:.2f}' for v in machine['load_average'])
           + f", Python {machine['python']}, numpy {machine['numpy']}, scipy {machine['scipy']}")
     results = {}
+    opts.results = results          # later sections read earlier ones (lockstep: the floor)
     for b in BENCHMARKS:
         if b.key not in opts.sections:
             continue

@@ -1,0 +1,303 @@
+"""ROS processes and probes for scripts/bench sections 1-3 (middleware, lockstep, realtime).
+
+* :func:`start_echo` starts ``python -m fuzzy_fl_controller.tools.bench_ros echo`` in its own
+  process: a node that answers every ``truss_msgs/TrussState`` with ``command_requested``
+  by a ``truss_msgs/ForceCommand`` of the same step (its ``force`` is the number of states
+  received so far), spun by the chosen executor.
+* :func:`measure_round_trips` (the pinging side, in the calling process): each answer's
+  callback sends the next state, so exactly one message is in flight.
+* :func:`measure_throughput`: pushes states as fast as a reliable KEEP_ALL publisher takes
+  them, then asks the echo process how many it received.
+* :class:`TopicRecorder`: arrival times and steps of the truss topics at a subscriber in
+  the calling process (section 3).
+
+All topics use the project's QoS (``truss_plant.ros_interface.LOOP_QOS``); the benchmark
+topics are ``/bench/state`` and ``/bench/command``, away from the loop's own.
+"""
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Callable, Dict, List, Optional
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from truss_msgs.msg import ForceCommand, TrussState
+
+from fuzzy_fl_controller.tools.processes import _die_with_parent
+from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
+                                       FlowControlledPublisher, spin_node)
+
+BENCH_STATE_TOPIC = '/bench/state'
+BENCH_COMMAND_TOPIC = '/bench/command'
+
+EXECUTORS: Dict[str, Callable] = {
+    'SingleThreadedExecutor': SingleThreadedExecutor,
+    'EventsExecutor': EventsExecutor,
+}
+
+
+class PrivateContext:
+    """An rclpy context of its own (no signal handlers), one node and one executor in it."""
+
+    def __init__(self, node_name: str, executor: str = 'SingleThreadedExecutor'):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(node_name, context=self.context)
+        self.executor = EXECUTORS[executor](context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, future: Future, timeout: float) -> bool:
+        """Spin until ``future`` is done or ``timeout`` seconds passed; True if done."""
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        return future.done()
+
+    def spin_for(self, seconds: float, predicate: Callable[[], bool] = lambda: False) -> bool:
+        """Spin for ``seconds`` or until ``predicate()``; its final value."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and not predicate():
+            self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def close(self) -> None:
+        """Shut the executor, node and context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+# ----------------------------------------------------------------- the echo process (B)
+
+
+class EchoNode(Node):
+    """Answers each state that has ``command_requested`` with a command of the same step."""
+
+    def __init__(self, state_topic: str = BENCH_STATE_TOPIC,
+                 command_topic: str = BENCH_COMMAND_TOPIC):
+        super().__init__('bench_echo')
+        self.received = 0
+        self.answered = 0
+        self.command_pub = self.create_publisher(ForceCommand, command_topic, LOOP_QOS)
+        self.create_subscription(TrussState, state_topic, self._on_state, LOOP_QOS)
+
+    def _on_state(self, msg: TrussState) -> None:
+        self.received += 1
+        if msg.command_requested:
+            answer = ForceCommand(step=msg.step, force=float(self.received))
+            answer.header.stamp = msg.header.stamp
+            self.command_pub.publish(answer)
+            self.answered += 1
+
+    def destroy_node(self) -> None:
+        """Report the counters as one JSON line on stdout, then destroy."""
+        print(json.dumps({'received': self.received, 'answered': self.answered}), flush=True)
+        super().destroy_node()
+
+
+class EchoProcess:
+    """``bench_ros echo`` as a child process (stopped with SIGINT, as the nodes are).
+
+    A context manager: leaving the ``with`` block stops the process in any case.
+    """
+
+    def __init__(self, executor: str):
+        self.executor = executor
+        self.stderr = tempfile.TemporaryFile(mode='w+')
+        self.process = subprocess.Popen(
+            [sys.executable, '-m', 'fuzzy_fl_controller.tools.bench_ros', 'echo',
+             '--executor', executor], stdout=subprocess.PIPE, stderr=self.stderr,
+            stdin=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+        self.result: Optional[dict] = None
+
+    def __enter__(self) -> 'EchoProcess':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def stop(self, timeout: float = 10.0) -> dict:
+        """Stop the process (SIGINT, SIGKILL after ``timeout``); exit code and counters."""
+        if self.result is not None:
+            return self.result
+        self.process.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.process.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            out, _ = self.process.communicate()
+        counters = {}
+        for line in out.splitlines():
+            if line.startswith('{'):
+                counters = json.loads(line)
+        self.stderr.seek(0)
+        self.result = {'executor': self.executor, 'exit_code': self.process.returncode,
+                       **counters, 'stderr_tail': self.stderr.read().strip().splitlines()[-3:]}
+        self.stderr.close()
+        return self.result
+
+
+def start_echo(executor: str) -> EchoProcess:
+    """Start the echo process spun by ``executor`` (a key of ``EXECUTORS``) as the project's
+    nodes spin (``spin_node``: ``spin_once(timeout_sec=0.1)`` in a loop that polls the stop
+    flag). Not ``executor.spin()``: with rclpy 7.1.5's EventsExecutor that received nothing
+    here, used a full core and ignored SIGINT."""
+    return EchoProcess(executor)
+
+
+# ----------------------------------------------------------------- the pinging process (A)
+
+
+class _Pinger:
+    """Publisher of states and subscriber of the echo's commands in a private context."""
+
+    def __init__(self, executor: str):
+        self.ros = PrivateContext('bench_ping', executor)
+        self.state_pub = self.ros.node.create_publisher(TrussState, BENCH_STATE_TOPIC,
+                                                        LOOP_QOS)
+        self.ros.node.create_subscription(ForceCommand, BENCH_COMMAND_TOPIC, self._on_answer,
+                                          LOOP_QOS)
+        self.step = 0
+        self.on_answer: Callable[[ForceCommand, int], None] = lambda msg, now: None
+
+    def _on_answer(self, msg: ForceCommand) -> None:
+        now = time.perf_counter_ns()
+        if msg.step == self.step:           # late answers to earlier handshake pings: ignored
+            self.on_answer(msg, now)
+
+    def send(self, request: bool = True) -> None:
+        """Publish the state of the next step."""
+        self.step += 1
+        self.state_pub.publish(TrussState(step=self.step, command_requested=request))
+
+    def handshake(self, timeout: float = 20.0) -> ForceCommand:
+        """Ping until the echo answers (both directions matched); the answer."""
+        answered = Future()
+        self.on_answer = lambda msg, now: answered.done() or answered.set_result(msg)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.state_pub.get_subscription_count() > 0:
+                self.send()
+                if self.ros.spin_until(answered, 0.25):
+                    return answered.result()
+            else:
+                self.ros.spin_for(0.05)
+        raise RuntimeError(f'no answer from the echo process within {timeout:g} s')
+
+    def close(self) -> None:
+        self.ros.close()
+
+
+def measure_round_trips(executor: str, count: int, warmup: int = 50,
+                        timeout: float = 60.0) -> List[int]:
+    """``count`` round trips (ns) to the running echo process, the pinging side spun by
+    ``executor``; each answer's callback sends the next state (one message in flight)."""
+    pinger = _Pinger(executor)
+    try:
+        pinger.handshake()
+        round_trips: List[int] = []
+        done = Future()
+        sent_at = [0]
+
+        def next_ping():
+            sent_at[0] = time.perf_counter_ns()
+            pinger.send()
+
+        def on_answer(msg, now):
+            round_trips.append(now - sent_at[0])
+            if len(round_trips) < warmup + count:
+                next_ping()
+            elif not done.done():
+                done.set_result(True)
+
+        pinger.on_answer = on_answer
+        next_ping()
+        if not pinger.ros.spin_until(done, timeout):
+            raise RuntimeError(f'{executor}: answer to step {pinger.step} lost after '
+                               f'{len(round_trips)} round trips')
+        return round_trips[warmup:]
+    finally:
+        pinger.close()
+
+
+def measure_throughput(messages: int, timeout: float = 120.0) -> dict:
+    """Publish ``messages`` states as fast as a reliable KEEP_ALL publisher accepts them
+    (backpressure: a full history is offered again), then a marker the echo answers with the
+    count it received; messages/s from the first publish to that answer."""
+    pinger = _Pinger('SingleThreadedExecutor')
+    try:
+        before = int(pinger.handshake().force)
+        publisher = FlowControlledPublisher(pinger.state_pub, wait=True)
+        answer = Future()
+        pinger.on_answer = lambda msg, now: answer.done() or answer.set_result((msg, now))
+        t0 = time.perf_counter_ns()
+        for _ in range(messages):
+            pinger.step += 1
+            publisher.publish(TrussState(step=pinger.step, command_requested=False))
+        t_published = time.perf_counter_ns()
+        pinger.send(request=True)
+        if not pinger.ros.spin_until(answer, timeout):
+            return {'sent': messages, 'received': None, 'lost': None,
+                    'error': f'no answer to the end marker within {timeout:g} s'}
+        msg, t_answer = answer.result()
+        received = int(msg.force) - before - 1        # without the marker itself
+        seconds = (t_answer - t0) * 1e-9
+        return {'sent': messages, 'received': received, 'lost': messages - received,
+                'seconds': seconds, 'messages_per_second': received / seconds,
+                'publish_seconds': (t_published - t0) * 1e-9,
+                'publish_retries': publisher.retries}
+    finally:
+        pinger.close()
+
+
+# ----------------------------------------------------------------- the loop's topics (section 3)
+
+
+class TopicRecorder:
+    """Arrival times (perf_counter ns) and steps of /truss/state and /truss/force_command."""
+
+    def __init__(self):
+        self.ros = PrivateContext('bench_probe')
+        self.states: List[tuple] = []
+        self.commands: List[tuple] = []
+        self.ros.node.create_subscription(
+            TrussState, STATE_TOPIC,
+            lambda m: self.states.append((time.perf_counter_ns(), m.step)), LOOP_QOS)
+        self.ros.node.create_subscription(
+            ForceCommand, COMMAND_TOPIC,
+            lambda m: self.commands.append((time.perf_counter_ns(), m.step)), LOOP_QOS)
+
+    def close(self) -> None:
+        self.ros.close()
+
+
+def shutdown_counters(line: str) -> Dict[str, int]:
+    """``{'late_cycles': 3, ...}`` from the text after a node's 'shutting down; '."""
+    return {k: int(v) for k, v in re.findall(r'(\w+) (-?\d+)', line)}
+
+
+# ----------------------------------------------------------------- command line (the echo)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog='bench_ros', description=__doc__.split('\n')[0])
+    parser.add_argument('role', choices=['echo'])
+    parser.add_argument('--executor', choices=sorted(EXECUTORS),
+                        default='SingleThreadedExecutor')
+    opts = parser.parse_args(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    return spin_node(EchoNode, 'bench_echo', ['bench_ros'],
+                     executor_class=EXECUTORS[opts.executor])
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""scripts/bench sections 1-3 (middleware, lockstep, realtime): a smoke run at tiny sizes.
+
+Checks the JSON keys and that the numbers are sane (no lost messages, positive round trips,
+the loop's message counts), not how fast anything is.
+"""
+
+import contextlib
+import io
+import json
+
+import pytest
+
+from fuzzy_fl_controller.tools import bench
+from fuzzy_fl_controller.tools.bench_ros import shutdown_counters
+
+EXECUTORS = {'SingleThreadedExecutor', 'EventsExecutor'}
+
+
+def test_shutdown_counters_are_read_from_the_log_line():
+    line = 'commands 40, repeated_requests 0, states_invalid 0, late_cycles 3'
+    assert shutdown_counters(line) == {'commands': 40, 'repeated_requests': 0,
+                                       'states_invalid': 0, 'late_cycles': 3}
+    assert shutdown_counters('') == {}
+
+
+@pytest.fixture(scope='module')
+def smoke_run(tmp_path_factory):
+    """One bench run of the three ROS sections at tiny sizes; (results JSON, stdout)."""
+    out = tmp_path_factory.mktemp('bench') / 'results.json'
+    out.write_text(json.dumps({'sections': {'core': {'kept': True}}}))
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = bench.main(['--sections', 'middleware', 'lockstep', 'realtime',
+                           '--round-trips', '60', '--messages', '500', '--periods', '0.5',
+                           '--duration', '1', '--out', str(out)])
+    assert code == 0
+    return json.loads(out.read_text()), printed.getvalue()
+
+
+def test_results_are_merged_with_the_machine_state(smoke_run):
+    doc, printed = smoke_run
+    assert {'cpu_count', 'load_average', 'python'} <= set(doc['machine'])
+    assert set(doc['sections']) == {'core', 'middleware', 'lockstep', 'realtime'}
+    assert doc['sections']['core'] == {'kept': True}
+    for title in ('1. Middleware', '2. Lockstep', '3. Realtime'):
+        assert f'## {title}' in printed
+
+
+def test_middleware_round_trips_and_throughput(smoke_run):
+    r = smoke_run[0]['sections']['middleware']
+    assert {(p['ping'], p['echo']) for p in r['pairs']} == {
+        (a, b) for a in EXECUTORS for b in EXECUTORS}
+    for pair in r['pairs']:
+        assert pair['count'] == 60, pair
+        assert 0 < pair['min_us'] <= pair['p50_us'] <= pair['p99_us'] <= pair['max_us']
+    assert r['floor_median_us'] > 0
+    assert {t['executor'] for t in r['throughput']} == EXECUTORS
+    for t in r['throughput']:
+        assert t['sent'] == 500 and t['received'] == 500 and t['lost'] == 0, t
+        assert t['messages_per_second'] > 0
+    assert all(e['exit_code'] == 0 for e in r['echo_processes']), r['echo_processes']
+
+
+def test_lockstep_records_every_message(smoke_run):
+    doc = smoke_run[0]['sections']
+    r = doc['lockstep']
+    assert r['exit_code'] == 0, r['stderr_tail']
+    assert r['states_recorded'] == r['states_expected'] == 1000
+    assert r['commands_recorded'] == r['commands_expected'] == r['control_steps'] == 200
+    assert r['plant_counters']['timeouts'] == 0
+    assert 0 < r['loop_seconds'] < r['wall_seconds']
+    assert r['floor_round_trip_us'] == doc['middleware']['floor_median_us']
+    assert r['floor_source'] == 'section 1 of this run'
+    assert r['ratio_loop_to_floor'] > 0 and r['real_time_factor_loop'] > 0
+
+
+def test_realtime_rates_jitter_latency_and_late_cycles(smoke_run):
+    r = smoke_run[0]['sections']['realtime']
+    assert r['exit_codes'] == {'plant': 0, 'controller': 0}
+    for key, nominal in (('state', 1000.0), ('command', 200.0)):
+        assert r[key]['nominal_hz'] == pytest.approx(nominal)
+        assert 0.5 * nominal < r[key]['rate_hz'] < 1.5 * nominal, r[key]
+        assert r[key]['jitter']['p50_us'] >= 0 and r[key]['jitter']['count'] > 0
+    assert r['latency']['count'] > 0 and r['latency']['p50_us'] > 0
+    assert isinstance(r['late_cycles']['plant'], int)
+    assert isinstance(r['late_cycles']['controller'], int)

@@ -1,4 +1,4 @@
-"""scripts/bench sections 1-3 (middleware, lockstep, realtime): a smoke run at tiny sizes.
+"""scripts/bench sections 1-3 and 5 (middleware, lockstep, realtime, soak): a smoke run.
 
 Checks the JSON keys and that the numbers are sane (no lost messages, positive round trips,
 the loop's message counts), not how fast anything is.
@@ -30,9 +30,9 @@ def smoke_run(tmp_path_factory):
     out.write_text(json.dumps({'sections': {'core': {'kept': True}}}))
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
-        code = bench.main(['--sections', 'middleware', 'lockstep', 'realtime',
+        code = bench.main(['--sections', 'middleware', 'lockstep', 'realtime', 'soak',
                            '--round-trips', '60', '--messages', '500', '--periods', '0.5',
-                           '--duration', '1', '--out', str(out)])
+                           '--duration', '1', '--soak-states', '4000', '--out', str(out)])
     assert code == 0
     return json.loads(out.read_text()), printed.getvalue()
 
@@ -40,7 +40,7 @@ def smoke_run(tmp_path_factory):
 def test_results_are_merged_with_the_machine_state(smoke_run):
     doc, printed = smoke_run
     assert {'cpu_count', 'load_average', 'python'} <= set(doc['machine'])
-    assert set(doc['sections']) == {'core', 'middleware', 'lockstep', 'realtime'}
+    assert set(doc['sections']) == {'core', 'middleware', 'lockstep', 'realtime', 'soak'}
     assert doc['sections']['core'] == {'kept': True}
     for title in ('1. Middleware', '2. Lockstep', '3. Realtime'):
         assert f'## {title}' in printed
@@ -84,3 +84,13 @@ def test_realtime_rates_jitter_latency_and_late_cycles(smoke_run):
     assert r['latency']['count'] > 0 and r['latency']['p50_us'] > 0
     assert isinstance(r['late_cycles']['plant'], int)
     assert isinstance(r['late_cycles']['controller'], int)
+
+
+def test_soak_measures_every_process_and_records_every_message(smoke_run):
+    r = smoke_run[0]['sections']['soak']
+    assert r['exit_codes'] == {'truss_plant': 0, 'fuzzy_fl_controller': 0, 'mcap_recorder': 0}
+    assert r['states_recorded'] == r['states_expected'] == 4000
+    assert r['commands_recorded'] == r['commands_expected'] == 800
+    assert set(r['memory']) == {'truss_plant', 'fuzzy_fl_controller', 'mcap_recorder'}
+    for m in r['memory'].values():
+        assert m['samples'] > 0 and 10.0 < m['start_mib'] <= m['max_mib'] < 2000.0

@@ -1,7 +1,7 @@
 """scripts/bench: benchmarks against the floor; writes bench/results.json and prints tables.
 
     bench [--sections KEY ...] [--periods P] [--round-trips N] [--messages M] [--duration S]
-          [--sizes M ...] [--repeat R] [--jobs J] [--methods RK45 DOP853 ...] [--quick]
+          [--soak-states N] [--sizes M ...] [--repeat R] [--jobs J] [--methods RK45 DOP853 ...] [--quick]
           [--out FILE]
 
 Sections are functions registered in ``BENCHMARKS`` (key, title, run, table); each run writes
@@ -20,6 +20,9 @@ its own key into the JSON (results of sections not run are kept), next to the ma
 * ``realtime`` (section 3): plant at 1 kHz, control at 200 Hz for ``--duration`` (10 s):
   achieved rates, period jitter and state-to-command latency at a subscriber in this
   process, late cycles from the nodes' shutdown lines.
+* ``soak`` (section 5, from issue 5): ``--soak-states`` (10^6) state messages of the lockstep
+  paper case through plant, controller and recorder, with each process's resident memory
+  sampled every second: at 5 % of the run (after start-up), at the end, its growth.
 * ``core`` (section 4, the core alone): paper runs per second (config/paper.yaml, mode fuzzy,
   40 forcing periods) of the scalar core (closed_loop.simulate), of the vectorized batch
   engine at M = 1, 100, 1000, 10000 scenarios per call and over ``--jobs`` processes, and of
@@ -559,6 +562,91 @@ def bench_core(opts) -> dict:
     return result
 
 
+# ----------------------------------------------------------------- soak
+
+
+def soak_table(r: dict) -> str:
+    """Memory of each process at the start and end of the soak run, and the message counts."""
+    lines = [f"case: {r['case']}",
+             '| process | RSS at 5 % (MiB) | RSS at the end (MiB) | growth (MiB) | '
+             'growth per 10^5 states (MiB) | max (MiB) |', '|---|---|---|---|---|---|']
+    for name, m in r['memory'].items():
+        lines.append(f"| {name} | {_fmt(m['start_mib'], '.1f')} | {_fmt(m['end_mib'], '.1f')} "
+                     f"| {_fmt(m['growth_mib'], '+.1f')} | "
+                     f"{_fmt(m['growth_per_1e5_states_mib'], '+.2f')} | "
+                     f"{_fmt(m['max_mib'], '.1f')} |")
+    lines += [f"states recorded: {r['states_recorded']} of {r['states_expected']}, commands "
+              f"{r['commands_recorded']} of {r['commands_expected']}; wall "
+              f"{r['wall_seconds']:.0f} s ({r['states_expected'] / r['wall_seconds']:.0f} "
+              f"states/s); exit codes {r['exit_codes']}",
+              'Limits: RSS includes the interpreter, rclpy and Fast DDS (tens of MiB at start); '
+              "the recorder's MCAP chunk buffer is bounded by its chunk size and flush period."]
+    return '\n'.join(lines)
+
+
+@benchmark('soak', '5. Soak: 10^6 states through controller and recorder, memory', soak_table)
+def bench_soak(opts) -> dict:
+    """The lockstep paper case over ``--soak-states`` plant steps; RSS of every process."""
+    import tempfile
+    from fuzzy_fl_controller import scenario
+    from fuzzy_fl_controller.log_reader import read_run
+    from fuzzy_fl_controller.tools.bench_ros import rss_mib
+    from fuzzy_fl_controller.tools.processes import NodeProcess
+    from fuzzy_fl_controller.tools.run_experiment import build_parameter_tree
+    from truss_plant.model import decimation
+    _ros_environment()
+    plant, cfg = _paper_case('fuzzy')
+    periods = opts.soak_states / (2.0 * plant.plant_rate_factor)
+    steps = plant.steps_for_periods(periods)
+    n_dec = decimation(plant.plant_rate_factor, cfg.control_rate_factor)
+    result = {'case': f'config/paper.yaml, mode fuzzy, lockstep, {periods:g} forcing periods '
+                      f'({steps} states, {steps // n_dec} commands), with the recorder',
+              'states_expected': steps, 'commands_expected': steps // n_dec}
+    with tempfile.TemporaryDirectory(prefix='bench_soak_') as out:
+        params = os.path.join(out, 'parameters.yaml')
+        with open(params, 'w', encoding='utf-8') as f:
+            f.write(scenario.to_parameter_yaml(
+                build_parameter_tree(PAPER_YAML, [], 'lockstep', periods)))
+        mcap_path = os.path.join(out, 'soak.mcap')
+        procs = [NodeProcess('mcap_recorder', 'fuzzy_fl_controller', 'recorder_node',
+                             ['-p', f'output:={mcap_path}'], os.path.join(out, 'rec.log')),
+                 NodeProcess('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node',
+                             ['--params-file', params], os.path.join(out, 'ctl.log')),
+                 NodeProcess('truss_plant', 'truss_plant', 'plant_node',
+                             ['--params-file', params], os.path.join(out, 'plant.log'))]
+        samples = {p.name: [] for p in procs}         # (fraction of the run done, MiB)
+        total_tau = steps * plant.step_size
+        t0 = time.perf_counter()
+        for p in procs:
+            p.start()
+        try:
+            while procs[-1].poll() is None and time.perf_counter() - t0 < 7200:
+                time.sleep(1.0)
+                text = procs[-1].last_line_with('progress: tau ')
+                done = float(text.split()[0]) / total_tau if text else 0.0
+                for p in procs:
+                    mib = rss_mib(p.process.pid) if p.poll() is None else None
+                    if mib is not None:
+                        samples[p.name].append((done, mib))
+            result['wall_seconds'] = time.perf_counter() - t0
+            time.sleep(0.5)
+        finally:
+            result['exit_codes'] = {p.name: p.stop() for p in reversed(procs)}
+        log = read_run(mcap_path)
+    result['states_recorded'] = int(len(log.states['step']))
+    result['commands_recorded'] = int(len(log.commands['step']))
+    result['memory'] = {}
+    for name, rows in samples.items():
+        warm = [mib for done, mib in rows if done >= 0.05] or [mib for _, mib in rows]
+        start, end = (warm[0], warm[-1]) if warm else (None, None)
+        growth = None if start is None else end - start
+        result['memory'][name] = {
+            'start_mib': start, 'end_mib': end, 'growth_mib': growth,
+            'growth_per_1e5_states_mib': None if growth is None else growth * 1e5 / steps,
+            'max_mib': max((m for _, m in rows), default=None), 'samples': len(rows)}
+    return result
+
+
 # ----------------------------------------------------------------- command line
 
 
@@ -591,6 +679,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='middleware: messages per throughput run (default: 20000)')
     parser.add_argument('--duration', type=float, default=10.0,
                         help='realtime: seconds measured (default: 10)')
+    parser.add_argument('--soak-states', type=int, default=1_000_000,
+                        help='soak: plant steps (= state messages) of the run (default: 10^6)')
     parser.add_argument('--sizes', type=int, nargs='+', default=[1, 100, 1000, 10000],
                         help='scenarios per batch call (default: 1 100 1000 10000)')
     parser.add_argument('--repeat', type=int, default=3, help='best of R (default: 3)')
@@ -600,7 +690,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='solve_ivp methods (default: RK45 DOP853; none to skip)')
     parser.add_argument('--quick', action='store_true',
                         help='smoke run: 2 periods, M up to 100, once, 300 round trips, '
-                        '3000 messages, 3 s realtime')
+                        '3000 messages, 3 s realtime, a soak of 20000 states')
     parser.add_argument('--out', default=os.path.join(ROOT, 'bench', 'results.json'))
     opts = parser.parse_args(argv)
     if opts.quick:
@@ -608,6 +698,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         opts.sizes = [m for m in opts.sizes if m <= 100] or [1]
         opts.round_trips, opts.messages = min(opts.round_trips, 300), min(opts.messages, 3000)
         opts.duration = min(opts.duration, 3.0)
+        opts.soak_states = min(opts.soak_states, 20000)
     machine = machine_state()
     print(f"machine: {machine['cpu_count']} x {machine['cpu_model']}, load average "
           + ' '.join(f'{v:.2f}' for v in machine['load_average'])

@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from truss_msgs.msg import ForceCommand, TrussState
 
-from fuzzy_fl_controller.tools.processes import _die_with_parent
+from fuzzy_fl_controller.tools.processes import die_with_parent
 from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
                                        FlowControlledPublisher, spin_node)
 
@@ -116,7 +116,7 @@ class EchoProcess:
         self.process = subprocess.Popen(
             [sys.executable, '-m', 'fuzzy_fl_controller.tools.bench_ros', 'echo',
              '--executor', executor], stdout=subprocess.PIPE, stderr=self.stderr,
-            stdin=subprocess.DEVNULL, text=True, preexec_fn=_die_with_parent)
+            stdin=subprocess.DEVNULL, text=True, preexec_fn=die_with_parent)
         self.result: Optional[dict] = None
 
     def __enter__(self) -> 'EchoProcess':
@@ -278,6 +278,18 @@ class TopicRecorder:
 
     def close(self) -> None:
         self.ros.close()
+
+
+def rss_mib(pid: int) -> Optional[float]:
+    """Resident set size of process ``pid`` in MiB (VmRSS), None once it has ended."""
+    try:
+        with open(f'/proc/{pid}/status', encoding='ascii') as f:
+            for line in f:
+                if line.startswith('VmRSS:'):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
 
 
 def shutdown_counters(line: str) -> Dict[str, int]:

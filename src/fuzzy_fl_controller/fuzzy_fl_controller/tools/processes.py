@@ -27,7 +27,7 @@ def find_executable(package: str, executable: str) -> str:
     return path
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """In the child: get SIGTERM when the runner dies, even by SIGKILL (Linux prctl)."""
     try:
         import ctypes
@@ -51,7 +51,7 @@ class NodeProcess:
         log = open(self.log_path, 'wb')
         self.process = subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL,
-                                        preexec_fn=_die_with_parent)
+                                        preexec_fn=die_with_parent)
         log.close()
 
     def poll(self) -> Optional[int]:

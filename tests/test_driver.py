@@ -38,8 +38,8 @@ def test_controller_runs_unchanged_against_the_driver_with_noisy_sensing(tmp_pat
     assert 'SimulatedTruss' in log and 'timeouts 0' in log
 
 
-def test_driver_with_sensor_imperfections_passes_the_conformance_check(node_processes,
-                                                                        tmp_path):
+def test_driver_with_sensor_imperfections_passes_the_conformance_check(
+        node_processes, tmp_path):
     node_processes('truss_plant', 'driver_node', '--params-file', PAPER_YAML,
                    '-p', 'expected_subscribers:=1', '-p', 'sensor_noise:=[0.001, 0.002]',
                    '-p', 'sensor_delay_steps:=3')

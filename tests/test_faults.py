@@ -195,8 +195,8 @@ def test_bad_states_are_rejected_counted_and_answered_safely(ros_node, node_proc
     assert controller.poll() is None
 
 
-def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(ros_node,
-                                                                       node_processes):
+def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(
+        ros_node, node_processes):
     """Injected commands (NaN, +-Inf, huge, wrong and repeated steps, a burst) to the
     lockstep plant: only the valid answer advances it, its states stay finite, every
     rejected command is counted on /diagnostics."""

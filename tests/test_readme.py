@@ -18,7 +18,8 @@ def _readme():
 def test_parameter_table_matches_the_specifications():
     text = _readme()
     block = text[text.index(BEGIN):text.index(END) + len(END)]
-    assert block == table(), 'regenerate: python -m fuzzy_fl_controller.tools.param_table README.md'
+    assert block == table(), \
+        'regenerate: python -m fuzzy_fl_controller.tools.param_table README.md'
 
 
 def test_readme_shows_the_two_commands_and_they_exist():

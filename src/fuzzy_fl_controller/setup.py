@@ -24,7 +24,8 @@ setup(
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
-    description='Fuzzy feedback-linearising controller for the truss plant (pure-Python core plus rclpy node).',
+    description=('Fuzzy feedback-linearising controller for the truss plant '
+                 '(pure-Python core plus rclpy node).'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

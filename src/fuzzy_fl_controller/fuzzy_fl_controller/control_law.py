@@ -196,4 +196,3 @@ class FuzzyFeedbackLinearization:
         bound = c.output_bound
         self.adaptive_outputs = [min(max(d + gain * p, -bound), bound)
                                  for d, p in zip(self.adaptive_outputs, psi)]
-

@@ -26,7 +26,8 @@ def _tangent_rk4_step(tau: float, x: float, v: float, dx: float, dv: float, h: f
     c = f(tau + hh, x + hh * b[0], v + hh * b[1], dx + hh * b[2], dv + hh * b[3])
     d = f(tau + h, x + h * c[0], v + h * c[1], dx + h * c[2], dv + h * c[3])
     s = h / 6.0
-    return (x + s * (a[0] + 2 * b[0] + 2 * c[0] + d[0]), v + s * (a[1] + 2 * b[1] + 2 * c[1] + d[1]),
+    return (x + s * (a[0] + 2 * b[0] + 2 * c[0] + d[0]),
+            v + s * (a[1] + 2 * b[1] + 2 * c[1] + d[1]),
             dx + s * (a[2] + 2 * b[2] + 2 * c[2] + d[2]),
             dv + s * (a[3] + 2 * b[3] + 2 * c[3] + d[3]))
 

@@ -143,7 +143,8 @@ def dimensional_restoring_force(big_x: float, temperature: float, area: float, l
 PLANT_PARAMS = [
     ParamSpec('theta', DOUBLE, 0.69, 'Nondimensional temperature T/T_M.',
               minimum=0.0, exclusive_minimum=True, read_only=True, symbol='θ'),
-    ParamSpec('gamma', DOUBLE, 0.020, 'Forcing amplitude P0/(m L0 omega0^2) of gamma sin(Omega tau).',
+    ParamSpec('gamma', DOUBLE, 0.020,
+              'Forcing amplitude P0/(m L0 omega0^2) of gamma sin(Omega tau).',
               minimum=0.0, read_only=True, symbol='γ'),
     ParamSpec('omega', DOUBLE, 0.5, 'Forcing frequency Omega = w/omega0; also sets the step '
               'h = pi/(plant_rate_factor Omega).',

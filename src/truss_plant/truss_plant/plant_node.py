@@ -112,10 +112,10 @@ class TrussPlantNode(Node):
         self.ready_since = None
         self.wall_period = self.h * p['seconds_per_tau']
         self.gate = self.create_timer(0.01, self._wait_for_peers, clock=self.steady)
+        length = f'{self.total_steps} steps' if self.total_steps else 'until shut down'
         self.get_logger().info(
-            f"{p['time_mode']}: {type(self.adapter).__name__}, h = {self.h:.6g} tau, {self.decimation} steps per "
-            f'control sample, ' + (f'{self.total_steps} steps' if self.total_steps else
-                                   'until shut down') + f"; waiting for "
+            f"{p['time_mode']}: {type(self.adapter).__name__}, h = {self.h:.6g} tau, "
+            f'{self.decimation} steps per control sample, {length}; waiting for '
             f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
 
     def destroy_node(self) -> None:

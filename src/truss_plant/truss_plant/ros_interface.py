@@ -227,7 +227,6 @@ def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-
 def raise_keyboard_interrupt(signum, frame):
     """Signal handler: end the process's main loop as Ctrl-C does (tools without a node)."""
     raise KeyboardInterrupt
@@ -263,8 +262,8 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
-    within 0.1 s; the node is destroyed while its context is still valid, so its last log lines reach
-    /rosout, and the exit code is 0. (rclpy's EventsExecutor is faster, but here it lost
+    within 0.1 s; the node is destroyed while its context is still valid, so its last log lines
+    reach /rosout, and the exit code is 0. (rclpy's EventsExecutor is faster, but here it lost
     every message of one of two publishing processes in lockstep runs; see the benchmarks.)
     A node that cannot start (a parameter file rcl cannot read, bad parameters) exits with
     code 2.

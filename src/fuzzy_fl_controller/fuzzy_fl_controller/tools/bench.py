@@ -1,7 +1,8 @@
 """scripts/bench: benchmarks against the floor; writes bench/results.json and prints tables.
 
     bench [--sections KEY ...] [--periods P] [--round-trips N] [--messages M] [--duration S]
-          [--soak-states N] [--sizes M ...] [--repeat R] [--jobs J] [--methods RK45 DOP853 ...] [--quick]
+          [--soak-states N] [--sizes M ...] [--repeat R] [--jobs J]
+          [--methods RK45 DOP853 ...] [--quick]
           [--out FILE]
 
 Sections are functions registered in ``BENCHMARKS`` (key, title, run, table); each run writes

@@ -85,11 +85,11 @@ def run(args) -> int:
         print(f'run_experiment: error: {mcap_path} exists; choose a new --out',
               file=sys.stderr)
         return 2
+    run_metadata = (('time_mode', args.mode), ('periods', args.periods),
+                    ('git_revision', git_revision()))
     recorder_args = ['-p', f'output:={mcap_path}', '-p', f'run_parameters_file:={params_path}',
-                     '-p', 'run_metadata:=[' + ','.join(
-                         f"'{k}={v}'" for k, v in (('time_mode', args.mode),
-                                                  ('periods', args.periods),
-                                                  ('git_revision', git_revision()))) + ']']
+                     '-p', 'run_metadata:=[' + ','.join(f"'{k}={v}'" for k, v in run_metadata)
+                     + ']']
     executables = {name: exe for name, _, exe in NODES}
     executables['truss_plant'] = args.plant
     try:
@@ -110,7 +110,7 @@ def run(args) -> int:
     try:
         for p in processes:
             p.start()
-        while plant_process.poll() is None:         # the plant exits once the periods are simulated
+        while plant_process.poll() is None:    # the plant exits once the periods are simulated
             time.sleep(0.1)
             dead = [p for p in processes[:-1] if p.poll() is not None]
             if dead:

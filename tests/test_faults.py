@@ -13,13 +13,14 @@ def test_sigint_while_messages_flood_in_exits_cleanly(ros_node, node_processes):
     """A signal arriving inside a subscription's message conversion must not crash the node.
 
     SIGINT used to raise KeyboardInterrupt inside rclpy's C conversion of a TrussState, which
-    surfaced as a RuntimeError and exit code 1 (seen once in CI). Five controllers, each
+    surfaced as a RuntimeError and exit code 1 (seen once in CI). Eight controllers, each
     stopped while a few thousand states per second arrive, must all exit with 0.
     """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
     from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
     state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
-    for trial in range(5):
+    for trial in range(8):
         proc = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
                               PAPER_YAML, '-p', 'time_mode:=realtime',
                               name=f'controller_{trial}')
@@ -27,9 +28,12 @@ def test_sigint_while_messages_flood_in_exits_cleanly(ros_node, node_processes):
         step = 0
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
-            for _ in range(50):
-                step += 1
-                state_pub.publish(TrussState(step=step, x=0.3, x_dot=0.0))
+            try:
+                for _ in range(50):
+                    step += 1
+                    state_pub.publish(TrussState(step=step, x=0.3, x_dot=0.0))
+            except _rclpy.RCLError:     # keep-all history full: the reader is behind
+                pass
             ros_node.executor_for_test.spin_once(timeout_sec=0.0)
         code = proc.stop()
         assert code == 0, f'trial {trial}: exit {code}\n{proc.log_tail()}'

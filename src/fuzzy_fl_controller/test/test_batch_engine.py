@@ -203,8 +203,8 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     out = tmp_path / 'bench' / 'results.json'
     out.parent.mkdir()
     out.write_text(json.dumps({'sections': {'lockstep': {'kept': True}}}))
-    assert bench.main(['--quick', '--sizes', '1', '--methods', '--jobs', '1',
-                       '--out', str(out)]) == 0
+    assert bench.main(['--sections', 'core', '--quick', '--sizes', '1', '--methods',
+                       '--jobs', '1', '--out', str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc['sections']['lockstep'] == {'kept': True}          # other sections kept
     core = doc['sections']['core']
@@ -212,4 +212,4 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     assert [b['M'] for b in core['batch']] == [1]
     assert {'load_average', 'cpu_count', 'python', 'numpy'} <= set(doc['machine'])
     assert 'runs/s' in capsys.readouterr().out
-    assert [b.key for b in bench.BENCHMARKS] == ['core']
+    assert set(doc['sections']) == {'lockstep', 'core'}             # only what was asked

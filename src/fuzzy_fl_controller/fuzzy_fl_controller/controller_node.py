@@ -8,7 +8,8 @@ Subscribes ``/truss/state``, publishes ``/truss/force_command`` and
   answered gets the same command again, without a second control (or adaptation) step.
 * realtime: a timer at the control period (ROS time, so it follows ``/clock`` under
   ``use_sim_time``) computes the force from the newest state received (latest-state
-  semantics); late timer cycles are counted.
+  semantics); a late tick takes the samples it missed, so the average rate holds, and
+  counts a late cycle.
 
 Safety (:mod:`fuzzy_fl_controller.safety`): a non-finite state or one outside
 ``state_bounds`` is rejected; a lockstep request carrying it is answered with the safe command
@@ -42,6 +43,7 @@ from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STAT
                                        on_parameter_change, spin_node)
 from truss_plant.watchdog import Watchdog
 
+MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
 FAULT_COUNTERS = ('states_non_finite', 'states_out_of_bounds', 'states_out_of_order',
                   'safe_commands', 'state_lapses', 'late_cycles')
 
@@ -83,8 +85,9 @@ class FuzzyFLControllerNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         if not self.lockstep:
             period = self.controller.config.control_period * self.params['seconds_per_tau']
-            self.period = period
-            self.last_tick = None
+            self.period_ns = int(round(period * 1e9))
+            self.timer_start_ns = None
+            self.samples_done = 0
             self.create_timer(period, self._on_timer)
         self.get_logger().info(
             f"{self.params['time_mode']}: mode {self.controller.config.mode}, control period "
@@ -163,12 +166,28 @@ class FuzzyFLControllerNode(Node):
         self._control(msg, msg.header.stamp)
 
     def _on_timer(self) -> None:
-        now = time.monotonic()
-        if self.last_tick is not None and now - self.last_tick > 1.5 * self.period:
+        """Realtime: the control samples due by now (ROS time), so the rate never drifts.
+
+        rcl skips the periods a late callback missed; a tick that comes more than a period
+        late therefore takes the missed samples too (at most MAX_CATCH_UP, the rest of a
+        long stall is dropped) and counts a late cycle.
+        """
+        now_ns = self.get_clock().now().nanoseconds
+        if self.timer_start_ns is None:
+            self.timer_start_ns = now_ns - self.period_ns      # this tick is sample 1
+        due = (now_ns - self.timer_start_ns) // self.period_ns
+        behind = due - self.samples_done
+        self.samples_done = max(due, self.samples_done)
+        if behind > 1:
             self.counters['late_cycles'] += 1
-        self.last_tick = now
+        for _ in range(min(behind, MAX_CATCH_UP)):
+            self._sample()
+
+    def _sample(self) -> None:
+        """Realtime: one control sample from the newest valid state (or the safe command)."""
         if self.latest_state is None:
             return                      # no plant seen yet: nothing to command
+        now = time.monotonic()
         stamp = self.get_clock().now().to_msg()
         lapses = self.state_watchdog.lapses
         if self.state_watchdog.expired(now):

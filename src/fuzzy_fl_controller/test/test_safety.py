@@ -5,9 +5,10 @@ import math
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControllerConfig,
-                                             FuzzyFeedbackLinearization, MODES)
-from fuzzy_fl_controller.safety import SAFETY_PARAMS, SafeController, state_fault
+from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization, MODES
+from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.safety import SafeController, state_fault
+from truss_plant.node_parameters import DRIVER_NODE_PARAMS
 from truss_plant.parameters import ParameterError, validate
 
 BOUNDS = (-1.5, 1.5, -20.0, 20.0)
@@ -64,10 +65,20 @@ bad_numbers = st.sampled_from([float('nan'), float('inf'), float('-inf')])
 @settings(max_examples=200, deadline=None)
 @given(data=st.data())
 def test_any_invalid_parameter_raises_an_error_that_names_it(data):
-    """An out-of-range, non-finite or wrongly typed value of any parameter is refused."""
-    specs = [s for s in CONTROLLER_PARAMS + SAFETY_PARAMS]
+    """An out-of-range, non-finite or wrongly typed value of any parameter is refused.
+
+    Over every parameter of both nodes (the driver's too), with the error naming it.
+    """
+    owner, specs = data.draw(st.sampled_from([('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS),
+                                              ('truss_plant', DRIVER_NODE_PARAMS)]))
     spec = data.draw(st.sampled_from(specs))
     candidates = [st.just('not a number') if spec.type != 'string' else st.just(12.5)]
+    if spec.type == 'integer':
+        candidates.append(st.floats(0.5, 1e3).filter(lambda v: v != int(v)))
+        if spec.minimum is not None:
+            candidates.append(st.integers(-10**6, int(spec.minimum) - 1))
+        if spec.maximum is not None:
+            candidates.append(st.integers(int(spec.maximum) + 1, 10**9))
     if spec.type == 'double':
         candidates.append(bad_numbers)
         if spec.minimum is not None:
@@ -86,7 +97,5 @@ def test_any_invalid_parameter_raises_an_error_that_names_it(data):
     value = data.draw(st.one_of(*candidates))
     values = {spec.name: value}
     with pytest.raises(ParameterError) as info:
-        validate(CONTROLLER_PARAMS + SAFETY_PARAMS, values, owner='fuzzy_fl_controller')
-        ControllerConfig.from_dict({k: v for k, v in values.items()
-                                    if k in {s.name for s in CONTROLLER_PARAMS}})
+        validate(specs, values, owner=owner)
     assert spec.name in str(info.value)

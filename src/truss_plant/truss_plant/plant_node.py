@@ -71,7 +71,7 @@ class TrussPlantNode(Node):
         super().__init__('truss_plant')
         specs = PLANT_NODE_PARAMS + list(extra_params)
         self.params = declare_validated(self, specs, _check_plant)
-        on_parameter_change(self, specs, lambda: self.params, _check_plant, self.params.update)
+        on_parameter_change(self, specs, lambda: self.params, _check_plant, self._apply_changes)
         p = self.params
         config = PlantConfig.from_dict(pick(PLANT_PARAMS, p))
         self.lockstep = p['time_mode'] == 'lockstep'
@@ -95,7 +95,7 @@ class TrussPlantNode(Node):
 
         self.state_pub = FlowControlledPublisher(
             self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
-            wait=p['time_mode'] == 'lockstep')
+            wait=self.lockstep)
         self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
                           if p['publish_clock'] else None)
         self.create_subscription(ForceCommand, COMMAND_TOPIC, self._on_command, LOOP_QOS)
@@ -117,6 +117,10 @@ class TrussPlantNode(Node):
             f"{p['time_mode']}: {type(self.adapter).__name__}, h = {self.h:.6g} tau, "
             f'{self.decimation} steps per control sample, {length}; waiting for '
             f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
+
+    def _apply_changes(self, changes: dict) -> None:
+        self.params.update(changes)
+        self.command_watchdog.timeout = self.params['command_timeout']
 
     def destroy_node(self) -> None:
         """Log the counters once, release the adapter, then destroy."""

@@ -86,9 +86,8 @@ class FuzzyFLControllerNode(Node):
         if not self.lockstep:
             period = self.controller.config.control_period * self.params['seconds_per_tau']
             self.period_ns = int(round(period * 1e9))
-            self.timer_start_ns = None
-            self.samples_done = 0
-            self.create_timer(period, self._on_timer)
+            self.next_call_ns = None      # the timer's schedule, as rcl keeps it
+            self.timer = self.create_timer(period, self._on_timer)
         self.get_logger().info(
             f"{self.params['time_mode']}: mode {self.controller.config.mode}, control period "
             f'{self.controller.config.control_period:.6g} tau')
@@ -168,19 +167,19 @@ class FuzzyFLControllerNode(Node):
     def _on_timer(self) -> None:
         """Realtime: the control samples due by now (ROS time), so the rate never drifts.
 
-        rcl skips the periods a late callback missed; a tick that comes more than a period
-        late therefore takes the missed samples too (at most MAX_CATCH_UP, the rest of a
-        long stall is dropped) and counts a late cycle.
+        rcl keeps the timer on its schedule but skips the periods a late callback missed: the
+        next scheduled call then lies more than one period after the previous one. Such a
+        tick takes the missed samples too (at most MAX_CATCH_UP, the rest of a long stall
+        is dropped) and counts a late cycle.
         """
-        now_ns = self.get_clock().now().nanoseconds
-        if self.timer_start_ns is None:
-            self.timer_start_ns = now_ns - self.period_ns      # this tick is sample 1
-        due = (now_ns - self.timer_start_ns) // self.period_ns
-        behind = due - self.samples_done
-        self.samples_done = max(due, self.samples_done)
-        if behind > 1:
+        next_ns = self.get_clock().now().nanoseconds + self.timer.time_until_next_call()
+        due = 1
+        if self.next_call_ns is not None:
+            due = max(1, round((next_ns - self.next_call_ns) / self.period_ns))
+        self.next_call_ns = next_ns
+        if due > 1:
             self.counters['late_cycles'] += 1
-        for _ in range(min(behind, MAX_CATCH_UP)):
+        for _ in range(min(due, MAX_CATCH_UP)):
             self._sample()
 
     def _sample(self) -> None:

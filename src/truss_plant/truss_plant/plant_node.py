@@ -154,7 +154,9 @@ class TrussPlantNode(Node):
         else:
             self.start_time = now
             self.create_timer(self.wall_period, self._on_tick, clock=self.steady)
-            self.create_timer(min(0.01, self.params['command_timeout'] / 4),
+            # a quarter of the timeout: few wake-ups of the executor that also runs the 1 kHz
+            # stepping timer, a lapse noticed within 1.25 command_timeout
+            self.create_timer(self.params['command_timeout'] / 4,
                               self._on_command_watchdog, clock=self.steady)
 
     # --- publishing ---------------------------------------------------------------------

@@ -19,8 +19,10 @@ its own key into the JSON (results of sections not run are kept), next to the ma
   factor, messages in the MCAP, and the loop time over section 1's floor (SingleThreadedExecutor
   median round trip x control steps; from this run, else from the results file).
 * ``realtime`` (section 3): plant at 1 kHz, control at 200 Hz for ``--duration`` (10 s):
-  achieved rates, period jitter and state-to-command latency at a subscriber in this
-  process, late cycles from the nodes' shutdown lines.
+  achieved rates; period jitter by the publishers' write timestamps (the nodes' own timing),
+  by the middleware's arrival timestamps and at this process's callback; state-to-command
+  latency (the plant's write of a state to the arrival of its command); late cycles from the
+  nodes' shutdown lines.
 * ``soak`` (section 5, from issue 5): ``--soak-states`` (10^6) state messages of the lockstep
   paper case through plant, controller and recorder, with each process's resident memory
   sampled every second: at 5 % of the run (after start-up), at the end, its growth.
@@ -305,15 +307,19 @@ def _paper_parameter(name: str, default):
 def realtime_table(r: dict) -> str:
     """Rates and jitter per topic, state-to-command latency, late cycles."""
     lines = [f"case: {r['case']}",
-             '| topic | nominal Hz | achieved Hz | jitter p50 us | jitter p99 us | '
-             'jitter max us |', '|---|---|---|---|---|---|']
+             '| topic | nominal Hz | achieved Hz | period jitter p50 / p99 / max us '
+             '(publisher) | p99 at arrival (middleware) | p99 at this probe\'s callback |',
+             '|---|---|---|---|---|---|']
     for topic in ('state', 'command'):
         t = r[topic]
         j = t['jitter']
         lines.append(f"| {t['topic']} | {t['nominal_hz']:.0f} | {t['rate_hz']:.1f} | "
-                     f"{_fmt(j['p50_us'])} | {_fmt(j['p99_us'])} | {_fmt(j['max_us'])} |")
+                     f"{_fmt(j['p50_us'])} / {_fmt(j['p99_us'])} / {_fmt(j['max_us'])} | "
+                     f"{_fmt(t['jitter_received']['p99_us'])} | "
+                     f"{_fmt(t['jitter_probe_callback']['p99_us'])} |")
     lat = r['latency']
-    lines += [f"state-to-command latency (command arrival - arrival of the state of its step, "
+    lines += [f"state-to-command latency (the plant's write of a state to the arrival here of "
+              f"the command computed from it, "
               f"{lat['count']} commands): p50 {_fmt(lat['p50_us'])} us, p99 "
               f"{_fmt(lat['p99_us'])} us, max {_fmt(lat['max_us'])} us; commands whose state "
               f"was not seen: {r['latency_unmatched']}",
@@ -324,8 +330,10 @@ def realtime_table(r: dict) -> str:
               + ', '.join(f"{r[k]['topic']} "
                           + ('met' if (r[k]['jitter']['p99_us'] or math.inf) < 1000 else 'NOT met')
                           for k in ('state', 'command')),
-              'Jitter = |inter-arrival - nominal| at a subscriber in the bench process, so it '
-              "includes the bench's own Python executor (one callback per spin_once). The "
+              'Period jitter = |interval - nominal| between consecutive messages, by the '
+              "publisher's write timestamps (the node's own timing; the target applies to "
+              "it), by the middleware's arrival timestamps, and at this probe's Python "
+              'callback (which adds its own executor). The '
               "latency includes the wait for the controller's timer, which is not in phase "
               'with the plant (0 to 1 ms: it takes the newest state). Limits: '
               "the plant's and controller's timers are rclpy timers dispatched by the Python "
@@ -384,20 +392,26 @@ def bench_realtime(opts) -> dict:
     result['exit_codes'] = codes
     result['counters'] = counters
     result['late_cycles'] = {name: counters[name].get('late_cycles') for name in counters}
-    states = np.array(recorder.states, dtype=np.int64).reshape(-1, 2)
-    commands = np.array(recorder.commands, dtype=np.int64).reshape(-1, 2)
-    for key, topic, arrivals, nominal in (('state', '/truss/state', states, state_period),
-                                          ('command', '/truss/force_command', commands,
-                                           command_period)):
-        t = arrivals[(arrivals[:, 0] >= t_start) & (arrivals[:, 0] < t_end), 0]
+    # columns: callback (perf_counter), step, source (publisher's write), received (middleware)
+    states = np.array(recorder.states, dtype=np.int64).reshape(-1, 4)
+    commands = np.array(recorder.commands, dtype=np.int64).reshape(-1, 4)
+    for key, topic, rows, nominal in (('state', '/truss/state', states, state_period),
+                                      ('command', '/truss/force_command', commands,
+                                       command_period)):
+        window = rows[(rows[:, 0] >= t_start) & (rows[:, 0] < t_end)]
+
+        def jitter(column, window=window, nominal=nominal):
+            return _percentiles_us(np.abs(np.diff(window[:, column]) - nominal * 1e9))
         result[key] = {'topic': topic, 'nominal_hz': 1.0 / nominal,
-                       'received': int(len(t)), 'rate_hz': len(t) / opts.duration,
-                       'jitter': _percentiles_us(np.abs(np.diff(t) - nominal * 1e9))}
+                       'received': int(len(window)), 'rate_hz': len(window) / opts.duration,
+                       'jitter': jitter(2), 'jitter_received': jitter(3),
+                       'jitter_probe_callback': jitter(0)}
     in_window = commands[(commands[:, 0] >= t_start) & (commands[:, 0] < t_end)]
     index = np.searchsorted(states[:, 1], in_window[:, 1], side='right') - 1
     matched = ((index >= 0) & (states[np.maximum(index, 0), 1] == in_window[:, 1])
                if len(states) else np.zeros(len(in_window), dtype=bool))
-    result['latency'] = _percentiles_us(in_window[matched, 0] - states[index[matched], 0])
+    # the state's write by the plant to the command's arrival, through the controller
+    result['latency'] = _percentiles_us(in_window[matched, 3] - states[index[matched], 2])
     result['latency_unmatched'] = int(np.count_nonzero(~matched))
     return result
 

@@ -263,18 +263,27 @@ def measure_throughput(messages: int, timeout: float = 120.0) -> dict:
 
 
 class TopicRecorder:
-    """Arrival times (perf_counter ns) and steps of /truss/state and /truss/force_command."""
+    """Per message of /truss/state and /truss/force_command: (perf_counter ns at the
+    callback, step, source timestamp, received timestamp).
+
+    The middleware's timestamps (system clock, ns) say when the publishing node wrote the
+    message and when it arrived here, free of this process's own executor delays.
+    """
 
     def __init__(self):
         self.ros = PrivateContext('bench_probe')
         self.states: List[tuple] = []
         self.commands: List[tuple] = []
-        self.ros.node.create_subscription(
-            TrussState, STATE_TOPIC,
-            lambda m: self.states.append((time.perf_counter_ns(), m.step)), LOOP_QOS)
-        self.ros.node.create_subscription(
-            ForceCommand, COMMAND_TOPIC,
-            lambda m: self.commands.append((time.perf_counter_ns(), m.step)), LOOP_QOS)
+        for msg_type, topic, rows in ((TrussState, STATE_TOPIC, self.states),
+                                      (ForceCommand, COMMAND_TOPIC, self.commands)):
+            self.ros.node.create_subscription(msg_type, topic, self._recorder(rows), LOOP_QOS)
+
+    @staticmethod
+    def _recorder(rows: List[tuple]) -> Callable:
+        def on_message(msg, info) -> None:
+            rows.append((time.perf_counter_ns(), msg.step, info.get('source_timestamp', 0),
+                         info.get('received_timestamp', 0)))
+        return on_message
 
     def close(self) -> None:
         self.ros.close()

@@ -263,10 +263,12 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
     within 0.1 s; the node is destroyed while its context is still valid, so its last log lines
-    reach /rosout, and the exit code is 0. (rclpy's EventsExecutor is faster, but here it lost
-    every message of one of two publishing processes in lockstep runs; see the benchmarks.)
-    A node that cannot start (a parameter file rcl cannot read, bad parameters) exits with
-    code 2.
+    reach /rosout, and the exit code is 0. Plant and controller keep the default executor:
+    rclpy's EventsExecutor halves a bare round trip (scripts/bench, section 1) but made
+    neither the lockstep loop nor the realtime plant faster, and with every node on it an
+    early lockstep run lost the messages of one publisher; the recorder uses it for its
+    throughput. A node that cannot start (a parameter file rcl cannot read, bad parameters)
+    exits with code 2.
     """
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

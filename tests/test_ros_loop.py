@@ -243,3 +243,27 @@ def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):
                 ['ps', '-p', str(plant)], capture_output=True).returncode == 0:
             time.sleep(0.2)
     assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1
+
+
+def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_processes):
+    """With use_sim_time the realtime controller runs on the plant's /clock: its commands are
+    stamped in simulation time (tau * seconds_per_tau from 0), not wall time."""
+    from truss_msgs.msg import ForceCommand, TrussState
+    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    states, commands = [], []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
+    realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+    node_processes('fuzzy_fl_controller', 'controller_node', *realtime,
+                   '-p', 'use_sim_time:=true')
+    node_processes('truss_plant', 'plant_node', *realtime, '-p', 'expected_subscribers:=2')
+    assert spin_until(ros_node, lambda: len(commands) > 50, 30.0)
+
+    def seconds(stamp):
+        return stamp.sec + 1e-9 * stamp.nanosec
+    newest_state = max(seconds(s.header.stamp) for s in states)
+    for cmd in commands[-20:]:
+        assert 0.0 < seconds(cmd.header.stamp) <= newest_state + 1e-6   # simulation time
+    control_period = np.pi / 100.0              # tau, at seconds_per_tau = 1
+    stamps = np.array([seconds(c.header.stamp) for c in commands[-30:]])
+    assert np.median(np.diff(stamps)) == pytest.approx(control_period, rel=0.05)

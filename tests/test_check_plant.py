@@ -156,3 +156,15 @@ def test_jitter_default_bound_is_half_a_period():
     slow = [10300] * 500                         # 3 % slow: rate fails, jitter does not
     assert not clause_rate(_realtime_observation(slow), timing).passed
     assert clause_jitter(_realtime_observation(slow), timing, None).passed
+
+
+def test_timing_comes_from_a_driver_parameter_file_too(tmp_path):
+    """A driver's own parameters in the file are passed over; the timing is the plant's."""
+    from fuzzy_fl_controller.tools.check_plant import load_timing
+    params = tmp_path / 'driver.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    omega: 0.5\n'
+                      'truss_plant:\n  ros__parameters:\n    plant_rate_factor: 1000.0\n'
+                      '    sensor_noise: [0.001, 0.002]\n    encoder_port: /dev/ttyUSB0\n')
+    timing = load_timing(str(params), ["/**.time_mode='realtime'"])
+    assert timing.h == pytest.approx(math.pi / 500.0, rel=1e-15)
+    assert timing.decimation == 5 and timing.time_mode == 'realtime'

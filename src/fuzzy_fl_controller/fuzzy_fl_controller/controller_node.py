@@ -35,12 +35,12 @@ from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
                                              ControllerConfig, FuzzyFeedbackLinearization)
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
-from fuzzy_fl_controller.safety import SafeController, state_fault
+from fuzzy_fl_controller.safety import SafeController
 from truss_plant.parameters import pick
 from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
                                        STATUS_QOS, STATUS_TOPIC, CounterDiagnostics,
                                        FlowControlledPublisher, declare_validated,
-                                       on_parameter_change, spin_node)
+                                       on_parameter_change, spin_node, stamp_to_ns)
 from truss_plant.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
@@ -106,7 +106,7 @@ class FuzzyFLControllerNode(Node):
 
     def _on_state(self, msg: TrussState) -> None:
         now = time.monotonic()
-        fault = state_fault(msg.x, msg.x_dot, self.params['state_bounds'])
+        fault = self.safe.state_fault(msg.x, msg.x_dot)
         if fault is not None:
             key = 'states_non_finite' if fault == 'state_non_finite' else 'states_out_of_bounds'
             self.counters[key] += 1
@@ -117,7 +117,7 @@ class FuzzyFLControllerNode(Node):
             if self.lockstep and msg.command_requested:
                 self._request(msg)      # answered with the safe command
             return
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns = stamp_to_ns(msg.header.stamp)
         older = msg.step < self.newest_step or stamp_ns < self.newest_stamp_ns
         if older and not self.state_watchdog.expired(now):
             self.counters['states_out_of_order'] += 1

@@ -59,9 +59,13 @@ class SafeController:
         self.law = law
         self.state_bounds = tuple(state_bounds)
 
+    def state_fault(self, x: float, x_dot: float) -> Optional[str]:
+        """Why the state must be rejected under ``state_bounds``, or None."""
+        return state_fault(x, x_dot, self.state_bounds)
+
     def compute(self, x: float, x_dot: float) -> ControlOutput:
         """The law's output for an accepted state, else the safe command with the reason."""
-        fault = state_fault(x, x_dot, self.state_bounds)
+        fault = self.state_fault(x, x_dot)
         if fault is not None:
             return safe_output(self.law, fault)
         out = self.law.compute(x, x_dot)

@@ -222,6 +222,11 @@ def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
     return Time(sec=int(sec), nanosec=nanosec)
 
 
+def stamp_to_ns(stamp: Time) -> int:
+    """builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
 def finite(*values: float) -> bool:
     """True if every value is a finite number."""
     return all(math.isfinite(v) for v in values)

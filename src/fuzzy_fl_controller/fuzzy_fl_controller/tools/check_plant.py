@@ -43,6 +43,7 @@ import sys
 import time
 from typing import List, Optional, Tuple
 
+import numpy as np
 import rclpy
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
@@ -51,9 +52,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 
 from fuzzy_fl_controller import scenario
-from truss_plant.model import decimation
+from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
-from truss_plant.parameters import validate
+from truss_plant.parameters import pick, validate
+from truss_plant.ros_interface import stamp_to_ns
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT') or os.getcwd()
 PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
@@ -121,31 +123,24 @@ class Timing:
 
 
 def load_timing(params_file: str, overrides: List[str]) -> Timing:
-    """Plant timing from a ROS 2 parameter file plus ``--set`` overrides (validated)."""
+    """Plant timing from a ROS 2 parameter file plus ``--set`` overrides (validated).
+
+    Parameters the plant node does not have (a driver's own) are passed over.
+    """
     tree = scenario.apply_overrides(scenario.load_parameter_file(params_file), overrides)
-    values = validate(PLANT_NODE_PARAMS, scenario.node_parameters(tree, scenario.PLANT_NODE),
+    values = validate(PLANT_NODE_PARAMS,
+                      pick(PLANT_NODE_PARAMS, scenario.node_parameters(tree, scenario.PLANT_NODE)),
                       owner=scenario.PLANT_NODE)
-    return Timing(h=math.pi / (values['plant_rate_factor'] * values['omega']),
+    return Timing(h=PlantConfig.from_dict(pick(PLANT_PARAMS, values)).step_size,
                   decimation=decimation(values['plant_rate_factor'],
                                         values['control_rate_factor']),
                   seconds_per_tau=values['seconds_per_tau'], time_mode=values['time_mode'],
                   lockstep_timeout=values['lockstep_timeout'])
 
 
-def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time as integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
 def percentile(values: List[float], q: float) -> float:
-    """The q-th percentile (0..100) of ``values``, linear interpolation."""
-    s = sorted(values)
-    if not s:
-        return math.nan
-    pos = (len(s) - 1) * q / 100.0
-    lo = int(math.floor(pos))
-    hi = min(lo + 1, len(s) - 1)
-    return s[lo] + (s[hi] - s[lo]) * (pos - lo)
+    """The q-th percentile (0..100) of ``values`` (nan if there are none)."""
+    return float(np.percentile(values, q)) if len(values) else math.nan
 
 
 @dataclass
@@ -507,7 +502,7 @@ def clause_monotonic(obs: Observation, timing: Timing) -> Clause:
             if m.step != prev.step + 1:
                 counts['step'] += 1
                 _first(problems, f'step {prev.step} followed by {m.step}')
-            if stamp_ns(m.header.stamp) <= stamp_ns(prev.header.stamp):
+            if stamp_to_ns(m.header.stamp) <= stamp_to_ns(prev.header.stamp):
                 counts['stamp'] += 1
                 _first(problems, f'stamp not increasing at step {m.step}')
         expected_tau = m.step * timing.h
@@ -516,7 +511,7 @@ def clause_monotonic(obs: Observation, timing: Timing) -> Clause:
         if err_tau > TAU_RTOL * abs(expected_tau):
             counts['tau'] += 1
             _first(problems, f'step {m.step}: tau {m.tau!r}, step h = {expected_tau!r}')
-        err_stamp = abs(stamp_ns(m.header.stamp) - m.tau * timing.seconds_per_tau * 1e9)
+        err_stamp = abs(stamp_to_ns(m.header.stamp) - m.tau * timing.seconds_per_tau * 1e9)
         worst_stamp = max(worst_stamp, err_stamp)
         if err_stamp > STAMP_TOL_NS:
             counts['stamp_tau'] += 1

@@ -6,10 +6,12 @@ Subscribes ``/truss/state``, publishes ``/truss/force_command`` and
 * lockstep: answers every state that has ``command_requested`` set, with the command for
   that step index (stamped with the state's stamp). A repeated request for a step already
   answered gets the same command again, without a second control (or adaptation) step.
-* realtime: a timer at the control period (ROS time, so it follows ``/clock`` under
-  ``use_sim_time``) computes the force from the newest state received (latest-state
-  semantics); a late tick takes the samples it missed, so the average rate holds, and
-  counts a late cycle.
+* realtime: a control loop on a thread of its own (:class:`RateLoop`, as ros2_control's;
+  SCHED_FIFO at ``thread_priority``) runs at the control period of ROS time, so it follows
+  ``/clock`` under ``use_sim_time``, and computes the force from the newest state received
+  (latest-state semantics); a late tick takes the samples it missed (at most
+  MAX_CATCH_UP), so the average rate holds, and counts a late cycle. The executor thread
+  receives the states and serves parameters and diagnostics.
 
 Safety (:mod:`fuzzy_fl_controller.safety`): a non-finite state or one outside
 ``state_bounds`` is rejected; a lockstep request carrying it is answered with the safe command
@@ -26,6 +28,7 @@ saturation parameters) can be changed while running; invalid values are rejected
 reason.
 """
 
+import threading
 import time
 
 from rclpy.clock import Clock, ClockType
@@ -39,7 +42,7 @@ from fuzzy_fl_controller.safety import SafeController
 from truss_plant.parameters import pick
 from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
                                        STATUS_QOS, STATUS_TOPIC, CounterDiagnostics,
-                                       FlowControlledPublisher, declare_validated,
+                                       FlowControlledPublisher, RateLoop, declare_validated,
                                        on_parameter_change, spin_node, stamp_to_ns)
 from truss_plant.watchdog import Watchdog
 
@@ -58,6 +61,9 @@ class FuzzyFLControllerNode(Node):
     def __init__(self):
         super().__init__('fuzzy_fl_controller')
         self.params = declare_validated(self, CONTROLLER_NODE_PARAMS, _check_controller)
+        # realtime: held by the control thread for a sample, by the executor thread for a state
+        # or a parameter change
+        self.lock = threading.Lock()
         self.controller = FuzzyFeedbackLinearization.from_dict(
             pick(CONTROLLER_PARAMS, self.params))
         self.safe = SafeController(self.controller, self.params['state_bounds'])
@@ -83,28 +89,43 @@ class FuzzyFLControllerNode(Node):
         if self.lockstep:
             self.create_timer(0.01, self._answer_pending,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.control_loop = None
         if not self.lockstep:
             period = self.controller.config.control_period * self.params['seconds_per_tau']
-            self.period_ns = int(round(period * 1e9))
-            self.next_call_ns = None      # the timer's schedule, as rcl keeps it
-            self.timer = self.create_timer(period, self._on_timer)
+            self.control_loop = RateLoop(
+                self.get_clock(), int(round(period * 1e9)), self._on_period, 'control',
+                self.params['thread_priority'],
+                lambda reason: self.get_logger().warn(
+                    f"thread_priority {self.params['thread_priority']}: SCHED_FIFO refused "
+                    f'({reason}); controlling at normal priority'))
+            self.control_loop.start()
         self.get_logger().info(
             f"{self.params['time_mode']}: mode {self.controller.config.mode}, control period "
             f'{self.controller.config.control_period:.6g} tau')
 
     def destroy_node(self) -> None:
-        """Log the counters once, then destroy."""
+        """Stop the control loop, log the counters once, then destroy."""
+        if self.control_loop is not None:
+            self.control_loop.stop()
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
         super().destroy_node()
 
     def _apply_changes(self, changes: dict) -> None:
-        self.params.update(changes)
-        self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
-        self.safe.state_bounds = tuple(self.params['state_bounds'])
-        self.state_watchdog.timeout = self.params['state_timeout']
+        with self.lock:
+            self.params.update(changes)
+            self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
+            self.safe.state_bounds = tuple(self.params['state_bounds'])
+            self.state_watchdog.timeout = self.params['state_timeout']
 
     def _on_state(self, msg: TrussState) -> None:
+        if self.lockstep:
+            self._take_state(msg)
+        else:
+            with self.lock:
+                self._take_state(msg)
+
+    def _take_state(self, msg: TrussState) -> None:
         now = time.monotonic()
         fault = self.safe.state_fault(msg.x, msg.x_dot)
         if fault is not None:
@@ -164,23 +185,18 @@ class FuzzyFLControllerNode(Node):
         msg, self.pending_request = self.pending_request, None
         self._control(msg, msg.header.stamp)
 
-    def _on_timer(self) -> None:
-        """Realtime: the control samples due by now (ROS time), so the rate never drifts.
+    def _on_period(self, due: int) -> None:
+        """Realtime, control thread: the ``due`` control samples of this tick.
 
-        rcl keeps the timer on its schedule but skips the periods a late callback missed: the
-        next scheduled call then lies more than one period after the previous one. Such a
-        tick takes the missed samples too (at most MAX_CATCH_UP, the rest of a long stall
-        is dropped) and counts a late cycle.
+        More than one is due when the tick came late (a late cycle): it takes the missed
+        samples too (at most MAX_CATCH_UP, the rest of a long stall is dropped), so the rate
+        never drifts.
         """
-        next_ns = self.get_clock().now().nanoseconds + self.timer.time_until_next_call()
-        due = 1
-        if self.next_call_ns is not None:
-            due = max(1, round((next_ns - self.next_call_ns) / self.period_ns))
-        self.next_call_ns = next_ns
         if due > 1:
             self.counters['late_cycles'] += 1
         for _ in range(min(due, MAX_CATCH_UP)):
-            self._sample()
+            with self.lock:
+                self._sample()
 
     def _sample(self) -> None:
         """Realtime: one control sample from the newest valid state (or the safe command)."""

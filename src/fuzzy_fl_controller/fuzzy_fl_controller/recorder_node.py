@@ -18,7 +18,7 @@ import os
 import struct
 import time
 
-from rclpy.experimental import EventsExecutor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -111,7 +111,8 @@ class McapRecorderNode(Node):
             self.create_subscription(MSG_CLASSES[msgtype], topic,
                                      lambda data, t=topic: self._on_message(t, data),
                                      qos, raw=True)
-        self.create_timer(p['flush_period'], self.writer.flush)
+        self.create_timer(p['flush_period'], self.writer.flush,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"recording {', '.join(p['topics'])} to {path}")
 
     def _write_run_metadata(self) -> None:
@@ -173,7 +174,7 @@ class McapRecorderNode(Node):
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run fuzzy_fl_controller recorder_node``."""
-    return spin_node(McapRecorderNode, 'mcap_recorder', args, executor_class=EventsExecutor)
+    return spin_node(McapRecorderNode, 'mcap_recorder', args)
 
 
 if __name__ == '__main__':

@@ -22,6 +22,12 @@ TIMING_PARAMS = [
     CONTROL_RATE_FACTOR,
 ]
 
+THREAD_PRIORITY = ParamSpec(
+    'thread_priority', INTEGER, 50, "Realtime: SCHED_FIFO priority (1-99) of the node's own "
+    'timing thread (plant stepping, control loop); 0: the normal scheduler. If the OS refuses '
+    '(it needs CAP_SYS_NICE or an rtprio limit), the node warns and runs at normal priority.',
+    minimum=0, maximum=99, read_only=True)
+
 PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('periods', DOUBLE, 0.0, 'Forcing periods 2 pi/Omega to simulate, then stop '
               'stepping (0: run until shut down).', minimum=0.0, read_only=True),
@@ -45,6 +51,7 @@ PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with the state of '
               'every control instant.',
               read_only=True),
+    THREAD_PRIORITY,
 ]
 
 PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS

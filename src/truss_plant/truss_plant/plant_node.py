@@ -14,17 +14,22 @@ the template for a hardware driver. ``time_mode`` chooses the stepping:
   ``lockstep_timeout`` wall seconds the instant counts as timed out and the plant goes on
   with ``safe_force`` (before the first answer it re-sends the state instead: the
   controller may still be starting).
-* ``realtime``: a steady wall-clock timer at h * seconds_per_tau; each tick integrates as
-  many steps as wall time asks for, so the average rate never drifts; ticks that had to
-  catch up count as late cycles. Commands are applied as they arrive; one answering an
-  older step than the last applied is out of order and ignored. If no valid command came
-  for ``command_timeout`` wall seconds (or none yet), the plant applies ``safe_force`` and
-  keeps publishing; it resumes with the next valid command.
+* ``realtime``: the stepping runs on a thread of its own (:class:`RateLoop`, as
+  ros2_control's control loop; SCHED_FIFO at ``thread_priority``), on the steady clock at
+  h * seconds_per_tau with an absolute schedule: each tick writes the newest valid command
+  to the adapter and reads as many steps as wall time asks for, so the average rate never
+  drifts; ticks that had to catch up count as late cycles. The executor thread only
+  receives commands (and serves parameters and diagnostics); the adapter is used by the
+  stepping thread alone. A command answering an older step than the last accepted is out
+  of order and ignored. If no valid command came for ``command_timeout`` wall seconds (or
+  none yet), the plant applies ``safe_force`` and keeps publishing; it resumes with the
+  next valid command.
 
 Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
 in both modes. The counters go to ``/diagnostics`` every second and to the log at shutdown.
 """
 
+import threading
 import time
 from typing import Callable, List
 
@@ -39,7 +44,7 @@ from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import ParamSpec, pick
 from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
                                        STATE_TOPIC, CounterDiagnostics,
-                                       FlowControlledPublisher, StartupError,
+                                       FlowControlledPublisher, RateLoop, StartupError,
                                        declare_validated, finite, on_parameter_change,
                                        spin_node, stamp_from_tau)
 from truss_plant.watchdog import Watchdog
@@ -91,6 +96,10 @@ class TrussPlantNode(Node):
                                               hardware_id=type(self.adapter).__name__)
         self.command_watchdog = Watchdog(p['command_timeout'])
         self.last_applied_step = -1
+        # realtime: the newest valid command, handed from the executor to the stepping thread
+        self.command_lock = threading.Lock()
+        self.command_force = p['safe_force']
+        self.stepping = None
         self.adapter.write(p['safe_force'])
 
         self.state_pub = FlowControlledPublisher(
@@ -108,7 +117,6 @@ class TrussPlantNode(Node):
         self.finished = False
         self.done = False             # ends the spin (shutdown_when_done)
         self.next_progress = 0
-        self.start_time = 0.0
         self.ready_since = None
         self.wall_period = self.h * p['seconds_per_tau']
         self.gate = self.create_timer(0.01, self._wait_for_peers, clock=self.steady)
@@ -119,11 +127,14 @@ class TrussPlantNode(Node):
             f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
 
     def _apply_changes(self, changes: dict) -> None:
-        self.params.update(changes)
-        self.command_watchdog.timeout = self.params['command_timeout']
+        with self.command_lock:
+            self.params.update(changes)
+            self.command_watchdog.timeout = self.params['command_timeout']
 
     def destroy_node(self) -> None:
-        """Log the counters once, release the adapter, then destroy."""
+        """Stop the stepping, log the counters once, release the adapter, then destroy."""
+        if self.stepping is not None:
+            self.stepping.stop()
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
         self.adapter.close()
@@ -152,12 +163,13 @@ class TrussPlantNode(Node):
             self.create_timer(min(0.01, self.params['lockstep_timeout'] / 4), self._on_watchdog,
                               clock=self.steady)
         else:
-            self.start_time = now
-            self.create_timer(self.wall_period, self._on_tick, clock=self.steady)
-            # a quarter of the timeout: few wake-ups of the executor that also runs the 1 kHz
-            # stepping timer, a lapse noticed within 1.25 command_timeout
-            self.create_timer(self.params['command_timeout'] / 4,
-                              self._on_command_watchdog, clock=self.steady)
+            self.stepping = RateLoop(
+                self.steady, int(round(self.wall_period * 1e9)), self._on_tick, 'stepping',
+                self.params['thread_priority'],
+                lambda reason: self.get_logger().warn(
+                    f"thread_priority {self.params['thread_priority']}: SCHED_FIFO refused "
+                    f'({reason}); stepping at normal priority'))
+            self.stepping.start()
 
     # --- publishing ---------------------------------------------------------------------
     def _read(self) -> None:
@@ -235,32 +247,32 @@ class TrussPlantNode(Node):
         self._advance(self.params['safe_force'])
 
     # --- realtime -----------------------------------------------------------------------
-    def _on_tick(self) -> None:
-        if self.finished:
-            return
-        due = int((time.monotonic() - self.start_time) / self.wall_period) + 1
-        behind = due - (self.step_index + 1)
-        if behind > 1:
+    def _on_tick(self, due: int) -> bool:
+        """Realtime, stepping thread: the ``due`` plant steps of this tick; False when done."""
+        if due > 1:
             self.counters['late_cycles'] += 1
-        for _ in range(max(behind, 0)):
+        self.adapter.write(self._realtime_force())
+        for _ in range(due):
             if self.total_steps is not None and self.step_index + 1 >= self.total_steps:
                 self._finish()
-                return
+                return False
             self._read()
             self._publish_current(request=False)
+        return True
 
-    def _on_command_watchdog(self) -> None:
-        """Realtime: safe_force while commands are stale (counted once per outage)."""
-        if self.finished:
-            return
-        lapses = self.command_watchdog.lapses
-        if self.command_watchdog.expired(time.monotonic()):
-            self.adapter.write(self.params['safe_force'])
-            if self.command_watchdog.lapses > lapses:
-                self.counters['command_lapses'] += 1
-                self.get_logger().warn(
-                    f"no valid command for {self.params['command_timeout']:g} s: applying "
-                    f"safe_force = {self.params['safe_force']:g} until commands return")
+    def _realtime_force(self) -> float:
+        """The newest valid command, or safe_force while commands are stale (counted once)."""
+        with self.command_lock:
+            lapses = self.command_watchdog.lapses
+            if not self.command_watchdog.expired(time.monotonic()):
+                return self.command_force
+            lapsed = self.command_watchdog.lapses > lapses
+        if lapsed:
+            self.counters['command_lapses'] += 1
+            self.get_logger().warn(
+                f"no valid command for {self.params['command_timeout']:g} s: applying "
+                f"safe_force = {self.params['safe_force']:g} until commands return")
+        return self.params['safe_force']
 
     # --- commands -----------------------------------------------------------------------
     def _on_command(self, msg: ForceCommand) -> None:
@@ -278,9 +290,11 @@ class TrussPlantNode(Node):
                 self.counters['commands_out_of_order'] += 1
                 return
             self.last_applied_step = msg.step
-            if self.command_watchdog.feed(time.monotonic()):
+            with self.command_lock:
+                self.command_force = msg.force
+                recovered = self.command_watchdog.feed(time.monotonic())
+            if recovered:
                 self.get_logger().info('commands are back: applying them again')
-            self.adapter.write(msg.force)
             self.counters['commands_applied'] += 1
             return
         if self.waiting_step is None or msg.step != self.waiting_step:

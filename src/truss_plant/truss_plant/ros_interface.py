@@ -16,8 +16,10 @@ QoS, and why (see the README's topic contract):
 """
 
 import math
+import os
 import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Optional, Sequence
 
@@ -26,9 +28,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 import rclpy
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock, ClockType, JumpThreshold
+from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -212,6 +216,120 @@ class CounterDiagnostics:
         self.publisher.publish(msg)
 
 
+def set_thread_priority(priority: int) -> Optional[str]:
+    """Run the calling thread under SCHED_FIFO at ``priority`` (1-99; 0: leave it alone).
+
+    Returns None on success, else why the OS refused (no CAP_SYS_NICE and no rtprio limit,
+    or not Linux): the caller warns and goes on at normal priority, as ros2_control does.
+    """
+    if priority == 0:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        return f'{type(exc).__name__}: {exc}'
+    return None
+
+
+# GIL hand-over bound while a RateLoop runs: the loop thread waits at most this long for the
+# executor thread to release the interpreter (Python's default is 5 ms, five plant periods)
+RATE_LOOP_SWITCH_INTERVAL = 0.0002
+
+
+class RateLoop:
+    """Calls ``tick(due)`` once per ``period_ns`` of ``clock``, on a thread of its own.
+
+    The schedule is absolute (start + k period), so the average rate never drifts; a tick that
+    comes late is passed the number of periods due by then (``due`` > 1: a late cycle), and
+    the schedule goes on from the next one. ``tick`` returning False ends the loop. As
+    ros2_control's control loop, the thread runs apart from the executor, which serves
+    subscriptions, parameters and diagnostics, so their callbacks do not delay the rate; with
+    ``priority`` > 0 it runs under SCHED_FIFO (see :func:`set_thread_priority`).
+
+    ``clock`` may be steady, system or ROS time; under ROS (simulation) time the loop wakes on
+    every ``/clock`` update and starts its schedule again after a backward jump.
+    """
+
+    def __init__(self, clock: Clock, period_ns: int, tick: Callable[[int], Any],
+                 name: str, priority: int = 0,
+                 on_priority_refused: Callable[[str], None] = lambda reason: None):
+        if period_ns <= 0:
+            raise ValueError(f'RateLoop period {period_ns} ns must be positive')
+        self.clock = clock
+        self.period_ns = period_ns
+        self.tick = tick
+        self.priority = priority
+        self.on_priority_refused = on_priority_refused
+        self._stop = threading.Event()
+        self._woken = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        """Start the thread; the first tick comes one period from now."""
+        sys.setswitchinterval(min(sys.getswitchinterval(), RATE_LOOP_SWITCH_INTERVAL))
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the loop and wait for the thread (a tick in progress completes)."""
+        self._stop.set()
+        self._woken.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        """True while the thread runs."""
+        return self._thread.is_alive()
+
+    def _now(self) -> int:
+        return self.clock.now().nanoseconds
+
+    def _sleep_until(self, target_ns: int) -> None:
+        """Return at ``target_ns`` of the clock, after a backward jump, or when stopped."""
+        last = self._now()
+        while not self._stop.is_set() and last < target_ns:
+            if getattr(self.clock, 'ros_time_is_active', False):
+                self._woken.wait(0.1)      # set by the jump callback on each /clock update
+                self._woken.clear()
+            else:
+                time.sleep(min((target_ns - last) * 1e-9, 0.1))
+            now = self._now()
+            if now < last:
+                return                     # jumped back
+            last = now
+
+    def _on_jump(self, jump) -> None:
+        self._woken.set()
+
+    def _run(self) -> None:
+        refused = set_thread_priority(self.priority)
+        if refused:
+            self.on_priority_refused(refused)
+        if self.clock.clock_type == ClockType.ROS_TIME:
+            threshold = JumpThreshold(min_forward=Duration(nanoseconds=1),
+                                      min_backward=Duration(nanoseconds=-1),
+                                      on_clock_change=True)
+            with self.clock.create_jump_callback(threshold, post_callback=self._on_jump):
+                self._loop()
+        else:
+            self._loop()
+
+    def _loop(self) -> None:
+        next_ns = self._now() + self.period_ns
+        while not self._stop.is_set():
+            self._sleep_until(next_ns)
+            if self._stop.is_set():
+                return
+            now = self._now()
+            if now < next_ns - self.period_ns:     # the clock jumped back: start again
+                next_ns = now + self.period_ns
+                continue
+            due = 1 + (now - next_ns) // self.period_ns
+            next_ns += due * self.period_ns
+            if self.tick(due) is False:
+                return
+
+
 def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
     """builtin_interfaces/Time of simulation time tau * seconds_per_tau (from t = 0)."""
     t = tau * seconds_per_tau
@@ -262,18 +380,22 @@ class StopRequest:
 
 
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
-              executor_class: Callable = SingleThreadedExecutor) -> int:
+              executor_class: Callable = EventsExecutor) -> int:
     """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
     within 0.1 s; the node is destroyed while its context is still valid, so its last log lines
-    reach /rosout, and the exit code is 0. Plant and controller keep the default executor:
-    rclpy's EventsExecutor halves a bare round trip (scripts/bench, section 1) but made
-    neither the lockstep loop nor the realtime plant faster, and with every node on it an
-    early lockstep run lost the messages of one publisher; the recorder uses it for its
-    throughput. A node that cannot start (a parameter file rcl cannot read, bad parameters)
-    exits with code 2.
+    reach /rosout, and the exit code is 0. A node that cannot start (a parameter file rcl
+    cannot read, bad parameters) exits with code 2.
+
+    The executor is rclpy's EventsExecutor (C++; experimental in Jazzy): against the
+    SingleThreadedExecutor it took the lockstep loop from 7.8 to 5.5 s per 10 periods and,
+    with the nodes' RateLoop threads, the realtime p99 period jitter under two CPU hogs from
+    968/1943 to 194/506 us (state/command; scripts/bench). Its timers do not follow
+    simulation time (ros2/rclcpp#2457), so no node here times anything on an executor timer
+    in ROS time: the realtime loops are RateLoops, the other timers steady. Its ``spin()``
+    was seen to ignore signals; the ``spin_once`` loop here does not.
     """
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

@@ -21,7 +21,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
+from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from mcap.writer import CompressionType, Writer
 
@@ -33,7 +33,7 @@ from truss_plant.ros_interface import (CLOCK_QOS, LOOP_QOS, StartupError, declar
 MSG_CLASSES = {'truss_msgs/msg/TrussState': TrussState,
                'truss_msgs/msg/ForceCommand': ForceCommand,
                'truss_msgs/msg/ControllerStatus': ControllerStatus,
-               'rosgraph_msgs/msg/Clock': Clock}
+               'rosgraph_msgs/msg/Clock': ClockMsg}
 
 RECORDER_PARAMS = [
     ParamSpec('output', STRING, '', 'MCAP file to write (default: '

@@ -336,11 +336,11 @@ def realtime_table(r: dict) -> str:
               'callback (which adds its own executor). The '
               "latency includes the wait for the controller's timer, which is not in phase "
               'with the plant (0 to 1 ms: it takes the newest state). Limits: '
-              "the plant's and controller's timers are rclpy timers dispatched by the Python "
-              'executor (no real-time scheduling, no CPU isolation); the plant catches up '
-              'missed ticks by publishing several states at once (a late cycle), which shows '
-              'as near-zero and double-period inter-arrivals. Two cores shared with the '
-              'other load.']
+              "the plant's and controller's loops are Python threads (RateLoop, SCHED_FIFO at "
+              'thread_priority where the OS allows it) that share the interpreter lock with '
+              "their executor's callbacks; no CPU isolation, two cores shared with the other "
+              'load. The plant catches up missed ticks by publishing several states at once '
+              '(a late cycle), which shows as near-zero and double-period inter-arrivals.']
     return '\n'.join(lines)
 
 

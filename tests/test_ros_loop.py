@@ -135,6 +135,46 @@ def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_pa
         assert count / 5.0 == pytest.approx(nominal, rel=0.02), topic
 
 
+def _fifo_threads(pid: int) -> int:
+    """Threads of process ``pid`` under SCHED_FIFO (policy 1, field 41 of /proc stat)."""
+    count = 0
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        with open(f'/proc/{pid}/task/{tid}/stat', encoding='ascii') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        count += fields[38] == '1'
+    return count
+
+
+@pytest.mark.skipif(not hasattr(os, 'sched_setscheduler'), reason='Linux scheduling API')
+def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_processes):
+    """thread_priority > 0 puts exactly the loop thread of each node under SCHED_FIFO (where
+    the OS allows it; else the node warns), 0 none; either way the loop runs."""
+    from truss_msgs.msg import ForceCommand
+    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, set_thread_priority
+    if set_thread_priority(1) is not None:
+        expected = 0              # refused here too: the nodes must warn and go on
+    else:
+        expected = 1
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
+    commands = []
+    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
+    for priority, want in ((50, expected), (0, 0)):
+        commands.clear()
+        controller = node_processes('fuzzy_fl_controller', 'controller_node', *args,
+                                    '-p', f'thread_priority:={priority}',
+                                    name=f'controller_{priority}')
+        plant = node_processes('truss_plant', 'plant_node', *args, '-p',
+                               f'thread_priority:={priority}',
+                               name=f'plant_{priority}')
+        assert spin_until(ros_node, lambda: len(commands) > 20, 20.0), plant.log_tail()
+        for proc in (plant, controller):
+            assert _fifo_threads(proc.process.pid) == want, proc.log_tail()
+            if priority and not want:
+                assert 'SCHED_FIFO refused' in proc.log_tail(), proc.log_tail()
+        assert plant.stop() == 0 and controller.stop() == 0
+
+
 def _call_set_parameters(node, target, parameters):
     from rcl_interfaces.srv import SetParameters
     client = node.create_client(SetParameters, f'/{target}/set_parameters')

@@ -37,6 +37,13 @@ def smoke_run(tmp_path_factory):
     return json.loads(out.read_text()), printed.getvalue()
 
 
+def test_the_floor_is_measured_with_the_nodes_own_executor():
+    import inspect
+    from truss_plant.ros_interface import spin_node
+    default = inspect.signature(spin_node).parameters['executor_class'].default
+    assert bench.NODE_EXECUTOR == default.__name__
+
+
 def test_results_are_merged_with_the_machine_state(smoke_run):
     doc, printed = smoke_run
     assert {'cpu_count', 'load_average', 'python'} <= set(doc['machine'])
@@ -53,7 +60,8 @@ def test_middleware_round_trips_and_throughput(smoke_run):
     for pair in r['pairs']:
         assert pair['count'] == 60, pair
         assert 0 < pair['min_us'] <= pair['p50_us'] <= pair['p99_us'] <= pair['max_us']
-    assert r['floor_median_us'] > 0
+    assert r['floor_median_us'] > 0 and r['floor_executor'] == bench.NODE_EXECUTOR
+    assert r['single_threaded_median_us'] > 0
     assert {t['executor'] for t in r['throughput']} == EXECUTORS
     for t in r['throughput']:
         assert t['sent'] == 500 and t['received'] == 500 and t['lost'] == 0, t
@@ -72,6 +80,7 @@ def test_lockstep_records_every_message(smoke_run):
     assert r['floor_round_trip_us'] == doc['middleware']['floor_median_us']
     assert r['floor_source'] == 'section 1 of this run'
     assert r['ratio_loop_to_floor'] > 0 and r['real_time_factor_loop'] > 0
+    assert r['ratio_loop_to_single_threaded_floor'] > 0
 
 
 def test_realtime_rates_jitter_latency_and_late_cycles(smoke_run):

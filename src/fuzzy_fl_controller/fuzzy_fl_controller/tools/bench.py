@@ -56,6 +56,7 @@ from truss_plant.model import PlantConfig, restoring_force
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT') or os.getcwd()
 PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
+NODE_EXECUTOR = 'EventsExecutor'     # what spin_node runs the nodes on: the floor's executor
 
 
 @dataclass(frozen=True)
@@ -163,13 +164,14 @@ def middleware_table(r: dict) -> str:
                      f"{_fmt(t['lost'], 'd')} | {_fmt(t.get('messages_per_second'))} | "
                      f"{_fmt(t.get('publish_seconds'), '.2f')} |")
     lines.append(
-        f"floor (A and B SingleThreadedExecutor, as the project's nodes): median "
-        f"{r['floor_median_us']:.0f} us. Limits: per message rclpy's Python executor (wait set "
-        'rebuilt for every spin_once, the callback and the message conversion in Python) on '
-        'both sides, far above the DDS transport; the EventsExecutor dispatches in C++ but '
-        "is still driven here by the nodes' spin_once loop (spin_node). Throughput is bound by "
-        "the receiver's Python callback rate; the publisher blocks when the writer history "
-        'is full (backpressure, no loss by design). Two cores shared with the other load.')
+        f"floor (A and B {r['floor_executor']}, as the project's nodes): median "
+        f"{r['floor_median_us']:.0f} us (both SingleThreadedExecutor: "
+        f"{_fmt(r.get('single_threaded_median_us'))} us). Limits: per message the callback "
+        "and the message conversion in Python on both sides, and for the SingleThreadedExecutor "
+        'its wait set, rebuilt in Python for every spin_once; far above the DDS transport. '
+        "Throughput is bound by the receiver's callback rate; the publisher blocks when the "
+        'writer history is full (backpressure, no loss by design). Two cores shared with the '
+        'other load.')
     return '\n'.join(lines)
 
 
@@ -198,22 +200,31 @@ def bench_middleware(opts) -> dict:
             result['throughput'].append({'executor': echo_executor,
                                          **bench_ros.measure_throughput(opts.messages)})
         result['echo_processes'].append(echo.stop())
-    floor = [p for p in result['pairs'] if p['ping'] == p['echo'] == 'SingleThreadedExecutor']
-    result['floor_median_us'] = floor[0]['p50_us']
+    medians = {p['ping']: p['p50_us'] for p in result['pairs'] if p['ping'] == p['echo']}
+    result['floor_executor'] = NODE_EXECUTOR
+    result['floor_median_us'] = medians[NODE_EXECUTOR]
+    result['single_threaded_median_us'] = medians['SingleThreadedExecutor']
     return result
 
 
 def _floor_round_trip_us(opts) -> tuple:
-    """Section 1's SingleThreadedExecutor median: from this run, else from the results file."""
+    """Section 1's medians (nodes' executor, SingleThreadedExecutor) and where they are from.
+
+    From this run, else from an earlier run's results file with the same floor executor.
+    """
     this_run = getattr(opts, 'results', {}).get('middleware')
     if this_run and this_run.get('floor_median_us'):
-        return this_run['floor_median_us'], 'section 1 of this run'
+        return (this_run['floor_median_us'], this_run.get('single_threaded_median_us'),
+                'section 1 of this run')
     try:
         with open(opts.out, encoding='utf-8') as f:
             earlier = json.load(f)['sections']['middleware']
-        return earlier['floor_median_us'], f"section 1 of an earlier run ({earlier['timestamp']})"
+        if earlier.get('floor_executor') == NODE_EXECUTOR:
+            return (earlier['floor_median_us'], earlier.get('single_threaded_median_us'),
+                    f"section 1 of an earlier run ({earlier['timestamp']})")
     except (OSError, ValueError, KeyError):
-        return None, 'section 1 not run'
+        pass
+    return None, None, 'section 1 not run'
 
 
 def lockstep_table(r: dict) -> str:
@@ -227,7 +238,10 @@ def lockstep_table(r: dict) -> str:
              f"{r['loop_seconds']:.2f} s | {_fmt(r['floor_seconds'], '.2f')} s = "
              f"{r['control_steps']} control steps x {_fmt(r['floor_round_trip_us'])} us |",
              f"| loop time / floor (target <= 1.5) | {_fmt(ratio, '.2f')} | "
-             f"floor from {r['floor_source']} |",
+             f"floor: {r['floor_executor']} round trip, from {r['floor_source']} |",
+             f"| loop time / SingleThreadedExecutor floor | "
+             f"{_fmt(r.get('ratio_loop_to_single_threaded_floor'), '.2f')} | "
+             f"{_fmt(r.get('single_threaded_round_trip_us'))} us per round trip |",
              f"| real-time factor (simulated {r['simulated_seconds']:.1f} s / loop time) | "
              f"{r['real_time_factor_loop']:.1f} | whole run: {r['real_time_factor_wall']:.1f} |",
              f"| control steps per second of loop time | "
@@ -241,8 +255,9 @@ def lockstep_table(r: dict) -> str:
              'Limits: each control step is one round trip plant -> controller -> plant, plus '
              f"{r['decimation'] - 1} further states per step that the plant publishes and "
              'the recorder (a third Python process) must take; the plant waits for the '
-             'recorder only through backpressure. Python executors in all three processes '
-             'share two cores; the floor counts the round trip alone.']
+             'recorder only through backpressure. Per control step 8 messages (5 states, '
+             '/clock, command, status) go through Fast DDS and Python callbacks, in three '
+             'processes on two cores; the floor counts one message each way.']
     if r.get('exit_code'):
         lines.append(f"run_experiment FAILED (exit {r['exit_code']}): {r.get('stderr_tail')}")
     return '\n'.join(lines)
@@ -287,11 +302,15 @@ def bench_lockstep(opts) -> dict:
     result['loop_seconds'] = float(t.max() - t.min()) * 1e-9 if len(t) > 1 else math.nan
     result['real_time_factor_loop'] = result['simulated_seconds'] / result['loop_seconds']
     result['real_time_factor_wall'] = result['simulated_seconds'] / result['wall_seconds']
-    floor_us, source = _floor_round_trip_us(opts)
+    floor_us, single_us, source = _floor_round_trip_us(opts)
     result['floor_round_trip_us'], result['floor_source'] = floor_us, source
+    result['floor_executor'] = NODE_EXECUTOR
     result['floor_seconds'] = floor_us and floor_us * 1e-6 * result['control_steps']
     result['ratio_loop_to_floor'] = (floor_us and result['loop_seconds']
                                      / result['floor_seconds'])
+    result['single_threaded_round_trip_us'] = single_us
+    result['ratio_loop_to_single_threaded_floor'] = (
+        single_us and result['loop_seconds'] / (single_us * 1e-6 * result['control_steps']))
     result['ratio_wall_to_floor'] = (floor_us and result['wall_seconds']
                                      / result['floor_seconds'])
     return result

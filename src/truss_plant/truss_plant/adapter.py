@@ -42,8 +42,9 @@ class TrussAdapter(ABC):
 
     The node calls :meth:`read` once per plant step (period h in tau, ``step_size``) and
     :meth:`write` whenever a force is to be applied; the force holds until the next write.
-    A hardware adapter samples its sensors in ``read`` and must return promptly (the node's
-    timer sets the rate). A simulated adapter (``simulated = True``) advances its time by one
+    Both come from one thread (in realtime the node's stepping thread, which sets the rate),
+    so an adapter needs no locking. A hardware adapter samples its sensors in ``read`` and
+    must return promptly. A simulated adapter (``simulated = True``) advances its time by one
     step per read instead, which makes the lockstep time mode possible.
     """
 

@@ -14,10 +14,10 @@ TIME_MODES = ('lockstep', 'realtime')
 TIMING_PARAMS = [
     ParamSpec('time_mode', STRING, 'lockstep', "'lockstep': the plant waits at each control "
               "instant for the command answering that step (deterministic, as fast as the "
-              "machine allows); 'realtime': both nodes run on timers, nobody waits.",
+              "machine allows); 'realtime': both nodes run at their own rates, nobody waits.",
               choices=TIME_MODES, read_only=True),
     ParamSpec('seconds_per_tau', DOUBLE, 1.0, 'Seconds of ROS time per unit of '
-              'nondimensional time tau (the time scale of stamps, /clock and realtime timers).',
+              'nondimensional time tau (the time scale of stamps, /clock and the realtime loops).',
               minimum=0.0, exclusive_minimum=True, read_only=True),
     CONTROL_RATE_FACTOR,
 ]

@@ -143,3 +143,36 @@ def test_recorder_refuses_to_overwrite(tmp_path):
                             text=True, timeout=30)
     assert result.returncode == 2 and 'the file exists' in result.stderr
     assert out.read_bytes() == b'keep me'
+
+
+def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, tmp_path):
+    """SIGINT right after a publisher's last message: the recorder drains what is on its way
+    (drain_quiet) before it finishes the file, so nothing is lost (with drain_quiet 0 it kept
+    2,087 of these 5,000)."""
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from truss_msgs.msg import TrussState
+    from conftest import spin_until
+    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    out = tmp_path / 'burst.mcap'
+    recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
+                                 '--ros-args', '-p', f'output:={out}'])
+    pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    try:
+        assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20.0)
+        time.sleep(0.5)                           # discovery settles both ways
+        burst = 5000
+        for step in range(burst):
+            msg = TrussState(step=step, tau=step * 0.001, x=0.1)
+            while True:
+                try:
+                    pub.publish(msg)
+                    break
+                except _rclpy.RCLError:           # history full: the recorder is behind
+                    time.sleep(0.001)
+        recorder.send_signal(signal.SIGINT)
+        assert recorder.wait(30) == 0
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+    steps = read_run(str(out)).states['step']
+    assert np.array_equal(steps, np.arange(burst)), (len(steps), burst)

@@ -10,8 +10,10 @@ of the node's clock, publish time = the message's header stamp (``/clock``: its 
 Durability: chunks of at most ``chunk_size`` bytes, and the open chunk is closed and the
 file flushed every ``flush_period`` seconds, so a recorder killed with SIGKILL loses at
 most the last ``flush_period`` seconds (or one chunk) of messages; everything before reads
-back. On SIGINT/SIGTERM the file is finished properly (statistics, summary, ``rosbag2``
-record).
+back. On SIGINT/SIGTERM the recorder first takes the messages already on their way (until
+none came for ``drain_quiet`` seconds, at most ``drain_limit``), so a recorder stopped right
+after its publishers loses nothing; then the file is finished properly (statistics, summary,
+``rosbag2`` record).
 """
 
 import os
@@ -50,6 +52,11 @@ RECORDER_PARAMS = [
     ParamSpec('flush_period', DOUBLE, 1.0, 'Close the open chunk and flush the file at least '
               'this often (wall seconds): the most a SIGKILL can lose.',
               minimum=0.0, exclusive_minimum=True, read_only=True),
+    ParamSpec('drain_quiet', DOUBLE, 0.2, 'On SIGINT/SIGTERM: keep taking messages until '
+              'none came for this many seconds (0: stop at once, as ros2 bag record).',
+              minimum=0.0, read_only=True),
+    ParamSpec('drain_limit', DOUBLE, 5.0, 'On SIGINT/SIGTERM: take messages for at most this '
+              'many seconds before finishing the file.', minimum=0.0, read_only=True),
     ParamSpec('run_parameters_file', STRING, '', 'ROS parameter file of the run, stored '
               "verbatim as metadata 'run_parameters'.", read_only=True),
     ParamSpec('run_metadata', STRING_ARRAY, [''], "key=value pairs stored as metadata 'run' "
@@ -104,6 +111,7 @@ class McapRecorderNode(Node):
         self.sequence = 0
         self.first_ns = None
         self.last_ns = 0
+        self.last_arrival = time.monotonic()
         self.finished = False
         for topic in p['topics']:
             msgtype = mcap_format.TRUSS_TOPIC_TYPES[topic]
@@ -146,9 +154,19 @@ class McapRecorderNode(Node):
         self.writer.add_message(channel, log_time=now, data=data, publish_time=stamp_ns(data),
                                 sequence=self.sequence)
         self.counts[topic] += 1
+        self.last_arrival = time.monotonic()
         if self.first_ns is None:
             self.first_ns = now
         self.last_ns = now
+
+    def drain(self, executor) -> None:
+        """Take the messages already on their way: until ``drain_quiet`` s pass without one."""
+        quiet, now = self.params['drain_quiet'], time.monotonic()
+        limit = now + self.params['drain_limit']
+        self.last_arrival = min(self.last_arrival, now)
+        while quiet > 0.0 and now < limit and now - self.last_arrival < quiet:
+            executor.spin_once(timeout_sec=min(quiet, 0.05))
+            now = time.monotonic()
 
     def finish(self) -> None:
         """Write the rosbag2 record, statistics and summary; close the file."""

@@ -386,7 +386,8 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
     within 0.1 s; the node is destroyed while its context is still valid, so its last log lines
-    reach /rosout, and the exit code is 0. A node that cannot start (a parameter file rcl
+    reach /rosout, and the exit code is 0. A node with a ``drain(executor)`` method gets to
+    spin it once more before it is destroyed. A node that cannot start (a parameter file rcl
     cannot read, bad parameters) exits with code 2.
 
     The executor is rclpy's EventsExecutor (C++; experimental in Jazzy): against the
@@ -411,6 +412,9 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
         executor.add_node(node)
         while rclpy.ok() and not stop and not getattr(node, 'done', False):
             executor.spin_once(timeout_sec=0.1)
+        drain = getattr(node, 'drain', None)      # a recorder takes what is already on its way
+        if drain is not None and rclpy.ok():
+            drain(executor)
     except ExternalShutdownException:
         pass
     except StartupError as exc:

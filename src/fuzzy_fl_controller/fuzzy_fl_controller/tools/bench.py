@@ -353,7 +353,7 @@ def realtime_table(r: dict) -> str:
               "publisher's write timestamps (the node's own timing; the target applies to "
               "it), by the middleware's arrival timestamps, and at this probe's Python "
               'callback (which adds its own executor). The '
-              "latency includes the wait for the controller's timer, which is not in phase "
+              "latency includes the wait for the controller's next period, which is not in phase "
               'with the plant (0 to 1 ms: it takes the newest state). Limits: '
               "the plant's and controller's loops are Python threads (RateLoop, SCHED_FIFO at "
               'thread_priority where the OS allows it) that share the interpreter lock with '

@@ -22,6 +22,36 @@ def test_parameter_table_matches_the_specifications():
         'regenerate: python -m fuzzy_fl_controller.tools.param_table README.md'
 
 
+def test_regenerating_the_table_replaces_only_the_block_and_a_failure_loses_nothing(
+        tmp_path, monkeypatch):
+    from fuzzy_fl_controller.tools import param_table
+    path = tmp_path / 'README.md'
+    original = f'intro\n{BEGIN}\nold table\n{END}\noutro\n'
+    path.write_text(original, encoding='utf-8')
+    param_table.update(str(path))
+    assert path.read_text(encoding='utf-8') == f'intro\n{table()}\noutro\n'
+
+    def broken():
+        raise ValueError('a spec the table cannot show')
+    path.write_text(original, encoding='utf-8')
+    monkeypatch.setattr(param_table, 'table', broken)
+    try:
+        param_table.update(str(path))
+    except ValueError:
+        pass
+    assert path.read_text(encoding='utf-8') == original
+    assert sorted(os.listdir(tmp_path)) == ['README.md']
+
+
+def test_every_nodes_parameters_are_in_the_table():
+    from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+    from fuzzy_fl_controller.recorder_node import RECORDER_PARAMS
+    from truss_plant.node_parameters import DRIVER_NODE_PARAMS
+    block = table()
+    for spec in DRIVER_NODE_PARAMS + CONTROLLER_NODE_PARAMS + RECORDER_PARAMS:
+        assert f'| `{spec.name}` |' in block, spec.name
+
+
 def test_readme_shows_the_two_commands_and_they_exist():
     text = _readme()
     for cmd in ('scripts/demo', 'scripts/test'):

@@ -4,9 +4,11 @@
     python -m fuzzy_fl_controller.tools.param_table README.md  # replace it in the file
 """
 
+import os
 import sys
 
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.recorder_node import RECORDER_PARAMS
 from truss_plant.adapter import ADAPTER_PARAMS
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
 
@@ -20,17 +22,19 @@ def _default(value) -> str:
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, list):
-        return '[' + ', '.join(f'{v:g}' for v in value) + ']'
+        return '[' + ', '.join(f"'{v}'" if isinstance(v, str) else f'{v:g}'
+                               for v in value) + ']'
     return f'{value:g}'
 
 
 def table() -> str:
-    """Markdown table of both nodes' parameters (the block between BEGIN and END)."""
+    """Markdown table of every node's parameters (the block between BEGIN and END)."""
     lines = [BEGIN, '', '| node | parameter | symbol | type | default | accepted | run-time | '
              'meaning |', '|---|---|---|---|---|---|---|---|']
     for node, specs in (('truss_plant', PLANT_NODE_PARAMS),
                         ('truss_plant (driver_node)', ADAPTER_PARAMS),
-                        ('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS)):
+                        ('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS),
+                        ('mcap_recorder', RECORDER_PARAMS)):
         for s in specs:
             lines.append(f'| {node} | `{s.name}` | {s.symbol} | {s.type} | '
                          f'`{_default(s.default)}` | {s.accepted()} | '
@@ -41,12 +45,19 @@ def table() -> str:
 
 
 def update(path: str) -> None:
-    """Replace the block between BEGIN and END in ``path`` with the current table."""
+    """Replace the block between BEGIN and END in ``path`` with the current table.
+
+    The table is built before the file is touched and the new text replaces the file in one
+    rename, so a failure leaves the file as it was.
+    """
     with open(path, encoding='utf-8') as f:
         text = f.read()
     start, end = text.index(BEGIN), text.index(END) + len(END)
-    with open(path, 'w', encoding='utf-8') as f:
-        f.write(text[:start] + table() + text[end:])
+    new_text = text[:start] + table() + text[end:]
+    partial = f'{path}.partial'
+    with open(partial, 'w', encoding='utf-8') as f:
+        f.write(new_text)
+    os.replace(partial, path)
 
 
 if __name__ == '__main__':

@@ -135,31 +135,32 @@ def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_pa
         assert count / 5.0 == pytest.approx(nominal, rel=0.02), topic
 
 
-def _fifo_threads(pid: int) -> int:
-    """Threads of process ``pid`` under SCHED_FIFO (policy 1, field 41 of /proc stat)."""
-    count = 0
+def _fifo_priorities(pid: int) -> list:
+    """rt priorities of the threads of process ``pid`` under SCHED_FIFO (/proc stat fields 40
+    and 41: rt_priority, policy 1), highest first."""
+    found = []
     for tid in os.listdir(f'/proc/{pid}/task'):
         with open(f'/proc/{pid}/task/{tid}/stat', encoding='ascii') as f:
             fields = f.read().rsplit(')', 1)[1].split()
-        count += fields[38] == '1'
-    return count
+        if fields[38] == '1':
+            found.append(int(fields[37]))
+    return sorted(found, reverse=True)
 
 
 @pytest.mark.skipif(not hasattr(os, 'sched_setscheduler'), reason='Linux scheduling API')
 def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_processes):
-    """thread_priority > 0 puts exactly the loop thread of each node under SCHED_FIFO (where
-    the OS allows it; else the node warns), 0 none; either way the loop runs."""
+    """thread_priority P > 0 puts each node's loop thread under SCHED_FIFO at P and its
+    executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
+    either way the loop runs."""
     from truss_msgs.msg import ForceCommand
     from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, set_thread_priority
-    if set_thread_priority(1) is not None:
-        expected = 0              # refused here too: the nodes must warn and go on
-    else:
-        expected = 1
+    allowed = set_thread_priority(1) is None
+    if allowed:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
     commands = []
     ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
-    for priority, want in ((50, expected), (0, 0)):
+    for priority, fifo in ((50, allowed), (0, False)):
         commands.clear()
         controller = node_processes('fuzzy_fl_controller', 'controller_node', *args,
                                     '-p', f'thread_priority:={priority}',
@@ -169,8 +170,12 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
                                name=f'plant_{priority}')
         assert spin_until(ros_node, lambda: len(commands) > 20, 20.0), plant.log_tail()
         for proc in (plant, controller):
-            assert _fifo_threads(proc.process.pid) == want, proc.log_tail()
-            if priority and not want:
+            found = _fifo_priorities(proc.process.pid)
+            if fifo:      # the loop at P; the executor's thread (and any it starts) at P - 1
+                assert found[:2] == [50, 49] and set(found[1:]) == {49}, found
+            else:
+                assert found == [], found
+            if priority and not allowed:
                 assert 'SCHED_FIFO refused' in proc.log_tail(), proc.log_tail()
         assert plant.stop() == 0 and controller.stop() == 0
 

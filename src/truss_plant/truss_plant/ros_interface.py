@@ -244,7 +244,12 @@ class RateLoop:
     the schedule goes on from the next one. ``tick`` returning False ends the loop. As
     ros2_control's control loop, the thread runs apart from the executor, which serves
     subscriptions, parameters and diagnostics, so their callbacks do not delay the rate; with
-    ``priority`` > 0 it runs under SCHED_FIFO (see :func:`set_thread_priority`).
+    ``priority`` > 0 it runs under SCHED_FIFO (see :func:`set_thread_priority`). Both threads
+    share Python's interpreter lock, so a tick also waits while the executor thread holds it:
+    :meth:`start` puts the calling thread (the executor's; threads it starts later inherit
+    this) under SCHED_FIFO one priority lower, so that other load cannot preempt it while it
+    holds the lock (priority inversion), and shortens the interpreter's switch interval to
+    ``RATE_LOOP_SWITCH_INTERVAL``.
 
     ``clock`` may be steady, system or ROS time; under ROS (simulation) time the loop wakes on
     every ``/clock`` update and starts its schedule again after a backward jump.
@@ -265,8 +270,12 @@ class RateLoop:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self) -> None:
-        """Start the thread; the first tick comes one period from now."""
+        """Start the thread (the first tick comes one period from now); call it from the
+        executor's thread, which gets SCHED_FIFO at ``priority`` - 1 (if refused, the loop
+        thread reports it)."""
         sys.setswitchinterval(min(sys.getswitchinterval(), RATE_LOOP_SWITCH_INTERVAL))
+        if self.priority > 1:
+            set_thread_priority(self.priority - 1)
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:

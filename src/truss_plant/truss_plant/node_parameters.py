@@ -24,8 +24,9 @@ TIMING_PARAMS = [
 
 THREAD_PRIORITY = ParamSpec(
     'thread_priority', INTEGER, 50, "Realtime: SCHED_FIFO priority (1-99) of the node's own "
-    'timing thread (plant stepping, control loop); 0: the normal scheduler. If the OS refuses '
-    '(it needs CAP_SYS_NICE or an rtprio limit), the node warns and runs at normal priority.',
+    'timing thread (plant stepping, control loop), its executor one lower; 0: the normal '
+    'scheduler. If the OS refuses (it needs CAP_SYS_NICE or an rtprio limit), the node warns '
+    'and runs at normal priority.',
     minimum=0, maximum=99, read_only=True)
 
 PLANT_NODE_ONLY_PARAMS = [

@@ -176,38 +176,3 @@ def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, 
             recorder.kill()
     steps = read_run(str(out)).states['step']
     assert np.array_equal(steps, np.arange(burst)), (len(steps), burst)
-
-
-def _can_use_sched_fifo() -> bool:
-    from truss_plant.ros_interface import set_thread_priority
-    if not hasattr(os, 'sched_setscheduler') or set_thread_priority(1) is not None:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
-@pytest.mark.skipif(not _can_use_sched_fifo(), reason='needs SCHED_FIFO (CAP_SYS_NICE)')
-def test_a_recorder_left_far_behind_still_gets_every_message(tmp_path):
-    """Plant and controller under SCHED_FIFO (chrt) leave the recorder on what CPU remains,
-    seconds behind: the plant, done, waits for its states to be acknowledged before it
-    exits, so the recording is still complete (without that wait 15,094 and 19,898 of the
-    20,000 states were recorded in two runs)."""
-    from fuzzy_fl_controller.tools.processes import find_executable as _find
-    runner = subprocess.Popen([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
-                               '--params', PAPER_YAML, '--periods', '10', '--out',
-                               str(tmp_path), '--no-progress'],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    loop = [_find('truss_plant', 'plant_node'), _find('fuzzy_fl_controller', 'controller_node')]
-    deadline = time.monotonic() + 30
-    pids = []
-    while len(pids) < 2 and time.monotonic() < deadline:
-        pids = [int(p) for exe in loop for p in subprocess.run(
-            ['pgrep', '-P', str(runner.pid), '-f', exe], capture_output=True,
-            text=True).stdout.split()]
-        time.sleep(0.05)
-    for pid in pids:
-        subprocess.run(['chrt', '-f', '-a', '-p', '20', str(pid)], check=True,
-                       capture_output=True)
-    out, err = runner.communicate(timeout=300)
-    assert runner.returncode == 0, err
-    assert '20000 states, 4000 commands recorded' in out + err

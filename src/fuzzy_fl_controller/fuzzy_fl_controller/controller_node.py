@@ -43,8 +43,7 @@ from truss_plant.parameters import pick
 from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
                                        STATUS_QOS, STATUS_TOPIC, CounterDiagnostics,
                                        FlowControlledPublisher, RateLoop, declare_validated,
-                                       on_parameter_change, spin_node, stamp_to_ns,
-                                       wait_for_acks)
+                                       on_parameter_change, spin_node, stamp_to_ns)
 from truss_plant.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
@@ -105,11 +104,9 @@ class FuzzyFLControllerNode(Node):
             f'{self.controller.config.control_period:.6g} tau')
 
     def destroy_node(self) -> None:
-        """Stop the control loop, let the subscribers acknowledge the last commands, log
-        the counters once, then destroy."""
+        """Stop the control loop, log the counters once, then destroy."""
         if self.control_loop is not None:
             self.control_loop.stop()
-        wait_for_acks(self, {COMMAND_TOPIC: self.command_pub, STATUS_TOPIC: self.status_pub})
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
         super().destroy_node()

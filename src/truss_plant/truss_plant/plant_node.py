@@ -46,7 +46,7 @@ from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LO
                                        STATE_TOPIC, CounterDiagnostics,
                                        FlowControlledPublisher, RateLoop, StartupError,
                                        declare_validated, finite, on_parameter_change,
-                                       spin_node, stamp_from_tau, wait_for_acks)
+                                       spin_node, stamp_from_tau)
 from truss_plant.watchdog import Watchdog
 
 
@@ -132,11 +132,9 @@ class TrussPlantNode(Node):
             self.command_watchdog.timeout = self.params['command_timeout']
 
     def destroy_node(self) -> None:
-        """Stop the stepping, let the subscribers acknowledge the last states, log the
-        counters once, release the adapter, then destroy."""
+        """Stop the stepping, log the counters once, release the adapter, then destroy."""
         if self.stepping is not None:
             self.stepping.stop()
-        wait_for_acks(self, {STATE_TOPIC: self.state_pub})   # /clock: only the newest counts
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
         self.adapter.close()

@@ -186,32 +186,6 @@ class FlowControlledPublisher:
         return self.publisher.get_subscription_count()
 
 
-# how long a node that shuts down waits for its subscribers to acknowledge what it published
-ACK_TIMEOUT = 5.0
-
-
-def wait_for_acks(node: Node, publishers: dict, timeout: float = ACK_TIMEOUT) -> None:
-    """Before a node goes: wait until every matched subscriber acknowledged each publisher's
-    samples (reliable QoS), at most ``timeout`` seconds in all; warn naming those that did not.
-
-    A reliable writer resends a sample that a lagging reader (a recorder, say) missed, but
-    only while it exists: a node that exits at once can take its last samples with it.
-    """
-    deadline = time.monotonic() + timeout
-    late = []
-    for name, publisher in publishers.items():
-        if publisher is None:
-            continue
-        publisher = getattr(publisher, 'publisher', publisher)   # a FlowControlledPublisher
-        left = max(deadline - time.monotonic(), 0.0)
-        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-            late.append(name)
-    if late:
-        node.get_logger().warn(f'shutting down with samples not acknowledged within '
-                               f"{timeout:g} s on {', '.join(late)} (a subscriber gone or "
-                               'far behind)')
-
-
 class CounterDiagnostics:
     """Publishes a node's counters on ``/diagnostics`` once per wall second.
 

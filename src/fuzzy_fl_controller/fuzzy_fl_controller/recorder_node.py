@@ -163,7 +163,6 @@ class McapRecorderNode(Node):
         """Take the messages already on their way: until ``drain_quiet`` s pass without one."""
         quiet, now = self.params['drain_quiet'], time.monotonic()
         limit = now + self.params['drain_limit']
-        self.last_arrival = min(self.last_arrival, now)
         while quiet > 0.0 and now < limit and now - self.last_arrival < quiet:
             executor.spin_once(timeout_sec=min(quiet, 0.05))
             now = time.monotonic()

@@ -330,7 +330,7 @@ class RateLoop:
             if self._stop.is_set():
                 return
             now = self._now()
-            if now < next_ns - self.period_ns:     # the clock jumped back: start again
+            if now < next_ns:                      # woke early: the clock jumped back
                 next_ns = now + self.period_ns
                 continue
             due = 1 + (now - next_ns) // self.period_ns

@@ -28,6 +28,15 @@ from truss_plant.model import PlantConfig
 from truss_plant.parameters import DOUBLE, DOUBLE_ARRAY, INTEGER, ParamSpec, validate
 
 
+class AdapterError(RuntimeError):
+    """The hardware failed (``open``, ``read`` or ``write``), with the reason.
+
+    ros2_control's ``return_type::ERROR``: the node takes its fault path (safe force where the
+    actuator can still be written, ``/diagnostics`` ERROR, lifecycle ``on_error``). The node
+    treats any other exception from an adapter the same way; this one says the adapter knew.
+    """
+
+
 @dataclass(frozen=True)
 class Measurement:
     """One sample as the plant side publishes it (the fields of truss_msgs/TrussState)."""
@@ -40,7 +49,8 @@ class Measurement:
 class TrussAdapter(ABC):
     """Sensor and actuator I/O of one truss, called by the node only.
 
-    The node calls :meth:`read` once per plant step (period h in tau, ``step_size``) and
+    The node calls :meth:`open` when it is configured (connect to the device), then
+    :meth:`read` once per plant step (period h in tau, ``step_size``) and
     :meth:`write` whenever a force is to be applied; the force holds until the next write.
     Both come from one thread (in realtime the node's stepping thread, which sets the rate),
     so an adapter needs no locking. A hardware adapter samples its sensors in ``read`` and
@@ -49,6 +59,9 @@ class TrussAdapter(ABC):
     """
 
     simulated = False
+
+    def open(self) -> None:
+        """Connect to the hardware; raise :class:`AdapterError` with the reason if it cannot."""
 
     @property
     @abstractmethod
@@ -64,7 +77,11 @@ class TrussAdapter(ABC):
         """Command the actuator force ``force`` (nondimensional u); held until the next call."""
 
     def close(self) -> None:
-        """Release the hardware, leaving the actuator at zero force."""
+        """Release the hardware, leaving the actuator at zero force (callable more than once).
+
+        ``read``/``write`` raise :class:`AdapterError` (or any exception): the success of
+        every call is its return, as ros2_control's OK/ERROR.
+        """
         self.write(0.0)
 
 

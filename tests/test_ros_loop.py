@@ -233,7 +233,9 @@ def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, 
     assert not bad[0].successful and 'one output per centre' in bad[0].reason
     bad = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
                                [Parameter('alpha2_hat', value=90.0)])
-    assert not bad[0].successful and 'read-only' in bad[0].reason
+    # needs a reconfiguration (lifecycle): refused while active, with the reason
+    assert not bad[0].successful and 'needs a reconfiguration' in bad[0].reason \
+        and 'active' in bad[0].reason
     n = len(statuses)
     request()
     assert spin_until(ros_node, lambda: len(statuses) > n, 10.0)

@@ -23,6 +23,13 @@ unless the states had lapsed (a restarted plant starts again at step 0). Every r
 input is counted; the counters go to ``/diagnostics`` every second and to the log at
 shutdown.
 
+A lifecycle node (:mod:`truss_plant.managed_node`): configure builds the control law and
+the topics, activate starts answering (lockstep) or the control loop (realtime), and an
+inactive controller publishes no commands (the plant's watchdog then applies
+``safe_force``). A fault (an exception in a tick or a callback, a control thread that died)
+publishes one safe command (zero force, fault ``controller_fault``) where it can, reports
+ERROR on ``/diagnostics`` and ends the node ``unconfigured`` (on_error).
+
 ``mode``, ``lambda``, ``fuzzy_outputs``, ``state_bounds`` (and the adaptation and
 saturation parameters) can be changed while running; invalid values are rejected with the
 reason.
@@ -30,20 +37,20 @@ reason.
 
 import threading
 import time
+from typing import Optional
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
                                              ControllerConfig, FuzzyFeedbackLinearization)
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from fuzzy_fl_controller.safety import SafeController
+from truss_plant.managed_node import ManagedNode
 from truss_plant.parameters import pick
 from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
-                                       STATUS_QOS, STATUS_TOPIC, CounterDiagnostics,
-                                       FlowControlledPublisher, RateLoop, declare_validated,
-                                       on_parameter_change, spin_node, stamp_to_ns)
+                                       STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher,
+                                       RateLoop, spin_node, stamp_to_ns)
 from truss_plant.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
@@ -55,77 +62,240 @@ def _check_controller(values: dict) -> None:
     ControllerConfig.from_dict(pick(CONTROLLER_PARAMS, values))
 
 
-class FuzzyFLControllerNode(Node):
-    """The controller; see the module docstring for the two time modes."""
+class LockstepControl:
+    """Time mode ``lockstep`` of the controller: answer each request, on the executor thread.
+
+    The command and status carry the request's stamp (simulation time).
+    """
+
+    def __init__(self, node: 'FuzzyFLControllerNode'):
+        self.node = node
+        self.pending_request: Optional[TrussState] = None
+        self.matched = False
+        self.timer = None
+
+    def start(self) -> None:
+        self.timer = self.node.create_timer(0.01, self.node.guarded(self._answer_pending),
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def stop(self) -> None:
+        if self.timer is not None:
+            self.node.destroy_timer(self.timer)
+            self.timer = None
+        self.pending_request = None
+
+    def loops(self) -> list:
+        return []
+
+    def on_state(self, msg: TrussState) -> None:
+        self.node.take_state(msg)
+
+    def on_rejected(self, msg: TrussState) -> None:
+        """A rejected state that requests a command is answered with the safe command."""
+        if msg.command_requested:
+            self.request(msg)
+
+    def on_accepted(self, msg: TrussState) -> None:
+        if msg.command_requested:
+            self.request(msg)
+
+    def request(self, msg: TrussState) -> None:
+        """Answer (or re-answer) the plant's request for step ``msg.step``."""
+        node = self.node
+        if node.last_command is not None and node.last_command.step == msg.step:
+            node.counters['repeated_requests'] += 1
+            node.command_pub.publish(node.last_command)
+            return
+        self.pending_request = msg
+        self._answer_pending()
+
+    def _subscribers_matched(self) -> bool:
+        node = self.node
+        n = node.params['expected_subscribers']
+        return (node.command_pub.get_subscription_count() >= n
+                and node.status_pub.get_subscription_count() >= n - 1)
+
+    def _answer_pending(self) -> None:
+        """Answer the open request once every expected subscriber is matched."""
+        if self.pending_request is None:
+            return
+        if not self.matched:
+            self.matched = self._subscribers_matched()
+            if not self.matched:
+                return
+        msg, self.pending_request = self.pending_request, None
+        self.node.control(msg, msg.header.stamp)
+
+    def fault_step(self) -> Optional[int]:
+        """Step for the safe command after a fault: the open request's, if any."""
+        return self.pending_request.step if self.pending_request is not None else None
+
+
+class RealtimeControl:
+    """Time mode ``realtime`` of the controller: a RateLoop on the node clock (ROS time, so
+    it follows ``/clock`` under ``use_sim_time``) takes the newest state each control period;
+    command and status are stamped from the node clock."""
+
+    def __init__(self, node: 'FuzzyFLControllerNode'):
+        self.node = node
+        self.loop: Optional[RateLoop] = None
+        self.latest_state: Optional[TrussState] = None
+
+    def start(self) -> None:
+        node = self.node
+        period = node.controller.config.control_period * node.params['seconds_per_tau']
+        prio = node.params['thread_priority']
+        self.loop = RateLoop(
+            node.get_clock(), int(round(period * 1e9)), self._on_period, 'control', prio,
+            lambda reason: node.get_logger().warn(
+                f'thread_priority {prio}: SCHED_FIFO refused ({reason}); controlling at '
+                'normal priority'))
+        self.loop.start()
+
+    def stop(self) -> None:
+        if self.loop is not None:
+            self.loop.stop()
+        with self.node.lock:
+            self.latest_state = None
+
+    def loops(self) -> list:
+        return [self.loop] if self.loop is not None else []
+
+    def on_state(self, msg: TrussState) -> None:
+        with self.node.lock:
+            self.node.take_state(msg)
+
+    def on_rejected(self, msg: TrussState) -> None:
+        pass                            # not a fresh state
+
+    def on_accepted(self, msg: TrussState) -> None:
+        self.latest_state = msg
+
+    def _on_period(self, due: int) -> None:
+        """Control thread: the ``due`` control samples of this tick.
+
+        More than one is due when the tick came late (a late cycle): it takes the missed
+        samples too (at most MAX_CATCH_UP, the rest of a long stall is dropped), so the rate
+        never drifts.
+        """
+        node = self.node
+        if due > 1:
+            node.counters['late_cycles'] += 1
+        for _ in range(min(due, MAX_CATCH_UP)):
+            with node.lock:
+                self._sample()
+
+    def _sample(self) -> None:
+        """One control sample from the newest valid state (or the safe command)."""
+        node = self.node
+        if self.latest_state is None:
+            return                      # no plant seen yet: nothing to command
+        now = time.monotonic()
+        stamp = node.get_clock().now().to_msg()
+        watchdog = node.state_watchdog
+        lapses = watchdog.lapses
+        if watchdog.expired(now):
+            if watchdog.lapses > lapses:
+                node.counters['state_lapses'] += 1
+                node.get_logger().warn(
+                    f"no valid state for {node.params['state_timeout']:g} s: publishing the "
+                    'safe command (zero force) until fresh states return')
+            node.publish_output(node.safe.safe('state_stale'), self.latest_state.step, stamp)
+        else:
+            node.control(self.latest_state, stamp)
+
+    def fault_step(self) -> Optional[int]:
+        return self.latest_state.step if self.latest_state is not None else None
+
+
+TIME_MODES = {'lockstep': LockstepControl, 'realtime': RealtimeControl}
+
+
+class FuzzyFLControllerNode(ManagedNode):
+    """The controller, a lifecycle node; see the module docstring for the two time modes."""
 
     def __init__(self):
-        super().__init__('fuzzy_fl_controller')
-        self.params = declare_validated(self, CONTROLLER_NODE_PARAMS, _check_controller)
+        super().__init__('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS, _check_controller)
         # realtime: held by the control thread for a sample, by the executor thread for a state
         # or a parameter change
         self.lock = threading.Lock()
-        self.controller = FuzzyFeedbackLinearization.from_dict(
-            pick(CONTROLLER_PARAMS, self.params))
-        self.safe = SafeController(self.controller, self.params['state_bounds'])
-        on_parameter_change(self, CONTROLLER_NODE_PARAMS, lambda: self.params,
-                            _check_controller, self._apply_changes)
         self.counters = dict(commands=0, repeated_requests=0, saturated=0,
                              **{k: 0 for k in FAULT_COUNTERS})
-        self.state_watchdog = Watchdog(self.params['state_timeout'])
+        self.mode = None
+        self.command_pub = self.status_pub = self.state_sub = None
+        self.controller = self.safe = None
+        self.start_managed(self.counters, FAULT_COUNTERS, live=self._publisher_counters)
+
+    def _publisher_counters(self) -> dict:
+        return {'commands_dropped': self.command_pub.dropped if self.command_pub else 0,
+                'statuses_dropped': self.status_pub.dropped if self.status_pub else 0}
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def configure(self, p: dict) -> None:
+        """The control law, its safety wrapper and the topics."""
+        self.controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, p))
+        self.safe = SafeController(self.controller, p['state_bounds'])
+        self.state_watchdog = Watchdog(p['state_timeout'])
         self.newest_step = -1
         self.newest_stamp_ns = -1
-        self.diagnostics = CounterDiagnostics(self, self.counters, FAULT_COUNTERS)
-        self.lockstep = lockstep = self.params['time_mode'] == 'lockstep'
+        self.last_command = None
+        lockstep = p['time_mode'] == 'lockstep'
+        self.mode = TIME_MODES[p['time_mode']](self)
         self.command_pub = FlowControlledPublisher(
             self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS), wait=lockstep)
         self.status_pub = FlowControlledPublisher(
             self.create_publisher(ControllerStatus, STATUS_TOPIC, STATUS_QOS), wait=lockstep)
         # newest state only: lockstep's request is the last state before the plant waits
-        self.create_subscription(TrussState, STATE_TOPIC, self._on_state, LATEST_QOS)
-        self.last_command = None
-        self.latest_state = None
-        self.pending_request = None
-        self.matched = False
-        if self.lockstep:
-            self.create_timer(0.01, self._answer_pending,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.control_loop = None
-        if not self.lockstep:
-            period = self.controller.config.control_period * self.params['seconds_per_tau']
-            self.control_loop = RateLoop(
-                self.get_clock(), int(round(period * 1e9)), self._on_period, 'control',
-                self.params['thread_priority'],
-                lambda reason: self.get_logger().warn(
-                    f"thread_priority {self.params['thread_priority']}: SCHED_FIFO refused "
-                    f'({reason}); controlling at normal priority'))
-            self.control_loop.start()
+        self.state_sub = self.create_subscription(TrussState, STATE_TOPIC,
+                                                  self.guarded(self._on_state), LATEST_QOS)
         self.get_logger().info(
-            f"{self.params['time_mode']}: mode {self.controller.config.mode}, control period "
+            f"{p['time_mode']}: mode {self.controller.config.mode}, control period "
             f'{self.controller.config.control_period:.6g} tau')
 
-    def destroy_node(self) -> None:
-        """Stop the control loop, log the counters once, then destroy."""
-        if self.control_loop is not None:
-            self.control_loop.stop()
-        self.get_logger().info('shutting down; ' + ', '.join(
-            f'{k} {v}' for k, v in self.counters.items()))
-        super().destroy_node()
+    def activate(self) -> None:
+        self.mode.start()
 
-    def _apply_changes(self, changes: dict) -> None:
+    def deactivate(self) -> None:
+        """Stop controlling; after a fault, one safe command where it can be published."""
+        if self.mode is None:
+            return
+        step = self.mode.fault_step()
+        self.mode.stop()
+        if self.fault_reason is not None and step is not None and self.command_pub:
+            try:
+                self.publish_output(self.safe.safe('controller_fault'), step,
+                                    self.get_clock().now().to_msg())
+            except Exception as exc:
+                self.get_logger().error(f'the safe command could not be published: '
+                                        f'{type(exc).__name__}: {exc}')
+
+    def release(self) -> None:
+        for pub in (self.command_pub, self.status_pub):
+            if pub is not None:
+                self.destroy_publisher(pub.publisher)
+        if self.state_sub is not None:
+            self.destroy_subscription(self.state_sub)
+        self.command_pub = self.status_pub = self.state_sub = None
+        self.mode = None
+
+    def loops(self) -> list:
+        return self.mode.loops() if self.mode is not None else []
+
+    def apply_changes(self, changes: dict) -> None:
         with self.lock:
             self.params.update(changes)
-            self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
-            self.safe.state_bounds = tuple(self.params['state_bounds'])
-            self.state_watchdog.timeout = self.params['state_timeout']
+            if self.controller is not None:
+                self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
+                self.safe.state_bounds = tuple(self.params['state_bounds'])
+                self.state_watchdog.timeout = self.params['state_timeout']
 
+    # --- states -------------------------------------------------------------------------
     def _on_state(self, msg: TrussState) -> None:
-        if self.lockstep:
-            self._take_state(msg)
-        else:
-            with self.lock:
-                self._take_state(msg)
+        if self.active and self.mode is not None:
+            self.mode.on_state(msg)
 
-    def _take_state(self, msg: TrussState) -> None:
+    def take_state(self, msg: TrussState) -> None:
+        """Check a state (bounds, order) and hand it to the time mode."""
         now = time.monotonic()
         fault = self.safe.state_fault(msg.x, msg.x_dot)
         if fault is not None:
@@ -135,8 +305,7 @@ class FuzzyFLControllerNode(Node):
                 f'rejected the state of step {msg.step} (x = {msg.x}, x_dot = {msg.x_dot}): '
                 f"{fault.replace('_', ' ')}; {self.counters[key]} so far",
                 throttle_duration_sec=1.0)
-            if self.lockstep and msg.command_requested:
-                self._request(msg)      # answered with the safe command
+            self.mode.on_rejected(msg)
             return
         stamp_ns = stamp_to_ns(msg.header.stamp)
         older = msg.step < self.newest_step or stamp_ns < self.newest_stamp_ns
@@ -154,71 +323,14 @@ class FuzzyFLControllerNode(Node):
             self.get_logger().info('fresh states are back: controlling again')
         self.newest_step = msg.step
         self.newest_stamp_ns = stamp_ns
-        if not self.lockstep:
-            self.latest_state = msg
-            return
-        if msg.command_requested:
-            self._request(msg)
+        self.mode.on_accepted(msg)
 
-    def _request(self, msg: TrussState) -> None:
-        """Lockstep: answer (or re-answer) the plant's request for step ``msg.step``."""
-        if self.last_command is not None and self.last_command.step == msg.step:
-            self.counters['repeated_requests'] += 1
-            self.command_pub.publish(self.last_command)
-            return
-        self.pending_request = msg
-        self._answer_pending()
+    # --- commands -----------------------------------------------------------------------
+    def control(self, state: TrussState, stamp) -> None:
+        """One control step for ``state``: publish its command and status."""
+        self.publish_output(self.safe.compute(state.x, state.x_dot), state.step, stamp)
 
-    def _subscribers_matched(self) -> bool:
-        n = self.params['expected_subscribers']
-        return (self.command_pub.get_subscription_count() >= n
-                and self.status_pub.get_subscription_count() >= n - 1)
-
-    def _answer_pending(self) -> None:
-        """Lockstep: answer the open request once every expected subscriber is matched."""
-        if self.pending_request is None:
-            return
-        if not self.matched:
-            self.matched = self._subscribers_matched()
-            if not self.matched:
-                return
-        msg, self.pending_request = self.pending_request, None
-        self._control(msg, msg.header.stamp)
-
-    def _on_period(self, due: int) -> None:
-        """Realtime, control thread: the ``due`` control samples of this tick.
-
-        More than one is due when the tick came late (a late cycle): it takes the missed
-        samples too (at most MAX_CATCH_UP, the rest of a long stall is dropped), so the rate
-        never drifts.
-        """
-        if due > 1:
-            self.counters['late_cycles'] += 1
-        for _ in range(min(due, MAX_CATCH_UP)):
-            with self.lock:
-                self._sample()
-
-    def _sample(self) -> None:
-        """Realtime: one control sample from the newest valid state (or the safe command)."""
-        if self.latest_state is None:
-            return                      # no plant seen yet: nothing to command
-        now = time.monotonic()
-        stamp = self.get_clock().now().to_msg()
-        lapses = self.state_watchdog.lapses
-        if self.state_watchdog.expired(now):
-            if self.state_watchdog.lapses > lapses:
-                self.counters['state_lapses'] += 1
-                self.get_logger().warn(
-                    f"no valid state for {self.params['state_timeout']:g} s: publishing the "
-                    'safe command (zero force) until fresh states return')
-            self._publish(self.safe.safe('state_stale'), self.latest_state.step, stamp)
-        else:
-            self._control(self.latest_state, stamp)
-
-    def _control(self, state: TrussState, stamp) -> None:
-        self._publish(self.safe.compute(state.x, state.x_dot), state.step, stamp)
-
-    def _publish(self, out: ControlOutput, step: int, stamp) -> None:
+    def publish_output(self, out: ControlOutput, step: int, stamp) -> None:
         """Publish the command and the status of one control sample."""
         if out.fault:
             self.counters['safe_commands'] += 1

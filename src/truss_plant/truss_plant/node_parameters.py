@@ -29,6 +29,11 @@ THREAD_PRIORITY = ParamSpec(
     'and runs at normal priority.',
     minimum=0, maximum=99, read_only=True)
 
+AUTOSTART = ParamSpec(
+    'autostart', BOOL, True, 'Lifecycle: configure and activate the node at start (false: '
+    'it waits unconfigured for ~/change_state, e.g. ros2 lifecycle set). Parameters marked '
+    'read-only need a reconfiguration: refused while the node is configured.', read_only=True)
+
 PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('periods', DOUBLE, 0.0, 'Forcing periods 2 pi/Omega to simulate, then stop '
               'stepping (0: run until shut down).', minimum=0.0, read_only=True),
@@ -53,6 +58,7 @@ PLANT_NODE_ONLY_PARAMS = [
               'every control instant.',
               read_only=True),
     THREAD_PRIORITY,
+    AUTOSTART,
 ]
 
 PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS

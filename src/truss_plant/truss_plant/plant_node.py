@@ -31,22 +31,20 @@ in both modes. The counters go to ``/diagnostics`` every second and to the log a
 
 import threading
 import time
-from typing import Callable, List
+from typing import Callable, List, Optional
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ForceCommand, TrussState
 
 from truss_plant.adapter import SimulatedTruss, TrussAdapter
+from truss_plant.managed_node import ManagedNode
 from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import ParamSpec, pick
 from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
-                                       STATE_TOPIC, CounterDiagnostics,
-                                       FlowControlledPublisher, RateLoop, StartupError,
-                                       declare_validated, finite, on_parameter_change,
-                                       spin_node, stamp_from_tau)
+                                       STATE_TOPIC, FlowControlledPublisher, RateLoop,
+                                       StartupError, finite, spin_node, stamp_from_tau)
 from truss_plant.watchdog import Watchdog
 
 
@@ -64,81 +62,316 @@ def simulated_truss(params: dict) -> TrussAdapter:
     return SimulatedTruss(PlantConfig.from_dict(pick(PLANT_PARAMS, params)))
 
 
-class TrussPlantNode(Node):
-    """The plant side; see the module docstring for the two time modes.
+class LockstepStepping:
+    """Time mode ``lockstep`` of the plant: one control interval per answered request.
+
+    Runs on the executor thread alone (the command subscription and a steady watchdog timer).
+    Every message is stamped in simulation time tau * seconds_per_tau.
+    """
+
+    def __init__(self, node: 'TrussPlantNode'):
+        self.node = node
+        self.waiting_step: Optional[int] = None   # step index of the command we wait for
+        self.deadline = 0.0
+        self.answered_once = False
+        self.watchdog_timer = None
+
+    def stamp(self):
+        """Simulation time of the last sample (the stamp of every lockstep message)."""
+        return stamp_from_tau(self.node.tau, self.node.params['seconds_per_tau'])
+
+    def start(self) -> None:
+        """Peers matched: publish the current state (the first one read now) with a request."""
+        node = self.node
+        if node.sample is None:
+            node.read_sample()
+        self._request()
+        timeout = node.params['lockstep_timeout']
+        self.watchdog_timer = node.create_timer(min(0.01, timeout / 4),
+                                                node.guarded(self._on_watchdog),
+                                                clock=node.steady)
+
+    def stop(self) -> None:
+        """Stop waiting for commands (the watchdog timer is destroyed)."""
+        if self.watchdog_timer is not None:
+            self.node.destroy_timer(self.watchdog_timer)
+            self.watchdog_timer = None
+        self.waiting_step = None
+
+    def loops(self) -> list:
+        return []
+
+    def finished(self) -> None:
+        self.waiting_step = None
+
+    def _request(self) -> None:
+        self.node.publish_current(request=True)
+        self.waiting_step = self.node.step_index
+        self.deadline = time.monotonic() + self.node.params['lockstep_timeout']
+
+    def _advance(self, force: float) -> None:
+        """Hold ``force`` over one control interval, publishing every state."""
+        node = self.node
+        node.adapter.write(force)
+        self.waiting_step = None
+        for i in range(node.decimation):
+            if node.total_steps is not None and node.step_index + 1 >= node.total_steps:
+                node.finish()
+                return
+            node.read_sample()
+            last = i == node.decimation - 1
+            if last:
+                self._request()
+            else:
+                node.publish_current(request=False)
+
+    def _on_watchdog(self) -> None:
+        node = self.node
+        if self.waiting_step is None or time.monotonic() < self.deadline:
+            return
+        if not self.answered_once:
+            node.counters['resent'] += 1
+            node.state_pub.publish(node.state_msg(request=True))
+            self.deadline = time.monotonic() + node.params['lockstep_timeout']
+            return
+        node.counters['timeouts'] += 1
+        node.get_logger().warn(
+            f'no command for step {self.waiting_step} within '
+            f"{node.params['lockstep_timeout']:g} s: going on with safe_force = "
+            f"{node.params['safe_force']:g} ({node.counters['timeouts']} timeouts)",
+            throttle_duration_sec=1.0)
+        self._advance(node.params['safe_force'])
+
+    def on_command(self, msg: ForceCommand) -> None:
+        """A valid command: it answers the open request, or is ignored (counted)."""
+        if self.waiting_step is None or msg.step != self.waiting_step:
+            self.node.counters['commands_ignored'] += 1
+            return
+        self.answered_once = True
+        self.node.counters['commands_applied'] += 1
+        self._advance(msg.force)
+
+
+class RealtimeStepping:
+    """Time mode ``realtime`` of the plant: a RateLoop on the steady clock steps the adapter.
+
+    The stepping thread alone calls the adapter; the executor thread hands it the newest
+    valid command under ``command_lock``. Messages are stamped from the node clock (wall
+    time, or ``/clock`` under ``use_sim_time``; a plant that publishes ``/clock`` itself is
+    that clock: its stamps are tau * seconds_per_tau).
+    """
+
+    def __init__(self, node: 'TrussPlantNode'):
+        self.node = node
+        self.loop: Optional[RateLoop] = None
+        p = node.params
+        self.own_clock = p['publish_clock'] and node.get_parameter('use_sim_time').value
+
+    def stamp(self):
+        """The node clock now (see the class docstring)."""
+        if self.own_clock:
+            return stamp_from_tau(self.node.tau, self.node.params['seconds_per_tau'])
+        return self.node.get_clock().now().to_msg()
+
+    def start(self) -> None:
+        node = self.node
+        prio = node.params['thread_priority']
+        self.loop = RateLoop(
+            node.steady, int(round(node.wall_period * 1e9)), self._on_tick, 'stepping', prio,
+            lambda reason: node.get_logger().warn(
+                f'thread_priority {prio}: SCHED_FIFO refused ({reason}); stepping at normal '
+                'priority'))
+        self.loop.start()
+
+    def stop(self) -> None:
+        """Stop the stepping thread (a tick in progress completes)."""
+        if self.loop is not None:
+            self.loop.stop()
+
+    def loops(self) -> list:
+        return [self.loop] if self.loop is not None else []
+
+    def finished(self) -> None:
+        pass
+
+    def _on_tick(self, due: int) -> bool:
+        """Stepping thread: the ``due`` plant steps of this tick; False when done.
+
+        An exception (the adapter's, say) writes ``safe_force`` at once if the actuator can
+        still be written, then ends the thread; the heartbeat takes the fault path.
+        """
+        node = self.node
+        try:
+            if due > 1:
+                node.counters['late_cycles'] += 1
+            node.adapter.write(self._force())
+            for _ in range(due):
+                if node.total_steps is not None and node.step_index + 1 >= node.total_steps:
+                    node.finish()
+                    return False
+                node.read_sample()
+                node.publish_current(request=False)
+            return True
+        except Exception:
+            try:
+                node.adapter.write(node.params['safe_force'])
+            except Exception:
+                pass                       # reported by the fault path
+            raise
+
+    def _force(self) -> float:
+        """The newest valid command, or safe_force while commands are stale (counted once)."""
+        node = self.node
+        with node.command_lock:
+            lapses = node.command_watchdog.lapses
+            if not node.command_watchdog.expired(time.monotonic()):
+                return node.command_force
+            lapsed = node.command_watchdog.lapses > lapses
+        if lapsed:
+            node.counters['command_lapses'] += 1
+            node.get_logger().warn(
+                f"no valid command for {node.params['command_timeout']:g} s: applying "
+                f"safe_force = {node.params['safe_force']:g} until commands return")
+        return node.params['safe_force']
+
+    def on_command(self, msg: ForceCommand) -> None:
+        """A valid command: the newest one in step order is handed to the stepping thread."""
+        node = self.node
+        if not node.started or node.finished:
+            return
+        if msg.step < node.last_applied_step:
+            node.counters['commands_out_of_order'] += 1
+            return
+        node.last_applied_step = msg.step
+        with node.command_lock:
+            node.command_force = msg.force
+            recovered = node.command_watchdog.feed(time.monotonic())
+        if recovered:
+            node.get_logger().info('commands are back: applying them again')
+        node.counters['commands_applied'] += 1
+
+
+TIME_MODES = {'lockstep': LockstepStepping, 'realtime': RealtimeStepping}
+
+
+class TrussPlantNode(ManagedNode):
+    """The plant side, a lifecycle node; see the module docstring for the two time modes.
 
     ``make_adapter(params)`` builds the adapter from the validated parameters
-    (``PLANT_NODE_PARAMS`` plus ``extra_params``, the adapter's own).
+    (``PLANT_NODE_PARAMS`` plus ``extra_params``, the adapter's own) at configure.
     """
 
     def __init__(self, make_adapter: Callable[[dict], TrussAdapter] = simulated_truss,
                  extra_params: List[ParamSpec] = ()):
-        super().__init__('truss_plant')
-        specs = PLANT_NODE_PARAMS + list(extra_params)
-        self.params = declare_validated(self, specs, _check_plant)
-        on_parameter_change(self, specs, lambda: self.params, _check_plant, self._apply_changes)
-        p = self.params
+        super().__init__('truss_plant', PLANT_NODE_PARAMS + list(extra_params), _check_plant)
+        self.make_adapter = make_adapter
+        self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
+                             commands_invalid=0, commands_out_of_order=0, timeouts=0,
+                             resent=0, late_cycles=0, command_lapses=0)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.adapter: Optional[TrussAdapter] = None
+        self.mode = None
+        self.state_pub = self.clock_pub = self.command_sub = None
+        self.gate = None
+        self.dropped_before = self.retries_before = 0
+        # realtime: the newest valid command, handed from the executor to the stepping thread
+        self.command_lock = threading.Lock()
+        self.start_managed(self.counters, FAULT_COUNTERS, live=self._publisher_counters)
+
+    def _publisher_counters(self) -> dict:
+        pub = self.state_pub
+        return dict(states_dropped=self.dropped_before + (pub.dropped if pub else 0),
+                    publish_retries=self.retries_before + (pub.retries if pub else 0))
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def configure(self, p: dict) -> None:
+        """Make and open the adapter, create the topics; the output starts at safe_force."""
         config = PlantConfig.from_dict(pick(PLANT_PARAMS, p))
-        self.lockstep = p['time_mode'] == 'lockstep'
-        self.adapter = make_adapter(p)
-        if self.lockstep and not self.adapter.simulated:
+        adapter = self.make_adapter(p)
+        if p['time_mode'] == 'lockstep' and not adapter.simulated:
             raise StartupError(f'time_mode lockstep needs a simulated adapter; '
-                               f'{type(self.adapter).__name__} is hardware: use realtime')
-        self.h = self.adapter.step_size
+                               f'{type(adapter).__name__} is hardware: use realtime')
+        self.adapter = adapter
+        self.diagnostics.hardware_id = type(adapter).__name__
+        self.shutdown_on_fault = p['shutdown_when_done']
+        adapter.open()
+        self.h = adapter.step_size
         self.step_index = -1          # of the last sample read
         self.sample = None
         self.decimation = decimation(p['plant_rate_factor'], p['control_rate_factor'])
         self.total_steps = config.steps_for_periods(p['periods']) if p['periods'] > 0 else None
-        self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
-                             commands_invalid=0, commands_out_of_order=0, timeouts=0,
-                             resent=0, late_cycles=0, command_lapses=0)
-        self.diagnostics = CounterDiagnostics(self, self.counters, FAULT_COUNTERS,
-                                              hardware_id=type(self.adapter).__name__)
         self.command_watchdog = Watchdog(p['command_timeout'])
         self.last_applied_step = -1
-        # realtime: the newest valid command, handed from the executor to the stepping thread
-        self.command_lock = threading.Lock()
         self.command_force = p['safe_force']
-        self.stepping = None
-        self.adapter.write(p['safe_force'])
-
-        self.state_pub = FlowControlledPublisher(
-            self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
-            wait=self.lockstep)
-        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
-                          if p['publish_clock'] else None)
-        self.create_subscription(ForceCommand, COMMAND_TOPIC, self._on_command, LOOP_QOS)
-
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.waiting_step = None      # lockstep: step index of the command we wait for
-        self.deadline = 0.0
-        self.answered_once = False
         self.started = False
         self.finished = False
-        self.done = False             # ends the spin (shutdown_when_done)
         self.next_progress = 0
-        self.ready_since = None
         self.wall_period = self.h * p['seconds_per_tau']
-        self.gate = self.create_timer(0.01, self._wait_for_peers, clock=self.steady)
+        adapter.write(p['safe_force'])
+        self.mode = TIME_MODES[p['time_mode']](self)
+        self.state_pub = FlowControlledPublisher(
+            self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
+            wait=p['time_mode'] == 'lockstep')
+        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
+                          if p['publish_clock'] else None)
+        self.command_sub = self.create_subscription(ForceCommand, COMMAND_TOPIC,
+                                                    self.guarded(self._on_command), LOOP_QOS)
         length = f'{self.total_steps} steps' if self.total_steps else 'until shut down'
         self.get_logger().info(
-            f"{p['time_mode']}: {type(self.adapter).__name__}, h = {self.h:.6g} tau, "
-            f'{self.decimation} steps per control sample, {length}; waiting for '
-            f"{p['expected_subscribers']} state subscriber(s) and a command publisher")
+            f"{p['time_mode']}: {type(adapter).__name__}, h = {self.h:.6g} tau, "
+            f'{self.decimation} steps per control sample, {length}')
 
-    def _apply_changes(self, changes: dict) -> None:
+    def activate(self) -> None:
+        """Wait for the peers (a steady timer), then start the time mode."""
+        self.ready_since = None
+        self.gate = self.create_timer(0.01, self.guarded(self._wait_for_peers),
+                                      clock=self.steady)
+        self.get_logger().info(
+            f"waiting for {self.params['expected_subscribers']} state subscriber(s) and a "
+            'command publisher')
+
+    def deactivate(self) -> None:
+        """Stop stepping and write safe_force (if the actuator can still be written)."""
+        if self.gate is not None:
+            self.destroy_timer(self.gate)
+            self.gate = None
+        if self.mode is not None:
+            self.mode.stop()
+        self.started = False
+        if self.adapter is not None:
+            try:
+                self.adapter.write(self.params['safe_force'])
+            except Exception as exc:
+                self.get_logger().error(f'safe_force could not be written: '
+                                        f'{type(exc).__name__}: {exc}')
+
+    def release(self) -> None:
+        """Destroy the topics and close the adapter (zero force)."""
+        if self.state_pub is not None:
+            self.dropped_before += self.state_pub.dropped
+            self.retries_before += self.state_pub.retries
+            self.destroy_publisher(self.state_pub.publisher)
+        if self.clock_pub is not None:
+            self.destroy_publisher(self.clock_pub)
+        if self.command_sub is not None:
+            self.destroy_subscription(self.command_sub)
+        self.state_pub = self.clock_pub = self.command_sub = None
+        self.mode = None
+        if self.adapter is not None:
+            try:
+                self.adapter.close()
+            except Exception as exc:
+                self.get_logger().error(f'adapter close failed: {type(exc).__name__}: {exc}')
+            self.adapter = None
+
+    def loops(self) -> list:
+        return self.mode.loops() if self.mode is not None else []
+
+    def apply_changes(self, changes: dict) -> None:
         with self.command_lock:
             self.params.update(changes)
-            self.command_watchdog.timeout = self.params['command_timeout']
-
-    def destroy_node(self) -> None:
-        """Stop the stepping, log the counters once, release the adapter, then destroy."""
-        if self.stepping is not None:
-            self.stepping.stop()
-        self.get_logger().info('shutting down; ' + ', '.join(
-            f'{k} {v}' for k, v in self.counters.items()))
-        self.adapter.close()
-        super().destroy_node()
+            if self.adapter is not None:
+                self.command_watchdog.timeout = self.params['command_timeout']
 
     # --- start-up -----------------------------------------------------------------------
     def _wait_for_peers(self) -> None:
@@ -153,26 +386,14 @@ class TrussPlantNode(Node):
             self.ready_since = now        # let discovery settle in both directions
         if now - self.ready_since < 0.2:
             return
-        self.gate.cancel()
+        self.destroy_timer(self.gate)
+        self.gate = None
         self.started = True
         self.get_logger().info('peers matched, stepping')
-        if self.lockstep:
-            self._read()
-            self._publish_current(request=True)
-            self.deadline = now + self.params['lockstep_timeout']
-            self.create_timer(min(0.01, self.params['lockstep_timeout'] / 4), self._on_watchdog,
-                              clock=self.steady)
-        else:
-            self.stepping = RateLoop(
-                self.steady, int(round(self.wall_period * 1e9)), self._on_tick, 'stepping',
-                self.params['thread_priority'],
-                lambda reason: self.get_logger().warn(
-                    f"thread_priority {self.params['thread_priority']}: SCHED_FIFO refused "
-                    f'({reason}); stepping at normal priority'))
-            self.stepping.start()
+        self.mode.start()
 
     # --- publishing ---------------------------------------------------------------------
-    def _read(self) -> None:
+    def read_sample(self) -> None:
         """Take the next sample from the adapter (one plant step on)."""
         self.sample = self.adapter.read()
         self.step_index += 1
@@ -182,9 +403,10 @@ class TrussPlantNode(Node):
         """tau = step h of the last sample (no accumulated rounding)."""
         return self.step_index * self.h
 
-    def _state_msg(self, request: bool) -> TrussState:
+    def state_msg(self, request: bool) -> TrussState:
+        """TrussState of the last sample, stamped by the time mode."""
         msg = TrussState()
-        msg.header.stamp = stamp_from_tau(self.tau, self.params['seconds_per_tau'])
+        msg.header.stamp = self.mode.stamp()
         msg.step = self.step_index
         msg.tau = self.tau
         msg.x = self.sample.x
@@ -193,86 +415,29 @@ class TrussPlantNode(Node):
         msg.command_requested = request
         return msg
 
-    def _publish_current(self, request: bool) -> None:
-        msg = self._state_msg(request)
+    def publish_current(self, request: bool) -> None:
+        """Publish the state of the last sample (and /clock, simulation time, at a control
+        instant)."""
+        msg = self.state_msg(request)
         self.state_pub.publish(msg)
         if self.clock_pub is not None and msg.step % self.decimation == 0:
-            self.clock_pub.publish(ClockMsg(clock=msg.header.stamp))
+            self.clock_pub.publish(ClockMsg(
+                clock=stamp_from_tau(self.tau, self.params['seconds_per_tau'])))
         self.counters['published'] += 1
-        if request:
-            self.waiting_step = msg.step
         if self.total_steps and msg.step >= self.next_progress:
             self.get_logger().info(f'progress: tau {msg.tau:.1f} of '
                                    f'{self.total_steps * self.h:.1f}')
             self.next_progress += max(self.total_steps // 20, 1)
 
-    def _finish(self) -> None:
+    def finish(self) -> None:
+        """The configured periods are simulated: stop stepping (and exit if asked)."""
         self.finished = True
-        self.waiting_step = None
-        c = self.counters
-        c['states_dropped'] = self.state_pub.dropped
-        c['publish_retries'] = self.state_pub.retries
+        self.mode.finished()
+        c = dict(self.counters, **self._publisher_counters())
         self.get_logger().info(
             f"run complete: {self.step_index} steps, tau = {self.tau:.6g}; "
             + ', '.join(f'{k} {v}' for k, v in c.items()))
         self.done = self.params['shutdown_when_done']
-
-    # --- lockstep -----------------------------------------------------------------------
-    def _advance(self, force: float) -> None:
-        """Hold ``force`` over one control interval, publishing every state."""
-        self.adapter.write(force)
-        self.waiting_step = None
-        for i in range(self.decimation):
-            if self.total_steps is not None and self.step_index + 1 >= self.total_steps:
-                self._finish()
-                return
-            self._read()
-            self._publish_current(request=(i == self.decimation - 1))
-        self.deadline = time.monotonic() + self.params['lockstep_timeout']
-
-    def _on_watchdog(self) -> None:
-        if self.waiting_step is None or time.monotonic() < self.deadline:
-            return
-        if not self.answered_once:
-            self.counters['resent'] += 1
-            self.state_pub.publish(self._state_msg(request=True))
-            self.deadline = time.monotonic() + self.params['lockstep_timeout']
-            return
-        self.counters['timeouts'] += 1
-        self.get_logger().warn(
-            f'no command for step {self.waiting_step} within '
-            f"{self.params['lockstep_timeout']:g} s: going on with safe_force = "
-            f"{self.params['safe_force']:g} ({self.counters['timeouts']} timeouts)",
-            throttle_duration_sec=1.0)
-        self._advance(self.params['safe_force'])
-
-    # --- realtime -----------------------------------------------------------------------
-    def _on_tick(self, due: int) -> bool:
-        """Realtime, stepping thread: the ``due`` plant steps of this tick; False when done."""
-        if due > 1:
-            self.counters['late_cycles'] += 1
-        self.adapter.write(self._realtime_force())
-        for _ in range(due):
-            if self.total_steps is not None and self.step_index + 1 >= self.total_steps:
-                self._finish()
-                return False
-            self._read()
-            self._publish_current(request=False)
-        return True
-
-    def _realtime_force(self) -> float:
-        """The newest valid command, or safe_force while commands are stale (counted once)."""
-        with self.command_lock:
-            lapses = self.command_watchdog.lapses
-            if not self.command_watchdog.expired(time.monotonic()):
-                return self.command_force
-            lapsed = self.command_watchdog.lapses > lapses
-        if lapsed:
-            self.counters['command_lapses'] += 1
-            self.get_logger().warn(
-                f"no valid command for {self.params['command_timeout']:g} s: applying "
-                f"safe_force = {self.params['safe_force']:g} until commands return")
-        return self.params['safe_force']
 
     # --- commands -----------------------------------------------------------------------
     def _on_command(self, msg: ForceCommand) -> None:
@@ -283,26 +448,8 @@ class TrussPlantNode(Node):
                 f"{self.params['command_limit']:g} ({msg.force}; "
                 f"{self.counters['commands_invalid']} so far)", throttle_duration_sec=1.0)
             return
-        if not self.lockstep:
-            if not self.started or self.finished:
-                return
-            if msg.step < self.last_applied_step:
-                self.counters['commands_out_of_order'] += 1
-                return
-            self.last_applied_step = msg.step
-            with self.command_lock:
-                self.command_force = msg.force
-                recovered = self.command_watchdog.feed(time.monotonic())
-            if recovered:
-                self.get_logger().info('commands are back: applying them again')
-            self.counters['commands_applied'] += 1
-            return
-        if self.waiting_step is None or msg.step != self.waiting_step:
-            self.counters['commands_ignored'] += 1
-            return
-        self.answered_once = True
-        self.counters['commands_applied'] += 1
-        self._advance(msg.force)
+        if self.active and self.mode is not None:
+            self.mode.on_command(msg)
 
 
 def main(args=None) -> int:

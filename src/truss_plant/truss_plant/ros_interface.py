@@ -72,16 +72,19 @@ class StartupError(RuntimeError):
     """Raised by a node constructor when it cannot start; main() exits non-zero."""
 
 
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+def descriptor(spec: ParamSpec, read_only: Optional[bool] = None) -> ParameterDescriptor:
     """ParameterDescriptor for ``spec``: description, accepted values, range, read-only.
 
     Parameters are declared with ``dynamic_typing`` so that ``1000`` in a YAML file is
     accepted for a double; the type and every bound are then enforced by the spec.
+    ``read_only`` overrides the spec's (a lifecycle node refuses such a change itself while
+    it is configured, and accepts it while unconfigured).
     """
     d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type],
                             description=spec.description,
                             additional_constraints=spec.accepted(),
-                            read_only=spec.read_only, dynamic_typing=True)
+                            read_only=spec.read_only if read_only is None else read_only,
+                            dynamic_typing=True)
     if spec.type == INTEGER and spec.minimum is not None and spec.maximum is not None:
         d.integer_range = [IntegerRange(from_value=int(spec.minimum),
                                         to_value=int(spec.maximum), step=1)]
@@ -89,12 +92,15 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 def declare_validated(node: Node, specs: Sequence[ParamSpec],
-                      check: Optional[Callable[[dict], Any]] = None) -> dict:
+                      check: Optional[Callable[[dict], Any]] = None,
+                      start_only: Optional[Sequence[str]] = None) -> dict:
     """Declare ``specs`` on ``node`` from its overrides and return the validated values.
 
     Unknown parameters in the node's parameter file or ``-p`` overrides, invalid values, and
     a failing ``check(values)`` raise :class:`StartupError` naming parameter, value and the
-    accepted range: the node stops before it publishes anything.
+    accepted range: the node stops before it publishes anything. With ``start_only`` (a
+    lifecycle node) only those names are declared read-only; the spec's other read-only
+    parameters are declared writable, for the node to refuse while configured.
     """
     known = {spec.name for spec in specs}
     unknown = sorted(name for name in node._parameter_overrides  # the node's --params-file
@@ -104,7 +110,14 @@ def declare_validated(node: Node, specs: Sequence[ParamSpec],
         raise StartupError(f"unknown parameter '{unknown[0]}' for node {node.get_name()}; "
                            'known: ' + ', '.join(sorted(known)))
     for spec in specs:
-        node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        node.declare_parameter(spec.name, spec.default, descriptor(
+            spec, None if start_only is None else spec.name in start_only))
+    return validated_values(node, specs, check)
+
+
+def validated_values(node: Node, specs: Sequence[ParamSpec],
+                     check: Optional[Callable[[dict], Any]] = None) -> dict:
+    """The current values of ``specs`` on ``node``, validated (StartupError if not)."""
     values = {spec.name: node.get_parameter(spec.name).value for spec in specs}
     try:
         result = validate(specs, values, owner=node.get_name())
@@ -189,28 +202,41 @@ class FlowControlledPublisher:
 class CounterDiagnostics:
     """Publishes a node's counters on ``/diagnostics`` once per wall second.
 
-    One DiagnosticStatus named after the node, a KeyValue per counter; the level is WARN
-    while any of ``fault_keys`` is non-zero (bad input was counted), else OK.
+    One DiagnosticStatus named after the node, a KeyValue per counter (and per entry of
+    ``live()``, values read at each publication, e.g. the realtime publishers' drop counts,
+    and the lifecycle state). The level is ERROR while ``fault`` is set (its reason is the
+    message), else WARN while any of ``fault_keys`` is non-zero (bad input was counted), else
+    OK. :meth:`publish` may be called at once when a fault happens.
     """
 
     def __init__(self, node: Node, counters: dict, fault_keys: Sequence[str],
-                 hardware_id: str = '', period: float = 1.0):
+                 hardware_id: str = '', period: float = 1.0,
+                 live: Callable[[], dict] = dict):
         self.node = node
         self.counters = counters
         self.fault_keys = tuple(fault_keys)
         self.hardware_id = hardware_id
+        self.live = live
+        self.fault: Optional[str] = None
         self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def publish(self) -> None:
         """Send the counters now."""
-        faults = {k: self.counters.get(k, 0) for k in self.fault_keys
-                  if self.counters.get(k, 0)}
+        values = dict(self.counters)
+        values.update(self.live())
+        faults = {k: values.get(k, 0) for k in self.fault_keys if values.get(k, 0)}
+        if self.fault is not None:
+            level, message = DiagnosticStatus.ERROR, self.fault
+        elif faults:
+            level = DiagnosticStatus.WARN
+            message = ', '.join(f'{k} {v}' for k, v in faults.items())
+        else:
+            level, message = DiagnosticStatus.OK, 'ok'
         status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN if faults else DiagnosticStatus.OK,
-            name=self.node.get_fully_qualified_name(), hardware_id=self.hardware_id,
-            message=(', '.join(f'{k} {v}' for k, v in faults.items()) if faults else 'ok'),
-            values=[KeyValue(key=k, value=str(v)) for k, v in self.counters.items()])
+            level=level, name=self.node.get_fully_qualified_name(),
+            hardware_id=self.hardware_id, message=message,
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(msg)
@@ -263,11 +289,21 @@ class RateLoop:
         self.clock = clock
         self.period_ns = period_ns
         self.tick = tick
+        self.name = name
         self.priority = priority
         self.on_priority_refused = on_priority_refused
         self._stop = threading.Event()
         self._woken = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.ended = False                 # tick returned False: the loop's work is done
+        self.error: Optional[BaseException] = None    # what ended the thread otherwise
+
+    @property
+    def failed(self) -> bool:
+        """True once the thread has stopped neither by :meth:`stop` nor by its tick's False:
+        an exception (in ``error``) or anything else that killed it (the heartbeat's test)."""
+        return (self._thread.ident is not None and not self._thread.is_alive()
+                and not self.ended and not self._stop.is_set())
 
     def start(self) -> None:
         """Start the thread (the first tick comes one period from now); call it from the
@@ -311,6 +347,12 @@ class RateLoop:
         self._woken.set()
 
     def _run(self) -> None:
+        try:
+            self._run_ticks()
+        except Exception as exc:           # the executor's heartbeat reports it (fault path)
+            self.error = exc
+
+    def _run_ticks(self) -> None:
         refused = set_thread_priority(self.priority)
         if refused:
             self.on_priority_refused(refused)
@@ -336,6 +378,7 @@ class RateLoop:
             due = 1 + (now - next_ns) // self.period_ns
             next_ns += due * self.period_ns
             if self.tick(due) is False:
+                self.ended = True
                 return
 
 
@@ -395,8 +438,10 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
     within 0.1 s; the node is destroyed while its context is still valid, so its last log lines
-    reach /rosout, and the exit code is 0. A node with a ``drain(executor)`` method gets to
-    spin it once more before it is destroyed. A node that cannot start (a parameter file rcl
+    reach /rosout, and the exit code is the node's ``exit_code`` (0 if it has none; a lifecycle
+    node of this project: 1 after a fault it did not recover from). The optional protocol of a
+    node: ``done`` True ends the spin; ``drain(executor)`` spins it once more before the node
+    is destroyed. A node that cannot start (a parameter file rcl
     cannot read, bad parameters) exits with code 2.
 
     The executor is rclpy's EventsExecutor (C++; experimental in Jazzy): against the
@@ -437,4 +482,4 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return getattr(node, 'exit_code', 0)

@@ -10,7 +10,8 @@ starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and
 ``--ros-args --params-file``, lets the plant simulate N forcing periods (it exits when done,
 ``shutdown_when_done``; its log shows the tau covered), stops the other processes with
 SIGINT (the recorder last) and exits non-zero, naming the
-process, if any of them failed, or, in lockstep, if a message is missing from the recording.
+process and, for a node that took its fault path (exit code 1), the reason, if any of them
+failed, or, in lockstep, if a message is missing from the recording.
 DIR also gets trajectory.csv and metrics.json computed from the recording (as
 scripts/simulate writes them) and one log file per process. ``--plant driver_node`` runs
 the driver template with its simulated hardware adapter instead of the exact plant (its
@@ -67,6 +68,13 @@ def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode:
                                     overrides + extra)
 
 
+def process_failure(process: NodeProcess, code: int) -> str:
+    """``'<node> exited with code <code>'``, with the reason of the node's last fault (the
+    text after 'FAULT: ' in its log: a faulted lifecycle node exits with code 1)."""
+    reason = process.last_line_with('FAULT: ').split('; ')[0]
+    return f'{process.name} exited with code {code}' + (f': {reason}' if reason else '')
+
+
 def run(args) -> int:
     os.makedirs(args.out, exist_ok=True)
     try:
@@ -114,7 +122,8 @@ def run(args) -> int:
             time.sleep(0.1)
             dead = [p for p in processes[:-1] if p.poll() is not None]
             if dead:
-                failures += [f'{p.name} exited early with code {p.poll()}' for p in dead]
+                failures += [process_failure(p, p.poll()).replace(' exited ', ' exited early ')
+                             for p in dead]
                 break
             if time.monotonic() - start > args.timeout:
                 failures.append(f'timed out after {args.timeout:g} s')
@@ -123,7 +132,7 @@ def run(args) -> int:
                 shown = plant_process.last_line_with('progress: ')
                 print(f'\r{args.mode}: {shown}', end='', file=sys.stderr, flush=True)
         if plant_process.poll() not in (None, 0):
-            failures.append(f'{plant_process.name} exited with code {plant_process.poll()}')
+            failures.append(process_failure(plant_process, plant_process.poll()))
         time.sleep(0.3)     # let the last messages reach the recorder
     except KeyboardInterrupt:
         failures.append('interrupted')
@@ -136,7 +145,7 @@ def run(args) -> int:
             if p.process is not None:
                 code = p.stop()
                 if code != 0 and not any(f.startswith(p.name) for f in failures):
-                    failures.append(f'{p.name} exited with code {code}')
+                    failures.append(process_failure(p, code))
 
     if os.path.exists(mcap_path):
         log = read_run(mcap_path)

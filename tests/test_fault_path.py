@@ -1,0 +1,122 @@
+"""The fault path (issue 10, section 2): an adapter that fails mid-run never holds a stale
+force silently."""
+
+import os
+import sys
+import time
+
+import pytest
+
+from conftest import PAPER_YAML, ROOT, spin_until
+from lifecycle_client import get_state
+
+FAILING_DRIVER = os.path.join(ROOT, 'tests', 'failing_driver.py')
+DIAGNOSTICS_PERIOD = 1.0          # s, CounterDiagnostics
+FAIL_AFTER = 300
+
+
+def _start_failing_driver(tmp_path, fail_in, *ros_args):
+    from fuzzy_fl_controller.tools.processes import NodeProcess
+    proc = NodeProcess('truss_plant', 'truss_plant', 'driver_node', list(ros_args),
+                       str(tmp_path / 'truss_plant.log'))
+    proc.command = [sys.executable, FAILING_DRIVER, '--fail-after', str(FAIL_AFTER),
+                    '--fail-in', fail_in, '--io-log', str(tmp_path / 'io.log'),
+                    *proc.command[1:]]
+    proc.start()
+    return proc
+
+
+def _plant_diagnostics(ros_node):
+    """(publication wall time: the header stamp, DiagnosticStatus) of every /diagnostics
+    status of the plant (stamped from its clock, wall time here). The stamp, not the
+    arrival: the probe's Python executor may be seconds behind a lockstep flood of states."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from truss_plant.ros_interface import stamp_to_ns
+    received = []
+
+    def on_msg(msg):
+        sent = stamp_to_ns(msg.header.stamp) * 1e-9
+        received.extend((sent, s) for s in msg.status if s.name == '/truss_plant')
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_msg, 10)
+    return received
+
+
+def _errors(received):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    return [(t, s) for t, s in received if s.level == DiagnosticStatus.ERROR]
+
+
+@pytest.mark.parametrize('mode, fail_in', [('realtime', 'read'), ('realtime', 'write'),
+                                           ('lockstep', 'read')])
+def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path, mode,
+                                              fail_in):
+    """driver_node (controller running) whose adapter raises OSError after 300 calls:
+    safe_force written where the actuator still takes it, /diagnostics ERROR with the
+    reason within one diagnostics period, no more states, the node unconfigured (on_error,
+    adapter closed), the counters and the reason in the log, exit code 1."""
+    from truss_msgs.msg import TrussState
+    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    states = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    diagnostics = _plant_diagnostics(ros_node)
+    args = ('--params-file', PAPER_YAML, '-p', f'time_mode:={mode}')
+    node_processes('fuzzy_fl_controller', 'controller_node', *args)
+    driver = _start_failing_driver(tmp_path, fail_in, *args)
+    try:
+        assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
+            f'no ERROR on /diagnostics\n{driver.log_tail()}'
+        t_error, status = _errors(diagnostics)[0]
+        # the ERROR goes out first, then on_error runs: its end is the state unconfigured
+        assert spin_until(ros_node, lambda: get_state(ros_node, 'truss_plant') ==
+                          'unconfigured', 10.0), 'the node did not end unconfigured'
+        io = (tmp_path / 'io.log').read_text().split('\n')
+        fail_line = next(i for i, line in enumerate(io) if line.startswith('fail '))
+        latency = t_error - float(io[fail_line].split()[1])
+        print(f'{mode}/{fail_in}: adapter failure to /diagnostics ERROR {latency * 1e3:.1f} ms')
+        assert latency < DIAGNOSTICS_PERIOD, f'ERROR {latency:.3f} s after the failure'
+        assert 'OSError' in status.message and 'sensor bus' in status.message, status.message
+        running = [dict((kv.key, kv.value) for kv in s.values) for t, s in diagnostics
+                   if t < t_error]
+        # live while running: the lifecycle state and the realtime publisher's drop count
+        assert any(v.get('lifecycle_state') == 'active' and 'states_dropped' in v
+                   for v in running), running
+
+        before = [float(line.split()[1]) for line in io[:fail_line] if line.startswith('write')]
+        after = io[fail_line + 1:]
+        assert any(f != 0.0 for f in before), 'the controller never commanded a force'
+        assert 'close' in after, 'the adapter was not closed'
+        written_after = [float(line.split()[1]) for line in after if line.startswith('write')]
+        if fail_in == 'read':
+            assert written_after and all(f == 0.0 for f in written_after), written_after
+        else:
+            assert written_after == []
+            assert 'safe_force could not be written' in driver.log_tail(200)
+
+        n_states = len(states)
+        assert spin_until(ros_node, lambda: len(_errors(diagnostics)) >= 2,
+                          3 * DIAGNOSTICS_PERIOD), 'the ERROR was not repeated'
+        assert len(states) == n_states, 'states after the fault'
+        fault_line = driver.last_line_with('FAULT: ')
+        assert 'OSError' in fault_line and 'published' in fault_line, fault_line
+    finally:
+        code = driver.stop()
+    assert code == 1, f'exit {code} after an unrecovered fault\n{driver.log_tail()}'
+
+
+def test_faulted_run_ends_with_its_reason(ros_node, node_processes, tmp_path):
+    """With shutdown_when_done (as run_experiment runs the plant) a fault ends the process
+    with code 1, and run_experiment's report names the node and the reason."""
+    from fuzzy_fl_controller.tools.run_experiment import process_failure
+    args = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+    node_processes('fuzzy_fl_controller', 'controller_node', *args)
+    driver = _start_failing_driver(tmp_path, 'read', *args, '-p', 'periods:=10.0',
+                                   '-p', 'shutdown_when_done:=true')
+    try:
+        deadline = time.monotonic() + 60.0
+        while driver.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert driver.poll() == 1, f'exit {driver.poll()}\n{driver.log_tail()}'
+    finally:
+        driver.stop()
+    report = process_failure(driver, driver.poll())
+    assert report.startswith('truss_plant exited with code 1: ') and 'OSError' in report, report

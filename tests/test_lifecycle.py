@@ -1,5 +1,7 @@
 """Managed (lifecycle) nodes: transitions, autostart, parameters refused while configured."""
 
+import time
+
 from conftest import PAPER_YAML, spin_until
 from lifecycle_client import available_transitions, change_state, get_state, set_parameters
 
@@ -29,10 +31,11 @@ def test_lifecycle_transitions_of_plant_and_controller(ros_node, node_processes)
     from rclpy.parameter import Parameter
     seen = _recorded(ros_node)
     states, commands = seen['states'], seen['commands']
-    node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME,
-                   '-p', 'autostart:=false')
-    node_processes('truss_plant', 'plant_node', *REALTIME, '-p', 'autostart:=false',
-                   '-p', 'expected_subscribers:=2', '-p', 'command_timeout:=0.1')
+    processes = {
+        CONTROLLER: node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME,
+                                   '-p', 'autostart:=false'),
+        PLANT: node_processes('truss_plant', 'plant_node', *REALTIME, '-p', 'autostart:=false',
+                              '-p', 'expected_subscribers:=2', '-p', 'command_timeout:=0.1')}
     for name in (PLANT, CONTROLLER):
         assert get_state(ros_node, name, timeout=30.0) == 'unconfigured'
         assert set(available_transitions(ros_node, name)) == {'configure', 'shutdown'}
@@ -83,9 +86,13 @@ def test_lifecycle_transitions_of_plant_and_controller(ros_node, node_processes)
         assert change_state(ros_node, name, 'cleanup')
         assert get_state(ros_node, name) == 'unconfigured'
     assert spin_until(ros_node, lambda: ros_node.count_publishers('/truss/state') == 0, 10.0)
-    for name in (PLANT, CONTROLLER):
+    for name in (PLANT, CONTROLLER):          # finalized: the process ends, exit code 0
         assert change_state(ros_node, name, 'shutdown')
-        assert get_state(ros_node, name) == 'finalized'
+        proc = processes[name]
+        deadline = time.monotonic() + 10.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() == 0, f'{name}: exit {proc.poll()} after shutdown'
 
 
 def test_autostart_is_the_default(ros_node, node_processes):

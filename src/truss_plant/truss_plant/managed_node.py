@@ -13,7 +13,8 @@ transitions onto four hooks of the node (plant side and controller):
   safe command), keeping the connection; never raises;
 * ``release()``: destroy what ``configure`` built, closing the adapter; never raises.
 
-``cleanup`` calls ``release``; ``shutdown`` (from any state) ``deactivate`` and ``release``;
+``cleanup`` calls ``release``; ``shutdown`` (from any state) ``deactivate`` and ``release``,
+and the process ends (``finalized``);
 ``on_error`` (ros2_control's semantics) ``deactivate`` (the safe output where it can still be
 written), ``release``, reports it and ends in ``unconfigured``.
 
@@ -166,6 +167,7 @@ class ManagedNode(LifecycleNode):
         self.deactivate()
         self.release()
         self.get_logger().info(f'shut down from {state.label}')
+        self.done = True                  # finalized: the process ends (spin_node)
         return TransitionCallbackReturn.SUCCESS
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:

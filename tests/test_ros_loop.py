@@ -294,7 +294,8 @@ def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):
 
 def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_processes):
     """With use_sim_time the realtime controller runs on the plant's /clock: its commands are
-    stamped in simulation time (tau * seconds_per_tau from 0), not wall time."""
+    stamped in simulation time (tau * seconds_per_tau from 0), not wall time (the plant on
+    use_sim_time too, so that its states share that time base)."""
     from truss_msgs.msg import ForceCommand, TrussState
     from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     states, commands = [], []
@@ -303,7 +304,8 @@ def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_pr
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     node_processes('fuzzy_fl_controller', 'controller_node', *realtime,
                    '-p', 'use_sim_time:=true')
-    node_processes('truss_plant', 'plant_node', *realtime, '-p', 'expected_subscribers:=2')
+    node_processes('truss_plant', 'plant_node', *realtime, '-p', 'expected_subscribers:=2',
+                   '-p', 'use_sim_time:=true')
     assert spin_until(ros_node, lambda: len(commands) > 50, 30.0)
 
     def seconds(stamp):

@@ -19,7 +19,10 @@ lockstep_timeout) is read from the plant's parameter file. Clauses:
 4. jitter (realtime): p99 of |inter-arrival - period| below --max-jitter-us (default half a
    period); not applicable in lockstep.
 5. monotonic: steps increase by exactly 1, stamps strictly increase, tau == step h
-   (1e-9 relative) and stamp == tau seconds_per_tau (1 us).
+   (1e-9 relative), and the stamp follows the time base (docs/interface.md): lockstep
+   stamp == tau seconds_per_tau (1 us); realtime the plant's node clock at publication:
+   wall time (within 20 ms of the writer's source timestamp) or, for a plant on simulation
+   time (use_sim_time, its own /clock), tau seconds_per_tau (1 us), told by the first state.
 6. command response: the check commands 0.01 for the first half of the window and 0.02 for
    the second; lockstep: the ``force`` of the states after each answer equals the commanded
    force exactly; realtime: it shows (|force - commanded| < 1e-9) within 3 control periods
@@ -70,6 +73,7 @@ WRONG_STEP_FORCE = -0.01        # carried by the wrong-step commands of the hand
 FORCE_TOLERANCE = 1e-9          # realtime: |force - commanded|
 TAU_RTOL = 1e-9                 # tau == step * h
 STAMP_TOL_NS = 1000             # stamp == tau * seconds_per_tau
+STAMP_WALL_TOL_NS = 20_000_000  # realtime on wall time: stamp vs the writer's source timestamp
 RATE_RTOL = 0.02
 RESPONSE_CONTROL_PERIODS = 3    # realtime: the force must show within this many periods
 SETTLE_S = 0.3                  # discovery settle after the plant appeared
@@ -490,14 +494,33 @@ def clause_jitter(obs: Observation, timing: Timing, max_jitter_us: Optional[floa
                   f'over {len(dev)} intervals{source}', requirement)
 
 
+def stamp_basis(obs: Observation, timing: Timing) -> str:
+    """'simulation' (stamp == tau seconds_per_tau) or 'wall' (the node clock in wall time:
+    stamp == the writer's source timestamp), the time base of the states' stamps: lockstep
+    is simulation time; in realtime the first state with a source timestamp tells."""
+    if timing.time_mode != 'realtime':
+        return 'simulation'
+    for (_, m), sent in zip(obs.states, obs.sent):
+        if sent:
+            near_wall = abs(stamp_to_ns(m.header.stamp) - sent) <= STAMP_WALL_TOL_NS
+            return 'wall' if near_wall else 'simulation'
+    return 'simulation'
+
+
 def clause_monotonic(obs: Observation, timing: Timing) -> Clause:
-    """Clause 5: step, stamp and tau of consecutive states."""
+    """Clause 5: step, stamp and tau of consecutive states; the stamps' time base."""
     problems = []
-    states = _without_resent(obs)
+    basis = stamp_basis(obs, timing)
+    if basis == 'wall':
+        states = [m for _, m in obs.states]
+        sent_ns = list(obs.sent)
+    else:
+        states = _without_resent(obs)
+        sent_ns = [0] * len(states)
     counts = dict(step=0, stamp=0, tau=0, stamp_tau=0)
     worst_tau = worst_stamp = 0.0
     prev = None
-    for m in states:
+    for m, sent in zip(states, sent_ns):
         if prev is not None:
             if m.step != prev.step + 1:
                 counts['step'] += 1
@@ -511,25 +534,35 @@ def clause_monotonic(obs: Observation, timing: Timing) -> Clause:
         if err_tau > TAU_RTOL * abs(expected_tau):
             counts['tau'] += 1
             _first(problems, f'step {m.step}: tau {m.tau!r}, step h = {expected_tau!r}')
-        err_stamp = abs(stamp_to_ns(m.header.stamp) - m.tau * timing.seconds_per_tau * 1e9)
+        if basis == 'wall':
+            err_stamp = abs(stamp_to_ns(m.header.stamp) - sent) if sent else 0
+            tolerance = STAMP_WALL_TOL_NS
+            what = 'the source timestamp'
+        else:
+            err_stamp = abs(stamp_to_ns(m.header.stamp) - m.tau * timing.seconds_per_tau * 1e9)
+            tolerance = STAMP_TOL_NS
+            what = 'tau seconds_per_tau'
         worst_stamp = max(worst_stamp, err_stamp)
-        if err_stamp > STAMP_TOL_NS:
+        if err_stamp > tolerance:
             counts['stamp_tau'] += 1
-            _first(problems, f'step {m.step}: stamp off tau seconds_per_tau by '
-                   f'{err_stamp * 1e-3:.6g} us')
+            _first(problems, f'step {m.step}: stamp off {what} by {err_stamp * 1e-3:.6g} us')
         prev = m
     ok = bool(states) and not any(counts.values())
     measured = (f'{len(states)} states'
                 + (f' (steps {states[0].step}..{states[-1].step})' if states else '')
                 + f": {counts['step']} step gaps/repeats, {counts['stamp']} non-increasing "
                 f"stamps, {counts['tau']} tau != step h (worst rel {worst_tau:.2g}), "
-                f"{counts['stamp_tau']} stamps off (worst {worst_stamp * 1e-3:.3g} us)"
+                f"{counts['stamp_tau']} stamps off {basis} time (worst "
+                f'{worst_stamp * 1e-3:.3g} us)'
                 + (f'; first: {problems[0]}' if problems else ''))
     note = (f'{obs.resent_requests} request(s) re-sent before the first answer (allowed)'
             if obs.resent_requests else '')
+    stamp_rule = (f'stamp == source timestamp ({STAMP_WALL_TOL_NS / 1e6:g} ms, wall time)'
+                  if basis == 'wall' else
+                  f'stamp == tau seconds_per_tau ({STAMP_TOL_NS / 1000:g} us)')
     return Clause('monotonic', ok, measured,
                   f'step +1, stamp increasing, tau == step h ({TAU_RTOL:g} rel), '
-                  f'stamp == tau seconds_per_tau ({STAMP_TOL_NS / 1000:g} us)', note)
+                  + stamp_rule, note)
 
 
 def _first(problems: list, text: str) -> None:

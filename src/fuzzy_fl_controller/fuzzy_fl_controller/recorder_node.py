@@ -19,6 +19,7 @@ after its publishers loses nothing; then the file is finished properly (statisti
 import os
 import struct
 import time
+from typing import Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -37,13 +38,26 @@ MSG_CLASSES = {'truss_msgs/msg/TrussState': TrussState,
                'truss_msgs/msg/ControllerStatus': ControllerStatus,
                'rosgraph_msgs/msg/Clock': ClockMsg}
 
+
+def recorded_type(topic: str) -> Optional[str]:
+    """Message type of a recordable topic: a truss topic (in the default namespace or any
+    other, '/rig_a/truss/state'), or /clock; None for any other name."""
+    if topic in mcap_format.TRUSS_TOPIC_TYPES:
+        return mcap_format.TRUSS_TOPIC_TYPES[topic]
+    for name, msgtype in mcap_format.TRUSS_TOPIC_TYPES.items():
+        if name.startswith('/truss/') and topic.startswith('/') and topic.endswith(name):
+            return msgtype
+    return None
+
+
 RECORDER_PARAMS = [
     ParamSpec('output', STRING, '', 'MCAP file to write (default: '
               'truss_<wall time>.mcap in the working directory); must not exist.',
               read_only=True),
     ParamSpec('topics', STRING_ARRAY, list(mcap_format.TRUSS_TOPIC_TYPES),
-              'Topics to record; any of ' + ', '.join(mcap_format.TRUSS_TOPIC_TYPES) + '.',
-              check=lambda t: len(t) > 0 and set(t) <= set(mcap_format.TRUSS_TOPIC_TYPES),
+              'Topics to record; any of ' + ', '.join(mcap_format.TRUSS_TOPIC_TYPES) + ', the '
+              'truss topics also in a namespace (e.g. /rig_a/truss/state).',
+              check=lambda t: len(t) > 0 and all(recorded_type(name) for name in t),
               check_text='non-empty, each a truss topic', read_only=True),
     ParamSpec('chunk_size', INTEGER, 1 << 20, 'Largest MCAP chunk, bytes.',
               minimum=1024, maximum=1 << 30, read_only=True),
@@ -114,7 +128,7 @@ class McapRecorderNode(Node):
         self.last_arrival = time.monotonic()
         self.finished = False
         for topic in p['topics']:
-            msgtype = mcap_format.TRUSS_TOPIC_TYPES[topic]
+            msgtype = recorded_type(topic)
             qos = CLOCK_QOS if topic == '/clock' else LOOP_QOS
             self.create_subscription(MSG_CLASSES[msgtype], topic,
                                      lambda data, t=topic: self._on_message(t, data),
@@ -133,7 +147,7 @@ class McapRecorderNode(Node):
             self.writer.add_metadata('run', pairs)
 
     def _channel(self, topic: str) -> int:
-        msgtype = mcap_format.TRUSS_TOPIC_TYPES[topic]
+        msgtype = recorded_type(topic)
         if msgtype not in self.schemas:
             self.schemas[msgtype] = self.writer.register_schema(
                 msgtype, 'ros2msg', mcap_format.schema_text(self.store, msgtype).encode())
@@ -172,8 +186,8 @@ class McapRecorderNode(Node):
         if self.finished:
             return
         self.finished = True
-        topics = [{'name': t, 'type': mcap_format.TRUSS_TOPIC_TYPES[t], 'qos': offered,
-                   'type_hash': self.store.hash_rihs01(mcap_format.TRUSS_TOPIC_TYPES[t]),
+        topics = [{'name': t, 'type': recorded_type(t), 'qos': offered,
+                   'type_hash': self.store.hash_rihs01(recorded_type(t)),
                    'count': self.counts[t]} for t, (_, offered) in self.channels.items()]
         self.writer.add_metadata('rosbag2', {
             'serialized_metadata': mcap_format.rosbag2_serialized_metadata(

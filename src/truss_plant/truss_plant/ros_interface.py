@@ -40,9 +40,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from truss_plant.parameters import (BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, STRING, STRING_ARRAY,
                                     ParamSpec, validate)
 
-STATE_TOPIC = '/truss/state'
-COMMAND_TOPIC = '/truss/force_command'
-STATUS_TOPIC = '/truss/controller_status'
+# relative, as in ros2/demos: `--ros-args -r __ns:=/rig_a` moves a plant-controller pair to
+# /rig_a/truss/...; /truss/... in the default namespace. /clock and /diagnostics stay
+# absolute, as the ROS conventions (sim time, diagnostic_aggregator) want.
+STATE_TOPIC = 'truss/state'
+COMMAND_TOPIC = 'truss/force_command'
+STATUS_TOPIC = 'truss/controller_status'
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 

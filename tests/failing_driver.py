@@ -19,7 +19,7 @@ from truss_plant.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss
 from truss_plant.model import PLANT_PARAMS, PlantConfig
 from truss_plant.parameters import pick
 from truss_plant.plant_node import TrussPlantNode
-from truss_plant.ros_interface import spin_node
+from truss_plant.node_runtime import spin_node
 
 
 class FailingTruss(SimulatedTruss):

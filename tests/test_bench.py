@@ -39,7 +39,7 @@ def smoke_run(tmp_path_factory):
 
 def test_the_floor_is_measured_with_the_nodes_own_executor():
     import inspect
-    from truss_plant.ros_interface import spin_node
+    from truss_plant.node_runtime import spin_node
     default = inspect.signature(spin_node).parameters['executor_class'].default
     assert bench.NODE_EXECUTOR == default.__name__
 

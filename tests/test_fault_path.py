@@ -8,7 +8,7 @@ import time
 import pytest
 
 from conftest import PAPER_YAML, ROOT, spin_until
-from lifecycle_client import get_state
+from lifecycle_client import change_state, get_state
 
 FAILING_DRIVER = os.path.join(ROOT, 'tests', 'failing_driver.py')
 DIAGNOSTICS_PERIOD = 1.0          # s, CounterDiagnostics
@@ -31,7 +31,7 @@ def _plant_diagnostics(ros_node):
     status of the plant (stamped from its clock, wall time here). The stamp, not the
     arrival: the probe's Python executor may be seconds behind a lockstep flood of states."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from truss_plant.ros_interface import stamp_to_ns
+    from truss_plant.topics import stamp_to_ns
     received = []
 
     def on_msg(msg):
@@ -55,14 +55,18 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
     reason within one diagnostics period, no more states, the node unconfigured (on_error,
     adapter closed), the counters and the reason in the log, exit code 1."""
     from truss_msgs.msg import TrussState
-    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
     states = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     diagnostics = _plant_diagnostics(ros_node)
     args = ('--params-file', PAPER_YAML, '-p', f'time_mode:={mode}')
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
-    driver = _start_failing_driver(tmp_path, fail_in, *args)
+    driver = _start_failing_driver(tmp_path, fail_in, *args, '-p', 'autostart:=false')
     try:
+        # the probe hears the plant's /diagnostics before the run (and its failure) starts
+        assert spin_until(ros_node, lambda: diagnostics, 30.0), 'no /diagnostics from the plant'
+        assert change_state(ros_node, 'truss_plant', 'configure')
+        assert change_state(ros_node, 'truss_plant', 'activate')
         assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
             f'no ERROR on /diagnostics\n{driver.log_tail()}'
         t_error, status = _errors(diagnostics)[0]
@@ -75,11 +79,11 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
         print(f'{mode}/{fail_in}: adapter failure to /diagnostics ERROR {latency * 1e3:.1f} ms')
         assert latency < DIAGNOSTICS_PERIOD, f'ERROR {latency:.3f} s after the failure'
         assert 'OSError' in status.message and 'sensor bus' in status.message, status.message
-        running = [dict((kv.key, kv.value) for kv in s.values) for t, s in diagnostics
-                   if t < t_error]
-        # live while running: the lifecycle state and the realtime publisher's drop count
-        assert any(v.get('lifecycle_state') == 'active' and 'states_dropped' in v
-                   for v in running), running
+        values = {kv.key: kv.value for kv in status.values}
+        # live values, as at the fault: the lifecycle state and the publisher's drop count
+        assert values['lifecycle_state'] == 'active' and values['states_dropped'] == '0', \
+            values
+        assert int(values['published']) >= FAIL_AFTER - 1, values
 
         before = [float(line.split()[1]) for line in io[:fail_line] if line.startswith('write')]
         after = io[fail_line + 1:]

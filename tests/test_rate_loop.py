@@ -1,4 +1,4 @@
-"""RateLoop (truss_plant.ros_interface): the realtime nodes' timing thread, in-process."""
+"""RateLoop (truss_plant.rate_loop): the realtime nodes' timing thread, in-process."""
 
 import os
 import threading
@@ -30,7 +30,7 @@ class Ticks:
 
 
 def test_ticks_at_the_period_on_its_own_thread_and_stops():
-    from truss_plant.ros_interface import RateLoop
+    from truss_plant.rate_loop import RateLoop
     ticks = Ticks()
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
     loop.start()
@@ -45,7 +45,7 @@ def test_ticks_at_the_period_on_its_own_thread_and_stops():
 
 
 def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
-    from truss_plant.ros_interface import RateLoop
+    from truss_plant.rate_loop import RateLoop
     ticks = Ticks(stall=0.021)
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
     start = time.monotonic()
@@ -58,7 +58,7 @@ def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
 
 
 def test_tick_returning_false_ends_the_loop():
-    from truss_plant.ros_interface import RateLoop
+    from truss_plant.rate_loop import RateLoop
     ticks = Ticks(stop_after=5)
     loop = RateLoop(_steady(), 1_000_000, ticks, 'test_loop')
     loop.start()
@@ -69,25 +69,25 @@ def test_tick_returning_false_ends_the_loop():
 
 
 def test_refused_priority_is_reported_and_the_loop_runs_anyway(monkeypatch):
-    from truss_plant import ros_interface
+    from truss_plant import rate_loop
 
     def refuse(pid, policy, param):
         raise PermissionError(1, 'Operation not permitted')
     monkeypatch.setattr(os, 'sched_setscheduler', refuse)
     reasons = []
     ticks = Ticks(stop_after=3)
-    loop = ros_interface.RateLoop(_steady(), 1_000_000, ticks, 'test_loop', priority=50,
-                                  on_priority_refused=reasons.append)
+    loop = rate_loop.RateLoop(_steady(), 1_000_000, ticks, 'test_loop', priority=50,
+                              on_priority_refused=reasons.append)
     loop.start()
     time.sleep(0.1)
     loop.stop()
     assert len(ticks.dues) == 3
     assert len(reasons) == 1 and 'Operation not permitted' in reasons[0]
-    assert ros_interface.set_thread_priority(0) is None      # 0: nothing asked, nothing refused
+    assert rate_loop.set_thread_priority(0) is None      # 0: nothing asked, nothing refused
 
 
 def test_bad_period_is_rejected():
-    from truss_plant.ros_interface import RateLoop
+    from truss_plant.rate_loop import RateLoop
     with pytest.raises(ValueError, match='period 0 ns'):
         RateLoop(_steady(), 0, Ticks(), 'test_loop')
 
@@ -99,7 +99,7 @@ def test_follows_simulation_time_and_restarts_after_a_backward_jump():
     from rclpy.clock import ROSClock
     from rclpy.time_source import TimeSource
     from rosgraph_msgs.msg import Clock as ClockMsg
-    from truss_plant.ros_interface import RateLoop
+    from truss_plant.rate_loop import RateLoop
     clock = ROSClock()
     source = TimeSource()
     source.attach_clock(clock)

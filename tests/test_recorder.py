@@ -152,7 +152,7 @@ def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, 
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
     from conftest import spin_until
-    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
     out = tmp_path / 'burst.mcap'
     recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
                                  '--ros-args', '-p', f'output:={out}'])

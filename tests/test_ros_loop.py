@@ -115,7 +115,7 @@ def test_runner_stops_everything_on_sigint(tmp_path):
 
 def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_path):
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
             '-p', f'seconds_per_tau:={SECONDS_PER_TAU_1KHZ!r}']
     arrivals = {'state': [], 'command': []}
@@ -153,7 +153,8 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
     executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
     either way the loop runs."""
     from truss_msgs.msg import ForceCommand
-    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, set_thread_priority
+    from truss_plant.rate_loop import set_thread_priority
+    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS
     allowed = set_thread_priority(1) is None
     if allowed:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -193,8 +194,7 @@ def _call_set_parameters(node, target, parameters):
 def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, tmp_path):
     from rclpy.parameter import Parameter
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                           STATUS_TOPIC)
+    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
     params = tmp_path / 'controller.yaml'
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n'
                       '    mode: fl\n    lambda: 0.8\n    x_desired: [0.5, 0.0]\n')
@@ -297,7 +297,7 @@ def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_pr
     stamped in simulation time (tau * seconds_per_tau from 0), not wall time (the plant on
     use_sim_time too, so that its states share that time base)."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     states, commands = [], []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)

@@ -18,8 +18,7 @@ def _seconds(stamp) -> float:
 
 def _record_loop(ros_node):
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                           STATUS_TOPIC)
+    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
     seen = {'state': [], 'command': [], 'status': []}
     for key, msg_type, topic, qos in (('state', TrussState, STATE_TOPIC, LOOP_QOS),
                                       ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),

@@ -48,9 +48,10 @@ from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from fuzzy_fl_controller.safety import SafeController
 from truss_plant.managed_node import ManagedNode
 from truss_plant.parameters import pick
-from truss_plant.ros_interface import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
-                                       STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher,
-                                       RateLoop, spin_node, stamp_to_ns)
+from truss_plant.node_runtime import spin_node
+from truss_plant.rate_loop import RateLoop
+from truss_plant.topics import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
+                                STATUS_TOPIC, FlowControlledPublisher, stamp_to_ns)
 from truss_plant.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick

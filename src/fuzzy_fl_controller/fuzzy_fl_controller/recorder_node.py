@@ -30,8 +30,9 @@ from mcap.writer import CompressionType, Writer
 
 from fuzzy_fl_controller import mcap_format
 from truss_plant.parameters import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
-from truss_plant.ros_interface import (CLOCK_QOS, LOOP_QOS, StartupError, declare_validated,
-                                       spin_node)
+from truss_plant.node_runtime import spin_node, StartupError
+from truss_plant.ros_parameters import declare_validated
+from truss_plant.topics import CLOCK_QOS, LOOP_QOS
 
 MSG_CLASSES = {'truss_msgs/msg/TrussState': TrussState,
                'truss_msgs/msg/ForceCommand': ForceCommand,

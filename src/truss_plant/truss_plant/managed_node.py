@@ -39,8 +39,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from truss_plant.parameters import ParamSpec
-from truss_plant.ros_interface import (CounterDiagnostics, StartupError, declare_validated,
-                                       on_parameter_change, validated_values)
+from truss_plant.diagnostics import CounterDiagnostics
+from truss_plant.node_runtime import StartupError
+from truss_plant.ros_parameters import declare_validated, on_parameter_change, validated_values
 
 HEARTBEAT_PERIOD = 0.02          # s of steady time between the executor's checks of the loops
 START_ONLY_PARAMETERS = ('autostart',)    # read at start only, read-only for ROS

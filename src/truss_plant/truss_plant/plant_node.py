@@ -42,9 +42,10 @@ from truss_plant.managed_node import ManagedNode
 from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import ParamSpec, pick
-from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS,
-                                       STATE_TOPIC, FlowControlledPublisher, RateLoop,
-                                       StartupError, finite, spin_node, stamp_from_tau)
+from truss_plant.node_runtime import spin_node, StartupError
+from truss_plant.rate_loop import RateLoop
+from truss_plant.topics import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
+                                finite, FlowControlledPublisher, stamp_from_tau)
 from truss_plant.watchdog import Watchdog
 
 

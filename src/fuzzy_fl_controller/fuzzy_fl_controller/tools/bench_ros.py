@@ -11,7 +11,7 @@
 * :class:`TopicRecorder`: arrival times and steps of the truss topics at a subscriber in
   the calling process (section 3).
 
-All topics use the project's QoS (``truss_plant.ros_interface.LOOP_QOS``); the benchmark
+All topics use the project's QoS (``truss_plant.topics.LOOP_QOS``); the benchmark
 topics are ``/bench/state`` and ``/bench/command``, away from the loop's own.
 """
 
@@ -35,8 +35,8 @@ from rclpy.task import Future
 from truss_msgs.msg import ForceCommand, TrussState
 
 from fuzzy_fl_controller.tools.processes import die_with_parent
-from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
-                                       FlowControlledPublisher, spin_node)
+from truss_plant.node_runtime import spin_node
+from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, FlowControlledPublisher
 
 BENCH_STATE_TOPIC = '/bench/state'
 BENCH_COMMAND_TOPIC = '/bench/command'

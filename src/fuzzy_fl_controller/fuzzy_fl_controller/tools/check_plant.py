@@ -58,7 +58,7 @@ from fuzzy_fl_controller import scenario
 from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import pick, validate
-from truss_plant.ros_interface import stamp_to_ns
+from truss_plant.topics import stamp_to_ns
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT') or os.getcwd()
 PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
@@ -79,7 +79,7 @@ RESPONSE_CONTROL_PERIODS = 3    # realtime: the force must show within this many
 SETTLE_S = 0.3                  # discovery settle after the plant appeared
 PROBE_WAIT_S = 0.3              # lockstep: wait after a wrong-step command (capped below)
 
-# The controller's QoS (truss_plant.ros_interface.LOOP_QOS), written out here so that the
+# The controller's QoS (truss_plant.topics.LOOP_QOS), written out here so that the
 # check states the contract itself instead of importing what it checks.
 RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                           reliability=ReliabilityPolicy.RELIABLE,

@@ -43,8 +43,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosbags.rosbag2.metadata import (QosDurability, QosHistory, QosReliability, ReaderError,
                                       parse_qos)
 
-from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, LOOP_QOS,
-                                       raise_keyboard_interrupt)
+from truss_plant.node_runtime import raise_keyboard_interrupt
+from truss_plant.topics import CLOCK_QOS, CLOCK_TOPIC, LOOP_QOS
 
 DEFAULT_CLOCK_HZ = 40.0   # ros2 bag play --clock without a value
 PUBLISH_GIVE_UP = 60.0    # seconds a message may wait for a full writer history
@@ -437,7 +437,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f'replay: error: {exc}', file=sys.stderr)
         return 2
 
-    # as truss_plant.ros_interface.spin_node: SIGINT and SIGTERM end playback cleanly
+    # as truss_plant.node_runtime.spin_node: SIGINT and SIGTERM end playback cleanly
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     previous = {sig: signal.signal(sig, raise_keyboard_interrupt)
                 for sig in (signal.SIGINT, signal.SIGTERM)}

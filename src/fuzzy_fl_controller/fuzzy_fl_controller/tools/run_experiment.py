@@ -35,7 +35,7 @@ from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_
                                                 write_outputs)
 from truss_plant.model import decimation
 from truss_plant.node_parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
-from truss_plant.ros_interface import raise_keyboard_interrupt
+from truss_plant.node_runtime import raise_keyboard_interrupt
 
 NODES = [  # (process name, package, executable): the launch file mirrors this list
     ('mcap_recorder', 'fuzzy_fl_controller', 'recorder_node'),

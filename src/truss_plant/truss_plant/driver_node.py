@@ -14,11 +14,13 @@ To drive a real truss:
 
 1. subclass :class:`truss_plant.adapter.TrussAdapter`: ``read()`` samples the sensors and
    returns a ``Measurement`` (x = X/L0, dx/dtau and the actuator force applied, all
-   nondimensional), ``write(force)`` commands the actuator, ``close()`` leaves it at zero
-   force, ``step_size`` is the sample period h in tau. ``read`` and ``write`` are called
-   from the node's stepping thread alone (SCHED_FIFO at ``thread_priority`` where allowed),
-   so they need no locking, and each must return well within one period h ·
-   ``seconds_per_tau``;
+   nondimensional), ``write(force)`` commands the actuator, ``open()`` connects (called at
+   configure), ``close()`` leaves it at zero force (cleanup, shutdown, on_error),
+   ``step_size`` is the sample period h in tau. A failure is an exception (``AdapterError``
+   or any other): the node takes its fault path (docs/interface.md, Faults). ``read`` and
+   ``write`` are called from the node's stepping thread alone (SCHED_FIFO at
+   ``thread_priority`` where allowed), so they need no locking, and each must return well
+   within one period h · ``seconds_per_tau``;
 2. declare its parameters as ``ParamSpec`` entries (validated at start-up and listed in the
    README table like all others) and return the adapter from ``make_adapter``;
 3. run it with ``time_mode: realtime`` (lockstep needs a simulated adapter) and check it with

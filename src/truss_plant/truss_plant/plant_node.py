@@ -25,6 +25,17 @@ the template for a hardware driver. ``time_mode`` chooses the stepping:
   none yet), the plant applies ``safe_force`` and keeps publishing; it resumes with the
   next valid command.
 
+Stamps (one time base): lockstep, simulation time tau * seconds_per_tau; realtime, the node
+clock at publication (wall time, or ``/clock`` under ``use_sim_time``: the plant publishing
+``/clock`` is that clock, and stamps tau * seconds_per_tau). ``/clock`` always carries
+simulation time. Each mode is a strategy object (:class:`LockstepStepping`,
+:class:`RealtimeStepping`).
+
+A lifecycle node (:mod:`truss_plant.managed_node`): configure makes and opens the adapter,
+activate steps, deactivate writes ``safe_force`` and stops (the adapter is kept), cleanup
+closes it; any exception of the adapter or a tick is a fault (``safe_force`` where
+possible, ``/diagnostics`` ERROR, on_error).
+
 Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
 in both modes. The counters go to ``/diagnostics`` every second and to the log at shutdown.
 """

@@ -128,3 +128,27 @@ def test_follows_simulation_time_and_restarts_after_a_backward_jump():
     time.sleep(0.05)
     loop.stop()
     assert 9 <= sum(ticks.dues) - before <= 10
+
+
+def test_a_tick_that_raises_ends_the_thread_as_failed_with_the_exception():
+    """What the nodes' heartbeat looks for: failed only for a thread that died by itself."""
+    from truss_plant.rate_loop import RateLoop
+
+    def broken(due):
+        raise OSError('sensor bus: no answer')
+    loop = RateLoop(_steady(), 1_000_000, broken, 'test_loop')
+    assert not loop.failed                        # not started
+    loop.start()
+    deadline = time.monotonic() + 5.0
+    while loop.running and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert loop.failed and isinstance(loop.error, OSError) and not loop.ended
+    ended = RateLoop(_steady(), 1_000_000, Ticks(stop_after=2), 'test_loop')
+    ended.start()
+    while ended.running and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert ended.ended and not ended.failed and ended.error is None
+    stopped = RateLoop(_steady(), 1_000_000, Ticks(), 'test_loop')
+    stopped.start()
+    stopped.stop()
+    assert not stopped.running and not stopped.failed

@@ -1,14 +1,15 @@
 """A driver_node whose adapter fails, for tests/test_fault_path.py.
 
-    python tests/failing_driver.py --fail-after N --io-log PATH [--fail-in read|write]
+    python tests/failing_driver.py --fail-after N --io-log PATH [--fail-in read|write|open]
                                    --ros-args ...
 
 The node is the project's ``driver_node`` (:class:`truss_plant.plant_node.TrussPlantNode`
 with the driver's parameters) around :class:`FailingTruss`: the simulated hardware adapter
-whose ``read`` (or ``write``) raises ``OSError`` once it has been called N times, as a
-sensor bus that stops answering. Every ``write``, the failure and ``close`` are logged to
-PATH, one line each (``write <force>``, ``fail <wall time>``, ``close``), so the test sees
-which force the actuator was left with.
+whose ``read`` (or ``write``, or ``open``) raises ``OSError`` once it has been called N
+times, as a sensor bus that stops answering (or a device that cannot be reached). Every
+``write``, the failure, ``open`` and ``close`` are logged to PATH, one line each
+(``write <force>``, ``fail <wall time>``, ``open``, ``close``), so the test sees which force
+the actuator was left with.
 """
 
 import argparse
@@ -48,6 +49,10 @@ class FailingTruss(SimulatedTruss):
                 self._log(f'fail {time.time():.6f}')
             raise OSError(f'sensor bus: no answer ({method} {self.calls}, test adapter)')
 
+    def open(self) -> None:
+        self._maybe_fail('open')
+        self._log('open')
+
     def read(self):
         self._maybe_fail('read')
         return super().read()
@@ -67,7 +72,7 @@ def main(argv=None) -> int:
     split = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--fail-after', type=int, required=True)
-    parser.add_argument('--fail-in', choices=('read', 'write'), default='read')
+    parser.add_argument('--fail-in', choices=('read', 'write', 'open'), default='read')
     parser.add_argument('--io-log', required=True)
     args = parser.parse_args(argv[1:split])
     io_log = open(args.io_log, 'w', encoding='utf-8')

@@ -15,11 +15,11 @@ DIAGNOSTICS_PERIOD = 1.0          # s, CounterDiagnostics
 FAIL_AFTER = 300
 
 
-def _start_failing_driver(tmp_path, fail_in, *ros_args):
+def _start_failing_driver(tmp_path, fail_in, *ros_args, fail_after=FAIL_AFTER):
     from fuzzy_fl_controller.tools.processes import NodeProcess
     proc = NodeProcess('truss_plant', 'truss_plant', 'driver_node', list(ros_args),
                        str(tmp_path / 'truss_plant.log'))
-    proc.command = [sys.executable, FAILING_DRIVER, '--fail-after', str(FAIL_AFTER),
+    proc.command = [sys.executable, FAILING_DRIVER, '--fail-after', str(fail_after),
                     '--fail-in', fail_in, '--io-log', str(tmp_path / 'io.log'),
                     *proc.command[1:]]
     proc.start()
@@ -124,3 +124,31 @@ def test_faulted_run_ends_with_its_reason(ros_node, node_processes, tmp_path):
         driver.stop()
     report = process_failure(driver, driver.poll())
     assert report.startswith('truss_plant exited with code 1: ') and 'OSError' in report, report
+
+
+def test_adapter_that_cannot_open_fails_configure_safely(ros_node, tmp_path):
+    """open() raising: configure goes through on_error (the adapter closed) back to
+    unconfigured with /diagnostics ERROR naming it; with autostart the process exits with
+    code 2 and the reason."""
+    diagnostics = _plant_diagnostics(ros_node)
+    args = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+    driver = _start_failing_driver(tmp_path, 'open', *args, '-p', 'autostart:=false',
+                                   fail_after=0)
+    try:
+        assert get_state(ros_node, 'truss_plant', timeout=30.0) == 'unconfigured'
+        assert not change_state(ros_node, 'truss_plant', 'configure')
+        assert get_state(ros_node, 'truss_plant') == 'unconfigured'
+        assert spin_until(ros_node, lambda: _errors(diagnostics), 5.0), 'no ERROR'
+        message = _errors(diagnostics)[0][1].message
+        assert message.startswith('configure: OSError') and 'open' in message, message
+        assert (tmp_path / 'io.log').read_text().split()[-1] == 'close'
+    finally:
+        code = driver.stop()
+    assert code == 1, driver.log_tail()
+    (tmp_path / 'autostart').mkdir()
+    driver = _start_failing_driver(tmp_path / 'autostart', 'open', *args, fail_after=0)
+    deadline = time.monotonic() + 30.0
+    while driver.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert driver.poll() == 2, driver.log_tail()
+    assert 'cannot start: configure: OSError' in driver.log_tail(), driver.log_tail()

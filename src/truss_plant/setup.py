@@ -30,6 +30,7 @@ setup(
         'console_scripts': [
             'plant_node = truss_plant.plant_node:main',
             'driver_node = truss_plant.driver_node:main',
+            'truss_device = truss_plant.device:main',
         ],
     },
 )

@@ -5,7 +5,9 @@ Same topics, messages, QoS, parameters and behaviour as ``plant_node`` (the node
 adapter differs. Here it is :class:`truss_plant.adapter.SimulatedTruss` with the hardware
 imperfections of ``ADAPTER_PARAMS`` (sensor noise, quantization, measurement latency,
 actuator saturation and lag), so the controller can be tried against sensing and actuation
-as real hardware brings them::
+as real hardware brings them; with ``adapter:=udp`` it is
+:class:`truss_plant.udp_adapter.UdpTruss`, a real transport to the rig emulator
+``truss_device`` (parameters ``UDP_PARAMS``)::
 
     ros2 run truss_plant driver_node --ros-args --params-file config/paper.yaml \\
         -p sensor_noise:="[0.002, 0.005]" -p actuator_time_constant:=0.05
@@ -25,22 +27,33 @@ To drive a real truss:
    ``scripts/check_plant`` before the controller is connected (docs/interface.md).
 """
 
-from truss_plant.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss, TrussAdapter
+from truss_plant.adapter import (ADAPTER_PARAMS, AdapterError, Imperfections, SimulatedTruss,
+                                 TrussAdapter)
 from truss_plant.model import PLANT_PARAMS, PlantConfig
+from truss_plant.node_parameters import DRIVER_ADAPTER_PARAMS
 from truss_plant.parameters import pick
 from truss_plant.plant_node import TrussPlantNode
-from truss_plant.ros_interface import spin_node
+from truss_plant.ros_interface import StartupError, spin_node
+from truss_plant.udp_adapter import UdpTruss
 
 
 def make_adapter(params: dict) -> TrussAdapter:
-    """The adapter of this driver from its validated parameters (replace for hardware)."""
-    return SimulatedTruss(PlantConfig.from_dict(pick(PLANT_PARAMS, params)),
-                          Imperfections.from_dict(pick(ADAPTER_PARAMS, params)))
+    """The adapter of this driver from its validated parameters (replace for hardware):
+    ``adapter`` 'simulated' (SimulatedTruss) or 'udp' (UdpTruss to ``truss_device``)."""
+    config = PlantConfig.from_dict(pick(PLANT_PARAMS, params))
+    if params['adapter'] == 'simulated':
+        return SimulatedTruss(config, Imperfections.from_dict(pick(ADAPTER_PARAMS, params)))
+    adapter = UdpTruss.from_params(config.step_size, params['seconds_per_tau'], params)
+    try:
+        adapter.open()      # open() is idempotent: configuring (lifecycle) may call it again
+    except AdapterError as exc:
+        raise StartupError(f'adapter udp: {exc}') from None
+    return adapter
 
 
 def make_node() -> TrussPlantNode:
     """The driver node: the plant node around this driver's adapter and parameters."""
-    return TrussPlantNode(make_adapter, ADAPTER_PARAMS)   # declares DRIVER_NODE_PARAMS
+    return TrussPlantNode(make_adapter, DRIVER_ADAPTER_PARAMS)  # declares DRIVER_NODE_PARAMS
 
 
 def main(args=None) -> int:

@@ -8,6 +8,7 @@ plant and controller must agree on them.
 from truss_plant.adapter import ADAPTER_PARAMS
 from truss_plant.model import CONTROL_RATE_FACTOR, PLANT_PARAMS
 from truss_plant.parameters import BOOL, DOUBLE, INTEGER, STRING, ParamSpec
+from truss_plant.udp_adapter import UDP_PARAMS
 
 TIME_MODES = ('lockstep', 'realtime')
 
@@ -57,5 +58,12 @@ PLANT_NODE_ONLY_PARAMS = [
 
 PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS
 
-# driver_node (the driver template) declares the adapter's parameters too
-DRIVER_NODE_PARAMS = PLANT_NODE_PARAMS + ADAPTER_PARAMS
+ADAPTERS = ('simulated', 'udp')
+ADAPTER_CHOICE = ParamSpec('adapter', STRING, 'simulated', "driver_node: 'simulated' (the "
+                           'simulated truss with the hardware imperfections below) or '
+                           "'udp' (a rig such as truss_device on UDP, device_address).",
+                           choices=ADAPTERS, read_only=True)
+
+# driver_node (the driver template) declares the adapters' parameters too
+DRIVER_ADAPTER_PARAMS = [ADAPTER_CHOICE] + ADAPTER_PARAMS + UDP_PARAMS
+DRIVER_NODE_PARAMS = PLANT_NODE_PARAMS + DRIVER_ADAPTER_PARAMS

@@ -229,6 +229,7 @@ class UdpTruss(TrussAdapter):
 
     def _take(self, packet: protocol.Packet) -> None:
         c = self.counters
+        c['received'] += 1
         if self.device_session is None:
             self._start_session(packet)
             return
@@ -262,7 +263,6 @@ class UdpTruss(TrussAdapter):
 
     def _accept(self, packet: protocol.Packet) -> None:
         self.newest = packet
-        self.counters['received'] += 1
         stale = packet.payload.command_stale
         if stale and not self._command_stale:
             self.counters['device_command_lapses'] += 1

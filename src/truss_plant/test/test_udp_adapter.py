@@ -1,0 +1,374 @@
+"""UdpTruss over real loopback sockets (ephemeral ports): against a scripted device that
+sends exactly the packets a case needs, and against the truss_device emulator itself."""
+
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from truss_plant import protocol
+from truss_plant.adapter import AdapterError
+from truss_plant.integrator import rk4_step
+from truss_plant.model import PlantConfig
+from truss_plant.protocol import SensorSample
+from truss_plant.udp_adapter import UdpTruss
+
+H = math.pi / 500.0
+PERIOD_NS = 1_000_000
+SECONDS_PER_TAU_1KHZ = 1e-3 / H
+PAPER_YAML = os.path.join(os.path.dirname(__file__), '..', '..', '..', 'config', 'paper.yaml')
+
+
+class ScriptedDevice:
+    """A UDP socket on 127.0.0.1 that sends the sensor packets a test tells it to."""
+
+    def __init__(self, session=0x1234):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(('127.0.0.1', 0))
+        self.sock.settimeout(5.0)
+        self.address = '%s:%d' % self.sock.getsockname()
+        self.session = session
+        self.driver = None
+
+    def packet(self, sequence, x=None, session=None, flags=0, period_ns=PERIOD_NS):
+        return protocol.encode_sensor(
+            self.session if session is None else session, sequence, sequence * PERIOD_NS,
+            SensorSample(sequence / 1000.0 if x is None else x, 0.0, 0.0, H, period_ns,
+                         flags))
+
+    def send(self, *sequences, **fields):
+        for k in sequences:
+            self.sock.sendto(self.packet(k, **fields), self.driver)
+
+    def commands(self):
+        """(address, packet) of the next ACTUATOR packet the driver sends."""
+        data, sender = self.sock.recvfrom(2048)
+        return sender, protocol.decode(data)
+
+    def answer_hello(self, first=0, **fields):
+        """Wait for the driver's first packet, then send it sample ``first``."""
+        self.driver, packet = self.commands()
+        assert packet.kind == protocol.ACTUATOR and packet.payload.force == 0.0
+        self.send(first, **fields)
+        return packet
+
+    def close(self):
+        self.sock.close()
+
+
+@pytest.fixture
+def device():
+    d = ScriptedDevice()
+    yield d
+    d.close()
+
+
+def _adapter(device, **kwargs):
+    kwargs.setdefault('read_timeout', 1.0)
+    return UdpTruss(H, PERIOD_NS, device.address, **kwargs)
+
+
+def _connect(device, first=0, **kwargs):
+    """An open adapter that has read sample ``first`` (its first read)."""
+    adapter = _adapter(device, **kwargs)
+    t = threading.Thread(target=device.answer_hello, args=(first,))
+    t.start()
+    adapter.open()
+    t.join()
+    assert adapter.read().x == first / 1000.0
+    return adapter
+
+
+def test_open_fails_with_the_reason_when_no_device_answers():
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(('127.0.0.1', 0))
+    address = '%s:%d' % silent.getsockname()
+    adapter = UdpTruss(H, PERIOD_NS, address, connect_timeout=0.3)
+    start = time.monotonic()
+    with pytest.raises(AdapterError, match=f'no sample from the device at {address} within '
+                       r'0.3 s \(is truss_device running there\?\)'):
+        adapter.open()
+    assert 0.3 <= time.monotonic() - start < 2.0
+    hellos = []
+    silent.setblocking(False)
+    while True:
+        try:
+            hellos.append(protocol.decode(silent.recv(2048)))
+        except BlockingIOError:
+            break
+    assert len(hellos) >= 3 and [p.sequence for p in hellos] == list(range(len(hellos)))
+    silent.close()
+    with pytest.raises(AdapterError, match='not open'):
+        adapter.read()
+
+
+def test_open_refuses_a_device_stepping_at_another_rate(device):
+    adapter = _adapter(device)
+    t = threading.Thread(target=device.answer_hello, kwargs=dict(period_ns=2 * PERIOD_NS))
+    t.start()
+    with pytest.raises(AdapterError, match='the device steps h = 0.00628318531 tau every '
+                       '2000000 ns, the driver h = 0.00628318531 tau every 1000000 ns'):
+        adapter.open()
+    t.join()
+
+
+def test_open_names_a_port_it_cannot_bind(device):
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(('127.0.0.1', 0))
+    local = '%s:%d' % taken.getsockname()
+    with pytest.raises(AdapterError, match=f'cannot bind {local}: Address already in use'):
+        _adapter(device, local_address=local).open()
+    taken.close()
+
+
+def test_lost_duplicated_and_reordered_packets_are_counted_and_ignored(device):
+    adapter = _connect(device)
+    device.send(1, 2, 4, 3, 4, 6, 2)         # 5 never comes
+    assert adapter.read().x == 0.006          # the newest; 1, 2, 4 superseded before a read
+    c = adapter.counters
+    assert (c['lost'], c['reordered'], c['duplicates'], c['samples_skipped']) == (1, 1, 2, 3)
+    device.send(5, 7)                          # 5 at last: reordered, no longer lost
+    assert adapter.read().x == 0.007
+    assert (c['lost'], c['reordered'], c['duplicates'], c['samples_skipped']) == (0, 2, 2, 3)
+    device.send(8)
+    assert adapter.read().x == 0.008
+    assert c['received'] == 11 and c['malformed'] == 0 and c['foreign'] == 0
+
+
+def test_what_queued_before_the_first_read_is_not_counted(device):
+    adapter = _adapter(device)
+    t = threading.Thread(target=device.answer_hello)
+    t.start()
+    adapter.open()
+    t.join()
+    device.send(1, 2, 5, 9)                    # the node was not reading yet
+    assert adapter.read().x == 0.009
+    device.send(10, 8)                         # 8: from before the first read
+    assert adapter.read().x == 0.010
+    assert adapter.counters['lost'] == adapter.counters['samples_skipped'] == 0
+    assert adapter.counters['reordered'] == 0
+
+
+def test_malformed_and_foreign_datagrams_are_counted_and_ignored(device):
+    adapter = _connect(device)
+    port = adapter.local_address
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(('127.0.0.1', 0))
+    junk = [b'XXXX' + device.packet(1)[4:], b'TR', b'\xff' * 60000, os.urandom(73),
+            device.packet(1)[:-1] + b'\x00']
+    for data in junk:
+        device.sock.sendto(data, port)
+    stranger.sendto(junk[0], port)                         # malformed from anyone
+    stranger.sendto(device.packet(1, x=0.9), port)         # valid, not from the device
+    device.sock.sendto(protocol.encode_actuator(1, 1, 1, 0.5), port)   # wrong direction
+    device.send(1)
+    m = adapter.read()
+    assert m.x == 0.001
+    c = adapter.counters
+    assert (c['malformed'], c['foreign'], c['received']) == (6, 2, 2)
+    assert 'CRC mismatch' in adapter.last_malformed or 'wrong magic' in adapter.last_malformed
+    stranger.close()
+
+
+def test_a_read_timeout_is_an_adapter_error_naming_the_device(device):
+    adapter = _connect(device, read_timeout=0.05)
+    start = time.monotonic()
+    with pytest.raises(AdapterError, match=f'no sample from the device at {device.address} '
+                       r'within 0.05 s \(the last: sequence 0\)'):
+        adapter.read()
+    assert 0.05 <= time.monotonic() - start < 0.5
+    assert adapter.counters['read_timeouts'] == 1
+    device.send(1)
+    assert adapter.read().x == 0.001                       # the link itself is fine
+
+
+def test_a_device_restart_faults_until_opened_again(device):
+    adapter = _connect(device)
+    device.send(1)
+    assert adapter.read().x == 0.001
+    device.session = 0x5678                                # the device restarted
+    device.send(0, 1)
+    with pytest.raises(AdapterError, match=r'restarted \(session 0x00001234 -> 0x00005678\); '
+                       'device_restart is fault'):
+        adapter.read()
+    with pytest.raises(AdapterError, match='restarted'):
+        adapter.read()                                     # until configured again
+    assert adapter.counters['device_restarts'] >= 1
+    adapter.close()
+    adapter.close()                                        # idempotent
+    assert device.commands()[1].payload.force == 0.0       # close left zero force, once
+    t = threading.Thread(target=device.answer_hello, args=(2,))
+    t.start()
+    adapter.open()
+    t.join()
+    assert adapter.read().x == 0.002
+
+
+def test_a_sequence_reset_in_the_same_session_is_a_restart_too(device):
+    adapter = _connect(device, first=500, device_restart='resync')
+    device.send(501, 3, 4)                                 # far behind the reorder window
+    assert adapter.read().x == 0.004
+    assert adapter.counters['device_restarts'] == 1
+
+
+def test_resync_takes_the_new_session_at_once(device):
+    adapter = _connect(device, device_restart='resync')
+    device.send(1, 2)
+    assert adapter.read().x == 0.002
+    device.session = 0x9999
+    device.send(0)
+    assert adapter.read().x == 0.0
+    device.send(1)
+    assert adapter.read().x == 0.001
+    assert adapter.counters['device_restarts'] == 1 and adapter.counters['lost'] == 0
+
+
+def test_writes_are_sequenced_actuator_packets_and_close_leaves_zero_force(device):
+    adapter = _connect(device)
+    for u in (0.1, -0.2, 0.3):
+        adapter.write(u)
+    got = [device.commands()[1] for _ in range(3)]
+    assert [p.payload.force for p in got] == [0.1, -0.2, 0.3]
+    assert [p.sequence for p in got] == [1, 2, 3]          # 0 was the hello
+    assert len({p.session for p in got}) == 1
+    with pytest.raises(AdapterError, match='force = nan is not finite'):
+        adapter.write(float('nan'))
+    adapter.close()
+    assert device.commands()[1].payload.force == 0.0
+    with pytest.raises(AdapterError, match='not open'):
+        adapter.write(0.1)
+
+
+def test_a_device_command_lapse_is_counted_from_the_flags(device):
+    adapter = _connect(device)
+    stale = protocol.FLAG_COMMAND_STALE
+    device.send(1)
+    device.send(2, flags=stale)
+    device.send(3)
+    device.send(4, flags=stale)
+    adapter.read()
+    assert adapter.counters['device_command_lapses'] == 2
+
+
+# --- against the emulator ---------------------------------------------------------------
+
+@pytest.fixture
+def truss_device():
+    """Start ``truss_device`` (1 kHz, any free port); (process, address, log lines)."""
+    procs = []
+
+    def start(*args):
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'truss_plant.device', '--port', '0', '--params-file',
+             PAPER_YAML, '--seconds-per-tau', repr(SECONDS_PER_TAU_1KHZ), *args],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs.append(proc)
+        line = proc.stdout.readline()
+        found = re.search(r'listening on (127\.0\.0\.1:\d+)', line)
+        assert found, line
+        return proc, found.group(1)
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+
+
+def test_the_emulator_runs_the_core_model_and_applies_the_newest_command(truss_device):
+    """Each sample the device sends is the core's RK4 step from the one before under the
+    force that sample reports, and that force is one the driver commanded."""
+    proc, address = truss_device()
+    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=0.5)
+    adapter.open()
+    samples, commanded = {}, {0.0}
+    for k in range(600):
+        u = round(0.05 * math.sin(0.02 * k), 6)
+        adapter.write(u)
+        commanded.add(u)
+        m = adapter.read()
+        samples[adapter.returned] = m
+    adapter.close()
+    truss = PlantConfig.from_dict({}).truss
+    checked = 0
+    for k, m in samples.items():
+        after = samples.get(k + 1)
+        if after is None:
+            continue
+        assert after.force in commanded
+        assert (after.x, after.x_dot) == rk4_step(k * H, m.x, m.x_dot, after.force, H, truss)
+        checked += 1
+    assert checked > 400, f'only {checked} consecutive pairs of {len(samples)} samples'
+    assert len({m.force for m in samples.values()}) > 100    # the commands were applied
+
+
+def test_the_emulator_zeroes_its_force_when_commands_stop(truss_device):
+    proc, address = truss_device('--command-timeout', '0.05')
+    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=0.5)
+    adapter.open()
+    for _ in range(100):
+        adapter.write(0.2)
+        m = adapter.read()
+    assert m.force == 0.2
+    start = time.monotonic()
+    while m.force != 0.0:                  # no more writes: the device's own timeout
+        m = adapter.read()
+        assert time.monotonic() - start < 1.0, 'the device kept the stale force'
+    assert 0.05 <= time.monotonic() - start < 0.5
+    assert adapter.counters['device_command_lapses'] == 1
+    adapter.write(0.3)
+    while m.force != 0.3:
+        m = adapter.read()
+    adapter.close()
+
+
+def test_a_killed_emulator_is_a_read_timeout(truss_device):
+    proc, address = truss_device()
+    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=0.05)
+    adapter.open()
+    for _ in range(50):
+        adapter.write(0.0)
+        adapter.read()
+    proc.kill()
+    proc.wait(10)
+    start = time.monotonic()
+    with pytest.raises(AdapterError, match='no sample from the device'):
+        for _ in range(1000):
+            adapter.write(0.0)     # to a closed port: no error on an unconnected socket
+            adapter.read()
+    assert time.monotonic() - start < 0.5
+    adapter.close()
+
+
+def test_the_emulator_counts_and_ignores_a_flood_of_malformed_datagrams(truss_device):
+    proc, address = truss_device()
+    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=0.5)
+    adapter.open()
+    host, port = address.split(':')
+    flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 0
+    for k in range(20):
+        for data in (b'XXXX' + bytes(69), b'TRUS', b'\x00' * 1000, os.urandom(40)):
+            flood.sendto(data, (host, int(port)))   # at the device
+            flood.sendto(data, adapter.local_address)   # and at the driver
+            sent += 1
+        adapter.write(0.1)
+        assert adapter.read().force in (0.0, 0.1)
+    flood.close()
+    for _ in range(20):
+        adapter.write(0.1)
+        m = adapter.read()
+    assert m.force == 0.1 and math.isfinite(m.x)
+    assert adapter.counters['malformed'] == sent
+    adapter.close()
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=10)[0]
+    assert proc.returncode == 0, out
+    assert f'malformed {sent},' in out and 'ignored a malformed packet from 127.0.0.1' in out

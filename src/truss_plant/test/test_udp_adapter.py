@@ -177,13 +177,18 @@ def test_malformed_and_foreign_datagrams_are_counted_and_ignored(device):
     stranger.close()
 
 
-def test_a_read_timeout_is_an_adapter_error_naming_the_device(device):
+def test_a_read_samples_at_once_and_fails_after_read_timeout_without_news(device):
     adapter = _connect(device, read_timeout=0.05)
     start = time.monotonic()
+    assert adapter.read().x == 0.0                         # nothing new: the same sample
+    assert time.monotonic() - start < 0.01 and adapter.counters['samples_repeated'] == 1
     with pytest.raises(AdapterError, match=f'no sample from the device at {device.address} '
-                       r'within 0.05 s \(the last: sequence 0\)'):
-        adapter.read()
-    assert 0.05 <= time.monotonic() - start < 0.5
+                       'for ') as info:
+        while time.monotonic() - start < 2.0:
+            adapter.read()
+            time.sleep(0.001)
+    assert '(device_read_timeout 0.05 s; the last: sequence 0)' in str(info.value)
+    assert time.monotonic() - start < 0.5
     assert adapter.counters['read_timeouts'] == 1
     device.send(1)
     assert adapter.read().x == 0.001                       # the link itself is fine
@@ -284,29 +289,30 @@ def truss_device():
 
 def test_the_emulator_runs_the_core_model_and_applies_the_newest_command(truss_device):
     """Each sample the device sends is the core's RK4 step from the one before under the
-    force that sample reports, and that force is one the driver commanded."""
+    force that sample reports, and that force is one the driver commanded (here the test
+    is the driver, on a plain socket, answering every sample)."""
     proc, address = truss_device()
-    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=0.5)
-    adapter.open()
-    samples, commanded = {}, {0.0}
-    for k in range(600):
+    host, port = address.split(':')
+    driver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    driver.bind(('127.0.0.1', 0))
+    driver.settimeout(2.0)
+    driver.sendto(protocol.encode_actuator(1, 0, 0, 0.0), (host, int(port)))
+    packets, commanded = [], {0.0}
+    for k in range(1, 800):
+        packets.append(protocol.decode(driver.recv(2048)))
         u = round(0.05 * math.sin(0.02 * k), 6)
-        adapter.write(u)
         commanded.add(u)
-        m = adapter.read()
-        samples[adapter.returned] = m
-    adapter.close()
+        driver.sendto(protocol.encode_actuator(1, k, 0, u), (host, int(port)))
+    driver.close()
     truss = PlantConfig.from_dict({}).truss
-    checked = 0
-    for k, m in samples.items():
-        after = samples.get(k + 1)
-        if after is None:
-            continue
-        assert after.force in commanded
-        assert (after.x, after.x_dot) == rk4_step(k * H, m.x, m.x_dot, after.force, H, truss)
-        checked += 1
-    assert checked > 400, f'only {checked} consecutive pairs of {len(samples)} samples'
-    assert len({m.force for m in samples.values()}) > 100    # the commands were applied
+    pairs = [(a, b) for a, b in zip(packets, packets[1:]) if b.sequence == a.sequence + 1]
+    assert len(pairs) > 0.95 * len(packets)
+    for a, b in pairs:
+        assert b.payload.force in commanded
+        assert (b.payload.x, b.payload.x_dot) == rk4_step(
+            a.sequence * H, a.payload.x, a.payload.x_dot, b.payload.force, H, truss)
+    assert len({p.payload.force for p in packets}) > 300        # the commands were applied
+    assert [p.time_ns for p in packets[:3]] == [p.sequence * PERIOD_NS for p in packets[:3]]
 
 
 def test_the_emulator_zeroes_its_force_when_commands_stop(truss_device):
@@ -316,16 +322,20 @@ def test_the_emulator_zeroes_its_force_when_commands_stop(truss_device):
     for _ in range(100):
         adapter.write(0.2)
         m = adapter.read()
+        time.sleep(0.001)
     assert m.force == 0.2
     start = time.monotonic()
     while m.force != 0.0:                  # no more writes: the device's own timeout
         m = adapter.read()
+        time.sleep(0.0005)
         assert time.monotonic() - start < 1.0, 'the device kept the stale force'
     assert 0.05 <= time.monotonic() - start < 0.5
     assert adapter.counters['device_command_lapses'] == 1
     adapter.write(0.3)
     while m.force != 0.3:
         m = adapter.read()
+        time.sleep(0.0005)
+        assert time.monotonic() - start < 2.0, 'the command did not apply again'
     adapter.close()
 
 
@@ -336,6 +346,7 @@ def test_a_killed_emulator_is_a_read_timeout(truss_device):
     for _ in range(50):
         adapter.write(0.0)
         adapter.read()
+        time.sleep(0.001)
     proc.kill()
     proc.wait(10)
     start = time.monotonic()
@@ -343,6 +354,7 @@ def test_a_killed_emulator_is_a_read_timeout(truss_device):
         for _ in range(1000):
             adapter.write(0.0)     # to a closed port: no error on an unconnected socket
             adapter.read()
+            time.sleep(0.001)
     assert time.monotonic() - start < 0.5
     adapter.close()
 
@@ -361,10 +373,12 @@ def test_the_emulator_counts_and_ignores_a_flood_of_malformed_datagrams(truss_de
             sent += 1
         adapter.write(0.1)
         assert adapter.read().force in (0.0, 0.1)
+        time.sleep(0.001)
     flood.close()
     for _ in range(20):
         adapter.write(0.1)
         m = adapter.read()
+        time.sleep(0.002)
     assert m.force == 0.1 and math.isfinite(m.x)
     assert adapter.counters['malformed'] == sent
     adapter.close()

@@ -6,10 +6,12 @@ The driver's side of the link to ``truss_device`` (or real firmware speaking the
   parameter says otherwise), sends a zero-force ACTUATOR packet (the device then sends its
   samples here) and waits ``device_connect_timeout`` for the first SENSOR packet; it checks
   that the device steps with the driver's h and wall period. Any failure: AdapterError.
-* :meth:`read` returns the newest sample not returned before, waiting at most
-  ``device_read_timeout`` for one (else AdapterError: the node's fault path); the first read
-  after open takes the newest sample and counts nothing that queued before it. Samples that a
-  newer one superseded before the node read are ``samples_skipped``; on the wire, sequence
+* :meth:`read` samples the device as a sensor read does: it returns the newest sample at
+  once, the same one again if none came since the last read (``samples_repeated``), and
+  fails (AdapterError: the node's fault path) once none came for ``device_read_timeout``.
+  It never waits, so the node's schedule and catch-up stay its own and the two clocks never
+  pile up latency. The first read after open counts nothing that queued before it. Samples
+  that a newer one superseded before a read are ``samples_skipped``; on the wire, sequence
   numbers that never arrived are ``lost``, those arriving after a newer one ``reordered``,
   those arriving twice ``duplicates`` (all three ignored), datagrams that do not decode
   ``malformed`` and valid ones from another address ``foreign`` (ignored).
@@ -57,8 +59,8 @@ UDP_PARAMS = [
     ParamSpec('device_connect_timeout', DOUBLE, 2.0, 'UDP adapter: wall seconds that '
               'configuring waits for the first sample of the device.', minimum=0.0,
               exclusive_minimum=True, read_only=True),
-    ParamSpec('device_read_timeout', DOUBLE, 0.05, 'UDP adapter: wall seconds a read waits '
-              'for a new sample; then the read fails (the fault path).', minimum=0.0,
+    ParamSpec('device_read_timeout', DOUBLE, 0.05, 'UDP adapter: wall seconds without a new '
+              'sample of the device after which a read fails (the fault path).', minimum=0.0,
               exclusive_minimum=True, read_only=True),
     ParamSpec('device_restart', STRING, 'fault', "UDP adapter: on a device restart (new "
               "session): 'fault' (the read fails; configure again to connect to it) or "
@@ -102,7 +104,9 @@ class UdpTruss(TrussAdapter):
         self._command_stale = True
         self._priming = True              # from open to the first read: nothing counted
         self._fault: Optional[str] = None
-        self.counters = dict(received=0, samples_skipped=0, lost=0, duplicates=0,
+        self._newest_arrival = 0.0        # monotonic s
+        self._held: Optional[Measurement] = None
+        self.counters = dict(received=0, samples_skipped=0, samples_repeated=0, lost=0, duplicates=0,
                              reordered=0, malformed=0, foreign=0, read_timeouts=0,
                              device_restarts=0, device_command_lapses=0, sent=0,
                              send_errors=0)
@@ -263,6 +267,7 @@ class UdpTruss(TrussAdapter):
 
     def _accept(self, packet: protocol.Packet) -> None:
         self.newest = packet
+        self._newest_arrival = time.monotonic()
         stale = packet.payload.command_stale
         if stale and not self._command_stale:
             self.counters['device_command_lapses'] += 1
@@ -278,30 +283,33 @@ class UdpTruss(TrussAdapter):
 
     # --- TrussAdapter -------------------------------------------------------------------
     def read(self) -> Measurement:
-        """The newest sample not returned yet; AdapterError after ``read_timeout`` without
-        one, on a device restart (``device_restart`` fault) or when not open."""
+        """Sample the device now, as a sensor read: its newest sample. It does not wait: with
+        nothing new since the last read it returns that one again (``samples_repeated``: the
+        two clocks' phases crossed, or the node catches up steps), until no new sample came
+        for ``read_timeout``: then AdapterError, as on a device restart (``device_restart``
+        fault) or when not open."""
         if self.sock is None:
             raise AdapterError('read: the UDP adapter is not open')
-        deadline = time.monotonic() + self.read_timeout
+        self._receive()
         if self._priming:      # what queued up before the node reads is not the link's fault
-            self._receive()
             self._priming = False
             self._seen = (1 << REORDER_WINDOW) - 1
-        while True:
-            self._receive()
-            if self._fault:
-                raise AdapterError(self._fault)
-            if self.newest.sequence > self.returned:
-                self.returned = self.newest.sequence
-                s = self.newest.payload
-                return Measurement(s.x, s.x_dot, s.force)
-            left = deadline - time.monotonic()
-            if left <= 0:
-                self.counters['read_timeouts'] += 1
-                raise AdapterError(
-                    f'no sample from the device at {self.device_address} within '
-                    f'{self.read_timeout:g} s (the last: sequence {self.newest.sequence})')
-            self._wait(left)
+        if self._fault:
+            raise AdapterError(self._fault)
+        if self.newest.sequence > self.returned:
+            self.returned = self.newest.sequence
+            s = self.newest.payload
+            self._held = Measurement(s.x, s.x_dot, s.force)
+            return self._held
+        silent = time.monotonic() - self._newest_arrival
+        if silent > self.read_timeout:
+            self.counters['read_timeouts'] += 1
+            raise AdapterError(
+                f'no sample from the device at {self.device_address} for {silent:.3g} s '
+                f'(device_read_timeout {self.read_timeout:g} s; the last: sequence '
+                f'{self.newest.sequence})')
+        self.counters['samples_repeated'] += 1
+        return self._held
 
     def write(self, force: float) -> None:
         """Send the ACTUATOR packet of ``force``; AdapterError if it cannot be sent."""

@@ -12,9 +12,11 @@ force held over each step) and speaks :mod:`truss_plant.protocol`:
   wall seconds old, measured from its arrival (the kernel's receive timestamp): when commands
   stop, the device applies zero force itself, as an amplifier does, flags the samples
   (``FLAG_COMMAND_STALE``) and says so once per outage;
-* when it falls behind (the process was stopped, the machine busy) it catches up whole steps,
-  judging each command's age at the step's own time, so a command that arrived before a stall
-  is not applied after it; more than ``MAX_CATCH_UP`` behind, it starts its schedule again;
+* when it falls behind (the process was stopped, the machine busy) it catches up whole steps
+  first, with the command it held, its age judged at each step's own time (so the force of a
+  command from before a stall ends one timeout into it, as an amplifier's watchdog would
+  end it), and only then takes the commands that queued meanwhile; more than
+  ``MAX_CATCH_UP`` behind, it starts its schedule again;
 * a datagram that is not a valid packet is counted and ignored.
 
 Each start is a new session (a random 32-bit id), sequence from 0, which a driver recognises
@@ -25,6 +27,7 @@ It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with
 
 import argparse
 import math
+import os
 import secrets
 import select
 import signal
@@ -49,6 +52,19 @@ MAX_CATCH_UP = 1.0          # wall seconds behind after which the schedule start
 # Linux: SO_TIMESTAMPNS puts each datagram's receive time (CLOCK_REALTIME) beside it
 SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
 TIMESPEC = struct.Struct('@qq')
+
+
+def set_process_priority(priority: int) -> Optional[str]:
+    """Run the device under SCHED_FIFO at ``priority`` (0: leave it); None, or why the OS
+    refused. (The nodes' ``set_thread_priority`` does the same, in a module that imports
+    rclpy: the firmware emulator must run without ROS.)"""
+    if priority == 0:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        return f'{type(exc).__name__}: {exc}'
+    return None
 
 
 def wall_period_ns(step_size: float, seconds_per_tau: float) -> int:
@@ -233,7 +249,10 @@ class TrussDevice:
                     pass
                 self.receive()
                 continue
-            self.receive()
+            if now - self.next_ns < self.period_ns:
+                self.receive()
+            # else: behind, the steps due are caught up first, with the command the device
+            # held then; those queued meanwhile apply from now on, not to the past steps
             if now - self.next_ns > MAX_CATCH_UP * 1e9:
                 skipped = (now - self.next_ns) // self.period_ns
                 self.started_ns += skipped * self.period_ns   # device time stays k * period
@@ -263,6 +282,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help='address to bind (default 127.0.0.1, loopback only)')
     parser.add_argument('--params-file', help='ROS parameter file (e.g. config/paper.yaml): '
                         'its /** and truss_plant parameters')
+    parser.add_argument('--priority', type=int, default=50, choices=range(0, 100),
+                        metavar='0-99', help='SCHED_FIFO priority of the device (default 50, '
+                        "as the nodes' thread_priority; 0: the normal scheduler); if the OS "
+                        'refuses, it warns and runs at normal priority')
     parser.add_argument('--command-timeout', type=float, default=0.1,
                         help='wall seconds without an actuator packet after which the device '
                         'applies zero force (default 0.1)')
@@ -305,6 +328,10 @@ def main(argv=None) -> int:
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: device.stop())
+    refused = set_process_priority(args.priority)
+    if refused:
+        log(f'priority {args.priority}: SCHED_FIFO refused ({refused}); running at normal '
+            'priority')
     log(f'listening on {device.address[0]}:{device.address[1]}, session '
         f'{device.session:#010x}, h = {device.sim.h:.6g} tau, period '
         f'{device.period_ns / 1e6:.6g} ms')

@@ -106,8 +106,8 @@ class UdpTruss(TrussAdapter):
         self._fault: Optional[str] = None
         self._newest_arrival = 0.0        # monotonic s
         self._held: Optional[Measurement] = None
-        self.counters = dict(received=0, samples_skipped=0, samples_repeated=0, lost=0, duplicates=0,
-                             reordered=0, malformed=0, foreign=0, read_timeouts=0,
+        self.counters = dict(received=0, samples_skipped=0, samples_repeated=0, lost=0,
+                             duplicates=0, reordered=0, malformed=0, foreign=0, read_timeouts=0,
                              device_restarts=0, device_command_lapses=0, sent=0,
                              send_errors=0)
         self.last_malformed = ''

@@ -1,0 +1,261 @@
+"""driver_node over a real transport: UdpTruss to the truss_device emulator (UDP, loopback,
+ephemeral ports), in realtime; faults of the device and of the link (issue 10, section 3).
+
+Today's node (before the lifecycle work) has no fault path: an AdapterError ends its stepping
+thread with a traceback in its log, and it publishes no more states. These tests assert what
+the adapter and the device do, and that the node stops publishing; the node's own reaction
+(/diagnostics ERROR, lifecycle on_error, configure again) belongs to the lifecycle tests.
+"""
+
+import itertools
+import math
+import os
+import re
+import signal
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from conftest import PAPER_YAML, spin_until
+from test_check_plant import SECONDS_PER_TAU_100HZ, check_plant, verdicts
+
+SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 Hz
+X_DESIRED = 0.68
+
+
+class Device:
+    """truss_device as a process, its output in a log file; ``address`` once it listens."""
+
+    def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args):
+        from fuzzy_fl_controller.tools.processes import NodeProcess, find_executable
+        self.proc = NodeProcess(name, 'truss_plant', 'truss_device', [],
+                                str(tmp_path / f'{name}.log'))
+        self.proc.command = [find_executable('truss_plant', 'truss_device'), '--port',
+                             str(port), '--params-file', PAPER_YAML, '--seconds-per-tau',
+                             repr(seconds_per_tau), *args]
+        self.proc.start()
+        self.address = self.wait_for_line('listening on ', 15.0).split(',')[0]
+
+    def wait_for_line(self, marker, timeout=10.0):
+        """The text after ``marker`` on the newest log line with it, once there is one."""
+        deadline = time.monotonic() + timeout
+        while not self.proc.last_line_with(marker):
+            assert time.monotonic() < deadline and self.proc.poll() is None, \
+                f'truss_device never said {marker!r}:\n{self.proc.log_tail()}'
+            time.sleep(0.02)
+        return self.proc.last_line_with(marker)
+
+    def log(self):
+        with open(self.proc.log_path, encoding='utf-8', errors='replace') as f:
+            return f.read()
+
+
+@pytest.fixture
+def truss_device(tmp_path):
+    """Start truss_device processes; on teardown stop them and check a clean exit (0, or
+    -9 where a test killed one)."""
+    started = []
+
+    def start(name, seconds_per_tau, port=0, *args):
+        device = Device(tmp_path, name, seconds_per_tau, port, *args)
+        started.append(device)
+        return device
+
+    yield start
+    codes = {d.proc.name: d.proc.stop() for d in started}
+    for d in started:
+        expected = getattr(d.proc, 'expected_exit_code', 0)
+        assert codes[d.proc.name] == expected, f'{d.proc.name}: {codes[d.proc.name]}\n' \
+            + d.proc.log_tail()
+
+
+def _realtime(seconds_per_tau):
+    return ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
+            '-p', f'seconds_per_tau:={seconds_per_tau!r}')
+
+
+def _start_driver(node_processes, device, seconds_per_tau, *extra, name='driver_node'):
+    return node_processes('truss_plant', 'driver_node', *_realtime(seconds_per_tau),
+                          '-p', 'adapter:=udp', '-p', f'device_address:={device.address}',
+                          *extra, name=name)
+
+
+class Probe:
+    """States (with their arrival time) and controller statuses seen by the test node."""
+
+    def __init__(self, ros_node):
+        from truss_msgs.msg import ControllerStatus, TrussState
+        from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+        self.node = ros_node
+        self.states, self.arrivals, self.statuses = [], [], []
+        ros_node.create_subscription(TrussState, STATE_TOPIC, self._on_state, LOOP_QOS)
+        ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,
+                                     STATUS_QOS)
+
+    def _on_state(self, msg):
+        self.states.append(msg)
+        self.arrivals.append(time.monotonic())
+
+    def spin_until(self, predicate, timeout, what):
+        assert spin_until(self.node, predicate, timeout), what
+
+    def tau_after(self, since_index, tau):
+        """True once a state at index >= since_index has tau >= ``tau``."""
+        return len(self.states) > since_index and self.states[-1].tau >= tau
+
+    def converged(self, since_index, tolerance=0.01):
+        """max |x - x_d| over the last forcing period of the states since ``since_index``."""
+        states = self.states[since_index:]
+        last = [s.x for s in states if s.tau > states[-1].tau - 4 * math.pi]
+        error = max(abs(x - X_DESIRED) for x in last)
+        assert error < tolerance, f'max |x - x_d| = {error:.4g} over the last period'
+        assert all(math.isfinite(s.x) and math.isfinite(s.x_dot) for s in states)
+
+
+def _kill9(proc):
+    proc.process.send_signal(signal.SIGKILL)
+    proc.process.wait(10)
+    proc.expected_exit_code = -signal.SIGKILL
+
+
+def test_check_plant_passes_against_driver_node_and_truss_device(node_processes, truss_device,
+                                                                 tmp_path):
+    device = truss_device('truss_device', SECONDS_PER_TAU_100HZ)
+    _start_driver(node_processes, device, SECONDS_PER_TAU_100HZ,
+                  '-p', 'expected_subscribers:=1')
+    args = ('--set', "/**.time_mode='realtime'",
+            '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}',
+            '--max-jitter-us', '15000')
+    code, report, out = check_plant(tmp_path, *args)
+    if [name for name, ok in verdicts(report).items() if not ok] == ['jitter']:
+        code, report, out = check_plant(tmp_path, *args)    # one more window (load)
+    assert code == 0 and all(verdicts(report).values()), out
+    assert report['mode'] == 'realtime'
+    device.wait_for_line('driver 127.0.0.1:')
+    assert device.proc.stop() == 0
+    assert 'stopped; ' in device.log()
+
+
+def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
+        ros_node, node_processes, truss_device):
+    """Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
+    kill -9 of the device: the driver's read times out (AdapterError naming the device) and
+    it publishes no more states, the controller goes to the safe command; a new device on the
+    same port with a new driver converges again."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2', name='driver_1')
+    probe.spin_until(lambda: probe.tau_after(0, 50.0), 60.0, 'the driver did not reach tau 50')
+    probe.converged(0)
+    assert all(s.fault == '' for s in probe.statuses[-100:])
+
+    _kill9(device.proc)
+    killed = time.monotonic()
+    probe.spin_until(lambda: driver.last_line_with('AdapterError: '), 10.0,
+                     'the driver logged no AdapterError')
+    reason = driver.last_line_with('AdapterError: ')
+    assert reason.startswith(f'no sample from the device at {device.address} for '), reason
+    assert '(device_read_timeout 0.05 s' in reason
+    n = len(probe.states)
+    probe.spin_until(lambda: len(probe.statuses) > 5 and all(
+        s.fault == 'state_stale' and s.force == 0.0 for s in probe.statuses[-5:]), 5.0,
+        'the controller did not go to the safe command')
+    assert len(probe.states) == n, 'the driver published states after its adapter failed'
+    assert probe.arrivals[-1] - killed < 0.5, 'states went on long after the kill'
+    assert driver.stop() == 0
+
+    port = int(device.address.rsplit(':', 1)[1])
+    device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
+    since = len(probe.states)
+    _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                  '-p', 'expected_subscribers:=2', name='driver_2')
+    probe.spin_until(lambda: probe.tau_after(since, 40.0), 60.0,
+                     'the new driver did not reach tau 40')
+    assert probe.states[since].step == 0
+    probe.converged(since)
+    assert device.proc.stop() == 0
+
+
+def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
+        ros_node, node_processes, truss_device):
+    """SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the
+    driver keeps its rate, publishing the held sample (x frozen) during the stall; the
+    device, resumed, catches up its steps and zeroes the force of those that its command
+    timeout (0.1 s) says are stale; the loop converges again."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2', '-p', 'device_read_timeout:=1.0')
+    probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
+    device.proc.process.send_signal(signal.SIGSTOP)
+    stopped_at = len(probe.states)
+    stopped = time.monotonic()
+    spin_until(ros_node, lambda: time.monotonic() - stopped >= 0.5, 1.0)   # the stall itself
+    device.proc.process.send_signal(signal.SIGCONT)
+    since = len(probe.states)
+    probe.spin_until(lambda: probe.tau_after(since, probe.states[since].tau + 30.0), 60.0,
+                     'the driver did not go on for 30 tau after the stall')
+    xs = [s.x for s in probe.states[stopped_at - 100:]]
+    frozen = max(len(list(run)) for _, run in itertools.groupby(xs))
+    assert 300 <= frozen <= 800, f'x stood still for {frozen} states (0.5 s at 1 kHz: ~500)'
+    steps = [s.step for s in probe.states[stopped_at - 10:]]
+    assert steps == list(range(steps[0], steps[0] + len(steps))), 'the driver skipped steps'
+    log = device.log()
+    lapse = log.index('no command for 0.1 s: zero force until commands return')
+    assert 'commands arrive: applying them' in log[lapse:]
+    assert 'AdapterError' not in driver.log_tail(200)
+    probe.converged(since)
+
+
+def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
+        ros_node, node_processes, truss_device):
+    """Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
+    the device's, a few thousand per second while the fuzzy controller holds x_d: nothing
+    crashes, the driver publishes every step, the loop stays at x_d, the device counts."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2')
+    probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
+    host, port = re.match(r'(\S+):(\d+) ', device.wait_for_line('truss_device: driver ')).groups()
+    driver_port = (host, int(port))
+    device_host, device_port = device.address.rsplit(':', 1)
+    good = bytearray(73)
+    good[:4] = b'TRUS'
+    junk = [b'XXXX' + bytes(69), b'TRUS', b'', b'\xff' * 65000, bytes(good), os.urandom(73),
+            os.urandom(40)]
+    flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    flood_start = len(probe.states)
+    sent = 0
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        for data in junk:
+            for target in (driver_port, (device_host, int(device_port))):
+                try:
+                    flood.sendto(data, target)
+                    sent += 1
+                except OSError:
+                    pass
+        ros_node.executor_for_test.spin_once(timeout_sec=0.001)   # a few thousand per second
+    flood.close()
+    since = len(probe.states)
+    probe.spin_until(lambda: probe.tau_after(since, probe.states[since].tau + 10.0), 30.0,
+                     'the driver did not go on after the flood')
+    during = probe.states[flood_start:since]
+    assert len(during) > 1000, f'{len(during)} states in 2 s of flood at 1 kHz'
+    steps = [s.step for s in probe.states[flood_start:]]
+    assert steps == list(range(steps[0], steps[0] + len(steps)))
+    assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
+    probe.converged(flood_start)
+    assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+    assert device.proc.stop() == 0
+    summary = device.log().split('stopped; ')[1]
+    malformed = int(summary.split('malformed ')[1].split(',')[0])
+    assert 0 < malformed <= sent // 2, summary
+    assert 'ignored a malformed packet from 127.0.0.1' in device.log()

@@ -203,6 +203,8 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
                            '-p', 'expected_subscribers:=2', '-p', 'device_read_timeout:=1.0')
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
+    lapse = 'no command for 0.1 s: zero force until commands return'
+    lapses_before = device.log().count(lapse)
     device.proc.process.send_signal(signal.SIGSTOP)
     stopped_at = len(probe.states)
     stopped = time.monotonic()
@@ -218,8 +220,8 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     steps = [s.step for s in probe.states[stopped_at - 10:]]
     assert steps == list(range(steps[0], steps[0] + len(steps))), 'the driver skipped steps'
     log = device.log()
-    lapse = log.index('no command for 0.1 s: zero force until commands return')
-    assert 'commands arrive: applying them' in log[lapse:]
+    assert log.count(lapse) == lapses_before + 1, log          # the stall's steps: zero force
+    assert 'commands arrive: applying them' in log[log.rindex(lapse):]
     assert 'AdapterError' not in driver.log_tail(200)
     probe.converged(since)
 

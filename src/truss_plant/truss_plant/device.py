@@ -241,18 +241,19 @@ class TrussDevice:
     def run(self) -> None:
         """Step in real time until :meth:`stop`."""
         while not self._stop:
-            now = time.monotonic_ns()
-            if now < self.next_ns:
+            if time.monotonic_ns() < self.next_ns:
                 try:
-                    select.select([self.sock], [], [], (self.next_ns - now) * 1e-9)
-                except InterruptedError:
+                    select.select([self.sock], [], [],
+                                  (self.next_ns - time.monotonic_ns()) * 1e-9)
+                except (InterruptedError, ValueError):
                     pass
-                self.receive()
-                continue
+            now = time.monotonic_ns()
             if now - self.next_ns < self.period_ns:
                 self.receive()
             # else: behind, the steps due are caught up first, with the command the device
             # held then; those queued meanwhile apply from now on, not to the past steps
+            if now < self.next_ns:
+                continue
             if now - self.next_ns > MAX_CATCH_UP * 1e9:
                 skipped = (now - self.next_ns) // self.period_ns
                 self.started_ns += skipped * self.period_ns   # device time stays k * period

@@ -13,6 +13,7 @@ import os
 import re
 import signal
 import socket
+import subprocess
 import time
 
 import numpy as np
@@ -118,6 +119,30 @@ def _kill9(proc):
     proc.process.send_signal(signal.SIGKILL)
     proc.process.wait(10)
     proc.expected_exit_code = -signal.SIGKILL
+
+
+@pytest.mark.parametrize('params, message', [
+    (['-p', 'device_connect_timeout:=0.3'],
+     'cannot start: adapter udp: no sample from the device at 127.0.0.1:{port} within 0.3 s '
+     '(is truss_device running there?)'),
+    (['-p', 'device_address:=localhost-9870'],
+     "parameter 'device_address' = 'localhost-9870' is invalid: a string, 'host:port'"),
+    (['-p', 'device_restart:=retry'], "parameter 'device_restart' = 'retry' is invalid: "
+     "one of 'fault', 'resync'"),
+])
+def test_a_udp_driver_that_cannot_start_exits_2_naming_why(params, message):
+    from fuzzy_fl_controller.tools.processes import find_executable
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # a port nobody answers on
+    silent.bind(('127.0.0.1', 0))
+    port = silent.getsockname()[1]
+    result = subprocess.run([find_executable('truss_plant', 'driver_node'), '--ros-args',
+                             *_realtime(1.0), '-p', 'adapter:=udp',
+                             '-p', f'device_address:=127.0.0.1:{port}', *params],
+                            capture_output=True, text=True, timeout=30)
+    silent.close()
+    assert result.returncode == 2, result.stderr
+    assert message.format(port=port) in result.stderr + result.stdout
+    assert 'Traceback' not in result.stderr
 
 
 def test_check_plant_passes_against_driver_node_and_truss_device(node_processes, truss_device,

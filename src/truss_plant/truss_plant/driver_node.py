@@ -44,8 +44,10 @@ def make_adapter(params: dict) -> TrussAdapter:
     if params['adapter'] == 'simulated':
         return SimulatedTruss(config, Imperfections.from_dict(pick(ADAPTER_PARAMS, params)))
     adapter = UdpTruss.from_params(config.step_size, params['seconds_per_tau'], params)
+    # TrussPlantNode does not call open() yet; once its lifecycle configure does, this call
+    # goes (harmless until then: open() on an open adapter does nothing)
     try:
-        adapter.open()      # open() is idempotent: configuring (lifecycle) may call it again
+        adapter.open()
     except AdapterError as exc:
         raise StartupError(f'adapter udp: {exc}') from None
     return adapter

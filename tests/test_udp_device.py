@@ -115,6 +115,12 @@ class Probe:
         assert all(math.isfinite(s.x) and math.isfinite(s.x_dot) for s in states)
 
 
+def _assert_increasing(states):
+    """Steps increase strictly (a realtime publisher may drop a state for a slow reader)."""
+    steps = np.array([s.step for s in states])
+    assert np.all(np.diff(steps) > 0), 'steps repeated or went back'
+
+
 def _kill9(proc):
     proc.process.send_signal(signal.SIGKILL)
     proc.process.wait(10)
@@ -239,11 +245,12 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     target = probe.states[-1].tau + 30.0
     probe.spin_until(lambda: probe.tau_after(since, target), 60.0,
                      'the driver did not go on for 30 tau after the stall')
-    xs = [s.x for s in probe.states[stopped_at - 100:]]
-    frozen = max(len(list(run)) for _, run in itertools.groupby(xs))
-    assert 300 <= frozen <= 800, f'x stood still for {frozen} states (0.5 s at 1 kHz: ~500)'
-    steps = [s.step for s in probe.states[stopped_at - 10:]]
-    assert steps == list(range(steps[0], steps[0] + len(steps))), 'the driver skipped steps'
+    # the steps over which x stood still (by step index: a state the probe missed under load
+    # does not shorten it)
+    runs = itertools.groupby(probe.states[stopped_at - 100:], key=lambda s: s.x)
+    frozen = max(run[-1].step - run[0].step + 1 for run in (list(r) for _, r in runs))
+    assert 300 <= frozen <= 800, f'x stood still for {frozen} steps (0.5 s at 1 kHz: ~500)'
+    _assert_increasing(probe.states[stopped_at - 100:])
     log = device.log()
     assert log.count(lapse) == lapses_before + 1, log          # the stall's steps: zero force
     assert 'commands arrive: applying them' in log[log.rindex(lapse):]
@@ -288,9 +295,9 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
     probe.spin_until(lambda: probe.tau_after(since, target), 30.0,
                      'the driver did not go on after the flood')
     during = probe.states[flood_start:since]
-    assert len(during) > 1000, f'{len(during)} states in 2 s of flood at 1 kHz'
-    steps = [s.step for s in probe.states[flood_start:]]
-    assert steps == list(range(steps[0], steps[0] + len(steps)))
+    span = during[-1].step - during[0].step
+    assert span > 1500, f'the driver stepped {span} times in 2 s of flood at 1 kHz'
+    _assert_increasing(probe.states[flood_start:])
     assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
     probe.converged(flood_start)
     assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None

@@ -148,7 +148,7 @@ def test_what_queued_before_the_first_read_is_not_counted(device):
     t.start()
     adapter.open()
     t.join()
-    device.send(1, 2, 5, 9)                    # the node was not reading yet
+    device.send(1, 2, 5, 4, 9)                 # the node was not reading yet
     assert adapter.read().x == 0.009
     device.send(10, 8)                         # 8: from before the first read
     assert adapter.read().x == 0.010

@@ -256,8 +256,9 @@ class UdpTruss(TrussAdapter):
             c['duplicates'] += 1
         else:
             self._seen |= 1 << (newest - packet.sequence)
-            c['lost'] -= 1
-            c['reordered'] += 1
+            if not self._priming:          # its gap was counted lost: it is not
+                c['lost'] -= 1
+                c['reordered'] += 1
 
     def _start_session(self, packet: protocol.Packet) -> None:
         self.device_session = packet.session

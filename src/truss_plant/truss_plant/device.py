@@ -67,19 +67,6 @@ def set_process_priority(priority: int) -> Optional[str]:
     return None
 
 
-def wall_period_ns(step_size: float, seconds_per_tau: float) -> int:
-    """Wall period of one plant step, h * seconds_per_tau, in integer ns (as the nodes)."""
-    return int(round(step_size * seconds_per_tau * 1e9))
-
-
-def parse_address(text: str, what: str = 'address') -> Tuple[str, int]:
-    """'host:port' as (host, port); ValueError naming ``what`` if it is not one."""
-    host, sep, port = text.rpartition(':')
-    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise ValueError(f"{what} {text!r} is not 'host:port' with a port 0..65535")
-    return host.strip('[]'), int(port)
-
-
 def load_params_file(path: str) -> dict:
     """The truss_plant parameters of a ROS parameter file (``/**`` under ``truss_plant``)."""
     try:
@@ -112,7 +99,7 @@ class TrussDevice:
         if not command_timeout > 0:
             raise ValueError(f'command timeout {command_timeout!r} must be positive')
         self.sim = TrussSimulator(config)
-        self.period_ns = wall_period_ns(self.sim.h, seconds_per_tau)
+        self.period_ns = protocol.wall_period_ns(self.sim.h, seconds_per_tau)
         self.command_timeout_ns = int(command_timeout * 1e9)
         self.log = log
         self.session = secrets.randbits(32) or 1

@@ -46,6 +46,12 @@ MAX_SESSION = 2**32 - 1
 MAX_SEQUENCE = 2**64 - 1
 
 
+def wall_period_ns(step_size: float, seconds_per_tau: float) -> int:
+    """``period_ns`` of a SENSOR packet: one step h * seconds_per_tau of wall time, in whole
+    ns, as both ends compute it (the nodes' realtime period too)."""
+    return int(round(step_size * seconds_per_tau * 1e9))
+
+
 class ProtocolError(ValueError):
     """A datagram that is not a valid packet; the message says what is wrong with it."""
 

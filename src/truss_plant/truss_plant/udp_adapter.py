@@ -116,7 +116,7 @@ class UdpTruss(TrussAdapter):
     def from_params(cls, step_size: float, seconds_per_tau: float,
                     params: dict) -> 'UdpTruss':
         """From validated ``UDP_PARAMS`` values and the plant's h and seconds_per_tau."""
-        return cls(step_size, int(round(step_size * seconds_per_tau * 1e9)),
+        return cls(step_size, protocol.wall_period_ns(step_size, seconds_per_tau),
                    params['device_address'], params['device_local_address'],
                    params['device_connect_timeout'], params['device_read_timeout'],
                    params['device_restart'])

@@ -9,12 +9,11 @@ the adapter and the device do, and that the node stops publishing; the node's ow
 
 import itertools
 import math
-import os
 import re
 import signal
 import socket
 import subprocess
-import threading
+import sys
 import time
 
 import numpy as np
@@ -114,6 +113,27 @@ class Probe:
         error = max(abs(x - X_DESIRED) for x in last)
         assert error < tolerance, f'max |x - x_d| = {error:.4g} over the last period'
         assert all(math.isfinite(s.x) and math.isfinite(s.x_dot) for s in states)
+
+
+# wrong magic, short, empty, huge, zeros after the magic, random: a few thousand a second
+FLOOD = """
+import os, socket, sys, time
+duration, targets = float(sys.argv[1]), [(sys.argv[2], int(sys.argv[3])),
+                                         (sys.argv[4], int(sys.argv[5]))]
+junk = [b'XXXX' + bytes(69), b'TRUS', b'', b'\\xff' * 65000, b'TRUS' + bytes(69),
+        os.urandom(73), os.urandom(40)]
+flood, sent, end = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 0, time.monotonic() + duration
+while time.monotonic() < end:
+    for data in junk:
+        for target in targets:
+            try:
+                flood.sendto(data, target)
+                sent += 1
+            except OSError:
+                pass
+    time.sleep(0.002)
+print(sent)
+"""
 
 
 def _assert_increasing(states):
@@ -271,33 +291,16 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
                            '-p', 'expected_subscribers:=2')
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
     host, port = re.match(r'(\S+):(\d+) ', device.wait_for_line('truss_device: driver ')).groups()
-    driver_port = (host, int(port))
-    device_host, device_port = device.address.rsplit(':', 1)
-    good = bytearray(73)
-    good[:4] = b'TRUS'
-    junk = [b'XXXX' + bytes(69), b'TRUS', b'', b'\xff' * 65000, bytes(good), os.urandom(73),
-            os.urandom(40)]
-    counts = {'sent': 0}
-
-    def send_flood(until):
-        flood = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        while time.monotonic() < until:
-            for data in junk:
-                for target in (driver_port, (device_host, int(device_port))):
-                    try:
-                        flood.sendto(data, target)
-                        counts['sent'] += 1
-                    except OSError:
-                        pass
-            time.sleep(0.002)                     # a few thousand datagrams per second
-        flood.close()
-
+    driver_port = (host, port)
     flood_start = len(probe.states)
-    flooding = threading.Thread(target=send_flood, args=(time.monotonic() + 2.0,))
-    flooding.start()
-    spin_until(ros_node, lambda: not flooding.is_alive(), 10.0)   # the probe takes states
-    flooding.join()
-    sent = counts['sent']
+    # from a process of its own: the probe must keep up with the states (a reader left behind
+    # makes the driver's realtime publisher drop states for every reader, the controller too)
+    flooding = subprocess.Popen([sys.executable, '-c', FLOOD, '2.0', *driver_port,
+                                 *device.address.rsplit(':', 1)],
+                                stdout=subprocess.PIPE, text=True)
+    spin_until(ros_node, lambda: flooding.poll() is not None, 20.0)
+    assert flooding.wait(10) == 0
+    sent = int(flooding.stdout.read())
     since = len(probe.states)
     target = probe.states[-1].tau + 10.0
     probe.spin_until(lambda: probe.tau_after(since, target), 30.0,

@@ -243,6 +243,41 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     assert device.proc.stop() == 0
 
 
+def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
+        ros_node, node_processes, truss_device):
+    """device_restart resync (and a read timeout longer than the restart takes): kill -9 of
+    truss_device and a new one on its port; the driver holds the last sample meanwhile, then
+    reads the new session (x back at its initial 0.3) and the loop converges again, all
+    without a fault."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2', '-p', 'device_restart:=resync',
+                           '-p', 'device_read_timeout:=10.0')
+    probe.spin_until(lambda: probe.tau_after(0, 30.0), 60.0, 'the driver did not reach tau 30')
+    probe.converged(0, tolerance=0.05)
+    driver_address = device.wait_for_line('truss_device: driver ').split()[0]
+    _kill9(device.proc)
+    killed_at = len(probe.states)
+    port = int(device.address.rsplit(':', 1)[1])
+    device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
+    assert device.wait_for_line('truss_device: driver ').split()[0] == driver_address
+    assert spin_until(ros_node, lambda: any(abs(s.x - 0.3) < 0.01
+                                            for s in probe.states[killed_at:]), 10.0), \
+        (f'the driver did not take the restarted device: {len(probe.states) - killed_at} '
+         f'states since the kill, x from {min(s.x for s in probe.states[killed_at:]):.4g} to '
+         f'{max(s.x for s in probe.states[killed_at:]):.4g}')
+    restart = next(i for i in range(killed_at, len(probe.states))
+                   if abs(probe.states[i].x - 0.3) < 0.01)
+    target = probe.states[restart].tau + 40.0
+    probe.spin_until(lambda: probe.tau_after(restart, target), 60.0,
+                     'the driver did not go on for 40 tau after the restart')
+    _assert_increasing(probe.states[killed_at - 100:])
+    probe.converged(restart)
+    assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+
+
 def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
         ros_node, node_processes, truss_device):
     """SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the

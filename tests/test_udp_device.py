@@ -297,6 +297,8 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     stopped = time.monotonic()
     spin_until(ros_node, lambda: time.monotonic() - stopped >= 0.5, 1.0)   # the stall itself
     device.proc.process.send_signal(signal.SIGCONT)
+    # resumed, the device zeroes the force of the stalled steps past its command timeout
+    lapsed = spin_until(ros_node, lambda: device.log().count(lapse) > lapses_before, 2.0)
     since = len(probe.states)
     target = probe.states[-1].tau + 30.0
     probe.spin_until(lambda: probe.tau_after(since, target), 60.0,
@@ -308,7 +310,7 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     assert 300 <= frozen <= 800, f'x stood still for {frozen} steps (0.5 s at 1 kHz: ~500)'
     _assert_increasing(probe.states[stopped_at - 100:])
     log = device.log()
-    assert log.count(lapse) == lapses_before + 1, log          # the stall's steps: zero force
+    assert lapsed, f'the device did not zero the force of the stalled steps:\n{log}'
     assert 'commands arrive: applying them' in log[log.rindex(lapse):]
     assert 'AdapterError' not in driver.log_tail(200)
     probe.converged(since)

@@ -31,6 +31,7 @@ def test_parameters_come_from_the_file_then_the_options():
     (['--gamma', '-1'], "parameter 'gamma' = -1.0 is invalid: a finite double, >= 0"),
     (['--params-file', '/nonexistent.yaml'], 'cannot read parameter file /nonexistent.yaml'),
     (['--command-timeout', '0'], '--command-timeout 0.0 must be positive'),
+    (['--command-limit', 'inf'], '--command-limit inf must be positive'),
     (['--plant-rate-factor', 'nan'], "parameter 'plant_rate_factor' = nan is invalid"),
 ])
 def test_bad_options_exit_2_naming_the_problem(capsys, args, message):
@@ -59,8 +60,9 @@ def test_a_command_is_held_only_while_fresh_at_each_steps_own_time():
     driver.sendto(protocol.encode_actuator(7, 0, 0, 0.25), device.address)
     driver.sendto(b'TRUS-not-a-packet', device.address)
     driver.sendto(protocol.encode_actuator(7, 0, 0, 0.5), device.address)   # repeated: old
+    driver.sendto(protocol.encode_actuator(7, 1, 0, 1e300), device.address)  # too large
     while device.counters['commands'] + device.counters['malformed'] < 2 or \
-            device.counters['commands_out_of_order'] < 1:
+            device.counters['commands_out_of_order'] + device.counters['commands_invalid'] < 2:
         device.receive()
     arrival = device.command_arrival_ns
     device.started_ns = device.next_ns = arrival - 2 * device.period_ns
@@ -77,6 +79,7 @@ def test_a_command_is_held_only_while_fresh_at_each_steps_own_time():
     assert forces == [0.25] * 13 + [0.0] * 26      # steps from t_0 to t_12 = arrival + 0.1 s
     assert device.counters['command_lapses'] == 1
     assert device.counters['malformed'] == 1 and device.counters['commands_out_of_order'] == 1
+    assert device.counters['commands_invalid'] == 1
     assert sum('zero force until commands return' in line for line in log) == 1
     assert any('ignored a malformed packet' in line for line in log)
     device.close()

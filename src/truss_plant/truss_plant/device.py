@@ -17,7 +17,8 @@ force held over each step) and speaks :mod:`truss_plant.protocol`:
   command from before a stall ends one timeout into it, as an amplifier's watchdog would
   end it), and only then takes the commands that queued meanwhile; more than
   ``MAX_CATCH_UP`` behind, it starts its schedule again;
-* a datagram that is not a valid packet is counted and ignored.
+* a datagram that is not a valid packet, or a command above ``--command-limit``, is counted
+  and ignored.
 
 Each start is a new session (a random 32-bit id), sequence from 0, which a driver recognises
 as a restart. The parameters of the truss come from ``--params-file`` (a ROS parameter file:
@@ -95,9 +96,13 @@ class TrussDevice:
 
     def __init__(self, config: PlantConfig, seconds_per_tau: float,
                  address: Tuple[str, int] = ('127.0.0.1', DEFAULT_PORT),
-                 command_timeout: float = 0.1, log: Callable[[str], None] = print):
+                 command_timeout: float = 0.1, command_limit: float = 100.0,
+                 log: Callable[[str], None] = print):
         if not command_timeout > 0:
             raise ValueError(f'command timeout {command_timeout!r} must be positive')
+        if not command_limit > 0:
+            raise ValueError(f'command limit {command_limit!r} must be positive')
+        self.command_limit = command_limit
         self.sim = TrussSimulator(config)
         self.period_ns = protocol.wall_period_ns(self.sim.h, seconds_per_tau)
         self.command_timeout_ns = int(command_timeout * 1e9)
@@ -123,7 +128,8 @@ class TrussDevice:
         self.started_ns = time.monotonic_ns()
         self.next_ns = self.started_ns
         self.counters = dict(steps=0, sent=0, send_errors=0, commands=0,
-                             commands_out_of_order=0, malformed=0, driver_sessions=0,
+                             commands_out_of_order=0, commands_invalid=0, malformed=0,
+                             driver_sessions=0,
                              command_lapses=0, schedule_restarts=0)
         self._stop = False
 
@@ -170,6 +176,12 @@ class TrussDevice:
             self._take_command(packet, sender, self._arrival_ns(ancdata))
 
     def _take_command(self, packet: protocol.Packet, sender, arrival_ns: int) -> None:
+        if abs(packet.payload.force) > self.command_limit:
+            self.counters['commands_invalid'] += 1
+            if self.counters['commands_invalid'] == 1:
+                self.log(f'ignored a force of {packet.payload.force:g} from {sender[0]}:'
+                         f'{sender[1]} (|u| > {self.command_limit:g}; counting the rest)')
+            return
         if packet.session != self.driver_session:
             self.driver_session = packet.session
             self.command_sequence = -1
@@ -274,6 +286,10 @@ def build_parser() -> argparse.ArgumentParser:
                         metavar='0-99', help='SCHED_FIFO priority of the device (default 50, '
                         "as the nodes' thread_priority; 0: the normal scheduler); if the OS "
                         'refuses, it warns and runs at normal priority')
+    parser.add_argument('--command-limit', type=float, default=100.0,
+                        help='commands with |u| above this are ignored (counted), so that no '
+                        'packet can make the state non-finite (default 100, as the plant '
+                        "node's command_limit)")
     parser.add_argument('--command-timeout', type=float, default=0.1,
                         help='wall seconds without an actuator packet after which the device '
                         'applies zero force (default 0.1)')
@@ -307,10 +323,12 @@ def main(argv=None) -> int:
 
     try:
         config, seconds_per_tau = configure(args)
-        if not (math.isfinite(args.command_timeout) and args.command_timeout > 0):
-            raise ValueError(f'--command-timeout {args.command_timeout!r} must be positive')
+        for name in ('command_timeout', 'command_limit'):
+            value = getattr(args, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"--{name.replace('_', '-')} {value!r} must be positive")
         device = TrussDevice(config, seconds_per_tau, (args.bind, args.port),
-                             args.command_timeout, log)
+                             args.command_timeout, args.command_limit, log)
     except (ValueError, ParameterError, OSError) as exc:
         print(f'truss_device: error: {exc}', file=sys.stderr)
         return 2

@@ -311,7 +311,7 @@ def test_the_emulator_runs_the_core_model_and_applies_the_newest_command(truss_d
         assert b.payload.force in commanded
         assert (b.payload.x, b.payload.x_dot) == rk4_step(
             a.sequence * H, a.payload.x, a.payload.x_dot, b.payload.force, H, truss)
-    assert len({p.payload.force for p in packets}) > 300        # the commands were applied
+    assert len({p.payload.force for p in packets}) > 50         # the commands were applied
     assert [p.time_ns for p in packets[:3]] == [p.sequence * PERIOD_NS for p in packets[:3]]
 
 

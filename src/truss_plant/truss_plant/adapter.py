@@ -59,6 +59,10 @@ class TrussAdapter(ABC):
     """
 
     simulated = False
+    # the adapter's own counters (e.g. packets lost), which the node puts on /diagnostics
+    # beside its own; those named in fault_counters turn the status to WARN when non-zero
+    counters: dict = {}
+    fault_counters: tuple = ()
 
     def open(self) -> None:
         """Connect to the hardware; raise :class:`AdapterError` with the reason if it cannot."""

@@ -251,7 +251,9 @@ class RealtimeStepping:
         node = self.node
         if not node.started or node.finished:
             return
-        if msg.step < node.last_applied_step:
+        if msg.step < node.last_applied_step or msg.step > node.step_index:
+            # older than the last applied, or answering a state this plant never sent (a
+            # controller still on the step of a plant that ran before this one)
             node.counters['commands_out_of_order'] += 1
             return
         node.last_applied_step = msg.step
@@ -292,7 +294,9 @@ class TrussPlantNode(ManagedNode):
 
     def _publisher_counters(self) -> dict:
         pub = self.state_pub
-        return dict(states_dropped=self.dropped_before + (pub.dropped if pub else 0),
+        adapter_counters = dict(self.adapter.counters) if self.adapter is not None else {}
+        return dict(adapter_counters,
+                    states_dropped=self.dropped_before + (pub.dropped if pub else 0),
                     publish_retries=self.retries_before + (pub.retries if pub else 0))
 
     # --- lifecycle ----------------------------------------------------------------------
@@ -305,6 +309,7 @@ class TrussPlantNode(ManagedNode):
                                f'{type(adapter).__name__} is hardware: use realtime')
         self.adapter = adapter
         self.diagnostics.hardware_id = type(adapter).__name__
+        self.diagnostics.fault_keys = FAULT_COUNTERS + tuple(adapter.fault_counters)
         self.shutdown_on_fault = p['shutdown_when_done']
         adapter.open()
         self.h = adapter.step_size

@@ -1,0 +1,356 @@
+"""driver_node over a real transport: UdpTruss to the truss_device emulator (UDP, loopback,
+ephemeral ports), in realtime; faults of the device and of the link (issue 10, section 3).
+
+Today's node (before the lifecycle work) has no fault path: an AdapterError ends its stepping
+thread with a traceback in its log, and it publishes no more states. These tests assert what
+the adapter and the device do, and that the node stops publishing; the node's own reaction
+(/diagnostics ERROR, lifecycle on_error, configure again) belongs to the lifecycle tests.
+"""
+
+import itertools
+import math
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import PAPER_YAML, spin_until
+from test_check_plant import SECONDS_PER_TAU_100HZ, check_plant, verdicts
+
+SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 Hz
+X_DESIRED = 0.68
+
+
+class Device:
+    """truss_device as a process, its output in a log file; ``address`` once it listens."""
+
+    def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args):
+        from fuzzy_fl_controller.tools.processes import NodeProcess, find_executable
+        self.proc = NodeProcess(name, 'truss_plant', 'truss_device', [],
+                                str(tmp_path / f'{name}.log'))
+        self.proc.command = [find_executable('truss_plant', 'truss_device'), '--port',
+                             str(port), '--params-file', PAPER_YAML, '--seconds-per-tau',
+                             repr(seconds_per_tau), *args]
+        self.proc.start()
+        self.address = self.wait_for_line('listening on ', 15.0).split(',')[0]
+
+    def wait_for_line(self, marker, timeout=10.0):
+        """The text after ``marker`` on the newest log line with it, once there is one."""
+        deadline = time.monotonic() + timeout
+        while not self.proc.last_line_with(marker):
+            assert time.monotonic() < deadline and self.proc.poll() is None, \
+                f'truss_device never said {marker!r}:\n{self.proc.log_tail()}'
+            time.sleep(0.02)
+        return self.proc.last_line_with(marker)
+
+    def log(self):
+        with open(self.proc.log_path, encoding='utf-8', errors='replace') as f:
+            return f.read()
+
+
+@pytest.fixture
+def truss_device(tmp_path):
+    """Start truss_device processes; on teardown stop them and check a clean exit (0, or
+    -9 where a test killed one)."""
+    started = []
+
+    def start(name, seconds_per_tau, port=0, *args):
+        device = Device(tmp_path, name, seconds_per_tau, port, *args)
+        started.append(device)
+        return device
+
+    yield start
+    codes = {d.proc.name: d.proc.stop() for d in started}
+    for d in started:
+        expected = getattr(d.proc, 'expected_exit_code', 0)
+        assert codes[d.proc.name] == expected, f'{d.proc.name}: {codes[d.proc.name]}\n' \
+            + d.proc.log_tail()
+
+
+def _realtime(seconds_per_tau):
+    return ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
+            '-p', f'seconds_per_tau:={seconds_per_tau!r}')
+
+
+def _start_driver(node_processes, device, seconds_per_tau, *extra, name='driver_node'):
+    return node_processes('truss_plant', 'driver_node', *_realtime(seconds_per_tau),
+                          '-p', 'adapter:=udp', '-p', f'device_address:={device.address}',
+                          *extra, name=name)
+
+
+class Probe:
+    """States (with their arrival time) and controller statuses seen by the test node."""
+
+    def __init__(self, ros_node):
+        from truss_msgs.msg import ControllerStatus, TrussState
+        from truss_plant.topics import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+        self.node = ros_node
+        self.states, self.arrivals, self.statuses = [], [], []
+        ros_node.create_subscription(TrussState, STATE_TOPIC, self._on_state, LOOP_QOS)
+        ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,
+                                     STATUS_QOS)
+
+    def _on_state(self, msg):
+        self.states.append(msg)
+        self.arrivals.append(time.monotonic())
+
+    def spin_until(self, predicate, timeout, what):
+        assert spin_until(self.node, predicate, timeout), what
+
+    def tau_after(self, since_index, tau):
+        """True once a state at index >= since_index has tau >= ``tau``."""
+        return len(self.states) > since_index and self.states[-1].tau >= tau
+
+    def converged(self, since_index, tolerance=0.01):
+        """max |x - x_d| over the last forcing period of the states since ``since_index``."""
+        states = self.states[since_index:]
+        last = [s.x for s in states if s.tau > states[-1].tau - 4 * math.pi]
+        error = max(abs(x - X_DESIRED) for x in last)
+        assert error < tolerance, f'max |x - x_d| = {error:.4g} over the last period'
+        assert all(math.isfinite(s.x) and math.isfinite(s.x_dot) for s in states)
+
+
+# wrong magic, short, empty, huge, zeros after the magic, random: a few thousand a second
+FLOOD = """
+import os, socket, sys, time
+duration, targets = float(sys.argv[1]), [(sys.argv[2], int(sys.argv[3])),
+                                         (sys.argv[4], int(sys.argv[5]))]
+junk = [b'XXXX' + bytes(69), b'TRUS', b'', b'\\xff' * 65000, b'TRUS' + bytes(69),
+        os.urandom(73), os.urandom(40)]
+flood, sent, end = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 0, time.monotonic() + duration
+while time.monotonic() < end:
+    for data in junk:
+        for target in targets:
+            try:
+                flood.sendto(data, target)
+                sent += 1
+            except OSError:
+                pass
+    time.sleep(0.002)
+print(sent)
+"""
+
+
+def _assert_increasing(states):
+    """Steps increase strictly (a realtime publisher may drop a state for a slow reader)."""
+    steps = np.array([s.step for s in states])
+    assert np.all(np.diff(steps) > 0), 'steps repeated or went back'
+
+
+def _kill9(proc):
+    proc.process.send_signal(signal.SIGKILL)
+    proc.process.wait(10)
+    proc.expected_exit_code = -signal.SIGKILL
+
+
+@pytest.mark.parametrize('params, message', [
+    (['-p', 'device_connect_timeout:=0.3'],
+     'cannot start: adapter udp: no sample from the device at 127.0.0.1:{port} within 0.3 s '
+     '(is truss_device running there?)'),
+    (['-p', 'device_address:=localhost-9870'],
+     "parameter 'device_address' = 'localhost-9870' is invalid: a string, 'host:port'"),
+    (['-p', 'device_restart:=retry'], "parameter 'device_restart' = 'retry' is invalid: "
+     "one of 'fault', 'resync'"),
+])
+def test_a_udp_driver_that_cannot_start_exits_2_naming_why(params, message):
+    from fuzzy_fl_controller.tools.processes import find_executable
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # a port nobody answers on
+    silent.bind(('127.0.0.1', 0))
+    port = silent.getsockname()[1]
+    result = subprocess.run([find_executable('truss_plant', 'driver_node'), '--ros-args',
+                             *_realtime(1.0), '-p', 'adapter:=udp',
+                             '-p', f'device_address:=127.0.0.1:{port}', *params],
+                            capture_output=True, text=True, timeout=30)
+    silent.close()
+    assert result.returncode == 2, result.stderr
+    assert message.format(port=port) in result.stderr + result.stdout
+    assert 'Traceback' not in result.stderr
+
+
+def test_check_plant_passes_against_driver_node_and_truss_device(node_processes, truss_device,
+                                                                 tmp_path):
+    device = truss_device('truss_device', SECONDS_PER_TAU_100HZ)
+    _start_driver(node_processes, device, SECONDS_PER_TAU_100HZ,
+                  '-p', 'expected_subscribers:=1')
+    args = ('--set', "/**.time_mode='realtime'",
+            '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}',
+            '--max-jitter-us', '15000')
+    code, report, out = check_plant(tmp_path, *args)
+    if [name for name, ok in verdicts(report).items() if not ok] == ['jitter']:
+        code, report, out = check_plant(tmp_path, *args)    # one more window (load)
+    assert code == 0 and all(verdicts(report).values()), out
+    assert report['mode'] == 'realtime'
+    device.wait_for_line('driver 127.0.0.1:')
+    assert device.proc.stop() == 0
+    assert 'stopped; ' in device.log()
+
+
+def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
+        ros_node, node_processes, truss_device):
+    """Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
+    kill -9 of the device: the driver's read times out (AdapterError naming the device) and
+    it publishes no more states, the controller goes to the safe command; a new device on the
+    same port with a new driver (and controller) converges again."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
+    controller = node_processes('fuzzy_fl_controller', 'controller_node',
+                                *_realtime(SECONDS_PER_TAU_1KHZ), name='controller_1')
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2', name='driver_1')
+    probe.spin_until(lambda: probe.tau_after(0, 50.0), 60.0, 'the driver did not reach tau 50')
+    probe.converged(0)
+    assert all(s.fault == '' for s in probe.statuses[-100:])
+
+    _kill9(device.proc)
+    killed = time.monotonic()
+    probe.spin_until(lambda: driver.last_line_with('AdapterError: '), 10.0,
+                     'the driver logged no AdapterError')
+    reason = driver.last_line_with('AdapterError: ')
+    assert reason.startswith(f'no sample from the device at {device.address} for '), reason
+    assert '(device_read_timeout 0.05 s' in reason
+    probe.spin_until(lambda: len(probe.statuses) > 5 and all(
+        s.fault == 'state_stale' and s.force == 0.0 for s in probe.statuses[-5:]), 5.0,
+        'the controller did not go to the safe command')
+    probe.spin_until(lambda: time.monotonic() - probe.arrivals[-1] > 0.5, 5.0,
+                     'the driver went on publishing')
+    # after the kill the driver held the last sample (the same state) until the read timeout
+    held = [(s.x, s.x_dot, s.force) for s in probe.states]
+    run = len(list(next(itertools.groupby(reversed(held)))[1]))
+    assert 1 <= run <= 150, f'the last sample was published {run} times (0.05 s: ~50)'
+    assert time.monotonic() - killed < 10.0
+    assert driver.stop() == 0
+
+    # A new controller too: the safe commands of this one carry the step of the dead plant's
+    # last state, and a new realtime plant side then ignores every command of the new plant's
+    # lower steps as out of order (plant_node/controller_node, not the transport).
+    assert controller.stop() == 0
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ),
+                   name='controller_2')
+    port = int(device.address.rsplit(':', 1)[1])
+    device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
+    since = len(probe.states)
+    _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                  '-p', 'expected_subscribers:=2', name='driver_2')
+    probe.spin_until(lambda: probe.tau_after(since, 40.0), 60.0,
+                     'the new driver did not reach tau 40')
+    assert probe.states[since].step == 0
+    probe.converged(since)
+    assert device.proc.stop() == 0
+
+
+def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
+        ros_node, node_processes, truss_device):
+    """device_restart resync (and a read timeout longer than the restart takes): kill -9 of
+    truss_device and a new one on its port; the driver holds the last sample meanwhile, then
+    reads the new session (x back at its initial 0.3) and the loop converges again, all
+    without a fault."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2', '-p', 'device_restart:=resync',
+                           '-p', 'device_read_timeout:=10.0')
+    probe.spin_until(lambda: probe.tau_after(0, 30.0), 60.0, 'the driver did not reach tau 30')
+    probe.converged(0, tolerance=0.05)
+    driver_address = device.wait_for_line('truss_device: driver ').split()[0]
+    _kill9(device.proc)
+    killed_at = len(probe.states)
+    port = int(device.address.rsplit(':', 1)[1])
+    device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
+    assert device.wait_for_line('truss_device: driver ').split()[0] == driver_address
+    assert spin_until(ros_node, lambda: any(abs(s.x - 0.3) < 0.01
+                                            for s in probe.states[killed_at:]), 10.0), \
+        (f'the driver did not take the restarted device: {len(probe.states) - killed_at} '
+         f'states since the kill, x from {min(s.x for s in probe.states[killed_at:]):.4g} to '
+         f'{max(s.x for s in probe.states[killed_at:]):.4g}')
+    restart = next(i for i in range(killed_at, len(probe.states))
+                   if abs(probe.states[i].x - 0.3) < 0.01)
+    target = probe.states[restart].tau + 40.0
+    probe.spin_until(lambda: probe.tau_after(restart, target), 60.0,
+                     'the driver did not go on for 40 tau after the restart')
+    _assert_increasing(probe.states[killed_at - 100:])
+    probe.converged(restart)
+    assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+
+
+def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
+        ros_node, node_processes, truss_device):
+    """SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the
+    driver keeps its rate, publishing the held sample (x frozen) during the stall; the
+    device, resumed, catches up its steps and zeroes the force of those that its command
+    timeout (0.1 s) says are stale; the loop converges again."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2', '-p', 'device_read_timeout:=1.0')
+    probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
+    lapse = 'no command for 0.1 s: zero force until commands return'
+    lapses_before = device.log().count(lapse)
+    device.proc.process.send_signal(signal.SIGSTOP)
+    stopped_at = len(probe.states)
+    stopped = time.monotonic()
+    spin_until(ros_node, lambda: time.monotonic() - stopped >= 0.5, 1.0)   # the stall itself
+    device.proc.process.send_signal(signal.SIGCONT)
+    # resumed, the device zeroes the force of the stalled steps past its command timeout
+    lapsed = spin_until(ros_node, lambda: device.log().count(lapse) > lapses_before, 2.0)
+    since = len(probe.states)
+    target = probe.states[-1].tau + 30.0
+    probe.spin_until(lambda: probe.tau_after(since, target), 60.0,
+                     'the driver did not go on for 30 tau after the stall')
+    # the steps over which x stood still (by step index: a state the probe missed under load
+    # does not shorten it)
+    runs = itertools.groupby(probe.states[stopped_at - 100:], key=lambda s: s.x)
+    frozen = max(run[-1].step - run[0].step + 1 for run in (list(r) for _, r in runs))
+    assert 300 <= frozen <= 800, f'x stood still for {frozen} steps (0.5 s at 1 kHz: ~500)'
+    _assert_increasing(probe.states[stopped_at - 100:])
+    log = device.log()
+    assert lapsed, f'the device did not zero the force of the stalled steps:\n{log}'
+    assert 'commands arrive: applying them' in log[log.rindex(lapse):]
+    assert 'AdapterError' not in driver.log_tail(200)
+    probe.converged(since)
+
+
+def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
+        ros_node, node_processes, truss_device):
+    """Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
+    the device's, a few thousand per second for 2 s while the fuzzy controller holds x_d:
+    nothing crashes, no read of the driver fails, the loop stays at x_d, the device counts."""
+    probe = Probe(ros_node)
+    device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                           '-p', 'expected_subscribers:=2')
+    probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
+    host, port = re.match(r'(\S+):(\d+) ', device.wait_for_line('truss_device: driver ')).groups()
+    driver_port = (host, port)
+    flood_start = len(probe.states)
+    # from a process of its own: the probe must keep up with the states (a reader left behind
+    # makes the driver's realtime publisher drop states for every reader, the controller too)
+    flooding = subprocess.Popen([sys.executable, '-c', FLOOD, '2.0', *driver_port,
+                                 *device.address.rsplit(':', 1)],
+                                stdout=subprocess.PIPE, text=True)
+    spin_until(ros_node, lambda: flooding.poll() is not None, 20.0)
+    assert flooding.wait(10) == 0
+    sent = int(flooding.stdout.read())
+    since = len(probe.states)
+    target = probe.states[-1].tau + 10.0
+    probe.spin_until(lambda: probe.tau_after(since, target), 30.0,
+                     'the driver did not go on after the flood')
+    during = probe.states[flood_start:since]
+    assert len(during) > 500, f'{len(during)} states in 2 s of flood'
+    _assert_increasing(probe.states[flood_start:])
+    assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
+    probe.converged(flood_start)
+    # no read of the driver timed out: a new sample came at least every 0.05 s all along
+    assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+    assert device.proc.stop() == 0
+    summary = device.log().split('stopped; ')[1]
+    malformed = int(summary.split('malformed ')[1].split(',')[0])
+    assert 0 < malformed <= sent // 2, summary
+    assert 'ignored a malformed packet from 127.0.0.1' in device.log()

@@ -83,6 +83,24 @@ def test_lockstep_records_every_message(smoke_run):
     assert r['ratio_loop_to_single_threaded_floor'] > 0
 
 
+def test_lockstep_replica_runs_in_the_same_section(smoke_run):
+    r = smoke_run[0]['sections']['lockstep']
+    replica = r['replica']
+    assert 'error' not in replica, replica
+    assert replica['exit_codes'] == {'recorder': 0, 'controller': 0, 'plant': 0}, replica
+    assert replica['states_expected'] == r['states_expected']
+    assert replica['control_steps'] == r['control_steps']
+    received = replica['received']
+    assert received['state'] == 1000 and received['command'] == received['status'] == 200
+    assert 0 < received['clock'] <= 200          # /clock is keep-last-1: may skip some
+    assert replica['plant_counters']['commands_applied'] == 200
+    assert replica['controller_counters']['commands'] == 200
+    assert r['replica_us_per_step'] == replica['us_per_step'] > 0
+    assert r['loop_us_per_step'] > 0
+    assert r['ratio_loop_to_replica'] == pytest.approx(
+        r['loop_us_per_step'] / r['replica_us_per_step'])
+
+
 def test_realtime_rates_jitter_latency_and_late_cycles(smoke_run):
     r = smoke_run[0]['sections']['realtime']
     assert r['exit_codes'] == {'plant': 0, 'controller': 0}

@@ -16,8 +16,11 @@ its own key into the JSON (results of sections not run are kept), next to the ma
   KEEP_ALL, received == sent) per receiving executor (``--messages``, 20000).
 * ``lockstep`` (section 2): ``run_experiment --mode lockstep`` of the paper case with the
   recorder (``--periods``, 40: 80,000 states, 16,000 control steps): wall time, real-time
-  factor, messages in the MCAP, and the loop time over section 1's floor (SingleThreadedExecutor
-  median round trip x control steps; from this run, else from the results file).
+  factor, messages in the MCAP; the loop time per control step over that of a bare-rclpy
+  replica of the same message pattern run right after it (``bench_ros``'s replica: 5 states
+  and /clock, command and status per step through three processes with the nodes' QoS,
+  messages and executor; ``ratio_loop_to_replica``), and over section 1's floor (the nodes'
+  executor's median round trip x control steps; from this run, else from the results file).
 * ``realtime`` (section 3): plant at 1 kHz, control at 200 Hz for ``--duration`` (10 s):
   achieved rates; period jitter by the publishers' write timestamps (the nodes' own timing),
   by the middleware's arrival timestamps and at this process's callback; state-to-command
@@ -237,6 +240,10 @@ def lockstep_table(r: dict) -> str:
              f"| loop time (first to last state received by the recorder) | "
              f"{r['loop_seconds']:.2f} s | {_fmt(r['floor_seconds'], '.2f')} s = "
              f"{r['control_steps']} control steps x {_fmt(r['floor_round_trip_us'])} us |",
+             f"| loop time per control step / replica's (target <= 1.25) | "
+             f"{_fmt(r.get('ratio_loop_to_replica'), '.2f')} | "
+             f"{_fmt(r.get('loop_us_per_step'))} us / {_fmt(r.get('replica_us_per_step'))} "
+             f"us: {_replica_note(r.get('replica'))} |",
              f"| loop time / floor (target <= 1.5) | {_fmt(ratio, '.2f')} | "
              f"floor: {r['floor_executor']} round trip, from {r['floor_source']} |",
              f"| loop time / SingleThreadedExecutor floor | "
@@ -257,10 +264,22 @@ def lockstep_table(r: dict) -> str:
              'the recorder (a third Python process) must take; the plant waits for the '
              'recorder only through backpressure. Per control step 8 messages (5 states, '
              '/clock, command, status) go through Fast DDS and Python callbacks, in three '
-             'processes on two cores; the floor counts one message each way.']
+             'processes on two cores; the replica moves exactly these (and nothing else: no '
+             'model, control law or MCAP), the round-trip floor one message each way.']
     if r.get('exit_code'):
         lines.append(f"run_experiment FAILED (exit {r['exit_code']}): {r.get('stderr_tail')}")
     return '\n'.join(lines)
+
+
+def _replica_note(replica: Optional[dict]) -> str:
+    """What the replica run of section 2 received, or why it has no number."""
+    if not replica:
+        return 'replica not run'
+    got = replica['received']
+    note = (f"replica (bare rclpy, same run) recorder got {got.get('state')} states, "
+            f"{got.get('command')} commands, {got.get('status')} statuses, "
+            f"{got.get('clock')} clocks")
+    return note + (f"; FAILED: {replica['error']}" if replica.get('error') else '')
 
 
 @benchmark('lockstep', '2. Lockstep over ROS: the paper case with the recorder', lockstep_table)
@@ -268,6 +287,7 @@ def bench_lockstep(opts) -> dict:
     """Section 2: run_experiment --mode lockstep; wall time, messages, ratio to the floor."""
     import tempfile
     from fuzzy_fl_controller.log_reader import read_run
+    from fuzzy_fl_controller.tools import bench_ros
     from fuzzy_fl_controller.tools.bench_ros import shutdown_counters
     from truss_plant.model import decimation
     _ros_environment()
@@ -313,6 +333,11 @@ def bench_lockstep(opts) -> dict:
         single_us and result['loop_seconds'] / (single_us * 1e-6 * result['control_steps']))
     result['ratio_wall_to_floor'] = (floor_us and result['wall_seconds']
                                      / result['floor_seconds'])
+    result['loop_us_per_step'] = result['loop_seconds'] * 1e6 / result['control_steps']
+    result['replica'] = bench_ros.measure_lockstep_replica(steps, n_dec)
+    replica_us = result['replica']['us_per_step']
+    result['replica_us_per_step'] = replica_us
+    result['ratio_loop_to_replica'] = replica_us and result['loop_us_per_step'] / replica_us
     return result
 
 

@@ -10,9 +10,18 @@
   them, then asks the echo process how many it received.
 * :class:`TopicRecorder`: arrival times and steps of the truss topics at a subscriber in
   the calling process (section 3).
+* :func:`measure_lockstep_replica` (section 2's floor): the lockstep message pattern of
+  plant, controller and recorder and nothing else, each its own process
+  (``bench_ros replica-plant|replica-controller|replica-recorder``):
+  :class:`ReplicaPlant` publishes ``decimation`` TrussStates and a /clock per control step
+  and waits for the command, :class:`ReplicaController` answers with a ForceCommand and a
+  ControllerStatus, :class:`ReplicaRecorder` takes all four topics raw. Same message types,
+  QoS objects and runtime (``spin_node`` and its default executor) as the nodes, imported
+  from them, so that the replica stays their floor when those change.
 
-All topics use the project's QoS (``truss_plant.ros_interface.LOOP_QOS``); the benchmark
-topics are ``/bench/state`` and ``/bench/command``, away from the loop's own.
+All topics use the project's QoS (``truss_plant.ros_interface``); the benchmark topics are
+``/bench/state`` and ``/bench/command``, and the replica's the loop's names under
+``/bench_replica``, away from the loop's own.
 """
 
 import argparse
@@ -24,18 +33,21 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Sequence
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
-from truss_msgs.msg import ForceCommand, TrussState
+from rosgraph_msgs.msg import Clock as ClockMsg
+from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.tools.processes import die_with_parent
-from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
+from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LATEST_QOS,
+                                       LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC,
                                        FlowControlledPublisher, spin_node)
 
 BENCH_STATE_TOPIC = '/bench/state'
@@ -104,32 +116,44 @@ class EchoNode(Node):
         super().destroy_node()
 
 
-class EchoProcess:
-    """``bench_ros echo`` as a child process (stopped with SIGINT, as the nodes are).
+class RoleProcess:
+    """``bench_ros ROLE ARGS...`` as a child process (stopped with SIGINT, as the nodes are).
 
-    A context manager: leaving the ``with`` block stops the process in any case.
+    Its counters are the JSON line it prints on stdout when its node is destroyed. A context
+    manager: leaving the ``with`` block stops the process in any case.
     """
 
-    def __init__(self, executor: str):
-        self.executor = executor
+    def __init__(self, role: str, args: Sequence[str] = (), **labels):
+        self.role = role
+        self.labels = labels
         self.stderr = tempfile.TemporaryFile(mode='w+')
         self.process = subprocess.Popen(
-            [sys.executable, '-m', 'fuzzy_fl_controller.tools.bench_ros', 'echo',
-             '--executor', executor], stdout=subprocess.PIPE, stderr=self.stderr,
-            stdin=subprocess.DEVNULL, text=True, preexec_fn=die_with_parent)
+            [sys.executable, '-m', 'fuzzy_fl_controller.tools.bench_ros', role, *args],
+            stdout=subprocess.PIPE, stderr=self.stderr, stdin=subprocess.DEVNULL, text=True,
+            preexec_fn=die_with_parent)
         self.result: Optional[dict] = None
 
-    def __enter__(self) -> 'EchoProcess':
+    def __enter__(self) -> 'RoleProcess':
         return self
 
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def wait(self, timeout: float) -> bool:
+        """Wait at most ``timeout`` seconds for the process to end by itself; True if it did."""
+        try:
+            self.process.wait(timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
+
     def stop(self, timeout: float = 10.0) -> dict:
-        """Stop the process (SIGINT, SIGKILL after ``timeout``); exit code and counters."""
+        """Stop the process (SIGINT if still running, SIGKILL after ``timeout``); its labels,
+        exit code, counters and the end of its stderr."""
         if self.result is not None:
             return self.result
-        self.process.send_signal(signal.SIGINT)
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
         try:
             out, _ = self.process.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -140,18 +164,18 @@ class EchoProcess:
             if line.startswith('{'):
                 counters = json.loads(line)
         self.stderr.seek(0)
-        self.result = {'executor': self.executor, 'exit_code': self.process.returncode,
-                       **counters, 'stderr_tail': self.stderr.read().strip().splitlines()[-3:]}
+        self.result = {**self.labels, 'exit_code': self.process.returncode, **counters,
+                       'stderr_tail': self.stderr.read().strip().splitlines()[-3:]}
         self.stderr.close()
         return self.result
 
 
-def start_echo(executor: str) -> EchoProcess:
+def start_echo(executor: str) -> RoleProcess:
     """Start the echo process spun by ``executor`` (a key of ``EXECUTORS``) as the project's
     nodes spin (``spin_node``: ``spin_once(timeout_sec=0.1)`` in a loop that polls the stop
     flag). Not ``executor.spin()``: with rclpy 7.1.5's EventsExecutor that received nothing
     here, used a full core and ignored SIGINT."""
-    return EchoProcess(executor)
+    return RoleProcess('echo', ['--executor', executor], executor=executor)
 
 
 # ----------------------------------------------------------------- the pinging process (A)
@@ -306,18 +330,306 @@ def shutdown_counters(line: str) -> Dict[str, int]:
     return {k: int(v) for k, v in re.findall(r'(\w+) (-?\d+)', line)}
 
 
-# ----------------------------------------------------------------- command line (the echo)
+# ----------------------------------------------------------------- lockstep replica (section 2)
+#
+# The lockstep message pattern of plant, controller and recorder, and nothing else: no model,
+# no control law, no MCAP. Same message types, QoS objects (imported from ros_interface, as
+# the nodes do) and runtime (spin_node with its default executor), on topics of their own.
+
+REPLICA_NAMESPACE = '/bench_replica'
+REPLICA_FIXED_STATUS_RULES = 6      # activations and rule outputs: the paper's six rules
+
+
+def replica_topic(topic: str) -> str:
+    """The replica's name for one of the loop's topics: ``/bench_replica/truss/state``, ..."""
+    return f"{REPLICA_NAMESPACE}/{topic.lstrip('/')}"
+
+
+def lockstep_requests(states: int, decimation: int) -> int:
+    """Control steps (answered requests) of a lockstep run of ``states`` plant steps: the
+    plant requests a command at steps 0, d, 2d, ... below ``states``."""
+    return -(-states // decimation)
+
+
+def _steady_clock() -> Clock:
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+class ReplicaPlant(Node):
+    """Plant-shaped: per control step ``decimation`` TrussStates (the last with
+    ``command_requested``) and a /clock, then it waits for the ForceCommand of that step.
+
+    As ``truss_plant`` in lockstep: it starts once ``expected_subscribers`` state readers and
+    a command writer are matched (plus 0.2 s for discovery to settle in both directions),
+    re-sends the first request every ``resend_period`` s until it is answered (the peers may
+    still be starting), publishes the next states from the command's callback, counts
+    commands of another step as ignored, and ends the spin (``done``) after ``states``
+    states. One message object per topic, reused: only step, stamp and tau change.
+    """
+
+    def __init__(self, states: int, decimation: int, expected_subscribers: int = 2,
+                 resend_period: float = 0.5):
+        super().__init__('replica_plant')
+        self.total_states = states
+        self.decimation = decimation
+        self.expected_subscribers = expected_subscribers
+        self.state_pub = FlowControlledPublisher(
+            self.create_publisher(TrussState, replica_topic(STATE_TOPIC), LOOP_QOS), wait=True)
+        self.clock_pub = self.create_publisher(ClockMsg, replica_topic(CLOCK_TOPIC), CLOCK_QOS)
+        self.create_subscription(ForceCommand, replica_topic(COMMAND_TOPIC), self._on_command,
+                                 LOOP_QOS)
+        self.state = TrussState(x=0.3, x_dot=0.0, force=0.0)
+        self.clock_msg = ClockMsg()
+        self.step = -1
+        self.waiting_step: Optional[int] = None
+        self.counters = dict(published=0, commands_applied=0, commands_ignored=0, resent=0)
+        self.done = False
+        self.ready_since: Optional[float] = None
+        self.resend_period = resend_period
+        self.resend_timer = None
+        self.gate = self.create_timer(0.01, self._wait_for_peers, clock=_steady_clock())
+
+    def _wait_for_peers(self) -> None:
+        ready = (self.state_pub.get_subscription_count() >= self.expected_subscribers
+                 and self.count_publishers(replica_topic(COMMAND_TOPIC)) > 0)
+        now = time.monotonic()
+        if not ready:
+            self.ready_since = None
+            return
+        if self.ready_since is None:
+            self.ready_since = now
+        if now - self.ready_since < 0.2:
+            return
+        self.gate.cancel()
+        self._publish_next(request=True)
+        self.resend_timer = self.create_timer(self.resend_period, self._resend,
+                                              clock=_steady_clock())
+
+    def _resend(self) -> None:
+        self.counters['resent'] += 1
+        self.state_pub.publish(self.state)
+
+    def _publish_next(self, request: bool) -> None:
+        self.step += 1
+        msg = self.state
+        msg.step = self.step
+        msg.tau = float(self.step)
+        msg.header.stamp.sec = self.step // 1000
+        msg.header.stamp.nanosec = (self.step % 1000) * 1_000_000
+        msg.command_requested = request
+        self.state_pub.publish(msg)
+        if self.step % self.decimation == 0:
+            self.clock_msg.clock.sec = msg.header.stamp.sec
+            self.clock_msg.clock.nanosec = msg.header.stamp.nanosec
+            self.clock_pub.publish(self.clock_msg)
+        self.counters['published'] += 1
+        if request:
+            self.waiting_step = self.step
+
+    def _on_command(self, msg: ForceCommand) -> None:
+        if self.waiting_step is None or msg.step != self.waiting_step:
+            self.counters['commands_ignored'] += 1
+            return
+        if self.resend_timer is not None:
+            self.resend_timer.cancel()
+            self.resend_timer = None
+        self.counters['commands_applied'] += 1
+        self.waiting_step = None
+        for i in range(self.decimation):
+            if self.step + 1 >= self.total_states:
+                self.done = True
+                return
+            self._publish_next(request=(i == self.decimation - 1))
+
+    def destroy_node(self) -> None:
+        """Report the counters as one JSON line on stdout, then destroy."""
+        print(json.dumps({**self.counters, 'publish_retries': self.state_pub.retries}),
+              flush=True)
+        super().destroy_node()
+
+
+class ReplicaController(Node):
+    """Controller-shaped: answers each requesting TrussState (read keep-last-1, as the
+    controller does) with a ForceCommand and a ControllerStatus of that step and stamp.
+
+    As ``fuzzy_fl_controller`` in lockstep: the first request waits (a 10 ms steady timer)
+    until ``expected_subscribers`` command readers and one status reader fewer are matched;
+    a repeated request gets the same command again. No control law: the force is 0.
+    """
+
+    def __init__(self, expected_subscribers: int = 2):
+        super().__init__('replica_controller')
+        self.expected_subscribers = expected_subscribers
+        self.command_pub = FlowControlledPublisher(
+            self.create_publisher(ForceCommand, replica_topic(COMMAND_TOPIC), LOOP_QOS),
+            wait=True)
+        self.status_pub = FlowControlledPublisher(
+            self.create_publisher(ControllerStatus, replica_topic(STATUS_TOPIC), STATUS_QOS),
+            wait=True)
+        self.create_subscription(TrussState, replica_topic(STATE_TOPIC), self._on_state,
+                                 LATEST_QOS)
+        self.command = ForceCommand(force=0.0)
+        rules = [0.0] * REPLICA_FIXED_STATUS_RULES
+        self.status = ControllerStatus(mode='fuzzy', activations=rules, rule_outputs=rules)
+        self.answered_step: Optional[int] = None
+        self.pending: Optional[TrussState] = None
+        self.counters = dict(commands=0, repeated_requests=0)
+        self.gate = self.create_timer(0.01, self._answer_pending, clock=_steady_clock())
+
+    def _matched(self) -> bool:
+        n = self.expected_subscribers
+        return (self.command_pub.get_subscription_count() >= n
+                and self.status_pub.get_subscription_count() >= n - 1)
+
+    def _on_state(self, msg: TrussState) -> None:
+        if not msg.command_requested:
+            return
+        if msg.step == self.answered_step:
+            self.counters['repeated_requests'] += 1
+            self.command_pub.publish(self.command)
+        elif self.gate is not None:
+            self.pending = msg
+            self._answer_pending()
+        else:
+            self._answer(msg)
+
+    def _answer_pending(self) -> None:
+        if self.pending is None or not self._matched():
+            return
+        self.gate.cancel()
+        self.gate = None
+        msg, self.pending = self.pending, None
+        self._answer(msg)
+
+    def _answer(self, msg: TrussState) -> None:
+        self.command.header.stamp = msg.header.stamp
+        self.command.step = msg.step
+        self.command_pub.publish(self.command)
+        self.status.header.stamp = msg.header.stamp
+        self.status.step = msg.step
+        self.status_pub.publish(self.status)
+        self.answered_step = msg.step
+        self.counters['commands'] += 1
+
+    def destroy_node(self) -> None:
+        """Report the counters as one JSON line on stdout, then destroy."""
+        print(json.dumps(self.counters), flush=True)
+        super().destroy_node()
+
+
+class ReplicaRecorder(Node):
+    """Recorder-shaped: raw (serialized) subscriptions to the four loop topics with the
+    recorder's QoS; counts them and notes when the first and the last state arrived
+    (``time.perf_counter_ns``). Ends the spin (``done``) once ``states`` states and
+    ``commands`` commands and statuses arrived."""
+
+    def __init__(self, states: int, commands: int):
+        super().__init__('replica_recorder')
+        self.expected = {'state': states, 'command': commands, 'status': commands}
+        self.counts = {'state': 0, 'command': 0, 'status': 0, 'clock': 0}
+        self.first_state_ns: Optional[int] = None
+        self.last_state_ns: Optional[int] = None
+        self.done = False
+        for key, msg_type, topic, qos in (
+                ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),
+                ('status', ControllerStatus, STATUS_TOPIC, STATUS_QOS),
+                ('clock', ClockMsg, CLOCK_TOPIC, CLOCK_QOS)):
+            self.create_subscription(msg_type, replica_topic(topic), self._counter(key), qos,
+                                     raw=True)
+        self.create_subscription(TrussState, replica_topic(STATE_TOPIC), self._on_state,
+                                 LOOP_QOS, raw=True)
+
+    def _counter(self, key: str) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            self.counts[key] += 1
+            self._check_done()
+        return on_message
+
+    def _on_state(self, data: bytes) -> None:
+        now = time.perf_counter_ns()
+        if self.first_state_ns is None:
+            self.first_state_ns = now
+        self.last_state_ns = now
+        self.counts['state'] += 1
+        self._check_done()
+
+    def _check_done(self) -> None:
+        self.done = all(self.counts[k] >= n for k, n in self.expected.items())
+
+    def destroy_node(self) -> None:
+        """Report the counts and the loop time as one JSON line on stdout, then destroy."""
+        loop_ns = (None if self.first_state_ns is None
+                   else self.last_state_ns - self.first_state_ns)
+        print(json.dumps({'received': self.counts, 'loop_ns': loop_ns}), flush=True)
+        super().destroy_node()
+
+
+def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.0) -> dict:
+    """One run of the replica, in the processes and start order of ``run_experiment``
+    (recorder, controller, plant): ``states`` plant steps, a request every ``decimation``.
+
+    ``loop_seconds`` is measured as section 2 measures the loop: from the first to the last
+    state received by the recorder; ``us_per_step`` is that over the control steps.
+    """
+    size = ['--states', str(states), '--decimation', str(decimation)]
+    requests = lockstep_requests(states, decimation)
+    processes = {'recorder': RoleProcess('replica-recorder', size),
+                 'controller': RoleProcess('replica-controller'),
+                 'plant': RoleProcess('replica-plant', size)}
+    deadline = time.monotonic() + timeout
+    finished = {}
+    try:
+        for name in ('plant', 'recorder'):
+            finished[name] = processes[name].wait(max(0.0, deadline - time.monotonic()))
+    finally:
+        ended = {name: p.stop() for name, p in processes.items()}
+    recorder = ended['recorder']
+    received = recorder.get('received', {})
+    loop_ns = recorder.get('loop_ns')
+    result = {'states_expected': states, 'control_steps': requests,
+              'received': received, 'exit_codes': {k: e['exit_code'] for k, e in ended.items()},
+              'plant_counters': {k: v for k, v in ended['plant'].items()
+                                 if k not in ('exit_code', 'stderr_tail')},
+              'controller_counters': {k: v for k, v in ended['controller'].items()
+                                      if k not in ('exit_code', 'stderr_tail')},
+              'loop_seconds': None if loop_ns is None else loop_ns * 1e-9,
+              'us_per_step': None if not loop_ns else loop_ns * 1e-3 / requests}
+    missing = [name for name, ok in finished.items() if not ok]
+    if missing:
+        result['error'] = (f"{' and '.join(missing)} still running after {timeout:g} s "
+                           f'(received {received})')
+    failed = {k: e['stderr_tail'] for k, e in ended.items() if e['exit_code'] != 0}
+    if failed:
+        result['stderr_tails'] = failed
+    return result
+
+
+# ----------------------------------------------------------------- command line
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog='bench_ros', description=__doc__.split('\n')[0])
-    parser.add_argument('role', choices=['echo'])
+    parser.add_argument('role', choices=['echo', 'replica-plant', 'replica-controller',
+                                         'replica-recorder'])
     parser.add_argument('--executor', choices=sorted(EXECUTORS),
-                        default='SingleThreadedExecutor')
+                        default='SingleThreadedExecutor', help='echo: its executor')
+    parser.add_argument('--states', type=int, default=1000,
+                        help='replica: plant steps (state messages) of the run')
+    parser.add_argument('--decimation', type=int, default=5,
+                        help='replica: plant steps per control step')
     opts = parser.parse_args(argv)
+    if opts.states < 1 or opts.decimation < 1:
+        parser.error(f'--states {opts.states} and --decimation {opts.decimation} must be >= 1')
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    return spin_node(EchoNode, 'bench_echo', ['bench_ros'],
-                     executor_class=EXECUTORS[opts.executor])
+    if opts.role == 'echo':
+        return spin_node(EchoNode, 'bench_echo', ['bench_ros'],
+                         executor_class=EXECUTORS[opts.executor])
+    nodes = {'replica-plant': lambda: ReplicaPlant(opts.states, opts.decimation),
+             'replica-controller': ReplicaController,
+             'replica-recorder': lambda: ReplicaRecorder(
+                 opts.states, lockstep_requests(opts.states, opts.decimation))}
+    # the nodes' runtime and its default executor, so that the replica follows them
+    return spin_node(nodes[opts.role], opts.role, ['bench_ros'])
 
 
 if __name__ == '__main__':

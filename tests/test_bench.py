@@ -11,7 +11,8 @@ import json
 import pytest
 
 from fuzzy_fl_controller.tools import bench
-from fuzzy_fl_controller.tools.bench_ros import shutdown_counters
+from fuzzy_fl_controller.tools.bench_ros import (bracket_replica, lockstep_requests,
+                                                 shutdown_counters)
 
 EXECUTORS = {'SingleThreadedExecutor', 'EventsExecutor'}
 
@@ -21,6 +22,22 @@ def test_shutdown_counters_are_read_from_the_log_line():
     assert shutdown_counters(line) == {'commands': 40, 'repeated_requests': 0,
                                        'states_invalid': 0, 'late_cycles': 3}
     assert shutdown_counters('') == {}
+
+
+def test_replica_floor_is_the_mean_of_its_runs_and_none_if_one_failed():
+    assert bracket_replica([{'us_per_step': 600.0}, {'us_per_step': 800.0}]) == {
+        'runs': [{'us_per_step': 600.0}, {'us_per_step': 800.0}], 'us_per_step': 700.0,
+        'error': None}
+    failed = bracket_replica([{'us_per_step': 600.0},
+                              {'us_per_step': None, 'error': 'plant still running'}])
+    assert failed['us_per_step'] is None and failed['error'] == 'plant still running'
+
+
+def test_replica_requests_as_the_plant_does():
+    # requests at steps 0, 5, ..., below the number of states (plant_node._advance)
+    assert lockstep_requests(1000, 5) == 200
+    assert lockstep_requests(1001, 5) == 201
+    assert lockstep_requests(1, 5) == 1
 
 
 @pytest.fixture(scope='module')
@@ -86,16 +103,20 @@ def test_lockstep_records_every_message(smoke_run):
 def test_lockstep_replica_runs_in_the_same_section(smoke_run):
     r = smoke_run[0]['sections']['lockstep']
     replica = r['replica']
-    assert 'error' not in replica, replica
-    assert replica['exit_codes'] == {'recorder': 0, 'controller': 0, 'plant': 0}, replica
-    assert replica['states_expected'] == r['states_expected']
-    assert replica['control_steps'] == r['control_steps']
-    received = replica['received']
-    assert received['state'] == 1000 and received['command'] == received['status'] == 200
-    assert 0 < received['clock'] <= 200          # /clock is keep-last-1: may skip some
-    assert replica['plant_counters']['commands_applied'] == 200
-    assert replica['controller_counters']['commands'] == 200
-    assert r['replica_us_per_step'] == replica['us_per_step'] > 0
+    assert replica['error'] is None, replica
+    assert len(replica['runs']) == 2                 # before and after the loop
+    for run in replica['runs']:
+        assert run['exit_codes'] == {'recorder': 0, 'controller': 0, 'plant': 0}, run
+        assert run['states_expected'] == r['states_expected']
+        assert run['control_steps'] == r['control_steps']
+        received = run['received']
+        assert received['state'] == 1000 and received['command'] == received['status'] == 200
+        assert 0 < received['clock'] <= 200          # /clock is keep-last-1: may skip some
+        assert run['plant_counters']['commands_applied'] == 200
+        assert run['controller_counters']['commands'] == 200
+        assert run['us_per_step'] > 0
+    assert r['replica_us_per_step'] == pytest.approx(
+        sum(run['us_per_step'] for run in replica['runs']) / 2)
     assert r['loop_us_per_step'] > 0
     assert r['ratio_loop_to_replica'] == pytest.approx(
         r['loop_us_per_step'] / r['replica_us_per_step'])

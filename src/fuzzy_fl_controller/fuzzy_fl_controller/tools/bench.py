@@ -17,10 +17,11 @@ its own key into the JSON (results of sections not run are kept), next to the ma
 * ``lockstep`` (section 2): ``run_experiment --mode lockstep`` of the paper case with the
   recorder (``--periods``, 40: 80,000 states, 16,000 control steps): wall time, real-time
   factor, messages in the MCAP; the loop time per control step over that of a bare-rclpy
-  replica of the same message pattern run right after it (``bench_ros``'s replica: 5 states
-  and /clock, command and status per step through three processes with the nodes' QoS,
-  messages and executor; ``ratio_loop_to_replica``), and over section 1's floor (the nodes'
-  executor's median round trip x control steps; from this run, else from the results file).
+  replica of the same message pattern (``bench_ros``: 5 states and /clock, command and
+  status per step through three processes with the nodes' QoS, messages and executor; the
+  mean of a run before and one after the loop; ``ratio_loop_to_replica``), and over section
+  1's floor (the nodes' executor's median round trip x control steps; from this run, else
+  from the results file).
 * ``realtime`` (section 3): plant at 1 kHz, control at 200 Hz for ``--duration`` (10 s):
   achieved rates; period jitter by the publishers' write timestamps (the nodes' own timing),
   by the middleware's arrival timestamps and at this process's callback; state-to-command
@@ -275,10 +276,11 @@ def _replica_note(replica: Optional[dict]) -> str:
     """What the replica run of section 2 received, or why it has no number."""
     if not replica:
         return 'replica not run'
-    got = replica['received']
-    note = (f"replica (bare rclpy, same run) recorder got {got.get('state')} states, "
-            f"{got.get('command')} commands, {got.get('status')} statuses, "
-            f"{got.get('clock')} clocks")
+    got = replica['runs'][-1]['received']
+    note = ('replica (bare rclpy), mean of the runs before and after the loop: '
+            + ' and '.join(f"{_fmt(r['us_per_step'])} us" for r in replica['runs'])
+            + f"; its recorder got {got.get('state')} states, {got.get('command')} commands, "
+            f"{got.get('status')} statuses, {got.get('clock')} clocks")
     return note + (f"; FAILED: {replica['error']}" if replica.get('error') else '')
 
 
@@ -302,6 +304,7 @@ def bench_lockstep(opts) -> dict:
               'control_steps': steps // n_dec, 'commands_expected': steps // n_dec,
               'decimation': n_dec, 'seconds_per_tau': seconds_per_tau,
               'simulated_seconds': steps * plant.step_size * seconds_per_tau}
+    replica_before = bench_ros.measure_lockstep_replica(steps, n_dec)
     with tempfile.TemporaryDirectory(prefix='bench_lockstep_') as out:
         cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
                PAPER_YAML, '--mode', 'lockstep', '--periods', repr(opts.periods),
@@ -334,7 +337,8 @@ def bench_lockstep(opts) -> dict:
     result['ratio_wall_to_floor'] = (floor_us and result['wall_seconds']
                                      / result['floor_seconds'])
     result['loop_us_per_step'] = result['loop_seconds'] * 1e6 / result['control_steps']
-    result['replica'] = bench_ros.measure_lockstep_replica(steps, n_dec)
+    result['replica'] = bench_ros.bracket_replica(
+        [replica_before, bench_ros.measure_lockstep_replica(steps, n_dec)])
     replica_us = result['replica']['us_per_step']
     result['replica_us_per_step'] = replica_us
     result['ratio_loop_to_replica'] = replica_us and result['loop_us_per_step'] / replica_us

@@ -10,7 +10,8 @@
   them, then asks the echo process how many it received.
 * :class:`TopicRecorder`: arrival times and steps of the truss topics at a subscriber in
   the calling process (section 3).
-* :func:`measure_lockstep_replica` (section 2's floor): the lockstep message pattern of
+* :func:`measure_lockstep_replica` (section 2's floor, run before and after the loop:
+  :func:`bracket_replica`): the lockstep message pattern of
   plant, controller and recorder and nothing else, each its own process
   (``bench_ros replica-plant|replica-controller|replica-recorder``):
   :class:`ReplicaPlant` publishes ``decimation`` TrussStates and a /clock per control step
@@ -576,6 +577,7 @@ def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.
     processes = {'recorder': RoleProcess('replica-recorder', size),
                  'controller': RoleProcess('replica-controller'),
                  'plant': RoleProcess('replica-plant', size)}
+    load_before = list(os.getloadavg())
     deadline = time.monotonic() + timeout
     finished = {}
     try:
@@ -587,7 +589,8 @@ def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.
     received = recorder.get('received', {})
     loop_ns = recorder.get('loop_ns')
     result = {'states_expected': states, 'control_steps': requests,
-              'received': received, 'exit_codes': {k: e['exit_code'] for k, e in ended.items()},
+              'received': received, 'load_average_before': load_before,
+              'exit_codes': {k: e['exit_code'] for k, e in ended.items()},
               'plant_counters': {k: v for k, v in ended['plant'].items()
                                  if k not in ('exit_code', 'stderr_tail')},
               'controller_counters': {k: v for k, v in ended['controller'].items()
@@ -601,7 +604,17 @@ def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.
     failed = {k: e['stderr_tail'] for k, e in ended.items() if e['exit_code'] != 0}
     if failed:
         result['stderr_tails'] = failed
+        result.setdefault('error', f'exit codes {result["exit_codes"]}')
     return result
+
+
+def bracket_replica(runs: List[dict]) -> dict:
+    """The replica's number for a loop run between ``runs`` (one before it, one after):
+    the mean of their ``us_per_step``, which follows a load that drifts during the loop
+    (the machine is shared); None if any run failed."""
+    errors = [r['error'] for r in runs if r.get('error') or not r.get('us_per_step')]
+    mean = None if errors else sum(r['us_per_step'] for r in runs) / len(runs)
+    return {'runs': runs, 'us_per_step': mean, 'error': '; '.join(errors) or None}
 
 
 # ----------------------------------------------------------------- command line

@@ -565,10 +565,13 @@ class ReplicaRecorder(Node):
         super().destroy_node()
 
 
-def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.0) -> dict:
+def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.0,
+                             recorder_timeout: float = 10.0) -> dict:
     """One run of the replica, in the processes and start order of ``run_experiment``
     (recorder, controller, plant): ``states`` plant steps, a request every ``decimation``.
 
+    The plant has ``timeout`` seconds, the recorder ``recorder_timeout`` more to take the
+    rest (it ends when it has every message; one it lost is an ``error``).
     ``loop_seconds`` is measured as section 2 measures the loop: from the first to the last
     state received by the recorder; ``us_per_step`` is that over the control steps.
     """
@@ -578,11 +581,10 @@ def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.
                  'controller': RoleProcess('replica-controller'),
                  'plant': RoleProcess('replica-plant', size)}
     load_before = list(os.getloadavg())
-    deadline = time.monotonic() + timeout
     finished = {}
     try:
-        for name in ('plant', 'recorder'):
-            finished[name] = processes[name].wait(max(0.0, deadline - time.monotonic()))
+        finished['plant'] = processes['plant'].wait(timeout)
+        finished['recorder'] = processes['recorder'].wait(recorder_timeout)
     finally:
         ended = {name: p.stop() for name, p in processes.items()}
     recorder = ended['recorder']
@@ -597,10 +599,14 @@ def measure_lockstep_replica(states: int, decimation: int, timeout: float = 600.
                                       if k not in ('exit_code', 'stderr_tail')},
               'loop_seconds': None if loop_ns is None else loop_ns * 1e-9,
               'us_per_step': None if not loop_ns else loop_ns * 1e-3 / requests}
-    missing = [name for name, ok in finished.items() if not ok]
-    if missing:
-        result['error'] = (f"{' and '.join(missing)} still running after {timeout:g} s "
-                           f'(received {received})')
+    if not finished.get('plant'):
+        result['error'] = f'the plant did not finish within {timeout:g} s'
+    elif not finished.get('recorder'):
+        result['error'] = (f'the recorder did not get every message within '
+                           f'{recorder_timeout:g} s of the plant\'s end')
+    if 'error' in result:
+        result['error'] += (f' (recorder received {received}; expected {states} states, '
+                            f'{requests} commands and statuses)')
     failed = {k: e['stderr_tail'] for k, e in ended.items() if e['exit_code'] != 0}
     if failed:
         result['stderr_tails'] = failed
@@ -612,7 +618,8 @@ def bracket_replica(runs: List[dict]) -> dict:
     """The replica's number for a loop run between ``runs`` (one before it, one after):
     the mean of their ``us_per_step``, which follows a load that drifts during the loop
     (the machine is shared); None if any run failed."""
-    errors = [r['error'] for r in runs if r.get('error') or not r.get('us_per_step')]
+    errors = [r.get('error') or 'no loop time' for r in runs
+              if r.get('error') or not r.get('us_per_step')]
     mean = None if errors else sum(r['us_per_step'] for r in runs) / len(runs)
     return {'runs': runs, 'us_per_step': mean, 'error': '; '.join(errors) or None}
 

@@ -543,7 +543,8 @@ class ReplicaRecorder(Node):
     def _counter(self, key: str) -> Callable[[bytes], None]:
         def on_message(data: bytes) -> None:
             self.counts[key] += 1
-            self._check_done()
+            if self.counts[key] == self.expected.get(key):
+                self._check_done()
         return on_message
 
     def _on_state(self, data: bytes) -> None:
@@ -552,9 +553,11 @@ class ReplicaRecorder(Node):
             self.first_state_ns = now
         self.last_state_ns = now
         self.counts['state'] += 1
-        self._check_done()
+        if self.counts['state'] == self.expected['state']:
+            self._check_done()
 
     def _check_done(self) -> None:
+        """Called when one count reaches its expected number: done once all have."""
         self.done = all(self.counts[k] >= n for k, n in self.expected.items())
 
     def destroy_node(self) -> None:

@@ -365,7 +365,8 @@ class ReplicaPlant(Node):
     re-sends the first request every ``resend_period`` s until it is answered (the peers may
     still be starting), publishes the next states from the command's callback, counts
     commands of another step as ignored, and ends the spin (``done``) after ``states``
-    states. One message object per topic, reused: only step, stamp and tau change.
+    states. One message object per topic, reused: only step, stamp, tau and the request
+    flag change (the nodes build a new one per sample).
     """
 
     def __init__(self, states: int, decimation: int, expected_subscribers: int = 2,

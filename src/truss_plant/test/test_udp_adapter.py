@@ -321,15 +321,15 @@ def test_the_emulator_zeroes_its_force_when_commands_stop(truss_device):
     adapter.open()
     for _ in range(100):
         adapter.write(0.2)
+        last_write = time.monotonic()      # the device times out from this command's arrival
         m = adapter.read()
         time.sleep(0.001)
     assert m.force == 0.2
-    start = time.monotonic()
     while m.force != 0.0:                  # no more writes: the device's own timeout
         m = adapter.read()
         time.sleep(0.0005)
-        assert time.monotonic() - start < 1.0, 'the device kept the stale force'
-    assert 0.05 <= time.monotonic() - start < 0.5
+        assert time.monotonic() - last_write < 1.0, 'the device kept the stale force'
+    assert 0.05 <= time.monotonic() - last_write < 0.5
     assert adapter.counters['device_command_lapses'] == 1
     adapter.write(0.3)
     while m.force != 0.3:

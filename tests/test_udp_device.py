@@ -150,8 +150,8 @@ def _kill9(proc):
 
 @pytest.mark.parametrize('params, message', [
     (['-p', 'device_connect_timeout:=0.3'],
-     'cannot start: adapter udp: no sample from the device at 127.0.0.1:{port} within 0.3 s '
-     '(is truss_device running there?)'),
+     'cannot start: configure: AdapterError: no sample from the device at 127.0.0.1:{port} '
+     'within 0.3 s (is truss_device running there?)'),
     (['-p', 'device_address:=localhost-9870'],
      "parameter 'device_address' = 'localhost-9870' is invalid: a string, 'host:port'"),
     (['-p', 'device_restart:=retry'], "parameter 'device_restart' = 'retry' is invalid: "

@@ -332,6 +332,7 @@ def test_the_emulator_zeroes_its_force_when_commands_stop(truss_device):
     assert 0.05 <= time.monotonic() - last_write < 0.5
     assert adapter.counters['device_command_lapses'] == 1
     adapter.write(0.3)
+    start = time.monotonic()
     while m.force != 0.3:
         m = adapter.read()
         time.sleep(0.0005)

@@ -40,6 +40,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from truss_plant.parameters import ParamSpec
 from truss_plant.diagnostics import CounterDiagnostics
+from truss_plant.adapter import AdapterError
 from truss_plant.node_runtime import StartupError
 from truss_plant.ros_parameters import declare_validated, on_parameter_change, validated_values
 
@@ -187,7 +188,9 @@ class ManagedNode(LifecycleNode):
             self.fault_reason = reason
         self.faults += 1
         detail = ''
-        if exc is not None:
+        if exc is not None and not isinstance(exc, AdapterError):
+            # an AdapterError is the hardware's own report, its reason says it all; anything
+            # else is a bug somewhere, and its traceback says where
             detail = '\n' + ''.join(traceback.format_exception(type(exc), exc,
                                                                exc.__traceback__)).rstrip()
         self.get_logger().error(f'FAULT: {reason}; ' + ', '.join(

@@ -1,7 +1,7 @@
 """MCAP recording: rosbag2-compatible format, nothing lost, readable after a SIGKILL."""
 
-import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -113,17 +113,31 @@ def test_times_are_receive_time_and_header_stamp(paper_run):
     assert abs(log.states['log_time'][0] / 1e9 - time.time()) < 3600
 
 
-def test_killed_recorder_leaves_a_readable_file(tmp_path):
+FLUSH_PERIOD = 0.5
+TIMER_LATENESS = 0.25      # the flush timer may run this late on a loaded machine
+
+
+def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path):
+    """SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
+    reads back, in order and without gaps; only what came after it is lost."""
+    from truss_msgs.msg import TrussState
+    from conftest import spin_until
+    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
     out = tmp_path / 'killed.mcap'
-    env = dict(os.environ)
+    seen = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: seen.append(m.step),
+                                 LOOP_QOS)
     recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
                                  '--ros-args', '-p', f'output:={out}',
-                                 '-p', 'flush_period:=0.5'], env=env)
+                                 '-p', f'flush_period:={FLUSH_PERIOD}'])
     plant = subprocess.Popen([find_executable('truss_plant', 'plant_node'), '--ros-args',
                               '--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
                               '-p', 'expected_subscribers:=0', '-p', 'seconds_per_tau:=0.05'])
+    rate = 1.0 / (np.pi / 500 * 0.05)            # states per wall second: 1/(h seconds_per_tau)
     try:
-        time.sleep(4.0)
+        assert spin_until(ros_node, lambda: len(seen) > 3 * rate, 30.0), \
+            f'the plant published {len(seen)} states in 30 s, expected {3 * rate:.0f}'
+        killed_at = time.time_ns()
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(10)
     finally:
@@ -131,8 +145,11 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
         assert plant.wait(10) == 0
     log = read_run(str(out))
     steps = log.states['step']
-    assert log.truncated and len(steps) > 100          # at least ~3 s of a 3 kHz stream
+    assert log.truncated and len(steps) > rate   # states of at least one second kept
     assert np.array_equal(steps, np.arange(steps[0], steps[0] + len(steps)))  # no gaps
+    lost_window = (killed_at - int(log.states['log_time'][-1])) / 1e9
+    assert lost_window <= FLUSH_PERIOD + TIMER_LATENESS, \
+        f'the last {lost_window:.3f} s before the kill were lost (flush_period {FLUSH_PERIOD})'
 
 
 def test_recorder_refuses_to_overwrite(tmp_path):
@@ -145,23 +162,27 @@ def test_recorder_refuses_to_overwrite(tmp_path):
     assert out.read_bytes() == b'keep me'
 
 
-def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, tmp_path):
-    """SIGINT right after a publisher's last message: the recorder drains what is on its way
-    (drain_quiet) before it finishes the file, so nothing is lost (with drain_quiet 0 it kept
-    2,087 of these 5,000)."""
+BURST = 5000
+
+
+def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub: None):
+    """Publish BURST states as fast as the recorder takes them, SIGINT it right after the
+    last publish (after ``before_stop(pub)``); (exit code, recorder log, recorded steps)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
     from conftest import spin_until
     from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
-    out = tmp_path / 'burst.mcap'
+    args = ['-p', f'output:={out}']
+    for param in recorder_params:
+        args += ['-p', param]
     recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
-                                 '--ros-args', '-p', f'output:={out}'])
+                                 '--ros-args', *args], stderr=subprocess.PIPE, text=True)
     pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
     try:
-        assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20.0)
+        assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20.0), \
+            'the recorder did not subscribe /truss/state within 20 s'
         time.sleep(0.5)                           # discovery settles both ways
-        burst = 5000
-        for step in range(burst):
+        for step in range(BURST):
             msg = TrussState(step=step, tau=step * 0.001, x=0.1)
             while True:
                 try:
@@ -169,10 +190,51 @@ def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, 
                     break
                 except _rclpy.RCLError:           # history full: the recorder is behind
                     time.sleep(0.001)
+        before_stop(pub)
         recorder.send_signal(signal.SIGINT)
-        assert recorder.wait(30) == 0
+        _, log = recorder.communicate(timeout=60)
     finally:
         if recorder.poll() is None:
             recorder.kill()
-    steps = read_run(str(out)).states['step']
-    assert np.array_equal(steps, np.arange(burst)), (len(steps), burst)
+            recorder.communicate()
+    return recorder.returncode, log, read_run(str(out)).states['step']
+
+
+def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, tmp_path):
+    """SIGINT right after a publisher's last message, the publisher still up: the recorder
+    knows the run's last step and takes messages until it has it, so nothing is lost (with no
+    drain it kept 2,087 of these 5,000; a 0.2 s quiet window kept 2,943 to 4,157 of them
+    beside two CPU hogs)."""
+    code, log, steps = _burst_into_recorder(ros_node, tmp_path / 'burst.mcap',
+                                            f'last_step:={BURST - 1}', 'drain_limit:=60.0')
+    assert code == 0, log
+    assert 'every topic complete' in log, log
+    assert np.array_equal(steps, np.arange(BURST)), (len(steps), BURST)
+
+
+def test_the_drain_ends_when_every_publisher_is_gone(ros_node, tmp_path):
+    """Without last_step: the publisher leaves once the recorder's reader acknowledged every
+    sample; the recorder, stopped right then, writes what it had not taken yet."""
+    from rclpy.duration import Duration
+
+    def leave(pub):
+        assert pub.wait_for_all_acked(Duration(seconds=30)), 'samples not acknowledged in 30 s'
+        ros_node.destroy_publisher(pub)
+
+    code, log, steps = _burst_into_recorder(ros_node, tmp_path / 'gone.mcap',
+                                            'drain_limit:=60.0', before_stop=leave)
+    assert code == 0, log
+    assert 'every topic complete' in log, log
+    assert np.array_equal(steps, np.arange(BURST)), (len(steps), BURST)
+
+
+def test_a_drain_that_gives_up_says_what_it_still_expected(ros_node, tmp_path):
+    """last_step never comes: after drain_limit the recorder warns with what it expected."""
+    code, log, steps = _burst_into_recorder(ros_node, tmp_path / 'gives_up.mcap',
+                                            f'last_step:={BURST}', 'drain_limit:=1.0')
+    assert code == 0, log
+    assert 'drain_limit 1 s reached' in log, log
+    found = re.search(r'still expected: /truss/state: 1 publisher\(s\) left, (\d+) recorded, '
+                      rf'last step (\d+) of {BURST}\b', log)
+    assert found, log
+    assert int(found.group(1)) == len(steps) and int(found.group(2)) == steps[-1]

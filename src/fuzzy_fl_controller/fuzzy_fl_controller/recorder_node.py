@@ -10,10 +10,15 @@ of the node's clock, publish time = the message's header stamp (``/clock``: its 
 Durability: chunks of at most ``chunk_size`` bytes, and the open chunk is closed and the
 file flushed every ``flush_period`` seconds, so a recorder killed with SIGKILL loses at
 most the last ``flush_period`` seconds (or one chunk) of messages; everything before reads
-back. On SIGINT/SIGTERM the recorder first takes the messages already on their way (until
-none came for ``drain_quiet`` seconds, at most ``drain_limit``), so a recorder stopped right
-after its publishers loses nothing; then the file is finished properly (statistics, summary,
-``rosbag2`` record).
+back. On SIGINT/SIGTERM the recorder first takes the messages already on their way
+(:meth:`McapRecorderNode.drain`): it goes on until it knows nothing more is coming on any
+recorded topic, at most ``drain_limit`` seconds, and logs what it still expected when it gave
+up; then the file is finished properly (statistics, summary, ``rosbag2`` record).
+A topic is complete when no publisher of it is left in the graph (a publisher's samples reach
+the reader before the publisher leaves it) or, with ``last_step`` (the step of the run's last
+state), once that state is recorded and, in lockstep, the command and status answering the
+last request recorded. Messages already taken into the local queue are written before the
+file is finished.
 """
 
 import os
@@ -52,11 +57,13 @@ RECORDER_PARAMS = [
     ParamSpec('flush_period', DOUBLE, 1.0, 'Close the open chunk and flush the file at least '
               'this often (wall seconds): the most a SIGKILL can lose.',
               minimum=0.0, exclusive_minimum=True, read_only=True),
-    ParamSpec('drain_quiet', DOUBLE, 0.2, 'On SIGINT/SIGTERM: keep taking messages until '
-              'none came for this many seconds (0: stop at once, as ros2 bag record).',
+    ParamSpec('drain_limit', DOUBLE, 5.0, 'On SIGINT/SIGTERM: keep taking messages until '
+              'every recorded topic is complete (no publisher left, or last_step recorded), '
+              'at most this many seconds (0: stop at once, as ros2 bag record).',
               minimum=0.0, read_only=True),
-    ParamSpec('drain_limit', DOUBLE, 5.0, 'On SIGINT/SIGTERM: take messages for at most this '
-              'many seconds before finishing the file.', minimum=0.0, read_only=True),
+    ParamSpec('last_step', INTEGER, -1, "Step of the run's last state (-1: not known); on "
+              'SIGINT/SIGTERM the recording is complete once it and the answer to the last '
+              'lockstep request are recorded.', minimum=-1, read_only=True),
     ParamSpec('run_parameters_file', STRING, '', 'ROS parameter file of the run, stored '
               "verbatim as metadata 'run_parameters'.", read_only=True),
     ParamSpec('run_metadata', STRING_ARRAY, [''], "key=value pairs stored as metadata 'run' "
@@ -66,6 +73,11 @@ RECORDER_PARAMS = [
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}
 _HEADER_STAMP = struct.Struct('<iI')   # builtin_interfaces/Time right after the CDR header
+_UINT32 = struct.Struct('<I')
+_UINT64 = struct.Struct('<Q')
+_CDR_LE = b'\x00\x01'                  # encapsulation: plain CDR, little endian
+_REQUEST_OFFSET = 40                   # TrussState.command_requested after step (5 x 8 bytes)
+_STEP_TOPICS = ('/truss/state', '/truss/force_command', '/truss/controller_status')
 
 
 def stamp_ns(data: bytes) -> int:
@@ -75,6 +87,20 @@ def stamp_ns(data: bytes) -> int:
     """
     sec, nanosec = _HEADER_STAMP.unpack_from(data, 4)
     return sec * 1_000_000_000 + nanosec
+
+
+def loop_step(data: bytes):
+    """(step, payload offset of step) of a serialized TrussState/ForceCommand/ControllerStatus.
+
+    Each starts with std_msgs/Header (Time, then the frame_id string: uint32 length with the
+    terminating NUL, the bytes) and then uint64 ``step``, aligned to 8 from the payload start
+    (the 4-byte encapsulation header excluded). None for another encapsulation.
+    """
+    if data[:2] != _CDR_LE:
+        return None
+    length = _UINT32.unpack_from(data, 12)[0]
+    offset = 4 + ((12 + length + 7) & ~7)
+    return _UINT64.unpack_from(data, offset)[0], offset
 
 
 def _to_rosbags_qos(profile):
@@ -111,7 +137,8 @@ class McapRecorderNode(Node):
         self.sequence = 0
         self.first_ns = None
         self.last_ns = 0
-        self.last_arrival = time.monotonic()
+        self.last_steps = {}            # topic -> step of the newest message with one
+        self.last_request = None        # step of the newest lockstep request recorded
         self.finished = False
         for topic in p['topics']:
             msgtype = mcap_format.TRUSS_TOPIC_TYPES[topic]
@@ -154,18 +181,89 @@ class McapRecorderNode(Node):
         self.writer.add_message(channel, log_time=now, data=data, publish_time=stamp_ns(data),
                                 sequence=self.sequence)
         self.counts[topic] += 1
-        self.last_arrival = time.monotonic()
+        if topic in _STEP_TOPICS:
+            parsed = loop_step(data)
+            if parsed is not None:
+                step, offset = parsed
+                self.last_steps[topic] = max(step, self.last_steps.get(topic, -1))
+                if topic == '/truss/state' and data[offset + _REQUEST_OFFSET]:
+                    self.last_request = step
         if self.first_ns is None:
             self.first_ns = now
         self.last_ns = now
 
+    def still_expected(self) -> list:
+        """What the recorded topics may still bring: one line per incomplete topic.
+
+        A topic is complete when no publisher of it is left, or when ``last_step`` is known
+        and its last message is recorded: the state of ``last_step``; for commands and status
+        the answer to the last lockstep request (a realtime run has none: its controller
+        publishes until it is stopped); /clock with the states.
+        """
+        last_step = self.params['last_step']
+        state_done = last_step >= 0 and self.last_steps.get('/truss/state', -1) >= last_step
+        pending = []
+        for topic in self.params['topics']:
+            if topic == '/truss/state':
+                done = state_done
+            elif topic in _STEP_TOPICS:
+                done = (state_done and self.last_request is not None
+                        and self.last_steps.get(topic, -1) >= self.last_request)
+            else:
+                done = state_done          # /clock goes with the states
+            publishers = 0 if done else self.count_publishers(topic)
+            if done or publishers == 0:
+                continue
+            line = (f'{topic}: {publishers} publisher(s) left, '
+                    f'{self.counts.get(topic, 0)} recorded')
+            if topic in self.last_steps:
+                line += f', last step {self.last_steps[topic]}'
+            if topic == '/truss/state' and last_step >= 0:
+                line += f' of {last_step}'
+            elif topic in _STEP_TOPICS and state_done and self.last_request is not None:
+                line += f' (the last request was step {self.last_request})'
+            pending.append(line)
+        return pending
+
     def drain(self, executor) -> None:
-        """Take the messages already on their way: until ``drain_quiet`` s pass without one."""
-        quiet, now = self.params['drain_quiet'], time.monotonic()
-        limit = now + self.params['drain_limit']
-        while quiet > 0.0 and now < limit and now - self.last_arrival < quiet:
-            executor.spin_once(timeout_sec=min(quiet, 0.05))
-            now = time.monotonic()
+        """On SIGINT/SIGTERM: take what is on its way until nothing more can come.
+
+        Ends when :meth:`still_expected` is empty, or after ``drain_limit`` seconds (then it
+        warns with what was still expected); then takes what is already queued locally.
+        """
+        limit = self.params['drain_limit']
+        if limit <= 0.0:
+            return
+        start = time.monotonic()
+        before = sum(self.counts.values())
+        pending = self.still_expected()
+        while pending and time.monotonic() - start < limit:
+            executor.spin_once(timeout_sec=0.05)
+            pending = self.still_expected()
+        queued = self._take_queued(executor)
+        if pending:
+            pending = self.still_expected()
+        taken = sum(self.counts.values()) - before
+        elapsed = time.monotonic() - start
+        if pending:
+            self.get_logger().warn(
+                f'drain_limit {limit:g} s reached ({taken} messages taken); still expected: '
+                + '; '.join(pending))
+        else:
+            self.get_logger().info(f'drain complete in {elapsed:.3f} s: {taken} messages '
+                                   f'taken ({queued} from the local queue), every topic '
+                                   'complete')
+
+    def _take_queued(self, executor) -> int:
+        """Write the messages already in the local queue (events the executor holds)."""
+        taken, idle = 0, 0
+        while idle < 2:             # a timer event may come between two messages
+            before = sum(self.counts.values())
+            executor.spin_once(timeout_sec=0.01)
+            new = sum(self.counts.values()) - before
+            taken += new
+            idle = 0 if new else idle + 1
+        return taken
 
     def finish(self) -> None:
         """Write the rosbag2 record, statistics and summary; close the file."""

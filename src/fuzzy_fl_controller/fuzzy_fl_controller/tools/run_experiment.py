@@ -88,6 +88,7 @@ def run(args) -> int:
     run_metadata = (('time_mode', args.mode), ('periods', args.periods),
                     ('git_revision', git_revision()))
     recorder_args = ['-p', f'output:={mcap_path}', '-p', f'run_parameters_file:={params_path}',
+                     '-p', f'last_step:={n_steps - 1}',
                      '-p', 'run_metadata:=[' + ','.join(f"'{k}={v}'" for k, v in run_metadata)
                      + ']']
     executables = {name: exe for name, _, exe in NODES}

@@ -19,7 +19,7 @@ from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.log_reader import read_run
 from fuzzy_fl_controller.mcap_format import truss_typestore
 from fuzzy_fl_controller.tools.processes import find_executable
-from fuzzy_fl_controller.tools.simulate import load_scenario
+from fuzzy_fl_controller.scenario import load_scenario
 
 PERIODS = 40
 

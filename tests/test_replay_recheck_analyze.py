@@ -16,7 +16,7 @@ from fuzzy_fl_controller import mcap_format
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
 from fuzzy_fl_controller.tools import analyze, recheck, replay
-from fuzzy_fl_controller.tools.simulate import load_scenario
+from fuzzy_fl_controller.scenario import load_scenario
 from truss_plant.chaos import poincare_section
 
 PERIODS = 2

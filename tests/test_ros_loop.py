@@ -13,7 +13,7 @@ import pytest
 from conftest import PAPER_YAML, spin_until
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.tools.processes import find_executable
-from fuzzy_fl_controller.tools.simulate import load_scenario
+from fuzzy_fl_controller.scenario import load_scenario
 
 # h = pi / 500 tau per plant step; this scale makes it 1 ms of wall time (plant at 1 kHz)
 SECONDS_PER_TAU_1KHZ = 0.001 / (np.pi / 500.0)

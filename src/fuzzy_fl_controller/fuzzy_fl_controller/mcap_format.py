@@ -6,6 +6,10 @@ line of 80 ``=`` and ``MSG: pkg/Type``); messages ``cdr``; channel metadata
 ``rosbag2`` with ``serialized_metadata`` written at the end. The message definitions and
 hashes come from the ``rosbags`` type store, with this project's own types registered from
 the installed ``.msg`` files.
+
+The one mapping between rclpy QoS profiles and rosbag2's QoS records is here too: the
+recorder stores what publishers offered (:func:`offered_qos`), replay adapts to it
+(:func:`replay_qos`), info prints it (:func:`offers_from_yaml`).
 """
 
 import glob
@@ -13,8 +17,10 @@ import os
 from io import StringIO
 from typing import Dict, List, Sequence
 
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2.metadata import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                      QosReliability, QosTime, dump_qos_v9)
+                                      QosReliability, QosTime, ReaderError, dump_qos_v9,
+                                      parse_qos)
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ruamel.yaml import YAML
 
@@ -70,6 +76,52 @@ def qos(history: str, depth: int, reliability: str, durability: str) -> Qos:
 def offered_qos_yaml(profiles: Sequence[Qos]) -> str:
     """Channel metadata value ``offered_qos_profiles``."""
     return _yaml_dump(dump_qos_v9(list(profiles)))
+
+
+def offers_from_yaml(text: str) -> List[Qos]:
+    """The Qos records of an ``offered_qos_profiles`` value ([] when empty or unparseable)."""
+    try:
+        return list(parse_qos(text)) if text else []
+    except (ReaderError, KeyError, TypeError, ValueError):
+        return []
+
+
+def offered_qos(profile: QoSProfile) -> Qos:
+    """rosbag2's record of a publisher's offered rclpy QoSProfile."""
+    history = 'keep_all' if profile.history == HistoryPolicy.KEEP_ALL else 'keep_last'
+    reliability = ('best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                   else 'reliable')
+    durability = ('transient_local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                  else 'volatile')
+    return qos(history, profile.depth, reliability, durability)
+
+
+def replay_qos(offered_yaml: str, fallback: QoSProfile) -> QoSProfile:
+    """QoS for replaying a channel, from its ``offered_qos_profiles`` metadata.
+
+    As rosbag2 adapts to the recorded offers: reliable only if every offer was reliable,
+    transient local only if every offer was. The history and depth are those of the offers
+    when they agree and are known (an rmw reports neither for remote publishers, which
+    records as depth 0); otherwise ``fallback``'s history. No offers: ``fallback``.
+    """
+    offers = offers_from_yaml(offered_yaml)
+    if not offers:
+        return fallback
+    reliable = all(o.reliability == QosReliability.RELIABLE for o in offers)
+    transient = all(o.durability == QosDurability.TRANSIENT_LOCAL for o in offers)
+    histories = {(o.history, o.depth) for o in offers}
+    profile = QoSProfile(history=fallback.history, depth=fallback.depth,
+                         reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                      else ReliabilityPolicy.BEST_EFFORT),
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                                     else DurabilityPolicy.VOLATILE))
+    if len(histories) == 1:
+        history, depth = histories.pop()
+        if history == QosHistory.KEEP_ALL:
+            profile.history = HistoryPolicy.KEEP_ALL
+        elif history == QosHistory.KEEP_LAST and depth > 0:
+            profile.history, profile.depth = HistoryPolicy.KEEP_LAST, depth
+    return profile
 
 
 def rosbag2_serialized_metadata(file_name: str, start_ns: int, end_ns: int,

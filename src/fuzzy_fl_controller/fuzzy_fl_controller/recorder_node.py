@@ -27,7 +27,6 @@ import time
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from mcap.writer import CompressionType, Writer
@@ -103,16 +102,6 @@ def loop_step(data: bytes):
     return _UINT64.unpack_from(data, offset)[0], offset
 
 
-def _to_rosbags_qos(profile):
-    """rosbag2's record of an offered rclpy QoSProfile (the policies are separate enums)."""
-    history = 'keep_all' if profile.history == HistoryPolicy.KEEP_ALL else 'keep_last'
-    reliability = ('best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT
-                   else 'reliable')
-    durability = ('transient_local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                  else 'volatile')
-    return mcap_format.qos(history, profile.depth, reliability, durability)
-
-
 class McapRecorderNode(Node):
     """Raw subscriptions to the truss topics, written into one MCAP file."""
 
@@ -164,7 +153,7 @@ class McapRecorderNode(Node):
         if msgtype not in self.schemas:
             self.schemas[msgtype] = self.writer.register_schema(
                 msgtype, 'ros2msg', mcap_format.schema_text(self.store, msgtype).encode())
-        offered = [_to_rosbags_qos(info.qos_profile)
+        offered = [mcap_format.offered_qos(info.qos_profile)
                    for info in self.get_publishers_info_by_topic(topic)]
         self.channels[topic] = (self.writer.register_channel(
             topic, 'cdr', self.schemas[msgtype],

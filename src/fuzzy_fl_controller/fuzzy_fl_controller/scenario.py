@@ -1,4 +1,4 @@
-"""ROS 2 parameter files as the offline tools read them.
+"""ROS 2 parameter files as the offline tools read them, and the run configuration they give.
 
 The same YAML the nodes get with ``--ros-args --params-file``::
 
@@ -12,10 +12,19 @@ applies to that node and wins over ``/**``. ``--set NODE.PARAM=VALUE`` overrides
 parsed as YAML; NODE may be ``/**``).
 """
 
+import argparse
+import os
 import re
-from typing import Dict, Iterable, Mapping, Optional
+from typing import Dict, Iterable, List, Mapping, Optional
 
 import yaml
+
+from fuzzy_fl_controller.closed_loop import check_compatible
+from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+from truss_plant.model import PLANT_PARAMS, PlantConfig
+from truss_plant.node_parameters import PLANT_NODE_PARAMS
+from truss_plant.parameters import pick, validate
 
 PLANT_NODE = 'truss_plant'
 CONTROLLER_NODE = 'fuzzy_fl_controller'
@@ -107,3 +116,59 @@ def to_parameter_yaml(params_by_node: Mapping[str, Mapping]) -> str:
     """Render {node: params} as a ROS 2 parameter file."""
     doc = {node: {'ros__parameters': dict(params)} for node, params in params_by_node.items()}
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
+def packaged_parameter_file(name: str = 'paper.yaml') -> str:
+    """A parameter file shipped in the package's ``config/`` (the paper case by default).
+
+    Found through the ament index (``share/fuzzy_fl_controller/config``), as ``ros2 launch``
+    finds it, so the installed tools work outside the checkout.
+    """
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory('fuzzy_fl_controller'), 'config', name)
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """--params FILE and repeated --set NODE.PARAM=VALUE."""
+    parser.add_argument('--params', metavar='FILE',
+                        help='ROS 2 parameter YAML (default: the built-in paper case)')
+    parser.add_argument('--set', metavar='NODE.PARAM=VALUE', action='append', default=[],
+                        dest='overrides', help='override one parameter (repeatable)')
+
+
+def load_scenario(params_file: Optional[str], overrides: List[str]):
+    """(plant config, controller, parameter tree) from a YAML file plus overrides."""
+    tree = apply_overrides(load_parameter_file(params_file), overrides)
+    return configs_from_tree(tree) + (tree,)
+
+
+def configs_from_tree(tree: dict, plant_specs=None):
+    """(plant config, controller) from a parameter tree; every node parameter validated.
+
+    ``plant_specs``: the parameters the plant-side node declares (default ``plant_node``'s;
+    ``driver_node`` adds the adapter's).
+    """
+    if plant_specs is None:
+        plant_specs = PLANT_NODE_PARAMS
+    unknown = sorted(set(tree) - {WILDCARD, PLANT_NODE, CONTROLLER_NODE})
+    if unknown:
+        raise ParameterFileError(
+            f"parameters for unknown node '{unknown[0]}'; nodes are "
+            f'{PLANT_NODE}, {CONTROLLER_NODE} and {WILDCARD}')
+    plant_values = validate(plant_specs, node_parameters(tree, PLANT_NODE), owner=PLANT_NODE)
+    controller_values = validate(CONTROLLER_NODE_PARAMS,
+                                 node_parameters(tree, CONTROLLER_NODE), owner=CONTROLLER_NODE)
+    plant = PlantConfig.from_dict(pick(PLANT_PARAMS, plant_values))
+    controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, controller_values))
+    for name in ('control_rate_factor', 'time_mode', 'seconds_per_tau'):
+        if plant_values[name] != controller_values[name]:
+            raise ValueError(f'{name} differs between the nodes ({plant_values[name]!r} and '
+                             f'{controller_values[name]!r}): set it once, under /**')
+    check_compatible(plant, controller)
+    return plant, controller
+
+
+def effective_parameters(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> str:
+    """The full parameter set of a run as a ROS 2 parameter file."""
+    return to_parameter_yaml({PLANT_NODE: plant.as_dict(),
+                              CONTROLLER_NODE: controller.config.as_dict()})

@@ -31,7 +31,6 @@ from fuzzy_fl_controller.closed_loop import Trajectory
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.log_reader import RunLog, read_run
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
-from fuzzy_fl_controller.tools.simulate import configs_from_tree
 from truss_plant.adapter import ADAPTER_PARAMS
 from truss_plant.model import PlantConfig, potential, unforced_equilibria
 from truss_plant.node_parameters import DRIVER_NODE_PARAMS
@@ -53,6 +52,7 @@ class AnalyzedRun:
     steps: np.ndarray
     metrics: Dict[str, float]
     figures: Dict[str, str]     # caption -> path relative to the output directory
+    warning: Optional[str] = None   # what an unfinished file lacks
 
     @property
     def x_desired(self) -> float:
@@ -85,7 +85,7 @@ def load_run(path: str, params_file: Optional[str] = None) -> AnalyzedRun:
     if len(traj.x) == 0:
         raise ValueError(f'{path}: no /truss/state message recorded')
     tree = _parameter_tree(log, params_file)
-    plant, controller = configs_from_tree(tree, DRIVER_NODE_PARAMS)  # plant or driver log
+    plant, controller = scenario.configs_from_tree(tree, DRIVER_NODE_PARAMS)  # plant or driver log
     if 'run_parameters' in log.metadata:
         mode = controller.config.mode
     elif len(log.status['mode']):
@@ -103,7 +103,7 @@ def load_run(path: str, params_file: Optional[str] = None) -> AnalyzedRun:
            for spec in ADAPTER_PARAMS):
         name += '_hw'          # driver_node with simulated hardware imperfections
     return AnalyzedRun(name, path, mode, time_mode, plant, controller, traj, steps,
-                       metrics, {})
+                       metrics, {}, log.warning)
 
 
 def unique_names(runs: List[AnalyzedRun]) -> None:
@@ -279,6 +279,9 @@ def analyze(paths: List[str], out_dir: str,
             params_file: Optional[str] = None) -> List[AnalyzedRun]:
     """Everything the command does; returns the analysed runs."""
     runs = [load_run(p, params_file) for p in paths]
+    for run in runs:
+        if run.warning:
+            print(f'analyze: warning: {run.warning}', file=sys.stderr)
     unique_names(runs)
     os.makedirs(out_dir, exist_ok=True)
     for run in runs:

@@ -49,13 +49,13 @@ from typing import Callable, Dict, List, Optional
 
 import numpy as np
 
-from fuzzy_fl_controller import batch
+from fuzzy_fl_controller import batch, scenario
 from fuzzy_fl_controller.closed_loop import check_compatible, simulate
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from truss_plant.model import PlantConfig, restoring_force
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT') or os.getcwd()
-PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
+PAPER_YAML = scenario.packaged_parameter_file()   # installed config/paper.yaml
 NODE_EXECUTOR = 'EventsExecutor'     # what spin_node runs the nodes on: the floor's executor
 
 
@@ -476,7 +476,7 @@ def ivp_closed_loop(plant: PlantConfig, controller: FuzzyFeedbackLinearization,
 
 
 def _paper_case(mode: str = 'fuzzy'):
-    from fuzzy_fl_controller.tools.simulate import load_scenario
+    from fuzzy_fl_controller.scenario import load_scenario
     plant, controller, _ = load_scenario(PAPER_YAML if os.path.exists(PAPER_YAML) else None,
                                          [f'fuzzy_fl_controller.mode={mode}'])
     return plant, controller.config

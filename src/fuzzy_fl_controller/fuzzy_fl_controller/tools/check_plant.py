@@ -37,7 +37,6 @@ import argparse
 from dataclasses import asdict, dataclass, field
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -57,8 +56,7 @@ from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.parameters import pick, validate
 from truss_plant.ros_interface import stamp_to_ns
 
-ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT') or os.getcwd()
-PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
+PAPER_YAML = scenario.packaged_parameter_file()   # installed config/paper.yaml
 
 STATE_TOPIC = '/truss/state'
 COMMAND_TOPIC = '/truss/force_command'

@@ -13,8 +13,9 @@ from typing import Dict, List, Optional
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.control_law import MODES
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
-from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, effective_parameters,
-                                                load_scenario, write_outputs)
+from fuzzy_fl_controller.run_outputs import write_outputs
+from fuzzy_fl_controller.scenario import (add_scenario_arguments, effective_parameters,
+                                          load_scenario)
 
 
 def format_table(rows: Dict[str, dict]) -> str:

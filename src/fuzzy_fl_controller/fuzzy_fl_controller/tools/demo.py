@@ -21,7 +21,7 @@ from typing import List, Optional
 
 from fuzzy_fl_controller.control_law import MODES
 from fuzzy_fl_controller.tools.compare import format_table
-from fuzzy_fl_controller.tools.simulate import add_scenario_arguments
+from fuzzy_fl_controller.scenario import add_scenario_arguments
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
 

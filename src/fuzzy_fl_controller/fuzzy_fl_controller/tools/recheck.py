@@ -30,7 +30,6 @@ import numpy as np
 
 from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import RunLog, read_run
-from fuzzy_fl_controller.tools.simulate import configs_from_tree
 from truss_plant.node_parameters import DRIVER_NODE_PARAMS
 
 DEFAULT_TOLERANCE = 1e-12
@@ -71,17 +70,17 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
             tolerance: float = DEFAULT_TOLERANCE) -> Dict:
     """Recompute the commands of the run at ``path``; the report as a dict.
 
-    Keys: file, parameters (their source), time_mode, mode, compared (commands compared),
-    computed (compute() calls), unmatched (commands whose state is not in the log),
-    max_abs_delta, tolerance, within_tolerance, first_divergence (None or step, tau,
-    recorded, recomputed, delta).
+    Keys: file, warning (None, or what an unfinished file lacks), parameters (their source),
+    time_mode, mode, compared (commands compared), computed (compute() calls), unmatched
+    (commands whose state is not in the log), max_abs_delta, tolerance, within_tolerance,
+    first_divergence (None or step, tau, recorded, recomputed, delta).
     """
     try:
         log = read_run(path)
     except OSError as exc:
         raise RecheckError(f'cannot read {path}: {exc.strerror}') from None
     tree, source = run_parameter_tree(log, params_file, list(overrides))
-    _, controller = configs_from_tree(tree, DRIVER_NODE_PARAMS)  # plant or driver log
+    _, controller = scenario.configs_from_tree(tree, DRIVER_NODE_PARAMS)  # plant or driver log
     lockstep = time_mode(log, tree) == 'lockstep'
 
     states = log.states
@@ -117,7 +116,8 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
         raise RecheckError(f'{path}: no recorded command answers a recorded state '
                            f"({len(log.commands['step'])} commands, "
                            f"{len(states['step'])} states)")
-    return dict(file=path, parameters=source, time_mode='lockstep' if lockstep else 'realtime',
+    return dict(file=path, warning=log.warning, parameters=source,
+                time_mode='lockstep' if lockstep else 'realtime',
                 mode=controller.config.mode, compared=compared, computed=calls,
                 unmatched=unmatched, max_abs_delta=max_delta, tolerance=tolerance,
                 within_tolerance=first is None, first_divergence=first)
@@ -160,6 +160,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ValueError as exc:   # RecheckError, ParameterError, ParameterFileError
         print(f'recheck: error: {exc}', file=sys.stderr)
         return 2
+    if report['warning']:
+        print(f"recheck: warning: {report['warning']}", file=sys.stderr)
     print(format_report(report))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:

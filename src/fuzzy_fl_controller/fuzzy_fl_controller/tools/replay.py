@@ -25,24 +25,20 @@ keeps failing for a minute (a stuck subscriber) exits with code 1.
 import argparse
 from dataclasses import dataclass
 import importlib
-import os
 import signal
-import struct
 import sys
 import time
 from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
-from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
 import rclpy
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rosbags.rosbag2.metadata import (QosDurability, QosHistory, QosReliability, ReaderError,
-                                      parse_qos)
 
+from fuzzy_fl_controller import mcap_format
+from fuzzy_fl_controller.mcap_reader import McapFile, McapReadError
 from truss_plant.ros_interface import (CLOCK_QOS, CLOCK_TOPIC, LOOP_QOS,
                                        raise_keyboard_interrupt)
 
@@ -78,103 +74,40 @@ def message_class(msgtype: str):
 
 
 def publisher_qos(offered_yaml: Optional[str]) -> QoSProfile:
-    """QoS for replaying a channel, from its ``offered_qos_profiles`` metadata.
-
-    As rosbag2 adapts to the recorded offers: reliable only if every offer was reliable,
-    transient local only if every offer was. The history and depth are those of the offers
-    when they agree and are known (an rmw reports neither for remote publishers, which
-    records as depth 0); otherwise the truss topics' LOOP_QOS history (keep all), which
-    never drops a message. Unparseable or missing metadata: LOOP_QOS.
-    """
-    try:
-        offers = parse_qos(offered_yaml) if offered_yaml else []
-    except (ReaderError, KeyError, TypeError):
-        offers = []
-    if not offers:
-        return LOOP_QOS
-    reliable = all(o.reliability == QosReliability.RELIABLE for o in offers)
-    transient = all(o.durability == QosDurability.TRANSIENT_LOCAL for o in offers)
-    histories = {(o.history, o.depth) for o in offers}
-    profile = QoSProfile(history=LOOP_QOS.history, depth=LOOP_QOS.depth,
-                         reliability=(ReliabilityPolicy.RELIABLE if reliable
-                                      else ReliabilityPolicy.BEST_EFFORT),
-                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
-                                     else DurabilityPolicy.VOLATILE))
-    if len(histories) == 1:
-        history, depth = histories.pop()
-        if history == QosHistory.KEEP_ALL:
-            profile.history = HistoryPolicy.KEEP_ALL
-        elif history == QosHistory.KEEP_LAST and depth > 0:
-            profile.history, profile.depth = HistoryPolicy.KEEP_LAST, depth
-    return profile
+    """QoS for replaying a channel (:func:`fuzzy_fl_controller.mcap_format.replay_qos`);
+    without usable offers the truss topics' LOOP_QOS (keep all), which never drops one."""
+    return mcap_format.replay_qos(offered_yaml or '', LOOP_QOS)
 
 
 class Recording:
     """An MCAP file opened for playback: its channels, time range and message stream.
 
-    A file without a summary (recorder killed) is read linearly up to its last complete
-    record, as :func:`fuzzy_fl_controller.log_reader.read_run` reads it.
+    Read through :class:`fuzzy_fl_controller.mcap_reader.McapFile`: a file without a summary
+    (recorder killed) is read linearly up to its last complete record, with a warning.
     """
 
     def __init__(self, path: str):
         self.path = path
-        if not os.path.exists(path):
-            raise ReplayError(f'{path}: no such file')
         try:
-            with open(path, 'rb') as f:
-                try:
-                    reader = make_reader(f)
-                except (McapError, struct.error):   # wrong magic, or shorter than it
-                    raise ReplayError(f'{path} is not an MCAP file (it does not start '
-                                      'with the MCAP magic)') from None
-                try:
-                    summary = reader.get_summary()
-                except (McapError, OSError):
-                    summary = None      # truncated: no footer or summary
-        except OSError as exc:
-            raise ReplayError(f'cannot read {path}: {exc.strerror}') from None
-        self.indexed = summary is not None and bool(summary.chunk_indexes)
-        if self.indexed:
-            counts = summary.statistics.channel_message_counts if summary.statistics else {}
-            self.start_ns = summary.statistics.message_start_time
-            self.end_ns = summary.statistics.message_end_time
-            channels = summary.channels.values()
-            schemas = summary.schemas
-        else:
-            records = self._linear_records()
-            if not records:
-                raise ReplayError(f'{path} holds no complete message')
-            counts, seen = {}, {}
-            for schema, channel, message in records:
-                counts[channel.id] = counts.get(channel.id, 0) + 1
-                seen[channel.id] = (channel, schema)
-            self.start_ns = min(m.log_time for _, _, m in records)
-            self.end_ns = max(m.log_time for _, _, m in records)
-            channels = [c for c, _ in seen.values()]
-            schemas = {c.schema_id: s for c, s in seen.values()}
+            self.file = McapFile(path)
+        except McapReadError as exc:
+            raise ReplayError(str(exc)) from None
+        self.warning = self.file.unfinished_warning()
+        contents = self.file.contents
+        if contents.message_count == 0:
+            raise ReplayError(f'{path} holds no complete message')
+        self.start_ns, self.end_ns = contents.start_ns, contents.end_ns
         self.channels: Dict[str, ChannelInfo] = {}
-        for channel in channels:
+        for channel in contents.channels.values():
             if channel.message_encoding != 'cdr':
                 continue     # not a ROS 2 message: nothing to publish it with
-            schema = schemas.get(channel.schema_id)
+            schema = contents.schemas.get(channel.schema_id)
             self.channels[channel.topic] = ChannelInfo(
                 channel.topic, schema.name if schema else '',
                 publisher_qos(channel.metadata.get('offered_qos_profiles')),
-                counts.get(channel.id, 0))
+                contents.counts.get(channel.id, 0))
         if not self.channels:
             raise ReplayError(f'{path} has no ROS 2 (cdr) channel')
-
-    def _linear_records(self) -> List[tuple]:
-        records = []
-        try:
-            with open(self.path, 'rb') as f:
-                for record in NonSeekingReader(f).iter_messages(log_time_order=False):
-                    records.append(record)
-        except McapError:
-            pass        # the end of a truncated file: every complete record is kept
-        except OSError as exc:
-            raise ReplayError(f'cannot read {self.path}: {exc.strerror}') from None
-        return records
 
     @property
     def duration_ns(self) -> int:
@@ -186,17 +119,8 @@ class Recording:
         """(topic, log_time, serialized data) of ``topics`` from ``start_ns``, in log order."""
         if not topics:
             return
-        if not self.indexed:
-            chosen = [(m.log_time, c.topic, m.data) for _, c, m in self._linear_records()
-                      if c.topic in topics and m.log_time >= start_ns]
-            chosen.sort(key=lambda item: item[0])
-            for log_time, topic, data in chosen:
-                yield topic, log_time, data
-            return
-        with open(self.path, 'rb') as f:
-            for _, channel, message in make_reader(f).iter_messages(
-                    topics=list(topics), starting_at=start_ns, log_time_order=True):
-                yield channel.topic, message.log_time, message.data
+        for _, channel, message in self.file.messages(topics, start_ns, log_time_order=True):
+            yield channel.topic, message.log_time, message.data
 
 
 # ----------------------------------------------------------------- the player node
@@ -430,6 +354,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         topics = select_topics(recording, options)
         for t in topics:
             message_class(recording.channels[t].msgtype)
+        if recording.warning:
+            print(f'replay: warning: {recording.warning}', file=sys.stderr)
         if options.start_offset * 1e9 > recording.duration_ns:
             raise ReplayError(f'--start-offset {options.start_offset:g} s is past the end of '
                               f'the recording ({recording.duration_ns / 1e9:g} s long)')

@@ -30,8 +30,8 @@ from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import read_run
 from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.tools.processes import NodeProcess
-from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_from_tree,
-                                                write_outputs)
+from fuzzy_fl_controller.run_outputs import write_outputs
+from fuzzy_fl_controller.scenario import add_scenario_arguments, configs_from_tree
 from truss_plant.model import decimation
 from truss_plant.node_parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
 from truss_plant.ros_interface import raise_keyboard_interrupt

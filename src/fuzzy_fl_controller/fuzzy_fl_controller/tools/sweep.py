@@ -32,7 +32,7 @@ import numpy as np
 from fuzzy_fl_controller import batch
 from fuzzy_fl_controller.control_law import MODES
 from fuzzy_fl_controller.metrics import METRIC_KEYS
-from fuzzy_fl_controller.tools.simulate import add_scenario_arguments, load_scenario
+from fuzzy_fl_controller.scenario import add_scenario_arguments, load_scenario
 
 CHUNK_MAX = 5000          # scenarios per task: the work arrays stay in a core's L2 cache
 _COUNTER = None           # shared progress counter of a worker process (runs completed)

@@ -117,13 +117,12 @@ FLUSH_PERIOD = 0.5
 TIMER_LATENESS = 0.25      # the flush timer may run this late on a loaded machine
 
 
-def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path):
-    """SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
-    reads back, in order and without gaps; only what came after it is lost."""
+def _kill_recorder_mid_run(ros_node, out):
+    """A realtime run recorded to ``out`` whose recorder gets SIGKILL about 3 s in; the
+    wall time of the kill (ns) and the plant's state rate (per wall second)."""
     from truss_msgs.msg import TrussState
     from conftest import spin_until
     from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
-    out = tmp_path / 'killed.mcap'
     seen = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: seen.append(m.step),
                                  LOOP_QOS)
@@ -141,8 +140,18 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
         recorder.send_signal(signal.SIGKILL)
         recorder.wait(10)
     finally:
+        if recorder.poll() is None:
+            recorder.kill()
         plant.send_signal(signal.SIGINT)
         assert plant.wait(10) == 0
+    return killed_at, rate
+
+
+def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path):
+    """SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
+    reads back, in order and without gaps; only what came after it is lost."""
+    out = tmp_path / 'killed.mcap'
+    killed_at, rate = _kill_recorder_mid_run(ros_node, out)
     log = read_run(str(out))
     steps = log.states['step']
     assert log.truncated and len(steps) > rate   # states of at least one second kept
@@ -150,6 +159,47 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
     lost_window = (killed_at - int(log.states['log_time'][-1])) / 1e9
     assert lost_window <= FLUSH_PERIOD + TIMER_LATENESS, \
         f'the last {lost_window:.3f} s before the kill were lost (flush_period {FLUSH_PERIOD})'
+
+
+def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
+    """scripts/recover keeps at least what mcap's streaming reader sees in the killed file;
+    then rosbags and the indexed mcap reader, which refuse the killed file, read it."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Message
+    from fuzzy_fl_controller.tools import recover
+    killed = tmp_path / 'killed.mcap'
+    _kill_recorder_mid_run(ros_node, killed)
+    streamed = 0
+    with open(killed, 'rb') as f:
+        try:
+            for record in StreamReader(f).records:
+                streamed += isinstance(record, Message)
+        except Exception:                        # the torn end
+            pass
+    with pytest.raises(Exception, match='magic'):        # as the issue found it
+        with AnyReader([killed], default_typestore=truss_typestore()) as bag:
+            bag.message_count
+    out = tmp_path / 'recovered.mcap'
+    assert recover.main([str(killed), str(out)]) == 0
+    printed = capsys.readouterr().out
+    kept = int(re.search(r'kept (\d+) messages', printed).group(1))
+    assert kept >= streamed > 0
+    assert re.search(r'unfinished: readable up to byte \d+', printed), printed
+    with open(out, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == kept
+        bag_info = yaml.safe_load({m.name: m.metadata for m in reader.iter_metadata()}
+                                  ['rosbag2']['serialized_metadata'])
+        steps = [m.step for _, _, _, m in reader.iter_decoded_messages(
+            topics=['/truss/state'])]
+    assert bag_info['message_count'] == kept
+    assert steps == list(read_run(str(killed)).states['step'])   # every state, in order
+    with AnyReader([out], default_typestore=truss_typestore()) as bag:
+        assert bag.message_count == kept
+        conns = [c for c in bag.connections if c.topic == '/truss/state']
+        assert [bag.deserialize(raw, c.msgtype).step
+                for c, _, raw in bag.messages(conns)] == steps
 
 
 def test_recorder_refuses_to_overwrite(tmp_path):

@@ -38,6 +38,8 @@ setup(
             'replay = fuzzy_fl_controller.tools.replay:main',
             'recheck = fuzzy_fl_controller.tools.recheck:main',
             'analyze = fuzzy_fl_controller.tools.analyze:main',
+            'info = fuzzy_fl_controller.tools.info:main',
+            'recover = fuzzy_fl_controller.tools.recover:main',
             'sweep = fuzzy_fl_controller.tools.sweep:main',
             'bench = fuzzy_fl_controller.tools.bench:main',
             'check_plant = fuzzy_fl_controller.tools.check_plant:main',

@@ -49,6 +49,14 @@ def truss_typestore(msg_dir: str = None):
     return store
 
 
+def type_hash(msgtype: str, definition: str) -> str:
+    """RIHS01 type description hash of ``msgtype`` from its full ros2msg ``definition``
+    (the schema text of a recording, nested types included), as rosbag2 records it."""
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(definition, msgtype))
+    return store.hash_rihs01(msgtype)
+
+
 def schema_text(store, msgtype: str) -> str:
     """ros2msg definition of ``msgtype`` with every nested type appended."""
     text, _ = store.generate_msgdef(msgtype, ros_version=2)

@@ -87,7 +87,7 @@ class McapContents:
         self.last_ns[cid] = max(t, self.last_ns.get(cid, t))
 
 
-def _check_magic(path: str) -> int:
+def check_mcap_file(path: str) -> int:
     """The file's size; McapReadError if it is missing or does not start as MCAP."""
     if not os.path.exists(path):
         raise McapReadError(f'{path}: no such file')
@@ -186,7 +186,7 @@ class McapFile:
 
     def __init__(self, path: str):
         self.path = path
-        size = _check_magic(path)
+        size = check_mcap_file(path)
         contents = _indexed_contents(path, size)
         if contents is None:
             contents = McapContents(path, size)

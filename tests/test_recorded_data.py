@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
+import yaml
 
 from conftest import ROOT
 from fuzzy_fl_controller.closed_loop import simulate
@@ -21,7 +22,7 @@ from fuzzy_fl_controller.mcap_format import truss_typestore
 from fuzzy_fl_controller.mcap_reader import McapFile, McapReadError
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
 from fuzzy_fl_controller.scenario import configs_from_tree, parse_parameter_tree, read_yaml
-from fuzzy_fl_controller.tools import analyze, recheck, replay
+from fuzzy_fl_controller.tools import analyze, info, recheck, recover, replay
 
 DATA = Path(ROOT, 'tests', 'data')
 RECORDING = DATA / 'paper_1period.mcap'
@@ -111,3 +112,61 @@ def test_not_an_mcap_file_is_named(tmp_path):
         McapFile(str(bad))
     with pytest.raises(McapReadError, match='no such file'):
         McapFile(str(tmp_path / 'missing.mcap'))
+
+
+def test_info_prints_what_ros2_bag_info_prints_and_the_run(capsys):
+    assert info.main([str(RECORDING)]) == 0
+    out = capsys.readouterr().out
+    for label in ('Files:             paper_1period.mcap', 'Storage id:        mcap',
+                  'ROS Distro:        jazzy', 'Duration:', 'Start:', 'End:',
+                  f"Messages:          {sum(EXPECTED['counts'].values()) + 383}",
+                  'File state:        finished', 'Time mode:         lockstep',
+                  'Git revision:      ' + EXPECTED['metadata']['run']['git_revision'],
+                  '      mode: fuzzy'):
+        assert label in out, label
+    for topic, n in EXPECTED['counts'].items():
+        row = next(line for line in out.splitlines() if f'Topic: {topic} |' in line)
+        assert f'| Count: {n} | Serialization Format: cdr | Rate: ' in row, row
+    log = read_run(str(RECORDING))
+    rate = (n - 1) / ((log.states['log_time'][-1] - log.states['log_time'][0]) / 1e9)
+    assert f'Rate: {rate:.1f} Hz' in next(line for line in out.splitlines()
+                                          if 'Topic: /truss/state |' in line)
+
+
+def test_info_says_a_file_is_unfinished(cut_copy, capsys):
+    assert info.main([str(cut_copy)]) == 0
+    out = capsys.readouterr().out
+    n = read_run(str(cut_copy)).counts['/truss/state']
+    assert 'File state:        UNFINISHED: ' in out and 'scripts/recover' in out
+    assert f'Topic: /truss/state | Type: truss_msgs/msg/TrussState | Count: {n} |' in out
+    assert info.main([str(cut_copy.parent / 'missing.mcap')]) == 2
+
+
+def test_recover_of_a_cut_file_keeps_every_complete_message(cut_copy, tmp_path, capsys):
+    out = tmp_path / 'recovered.mcap'
+    assert recover.main([str(cut_copy), str(out)]) == 0
+    report = capsys.readouterr().out
+    cut = read_run(str(cut_copy))
+    kept = sum(McapFile(str(cut_copy)).topic_counts().values())
+    assert f'kept {kept} messages' in report and 'unfinished: readable up to byte' in report
+    fixed = read_run(str(out))
+    assert not fixed.truncated and fixed.metadata['run'] == cut.metadata['run']
+    for name in ('step', 'x', 'x_dot', 'force', 'log_time', 'publish_time'):
+        assert np.array_equal(fixed.states[name], cut.states[name]), name
+    assert np.array_equal(fixed.commands['force'], cut.commands['force'])
+    bag = yaml.safe_load(fixed.metadata['rosbag2']['serialized_metadata'])
+    original = yaml.safe_load(EXPECTED['metadata']['rosbag2']['serialized_metadata'])
+    assert bag['message_count'] == kept
+    by_topic = {t['topic_metadata']['name']: t for t in bag['topics_with_message_count']}
+    for t in original['topics_with_message_count']:    # same types, QoS and type hashes
+        mine = by_topic[t['topic_metadata']['name']]['topic_metadata']
+        assert mine == t['topic_metadata']
+    assert recover.main([str(cut_copy), str(out)]) == 2          # never overwrites
+    assert 'exists' in capsys.readouterr().err
+
+
+def test_recover_of_a_finished_file_keeps_it_whole(tmp_path, capsys):
+    out = tmp_path / 'copy.mcap'
+    assert recover.main([str(RECORDING), str(out)]) == 0
+    assert 'finished (footer present)' in capsys.readouterr().out
+    assert _fingerprint(read_run(str(out)))['states'] == EXPECTED['states']

@@ -62,6 +62,7 @@ class McapContents:
     complete: bool = False
     end_offset: int = 0
     end_reason: str = ''
+    summary_range: Optional[Tuple[int, int]] = None   # a finished file's, from its statistics
 
     @property
     def message_count(self) -> int:
@@ -71,11 +72,15 @@ class McapContents:
     @property
     def start_ns(self) -> int:
         """Log time of the first message (0 without messages)."""
+        if self.summary_range is not None:
+            return self.summary_range[0]
         return min(self.first_ns.values(), default=0)
 
     @property
     def end_ns(self) -> int:
         """Log time of the last message (0 without messages)."""
+        if self.summary_range is not None:
+            return self.summary_range[1]
         return max(self.last_ns.values(), default=0)
 
     def count_message(self, message: Message) -> None:
@@ -172,12 +177,7 @@ def _indexed_contents(path: str, size: int) -> Optional[McapContents]:
                             dict(stats.channel_message_counts), metadata=metadata,
                             chunks=stats.chunk_count, complete=True, end_offset=size,
                             end_reason='footer')
-    for index in summary.chunk_indexes:   # per-channel time ranges from the chunk indexes
-        for cid in index.message_index_offsets:
-            contents.first_ns[cid] = min(index.message_start_time,
-                                         contents.first_ns.get(cid, index.message_start_time))
-            contents.last_ns[cid] = max(index.message_end_time,
-                                        contents.last_ns.get(cid, index.message_end_time))
+    contents.summary_range = (stats.message_start_time, stats.message_end_time)
     return contents
 
 
@@ -221,6 +221,17 @@ class McapFile:
             topic = self.channels[cid].topic
             out[topic] = out.get(topic, 0) + n
         return out
+
+    def channel_time_ranges(self) -> Tuple[Dict[int, int], Dict[int, int]]:
+        """(first, last) log time per channel id; a finished file's summary has no per-channel
+        times, so its messages are read once for them."""
+        c = self.contents
+        if c.complete and not c.first_ns:
+            for _, channel, message in self.messages(log_time_order=False):
+                t = message.log_time
+                c.first_ns[channel.id] = min(t, c.first_ns.get(channel.id, t))
+                c.last_ns[channel.id] = max(t, c.last_ns.get(channel.id, t))
+        return c.first_ns, c.last_ns
 
     def unfinished_warning(self) -> Optional[str]:
         """None for a finished file, else what is missing and what was read."""

@@ -8,6 +8,7 @@ they are: a change that makes these tests fail breaks reading the files users al
 import importlib.util
 import json
 from pathlib import Path
+import subprocess
 
 from mcap.reader import make_reader
 import numpy as np
@@ -170,3 +171,21 @@ def test_recover_of_a_finished_file_keeps_it_whole(tmp_path, capsys):
     assert recover.main([str(RECORDING), str(out)]) == 0
     assert 'finished (footer present)' in capsys.readouterr().out
     assert _fingerprint(read_run(str(out)))['states'] == EXPECTED['states']
+
+
+def test_installed_tools_work_outside_the_checkout(tmp_path):
+    """The installed executables (as ros2 run finds them) from another directory: info on the
+    recording; the default parameter file comes from the package's share directory."""
+    from fuzzy_fl_controller.scenario import packaged_parameter_file
+    from fuzzy_fl_controller.tools.processes import find_executable
+    shipped = Path(packaged_parameter_file())
+    assert shipped.read_text() == Path(ROOT, 'config', 'paper.yaml').read_text()
+    assert shipped.parts[-4:-1] == ('share', 'fuzzy_fl_controller', 'config')
+    result = subprocess.run([find_executable('fuzzy_fl_controller', 'info'), str(RECORDING)],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert 'Messages:          3183' in result.stdout
+    result = subprocess.run([find_executable('fuzzy_fl_controller', 'simulate'), '--params',
+                             str(shipped), '--periods', '0.1', '--out', str(tmp_path / 'sim')],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr

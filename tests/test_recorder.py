@@ -119,10 +119,11 @@ TIMER_LATENESS = 0.25      # the flush timer may run this late on a loaded machi
 
 def _kill_recorder_mid_run(ros_node, out):
     """A realtime run recorded to ``out`` whose recorder gets SIGKILL about 3 s in; the
-    wall time of the kill (ns) and the plant's state rate (per wall second)."""
+    wall time of the kill (ns), the plant's state rate (per wall second) and the steps a
+    probe received (a realtime plant drops what a full history refuses: gaps for everyone)."""
     from truss_msgs.msg import TrussState
     from conftest import spin_until
-    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     seen = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: seen.append(m.step),
                                  LOOP_QOS)
@@ -144,18 +145,23 @@ def _kill_recorder_mid_run(ros_node, out):
             recorder.kill()
         plant.send_signal(signal.SIGINT)
         assert plant.wait(10) == 0
-    return killed_at, rate
+    # a killed process never says goodbye: its subscriptions stay in the graph until their
+    # lease ends, and a later lockstep run would count them as its recorder
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(COMMAND_TOPIC) == 0, 60.0), \
+        "the killed recorder's /truss/force_command subscription stayed in the graph for 60 s"
+    return killed_at, rate, seen
 
 
 def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path):
     """SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
     reads back, in order and without gaps; only what came after it is lost."""
     out = tmp_path / 'killed.mcap'
-    killed_at, rate = _kill_recorder_mid_run(ros_node, out)
+    killed_at, rate, seen = _kill_recorder_mid_run(ros_node, out)
     log = read_run(str(out))
-    steps = log.states['step']
+    steps = list(log.states['step'])
     assert log.truncated and len(steps) > rate   # states of at least one second kept
-    assert np.array_equal(steps, np.arange(steps[0], steps[0] + len(steps)))  # no gaps
+    published = [s for s in seen if steps[0] <= s <= steps[-1]]
+    assert steps == published, 'the recording misses states the plant published'
     lost_window = (killed_at - int(log.states['log_time'][-1])) / 1e9
     assert lost_window <= FLUSH_PERIOD + TIMER_LATENESS, \
         f'the last {lost_window:.3f} s before the kill were lost (flush_period {FLUSH_PERIOD})'

@@ -53,8 +53,9 @@ def recorded_messages(path):
     return out
 
 
-def replay_into(node, path, *args):
-    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS."""
+def replay_into(node, path, *args, expect=None):
+    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS;
+    after it exits, spin until ``expect`` ({topic: count}) messages arrived (30 s at most)."""
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: [] for t in TOPICS}
@@ -68,7 +69,8 @@ def replay_into(node, path, *args):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
     try:
         spin_until(node, lambda: proc.poll() is not None, timeout=60)
-        spin_until(node, lambda: False, timeout=0.3)      # whatever is still on its way
+        spin_until(node, lambda: all(len(got[t]) >= n for t, n in (expect or {}).items()),
+                   timeout=30)                             # what is still on its way
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -81,9 +83,10 @@ def replay_into(node, path, *args):
 
 def test_replay_delivers_every_message_in_order(runs, ros_node):
     path = runs['fuzzy']
-    got, code, err = replay_into(ros_node, path)
-    assert code == 0, err
     ref = recorded_messages(path)
+    got, code, err = replay_into(ros_node, path,
+                                 expect={t: len(m) for t, m in ref.items()})
+    assert code == 0, err
     assert len(ref['/truss/state']) == PERIODS * 2000
     for topic in TOPICS:         # the recorded /clock is replayed like any topic
         assert len(got[topic]) == len(ref[topic]), topic
@@ -92,10 +95,11 @@ def test_replay_delivers_every_message_in_order(runs, ros_node):
 
 def test_replay_topics_filter_and_playback_clock(runs, ros_node):
     path = runs['fl']
-    got, code, err = replay_into(ros_node, path, '--topics', '/truss/force_command',
-                                 '--clock', '100')
-    assert code == 0, err
     ref = recorded_messages(path)
+    got, code, err = replay_into(ros_node, path, '--topics', '/truss/force_command',
+                                 '--clock', '100',
+                                 expect={'/truss/force_command': len(ref['/truss/force_command'])})
+    assert code == 0, err
     assert got['/truss/force_command'] == ref['/truss/force_command']
     assert got['/truss/state'] == [] and got['/truss/controller_status'] == []
     with open(path, 'rb') as f:

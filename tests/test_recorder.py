@@ -160,8 +160,10 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
     log = read_run(str(out))
     steps = list(log.states['step'])
     assert log.truncated and len(steps) > rate   # states of at least one second kept
-    published = [s for s in seen if steps[0] <= s <= steps[-1]]
-    assert steps == published, 'the recording misses states the plant published'
+    first = max(steps[0], seen[0])               # both subscribed (the plant did not wait)
+    published = [s for s in seen if first <= s <= steps[-1]]
+    assert [s for s in steps if s >= first] == published, \
+        'the recording misses states the plant published'
     lost_window = (killed_at - int(log.states['log_time'][-1])) / 1e9
     assert lost_window <= FLUSH_PERIOD + TIMER_LATENESS, \
         f'the last {lost_window:.3f} s before the kill were lost (flush_period {FLUSH_PERIOD})'

@@ -15,10 +15,10 @@ back. On SIGINT/SIGTERM the recorder first takes the messages already on their w
 recorded topic, at most ``drain_limit`` seconds, and logs what it still expected when it gave
 up; then the file is finished properly (statistics, summary, ``rosbag2`` record).
 A topic is complete when no publisher of it is left in the graph (one that is gone sends
-nothing more; a killed one stays in the graph until its lease ends) or, with ``last_step`` (the step of the run's last
-state), once that state is recorded and, in lockstep, the command and status answering the
-last request recorded. Messages already taken into the local queue are written before the
-file is finished.
+nothing more; a killed one stays in the graph until its lease ends) or, with ``last_step``
+(the step of the run's last state), once that state is recorded and, in lockstep, the
+command and status answering the last request recorded. Messages already taken into the
+local queue are written before the file is finished.
 """
 
 import os

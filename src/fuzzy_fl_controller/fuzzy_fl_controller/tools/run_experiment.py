@@ -31,8 +31,8 @@ from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import read_run
 from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.tools.processes import NodeProcess
-from fuzzy_fl_controller.tools.simulate import (add_scenario_arguments, configs_from_tree,
-                                                write_outputs)
+from fuzzy_fl_controller.run_outputs import write_outputs
+from fuzzy_fl_controller.scenario import add_scenario_arguments, configs_from_tree
 from truss_plant.model import decimation
 from truss_plant.node_parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
 from truss_plant.node_runtime import raise_keyboard_interrupt
@@ -96,6 +96,7 @@ def run(args) -> int:
     run_metadata = (('time_mode', args.mode), ('periods', args.periods),
                     ('git_revision', git_revision()))
     recorder_args = ['-p', f'output:={mcap_path}', '-p', f'run_parameters_file:={params_path}',
+                     '-p', f'last_step:={n_steps - 1}',
                      '-p', 'run_metadata:=[' + ','.join(f"'{k}={v}'" for k, v in run_metadata)
                      + ']']
     executables = {name: exe for name, _, exe in NODES}

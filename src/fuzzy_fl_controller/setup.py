@@ -31,6 +31,7 @@ setup(
         'console_scripts': [
             'controller_node = fuzzy_fl_controller.controller_node:main',
             'recorder_node = fuzzy_fl_controller.recorder_node:main',
+            'live_bridge = fuzzy_fl_controller.live_bridge:main',
             'simulate = fuzzy_fl_controller.tools.simulate:main',
             'compare = fuzzy_fl_controller.tools.compare:main',
             'run_experiment = fuzzy_fl_controller.tools.run_experiment:main',

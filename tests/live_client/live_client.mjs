@@ -5,9 +5,11 @@
 // reason on stderr when a check fails, 2 on bad usage.
 //
 //   node live_client.mjs stream URL TOPIC --seconds S --nominal-rate HZ [--tolerance F]
-//       lists the channels, subscribes TOPIC, decodes every message for S seconds after the
-//       first, checks the rate within F (default 0.05) of HZ, then unsubscribes and counts
-//       what still arrives (after_unsubscribe)
+//                                         [--settle T]
+//       lists the channels, subscribes TOPIC, decodes every message, counts those that arrive
+//       in S seconds from T (default 1) seconds after the first, checks that rate within F
+//       (default 0.05) of HZ, then unsubscribes and counts what still arrives more than
+//       0.5 s later (after_unsubscribe)
 //   node live_client.mjs params URL [--get NAME]... [--set NAME=JSON]...
 //       gets the named parameters (all with no --get), then sets each --set in turn and
 //       reports the values sent back and the error statuses the server published
@@ -100,6 +102,7 @@ async function stream(options) {
   const seconds = options.seconds ?? 3;
   const nominal = options["nominal-rate"];
   const tolerance = options.tolerance ?? 0.05;
+  const settle = options.settle ?? 1;
   if (!topic || !(nominal > 0)) fail("stream needs TOPIC and --nominal-rate HZ", 2);
   const { client, state } = connect(options.url);
   await waitFor(client, () => state.serverInfo, "the server's serverInfo");
@@ -126,24 +129,25 @@ async function stream(options) {
   });
   subscription = client.subscribe(channel.id);
   await waitFor(client, () => received.length > 0, `a first message on ${topic}`);
-  const start = received[0][0];
-  await waitFor(client, () => performance.now() - start >= seconds * 1000,
-    `${seconds} s of messages`, seconds * 1000 + TIMEOUT_MS);
-  const window = received.filter(([t]) => t - start <= seconds * 1000);
+  const start = received[0][0] + settle * 1000;    // past start-up, then the window
+  const end = start + seconds * 1000;
+  await waitFor(client, () => performance.now() >= end, `${settle + seconds} s of messages`,
+    (settle + seconds) * 1000 + TIMEOUT_MS);
+  const window = received.filter(([t]) => t >= start && t < end);
   client.unsubscribe(subscription);
   unsubscribedAt = performance.now();
   await waitFor(client, () => performance.now() - unsubscribedAt >= 1500,
     "1.5 s after unsubscribing");
   client.close();
-  const elapsed = (window[window.length - 1][0] - start) / 1000;
-  const rate = (window.length - 1) / elapsed;
+  if (window.length === 0) fail(`no message on ${topic} in the ${seconds} s window`);
+  const rate = window.length / seconds;
   const steps = window.map(([, m]) => m.step).filter((s) => s !== undefined).map(Number);
   let stepGaps = 0;
   for (let i = 1; i < steps.length; i++) stepGaps += Math.max(0, steps[i] - steps[i - 1] - 1);
   const result = {
     channels: [...state.channels.values()].map((c) => ({ topic: c.topic,
       encoding: c.encoding, schemaName: c.schemaName, schemaEncoding: c.schemaEncoding })),
-    topic, received: window.length, seconds: elapsed, rate, nominal_rate: nominal,
+    topic, schema: channel.schema, received: window.length, seconds, rate, nominal_rate: nominal,
     step_gaps: stepGaps, after_unsubscribe: afterUnsubscribe,
     first: plain(window[0][1]), last: plain(window[window.length - 1][1]),
     errors: state.errors,

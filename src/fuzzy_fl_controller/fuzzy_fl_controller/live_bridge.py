@@ -153,9 +153,9 @@ class NodeParameters:
         self.set_client = node.create_client(SetParameters, f'{target}/set_parameters')
 
     def _call(self, client, request):
-        if not client.service_is_ready():
+        if not client.wait_for_service(timeout_sec=self.timeout):
             raise ServiceError(f"parameter service {client.srv_name} of node '{self.target}' "
-                               'is not available')
+                               f'is not available (waited {self.timeout:g} s)')
         done = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: done.set())

@@ -1,0 +1,135 @@
+"""The Foxglove live view: live_bridge against a Foxglove protocol client nobody here wrote.
+
+The client is tests/live_client (``@foxglove/ws-protocol``, ``@foxglove/rosmsg2-serialization``,
+installed by scripts/setup with ``npm ci``), run by Node.js.
+"""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import time
+
+import pytest
+
+from conftest import PAPER_YAML, ROOT, spin_until
+from fuzzy_fl_controller import mcap_format
+from fuzzy_fl_controller.live_bridge import LIVE_TOPIC_TYPES
+from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.tools.simulate import load_scenario
+from truss_plant.parameters import ParameterError
+
+CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
+REALTIME = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+
+
+def live_client(*args, timeout=60):
+    """Run the JS client; (exit code, its JSON result or None, stderr)."""
+    node = shutil.which('node')
+    assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
+    assert os.path.isdir(os.path.join(CLIENT_DIR, 'node_modules', '@foxglove', 'ws-protocol')), \
+        'tests/live_client is not installed: run scripts/setup (it runs npm ci there)'
+    result = subprocess.run([node, os.path.join(CLIENT_DIR, 'live_client.mjs'), *args],
+                            capture_output=True, text=True, timeout=timeout, cwd=CLIENT_DIR)
+    lines = result.stdout.strip().splitlines()
+    return result.returncode, (json.loads(lines[-1]) if lines else None), result.stderr
+
+
+def wait_for_log(proc, pattern: str, timeout: float = 30.0) -> re.Match:
+    """The first match of ``pattern`` in the process's log, waiting for it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        with open(proc.log_path, encoding='utf-8', errors='replace') as f:
+            match = re.search(pattern, f.read())
+        if match:
+            return match
+        assert proc.poll() is None, f'{proc.name} exited:\n{proc.log_tail()}'
+        assert time.monotonic() < deadline, \
+            f'{proc.name} never logged {pattern!r}:\n{proc.log_tail()}'
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def live_loop(node_processes):
+    """Realtime plant and controller of the paper case, and a live_bridge on a free port."""
+    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    controller = node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME)
+    node_processes('truss_plant', 'plant_node', *REALTIME)
+    wait_for_log(controller, 'control period')         # its parameter services are up
+    return url, bridge, controller
+
+
+def nominal_state_rate() -> float:
+    """States per wall second of the realtime plant: 1 / (h seconds_per_tau)."""
+    plant, _, tree = load_scenario(PAPER_YAML, [])
+    seconds_per_tau = tree['/**']['seconds_per_tau']
+    return 1.0 / (plant.step_size * seconds_per_tau)
+
+
+def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(live_loop):
+    url, bridge, _ = live_loop
+    nominal = nominal_state_rate()
+    code, result, stderr = live_client('stream', url, '/truss/state', '--seconds', '5',
+                                       '--nominal-rate', repr(nominal), '--tolerance', '0.05')
+    assert code == 0, stderr
+    channels = {c['topic']: c for c in result['channels']}
+    assert set(channels) == set(LIVE_TOPIC_TYPES)
+    store = mcap_format.truss_typestore()
+    for topic, msgtype in LIVE_TOPIC_TYPES.items():
+        assert channels[topic]['schemaName'] == msgtype
+        assert (channels[topic]['encoding'], channels[topic]['schemaEncoding']) == \
+            ('cdr', 'ros2msg')
+    assert result['schema'] == mcap_format.schema_text(store, 'truss_msgs/msg/TrussState')
+    first, last = result['first'], result['last']
+    assert set(first) == {'header', 'step', 'tau', 'x', 'x_dot', 'force', 'command_requested'}
+    assert last['step'] - first['step'] >= 0.9 * 5 * nominal
+    plant, _, _ = load_scenario(PAPER_YAML, [])
+    assert last['tau'] == pytest.approx(last['step'] * plant.step_size, rel=1e-12)
+    assert result['received'] == pytest.approx(5 * nominal, rel=0.05)
+    assert result['after_unsubscribe'] == 0          # the unsubscribe was honoured
+    wait_for_log(bridge, r'client \d+ unsubscribed /truss/state')
+
+
+def _refusal(name: str, value) -> str:
+    """The reason the controller gives for ``value`` (its ParamSpec's error text)."""
+    spec = next(s for s in CONTROLLER_NODE_PARAMS if s.name == name)
+    with pytest.raises(ParameterError) as refused:
+        spec.coerce(value)
+    return str(refused.value)
+
+
+def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
+    from rcl_interfaces.srv import GetParameters
+    url, bridge, _ = live_loop
+    prefix = '/fuzzy_fl_controller.'
+    code, result, stderr = live_client(
+        'params', url, '--get', prefix + 'lambda', '--get', prefix + 'mode',
+        '--set', prefix + 'lambda=0.8', '--set', prefix + 'lambda=1',
+        '--set', prefix + 'mode="fl"', '--set', prefix + 'lambda=-1',
+        '--set', prefix + 'mode=5', '--set', prefix + 'x_desired=[0.5, 0]')
+    assert code == 0, stderr
+    assert 'parameters' in result['capabilities']
+    assert result['get']['values'] == {prefix + 'lambda': 0.6, prefix + 'mode': 'fuzzy'}
+    assert result['get']['types'][prefix + 'lambda'] == 'float64'
+    good_lambda, whole_lambda, good_mode, bad_lambda, bad_mode, read_only = result['set']
+    for accepted, value in ((good_lambda, 0.8), (whole_lambda, 1.0), (good_mode, 'fl')):
+        assert accepted['values'] == {accepted['name']: value}
+        assert accepted['statuses'] == []
+    for refused, kept, reason in (
+            (bad_lambda, 1.0, _refusal('lambda', -1.0)),
+            (bad_mode, 'fl', _refusal('mode', 5)),
+            (read_only, [0.68, 0.0], 'Trying to set a read-only parameter: x_desired.')):
+        assert refused['values'] == {refused['name']: kept}
+        assert [s['message'] for s in refused['statuses']] == \
+            [f"Setting parameter {refused['name']} failed: {reason}"]
+        assert refused['statuses'][0]['level'] == 2          # error
+    # the controller itself holds the accepted values
+    client = ros_node.create_client(GetParameters, '/fuzzy_fl_controller/get_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(GetParameters.Request(names=['lambda', 'mode']))
+    assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
+    assert [v.double_value for v in future.result().values][:1] == [1.0]
+    assert future.result().values[1].string_value == 'fl'
+    wait_for_log(bridge, re.escape(f'Setting parameter {prefix}lambda failed: '))

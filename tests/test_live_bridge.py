@@ -9,6 +9,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import time
 
 import pytest
@@ -133,3 +134,37 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
     assert [v.double_value for v in future.result().values][:1] == [1.0]
     assert future.result().values[1].string_value == 'fl'
     wait_for_log(bridge, re.escape(f'Setting parameter {prefix}lambda failed: '))
+
+
+def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
+    """run_experiment --live: a client that subscribed everything and stopped reading; the
+    lockstep run still ends with every state and command recorded."""
+    node = shutil.which('node')
+    assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
+    run = subprocess.Popen([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+                            '--params', PAPER_YAML, '--periods', '10', '--out', str(tmp_path),
+                            '--no-progress', '--live', '0', '--timeout', '300'],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stalled = None
+    try:
+        line = run.stderr.readline()
+        while line and 'live view: ' not in line:
+            line = run.stderr.readline()
+        assert line, 'run_experiment ended without printing the live view address'
+        url = re.search(r'live view: (ws://\S+)', line).group(1)
+        stalled = subprocess.Popen([node, os.path.join(CLIENT_DIR, 'live_client.mjs'), 'stall',
+                                    url], stdout=subprocess.PIPE, text=True, cwd=CLIENT_DIR)
+        started = stalled.stdout.readline()
+        assert json.loads(started)['stalled'], 'the client subscribed nothing'
+        errors = run.stderr.read()
+        assert run.wait(timeout=300) == 0, errors
+        output = run.stdout.read()
+    finally:
+        for proc in (stalled, run):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert '20000 states, 4000 commands recorded' in output
+    bridge_log = (tmp_path / 'live_bridge.log').read_text()
+    relayed = int(re.search(r'relayed (\d+)', bridge_log).group(1))
+    assert relayed > 0, bridge_log

@@ -10,6 +10,9 @@
 //       in S seconds from T (default 1) seconds after the first, checks that rate within F
 //       (default 0.05) of HZ, then unsubscribes and counts what still arrives more than
 //       0.5 s later (after_unsubscribe)
+//   node live_client.mjs stall URL
+//       subscribes every channel, and once the first message came never reads again (a
+//       client that fell behind) until it is killed; prints the channels it subscribed
 //   node live_client.mjs params URL [--get NAME]... [--set NAME=JSON]...
 //       gets the named parameters (all with no --get), then sets each --set in turn and
 //       reports the values sent back and the error statuses the server published
@@ -72,7 +75,8 @@ function waitFor(client, predicate, what, timeoutMs = TIMEOUT_MS) {
 }
 
 function connect(url) {
-  const client = new FoxgloveClient({ ws: new WebSocket(url, SUBPROTOCOLS) });
+  const socket = new WebSocket(url, SUBPROTOCOLS);
+  const client = new FoxgloveClient({ ws: socket });
   const state = { serverInfo: undefined, channels: new Map(), statuses: [], errors: [],
     parameterValues: [] };
   client.on("serverInfo", (info) => { state.serverInfo = info; });
@@ -83,7 +87,7 @@ function connect(url) {
   client.on("status", (status) => { state.statuses.push(status); });
   client.on("parameterValues", (event) => { state.parameterValues.push(event); });
   client.on("error", (error) => { state.errors.push(String(error?.message ?? error)); });
-  return { client, state };
+  return { client, state, socket };
 }
 
 function plain(value) {
@@ -159,6 +163,20 @@ async function stream(options) {
   }
 }
 
+async function stall(options) {
+  const { client, state, socket } = connect(options.url);
+  let first = false;
+  client.on("message", () => { first = true; });
+  await waitFor(client, () => state.serverInfo, "the server's serverInfo");
+  await waitFor(client, () => state.channels.size > 0, "advertised channels");
+  for (const channel of state.channels.values()) client.subscribe(channel.id);
+  await waitFor(client, () => first, "a first message");
+  socket._socket.pause();         // the kernel buffers fill, then the server's outbox
+  process.stdout.write(JSON.stringify({ stalled: [...state.channels.values()].map(
+    (c) => c.topic) }) + "\n");
+  setInterval(() => {}, 1000);           // until killed
+}
+
 async function params(options) {
   const { client, state } = connect(options.url);
   await waitFor(client, () => state.serverInfo, "the server's serverInfo");
@@ -194,6 +212,6 @@ async function params(options) {
 }
 
 const options = parseArgs(process.argv.slice(2));
-const commands = { stream, params };
+const commands = { stream, stall, params };
 if (!commands[options.command]) fail(`unknown command ${options.command}`, 2);
 commands[options.command](options).catch((error) => fail(error.message));

@@ -1,14 +1,16 @@
 """scripts/demo: the main job. The paper case over ROS 2 in lockstep, every mode recorded.
 
     demo [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
-         [--no-hardware] [--runs-dir DIR]
+         [--no-hardware] [--runs-dir DIR] [--live [PORT]]
 
 For each mode (off, fl, fuzzy, adaptive) runs scripts/run_experiment in lockstep (plant,
 controller and recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``;
 then, unless ``--no-hardware``, the fuzzy controller once more against ``driver_node``
 with the simulated hardware of ``HARDWARE`` (noisy, quantized sensing and a lagging
 actuator) into ``runs/<timestamp>/fuzzy_hw/``; then scripts/analyze over all recordings
-into ``runs/<timestamp>/analysis/``. Prints the comparison table and the paths.
+into ``runs/<timestamp>/analysis/``. Prints the comparison table and the paths. ``--live``
+starts the live_bridge with each run (run_experiment ``--live``): Foxglove, connected to
+``ws://127.0.0.1:8765``, reconnects to each run in turn.
 """
 
 import argparse
@@ -52,6 +54,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help='skip the fuzzy run against driver_node with simulated hardware')
     parser.add_argument('--runs-dir', default=os.path.join(ROOT, 'runs'),
                         help='where the timestamped run directory goes (default: runs/)')
+    parser.add_argument('--live', nargs='?', type=int, const=8765, metavar='PORT',
+                        help='watch the runs in Foxglove: start the live_bridge on PORT '
+                        '(default 8765)')
     args = parser.parse_args(argv)
     params = args.params or os.path.join(ROOT, 'config', 'paper.yaml')
     run_dir = new_run_dir(args.runs_dir)
@@ -68,6 +73,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                '--out', out, '--plant', plant, '--set', f"fuzzy_fl_controller.mode='{mode}'"]
         for override in hardware + args.overrides:
             cmd += ['--set', override]
+        if args.live is not None:
+            cmd += ['--live', str(args.live)]
         if subprocess.run(cmd).returncode != 0:
             print(f'demo: the {name} run failed; see {out}/*.log', file=sys.stderr)
             return 1

@@ -1,7 +1,7 @@
 """scripts/run_experiment: the closed loop over ROS 2, each node its own process.
 
     run_experiment --params FILE [--set NODE.PARAM=VALUE ...] --mode lockstep|realtime
-                   --periods N --out DIR [--plant plant_node|driver_node]
+                   --periods N --out DIR [--plant plant_node|driver_node] [--live [PORT]]
 
 What ``ros2 launch fuzzy_fl_controller experiment.launch.py`` does on a full install, for
 machines without ros2launch: it writes the effective parameter file DIR/parameters.yaml,
@@ -15,6 +15,8 @@ DIR also gets trajectory.csv and metrics.json computed from the recording (as
 scripts/simulate writes them) and one log file per process. ``--plant driver_node`` runs
 the driver template with its simulated hardware adapter instead of the exact plant (its
 parameters, e.g. ``--set truss_plant.sensor_noise=[0.001,0.002]``, are validated too).
+``--live`` also starts the ``live_bridge`` (port 8765, or PORT; 0: a free one), so Foxglove
+watches the run (``ws://127.0.0.1:PORT``); the loop never waits for it.
 """
 
 import argparse
@@ -41,6 +43,7 @@ NODES = [  # (process name, package, executable): the launch file mirrors this l
     ('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node'),
     ('truss_plant', 'truss_plant', 'plant_node'),
 ]
+LIVE_NODE = ('live_bridge', 'fuzzy_fl_controller', 'live_bridge')   # with --live
 PLANT_EXECUTABLES = {'plant_node': PLANT_NODE_PARAMS,   # executable: parameters it declares
                      'driver_node': DRIVER_NODE_PARAMS}
 
@@ -57,12 +60,13 @@ def git_revision() -> str:
 
 
 def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode: str,
-                         periods: float) -> dict:
+                         periods: float, live: bool = False) -> dict:
     """The parameter file of the run: the user's, the overrides, the mode and the length."""
+    readers = 3 if live else 2        # the other two nodes, and the live_bridge with --live
     extra = [f'/**.time_mode={mode}', f'truss_plant.periods={periods!r}',
              'truss_plant.shutdown_when_done=true',            # the plant ends the run
-             'truss_plant.expected_subscribers=2',            # the controller, the recorder
-             'fuzzy_fl_controller.expected_subscribers=2']    # the plant, the recorder
+             f'truss_plant.expected_subscribers={readers}',           # controller, recorder
+             f'fuzzy_fl_controller.expected_subscribers={readers}']   # plant, recorder
     return scenario.apply_overrides(scenario.load_parameter_file(params_file),
                                     overrides + extra)
 
@@ -70,7 +74,8 @@ def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode:
 def run(args) -> int:
     os.makedirs(args.out, exist_ok=True)
     try:
-        tree = build_parameter_tree(args.params, args.overrides, args.mode, args.periods)
+        tree = build_parameter_tree(args.params, args.overrides, args.mode, args.periods,
+                                    args.live is not None)
         # validate everything before starting
         plant, controller = configs_from_tree(tree, PLANT_EXECUTABLES[args.plant])
     except ValueError as exc:
@@ -90,14 +95,14 @@ def run(args) -> int:
     recorder_args = ['-p', f'output:={mcap_path}', '-p', f'run_parameters_file:={params_path}',
                      '-p', 'run_metadata:=[' + ','.join(f"'{k}={v}'" for k, v in run_metadata)
                      + ']']
-    executables = {name: exe for name, _, exe in NODES}
+    executables = {name: exe for name, _, exe in NODES + [LIVE_NODE]}
     executables['truss_plant'] = args.plant
+    ros_args = {'mcap_recorder': recorder_args, 'live_bridge': ['-p', f'port:={args.live}']}
     try:
         processes = [NodeProcess(name, pkg, executables[name],
-                                 recorder_args if name == 'mcap_recorder'
-                                 else ['--params-file', params_path],
+                                 ros_args.get(name, ['--params-file', params_path]),
                                  os.path.join(args.out, f'{name}.log'))
-                     for name, pkg, _ in NODES]
+                     for name, pkg, _ in ([LIVE_NODE] if args.live is not None else []) + NODES]
     except FileNotFoundError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
@@ -105,7 +110,7 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, raise_keyboard_interrupt)  # run as ros2 launch does
     plant_process = processes[-1]
     failures = []
-    shown = ''
+    shown = live_shown = ''
     start = time.monotonic()
     try:
         for p in processes:
@@ -119,6 +124,11 @@ def run(args) -> int:
             if time.monotonic() - start > args.timeout:
                 failures.append(f'timed out after {args.timeout:g} s')
                 break
+            if args.live is not None and not live_shown:
+                live_shown = processes[0].last_line_with('live view on ').split(' ')[0]
+                if live_shown:
+                    print(f'\rlive view: {live_shown} (Foxglove: Open connection, Foxglove '
+                          'WebSocket)', file=sys.stderr, flush=True)
             if args.progress and plant_process.last_line_with('progress: ') != shown:
                 shown = plant_process.last_line_with('progress: ')
                 print(f'\r{args.mode}: {shown}', end='', file=sys.stderr, flush=True)
@@ -174,6 +184,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--plant', choices=sorted(PLANT_EXECUTABLES), default='plant_node',
                         help='plant-side executable of truss_plant (default: plant_node; '
                         'driver_node: the driver template with simulated hardware)')
+    parser.add_argument('--live', nargs='?', type=int, const=8765, metavar='PORT',
+                        help='also start the live_bridge for Foxglove on PORT (default 8765; '
+                        '0: a free port)')
     parser.add_argument('--no-progress', dest='progress', action='store_false',
                         help='do not show the tau covered while running')
     parser.add_argument('--timeout', type=float, default=3600.0,

@@ -168,3 +168,64 @@ def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
     bridge_log = (tmp_path / 'live_bridge.log').read_text()
     relayed = int(re.search(r'relayed (\d+)', bridge_log).group(1))
     assert relayed > 0, bridge_log
+
+
+LAYOUT = os.path.join(ROOT, 'config', 'foxglove_layout.json')
+PATH_RE = re.compile(r'^(/[\w/]+)\.([\w.\[\]]+)$')
+
+
+def _message_paths(value):
+    """Every string in the layout's panel configs that is a message path /topic.field..."""
+    if isinstance(value, dict):
+        for v in value.values():
+            yield from _message_paths(v)
+    elif isinstance(value, list):
+        for v in value:
+            yield from _message_paths(v)
+    elif isinstance(value, str) and PATH_RE.match(value):
+        yield value
+
+
+def _field_exists(store, msgtype: str, fields: str) -> bool:
+    """``fields`` (a.b[2].c) names a field of ``msgtype`` in its definition."""
+    for part in fields.split('.'):
+        name, _, index = part.partition('[')
+        found = dict(store.fielddefs[msgtype][1]).get(name)
+        if found is None:
+            return False
+        kind, detail = found
+        if index:                                    # an array: look at its elements
+            if kind.name not in ('ARRAY', 'SEQUENCE'):
+                return False
+            kind, detail = detail[0]
+        msgtype = detail if kind.name == 'NAME' else None
+        if msgtype is None and part != fields.split('.')[-1]:
+            return False                             # a base type has no fields
+    return True
+
+
+def test_layout_plots_fields_that_exist_on_relayed_topics():
+    with open(LAYOUT, encoding='utf-8') as f:
+        layout = json.load(f)
+    store = mcap_format.truss_typestore()
+    (script,) = layout['userNodes'].values()
+    script_inputs = json.loads(re.search(r'inputs = (\[.*?\]);', script['sourceCode']).group(1))
+    script_output = re.search(r'output = "(.*?)";', script['sourceCode']).group(1)
+    assert set(script_inputs) <= set(LIVE_TOPIC_TYPES)
+    paths = list(_message_paths(layout['configById']))
+    assert len(paths) >= 15
+    for path in paths:
+        topic, fields = PATH_RE.match(path).groups()
+        if topic == script_output:
+            assert fields == 'x_d', path
+            continue
+        assert topic in LIVE_TOPIC_TYPES, path
+        assert _field_exists(store, LIVE_TOPIC_TYPES[topic], fields), path
+    shown = set(re.findall(r'"(\w+![\w]+)"', json.dumps(layout['layout'])))
+    assert shown == set(layout['configById'])          # every panel placed, none missing
+    assert {p.split('!')[0] for p in shown} >= {'Plot', 'DiagnosticSummary', 'Parameters'}
+    titles = {c.get('foxglovePanelTitle') for c in layout['configById'].values()}
+    assert {'x and x_d', 'u', 's and d_hat', 'rule activations psi_r'} <= titles
+    phase = layout['configById']['Plot!phase_plane']
+    assert (phase['xAxisVal'], phase['xAxisPath']['value'], phase['paths'][0]['value']) == \
+        ('custom', '/truss/state.x', '/truss/state.x_dot')

@@ -7,6 +7,7 @@
 import os
 import sys
 
+from fuzzy_fl_controller.live_bridge import LIVE_BRIDGE_PARAMS
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from fuzzy_fl_controller.recorder_node import RECORDER_PARAMS
 from truss_plant.adapter import ADAPTER_PARAMS
@@ -34,7 +35,8 @@ def table() -> str:
     for node, specs in (('truss_plant', PLANT_NODE_PARAMS),
                         ('truss_plant (driver_node)', ADAPTER_PARAMS),
                         ('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS),
-                        ('mcap_recorder', RECORDER_PARAMS)):
+                        ('mcap_recorder', RECORDER_PARAMS),
+                        ('live_bridge', LIVE_BRIDGE_PARAMS)):
         for s in specs:
             lines.append(f'| {node} | `{s.name}` | {s.symbol} | {s.type} | '
                          f'`{_default(s.default)}` | {s.accepted()} | '

@@ -74,7 +74,8 @@ def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(l
     nominal = nominal_state_rate()
     code, result, stderr = live_client('stream', url, '/truss/state', '--seconds', '5',
                                        '--nominal-rate', repr(nominal), '--tolerance', '0.05')
-    assert code == 0, stderr
+    assert code == 0, (stderr, result and {k: result[k] for k in ('received', 'step_gaps')},
+                       bridge.log_tail())
     channels = {c['topic']: c for c in result['channels']}
     assert set(channels) == set(LIVE_TOPIC_TYPES)
     store = mcap_format.truss_typestore()

@@ -44,11 +44,13 @@ def test_regenerating_the_table_replaces_only_the_block_and_a_failure_loses_noth
 
 
 def test_every_nodes_parameters_are_in_the_table():
+    from fuzzy_fl_controller.live_bridge import LIVE_BRIDGE_PARAMS
     from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
     from fuzzy_fl_controller.recorder_node import RECORDER_PARAMS
     from truss_plant.node_parameters import DRIVER_NODE_PARAMS
     block = table()
-    for spec in DRIVER_NODE_PARAMS + CONTROLLER_NODE_PARAMS + RECORDER_PARAMS:
+    for spec in DRIVER_NODE_PARAMS + CONTROLLER_NODE_PARAMS + RECORDER_PARAMS + \
+            LIVE_BRIDGE_PARAMS:
         assert f'| `{spec.name}` |' in block, spec.name
 
 

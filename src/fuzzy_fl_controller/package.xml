@@ -13,6 +13,8 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- live_bridge: foxglove-sdk, from PyPI (requirements.txt); no rosdep key -->
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
   <exec_depend>truss_plant</exec_depend>

@@ -230,3 +230,46 @@ def test_layout_plots_fields_that_exist_on_relayed_topics():
     phase = layout['configById']['Plot!phase_plane']
     assert (phase['xAxisVal'], phase['xAxisPath']['value'], phase['paths'][0]['value']) == \
         ('custom', '/truss/state.x', '/truss/state.x_dot')
+
+
+def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
+    """/diagnostics (plant, controller, bridge: one status each per second) is relayed, and
+    the bridge's own status carries what it relayed and lost."""
+    url, _, _ = live_loop
+    code, result, stderr = live_client('stream', url, '/diagnostics', '--seconds', '4',
+                                       '--nominal-rate', '3', '--tolerance', '0.34',
+                                       '--all', '1')
+    assert code == 0, stderr
+    statuses = {s['name']: s for m in result['messages'] for s in m['status']}
+    assert {'/truss_plant', '/fuzzy_fl_controller', '/live_bridge'} <= set(statuses)
+    bridge = {kv['key']: kv['value'] for kv in statuses['/live_bridge']['values']}
+    assert {'relayed', 'lost_before_bridge', 'client_backlog', 'clients_subscribed'} <= \
+        set(bridge)
+    assert int(bridge['relayed']) > 0 and bridge['client_backlog'] == '1024'
+
+
+def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loop, ros_node):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    url, bridge, _ = live_loop
+    watcher = subprocess.Popen([shutil.which('node'), os.path.join(CLIENT_DIR, 'live_client.mjs'),
+                                'watch', url, '/fuzzy_fl_controller.lambda', '0.9'],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               cwd=CLIENT_DIR)
+    try:
+        wait_for_log(bridge, r'clients watch /fuzzy_fl_controller\.lambda')
+        client = ros_node.create_client(SetParameters, '/fuzzy_fl_controller/set_parameters')
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(
+            name='lambda', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                double_value=0.9))]))
+        assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
+        assert future.result().results[0].successful
+        out, err = watcher.communicate(timeout=30)
+    finally:
+        if watcher.poll() is None:
+            watcher.kill()
+            watcher.wait()
+    assert watcher.returncode == 0, err
+    assert json.loads(out.splitlines()[-1])['update'] == [
+        {'name': '/fuzzy_fl_controller.lambda', 'value': 0.9, 'type': 'float64'}]

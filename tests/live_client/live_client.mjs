@@ -5,14 +5,16 @@
 // reason on stderr when a check fails, 2 on bad usage.
 //
 //   node live_client.mjs stream URL TOPIC --seconds S --nominal-rate HZ [--tolerance F]
-//                                         [--settle T]
+//                                         [--settle T] [--all 1]
 //       lists the channels, subscribes TOPIC, decodes every message, counts those that arrive
 //       in S seconds from T (default 1) seconds after the first, checks that rate within F
 //       (default 0.05) of HZ, then unsubscribes and counts what still arrives more than
-//       0.5 s later (after_unsubscribe)
+//       0.5 s later (after_unsubscribe); --all 1 prints every decoded message too
 //   node live_client.mjs stall URL
 //       subscribes every channel, and once the first message came never reads again (a
 //       client that fell behind) until it is killed; prints the channels it subscribed
+//   node live_client.mjs watch URL NAME VALUE
+//       subscribes the updates of parameter NAME and waits for one with the JSON VALUE
 //   node live_client.mjs params URL [--get NAME]... [--set NAME=JSON]...
 //       gets the named parameters (all with no --get), then sets each --set in turn and
 //       reports the values sent back and the error statuses the server published
@@ -154,6 +156,7 @@ async function stream(options) {
     topic, schema: channel.schema, received: window.length, seconds, rate, nominal_rate: nominal,
     step_gaps: stepGaps, after_unsubscribe: afterUnsubscribe,
     first: plain(window[0][1]), last: plain(window[window.length - 1][1]),
+    messages: options.all ? window.map(([, m]) => plain(m)) : undefined,
     errors: state.errors,
   };
   process.stdout.write(JSON.stringify(result) + "\n");
@@ -175,6 +178,22 @@ async function stall(options) {
   process.stdout.write(JSON.stringify({ stalled: [...state.channels.values()].map(
     (c) => c.topic) }) + "\n");
   setInterval(() => {}, 1000);           // until killed
+}
+
+async function watch(options) {
+  const [name, expected] = options.positional;
+  if (!name || expected === undefined) fail("watch needs NAME and a JSON VALUE", 2);
+  const value = JSON.parse(expected);
+  const { client, state } = connect(options.url);
+  await waitFor(client, () => state.serverInfo, "the server's serverInfo");
+  client.subscribeParameterUpdates([name]);
+  process.stdout.write(JSON.stringify({ watching: name }) + "\n");
+  const update = await waitFor(client, () => state.parameterValues.find(
+    (e) => e.id === undefined && e.parameters.some(
+      (p) => p.name === name && JSON.stringify(p.value) === JSON.stringify(value))),
+  `an update of ${name} to ${expected}`);
+  client.close();
+  process.stdout.write(JSON.stringify({ update: update.parameters }) + "\n");
 }
 
 async function params(options) {
@@ -212,6 +231,6 @@ async function params(options) {
 }
 
 const options = parseArgs(process.argv.slice(2));
-const commands = { stream, stall, params };
+const commands = { stream, stall, watch, params };
 if (!commands[options.command]) fail(`unknown command ${options.command}`, 2);
 commands[options.command](options).catch((error) => fail(error.message));

@@ -198,10 +198,13 @@ class _Listener(foxglove.websocket.ServerListener):
         return self.bridge.set_parameters(parameters)
 
     def on_parameters_subscribe(self, param_names) -> None:
-        self.bridge.parameter_subscriptions.update(param_names)
+        with self.bridge.lock:
+            self.bridge.parameter_subscriptions.update(param_names)
+        self.bridge.get_logger().info(f"clients watch {', '.join(param_names)}")
 
     def on_parameters_unsubscribe(self, param_names) -> None:
-        self.bridge.parameter_subscriptions.difference_update(param_names)
+        with self.bridge.lock:
+            self.bridge.parameter_subscriptions.difference_update(param_names)
 
 
 class LiveBridgeNode(Node):
@@ -211,7 +214,7 @@ class LiveBridgeNode(Node):
         super().__init__('live_bridge')
         p = declare_validated(self, LIVE_BRIDGE_PARAMS)
         self.params = p
-        self.lock = threading.Lock()        # counters: executor thread and server threads
+        self.lock = threading.Lock()      # counters, subscriptions: executor and server threads
         self.counters = {'clients_subscribed': 0, 'relayed': 0, 'lost_before_bridge': 0,
                          'parameter_sets': 0, 'parameter_sets_refused': 0,
                          'parameter_requests_failed': 0, 'client_backlog': p['client_backlog']}
@@ -361,7 +364,8 @@ class LiveBridgeNode(Node):
             return
         changed = [ros_to_foxglove(event.node + PARAM_SEPARATOR + p.name, p.value)
                    for p in list(event.new_parameters) + list(event.changed_parameters)]
-        changed = [p for p in changed if p.name in self.parameter_subscriptions]
+        with self.lock:
+            changed = [p for p in changed if p.name in self.parameter_subscriptions]
         if changed:
             self.server.publish_parameter_values(changed)
 

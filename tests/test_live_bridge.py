@@ -273,3 +273,20 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
     assert watcher.returncode == 0, err
     assert json.loads(out.splitlines()[-1])['update'] == [
         {'name': '/fuzzy_fl_controller.lambda', 'value': 0.9, 'type': 'float64'}]
+
+
+def test_channels_come_and_go_with_their_publishers(node_processes):
+    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    code, alone, stderr = live_client('channels', url, '--until', '/diagnostics')
+    assert code == 0, stderr
+    assert alone['channels'] == ['/diagnostics']           # its own counters, nothing else
+    plant = node_processes('truss_plant', 'plant_node', *REALTIME)
+    code, with_plant, stderr = live_client('channels', url, '--until', '/truss/state')
+    assert code == 0, stderr
+    assert {'/truss/state', '/clock', '/diagnostics'} <= set(with_plant['channels'])
+    assert plant.stop() == 0
+    # /clock is unadvertised after /truss/state (the bridge goes through its topics in order)
+    code, after, stderr = live_client('channels', url, '--until-gone', '/clock')
+    assert code == 0, stderr
+    assert after['channels'] == ['/diagnostics']

@@ -10,6 +10,8 @@
 //       in S seconds from T (default 1) seconds after the first, checks that rate within F
 //       (default 0.05) of HZ, then unsubscribes and counts what still arrives more than
 //       0.5 s later (after_unsubscribe); --all 1 prints every decoded message too
+//   node live_client.mjs channels URL [--until TOPIC] [--until-gone TOPIC]
+//       the advertised channels, once TOPIC is among them / is no longer
 //   node live_client.mjs stall URL
 //       subscribes every channel, and once the first message came never reads again (a
 //       client that fell behind) until it is killed; prints the channels it subscribed
@@ -50,7 +52,8 @@ function parseArgs(argv) {
     if (arg === "--get" || arg === "--set") {
       options[arg.slice(2)].push(rest[++i]);
     } else if (arg.startsWith("--")) {
-      options[arg.slice(2)] = Number(rest[++i]);
+      const value = rest[++i];
+      options[arg.slice(2)] = Number.isNaN(Number(value)) ? value : Number(value);
     } else {
       options.positional.push(arg);
     }
@@ -166,6 +169,23 @@ async function stream(options) {
   }
 }
 
+async function channels(options) {
+  const { client, state } = connect(options.url);
+  await waitFor(client, () => state.serverInfo, "the server's serverInfo");
+  await waitFor(client, () => state.channels.size > 0, "a first advertisement");
+  const topics = () => [...state.channels.values()].map((c) => c.topic);
+  if (options.until) {
+    await waitFor(client, () => topics().includes(options.until),
+      `${options.until} to be advertised`);
+  }
+  if (options["until-gone"]) {
+    await waitFor(client, () => !topics().includes(options["until-gone"]),
+      `${options["until-gone"]} to be unadvertised`);
+  }
+  client.close();
+  process.stdout.write(JSON.stringify({ channels: topics().sort() }) + "\n");
+}
+
 async function stall(options) {
   const { client, state, socket } = connect(options.url);
   let first = false;
@@ -231,6 +251,6 @@ async function params(options) {
 }
 
 const options = parseArgs(process.argv.slice(2));
-const commands = { stream, stall, watch, params };
+const commands = { channels, stream, stall, watch, params };
 if (!commands[options.command]) fail(`unknown command ${options.command}`, 2);
 commands[options.command](options).catch((error) => fail(error.message));

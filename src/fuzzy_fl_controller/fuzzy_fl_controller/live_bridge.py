@@ -5,9 +5,11 @@
 then in Foxglove: *Open connection* -> *Foxglove WebSocket* -> ``ws://127.0.0.1:8765``.
 Built on the Foxglove SDK (``foxglove-sdk``), since ``foxglove_bridge`` is C++ and not on PyPI.
 
-Data: each of ``topics`` is advertised as a channel of that name, ``cdr`` messages with their
-``ros2msg`` schema (the definition text the recorder writes, :mod:`mcap_format`), so Foxglove
-and PlotJuggler decode them as ROS 2 messages, live and recorded alike. Messages are relayed
+Data: each of ``topics`` is advertised as a channel of that name once it has a publisher
+(the graph is looked at every ``GRAPH_PERIOD``; the channel goes with its last publisher),
+``cdr`` messages with their ``ros2msg`` schema (the definition text the recorder writes,
+:mod:`mcap_format`), so Foxglove and PlotJuggler decode them as ROS 2 messages, live and
+recorded alike. Messages are relayed
 as the serialized bytes received, only to the clients that subscribed the channel (log time:
 the receive time of the node's clock).
 
@@ -36,6 +38,7 @@ import foxglove
 from foxglove.websocket import Capability
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterEvent, ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -56,6 +59,7 @@ SINGLE_PUBLISHER_TOPICS = frozenset(mcap_format.TRUSS_TOPIC_TYPES)
 PARAM_SEPARATOR = '.'          # <node>.<parameter>, as foxglove_bridge
 CONTROLLER_NODE = '/fuzzy_fl_controller'
 
+GRAPH_PERIOD = 0.5             # wall seconds between looks for topics that appeared or went
 # best effort: a publisher never waits for the bridge; the depth covers a short stall
 RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -224,7 +228,9 @@ class LiveBridgeNode(Node):
         self.targets = {name: NodeParameters(self, name, p['parameter_timeout'])
                         for name in p['parameter_nodes']}
         self.foxglove_context = foxglove.Context()
-        self.channels: Dict[str, foxglove.Channel] = {}
+        self.channels: Dict[str, foxglove.Channel] = {}   # while the topic has a publisher
+        self.names: Dict[str, str] = {}                    # topic: resolved name
+        self.schemas: Dict[str, foxglove.Schema] = {}
         store = mcap_format.truss_typestore()
         for topic in p['topics']:
             msgtype = LIVE_TOPIC_TYPES[topic]
@@ -232,12 +238,11 @@ class LiveBridgeNode(Node):
                 LIVE_MSG_CLASSES[msgtype], topic,
                 lambda data, info, t=topic: self._on_message(t, data, info), RELAY_QOS,
                 raw=True)
-            name = subscription.topic_name          # resolved, as the clients know it
-            self.channels[topic] = foxglove.Channel(
-                name, message_encoding='cdr', context=self.foxglove_context,
-                schema=foxglove.Schema(name=msgtype, encoding='ros2msg',
-                                       data=mcap_format.schema_text(store, msgtype).encode()))
-            self.subscribers[name] = set()
+            self.names[topic] = subscription.topic_name    # resolved, as the clients know it
+            self.schemas[topic] = foxglove.Schema(
+                name=msgtype, encoding='ros2msg',
+                data=mcap_format.schema_text(store, msgtype).encode())
+            self.subscribers[self.names[topic]] = set()
         if self.targets:
             self.create_subscription(ParameterEvent, '/parameter_events',
                                      self._on_parameter_event, 10)
@@ -249,15 +254,35 @@ class LiveBridgeNode(Node):
                 context=self.foxglove_context, message_backlog_size=p['client_backlog'])
         except Exception as exc:        # the SDK raises its own error type (e.g. port in use)
             raise StartupError(f"cannot serve on {p['address']}:{p['port']}: {exc}") from None
+        self._advertise()
+        self.create_timer(GRAPH_PERIOD, self._advertise,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.diagnostics = CounterDiagnostics(self, self.counters, ('lost_before_bridge',
                                                                     'parameter_sets_refused',
                                                                     'parameter_requests_failed'))
         self.get_logger().info(
             f"live view on ws://{p['address']}:{self.server.port} relaying "
-            f"{', '.join(ch.topic() for ch in self.channels.values())}; parameters of "
+            f"{', '.join(self.names.values())}; parameters of "
             f"{', '.join(self.targets) or 'no node'}")
 
     # -------------------------------------------------------------- data
+    def _advertise(self) -> None:
+        """Advertise each topic's channel while the topic has a publisher, as it appears."""
+        for topic, name in self.names.items():
+            present = self.count_publishers(name) > 0
+            if present and topic not in self.channels:
+                self._open(topic)
+            elif not present and topic in self.channels:
+                self.channels.pop(topic).close()
+                self.get_logger().info(f'unadvertised {name}: no publisher')
+
+    def _open(self, topic: str) -> foxglove.Channel:
+        channel = foxglove.Channel(self.names[topic], message_encoding='cdr',
+                                   schema=self.schemas[topic], context=self.foxglove_context)
+        self.channels[topic] = channel
+        self.get_logger().info(f'advertised {self.names[topic]}')
+        return channel
+
     def _on_message(self, topic: str, data: bytes, info) -> None:
         if topic in SINGLE_PUBLISHER_TOPICS:
             sequence = info.get('publication_sequence_number', 0)
@@ -265,7 +290,7 @@ class LiveBridgeNode(Node):
             if last is not None and sequence > last + 1:
                 self.counters['lost_before_bridge'] += sequence - last - 1
             self.last_sequence[topic] = sequence    # lower: a new publisher
-        channel = self.channels[topic]
+        channel = self.channels.get(topic) or self._open(topic)   # before the graph showed it
         if channel.has_sinks():
             channel.log(data, log_time=self.get_clock().now().nanoseconds)
             self.counters['relayed'] += 1

@@ -290,3 +290,16 @@ def test_channels_come_and_go_with_their_publishers(node_processes):
     code, after, stderr = live_client('channels', url, '--until-gone', '/clock')
     assert code == 0, stderr
     assert after['channels'] == ['/diagnostics']
+
+
+def test_a_port_in_use_stops_the_bridge_with_the_address_named(node_processes):
+    first = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    port = wait_for_log(first, r'live view on ws://127\.0\.0\.1:(\d+)').group(1)
+    second = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', f'port:={port}',
+                            name='second_bridge')
+    second.expected_exit_code = 2
+    deadline = time.monotonic() + 30
+    while second.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert second.poll() == 2, second.log_tail()
+    assert f'cannot serve on 127.0.0.1:{port}' in second.log_tail()

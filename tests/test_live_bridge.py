@@ -110,15 +110,19 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
         'params', url, '--get', prefix + 'lambda', '--get', prefix + 'mode',
         '--set', prefix + 'lambda=0.8', '--set', prefix + 'lambda=1',
         '--set', prefix + 'mode="fl"', '--set', prefix + 'lambda=-1',
-        '--set', prefix + 'mode=5', '--set', prefix + 'x_desired=[0.5, 0]')
+        '--set', prefix + 'mode=5', '--set', prefix + 'x_desired=[0.5, 0]',
+        '--set', prefix + 'state_bounds=[-2, 2, -20, 20]')
     assert code == 0, stderr
     assert 'parameters' in result['capabilities']
     assert result['get']['values'] == {prefix + 'lambda': 0.6, prefix + 'mode': 'fuzzy'}
     assert result['get']['types'][prefix + 'lambda'] == 'float64'
-    good_lambda, whole_lambda, good_mode, bad_lambda, bad_mode, read_only = result['set']
-    for accepted, value in ((good_lambda, 0.8), (whole_lambda, 1.0), (good_mode, 'fl')):
+    good_lambda, whole_lambda, good_mode, bad_lambda, bad_mode, read_only, bounds = \
+        result['set']
+    for accepted, value in ((good_lambda, 0.8), (whole_lambda, 1.0), (good_mode, 'fl'),
+                            (bounds, [-2.0, 2.0, -20.0, 20.0])):
         assert accepted['values'] == {accepted['name']: value}
         assert accepted['statuses'] == []
+    assert bounds['types'] == {bounds['name']: 'float64_array'}   # whole numbers, still doubles
     for refused, kept, reason in (
             (bad_lambda, 1.0, _refusal('lambda', -1.0)),
             (bad_mode, 'fl', _refusal('mode', 5)),
@@ -130,10 +134,11 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
     # the controller itself holds the accepted values
     client = ros_node.create_client(GetParameters, '/fuzzy_fl_controller/get_parameters')
     assert client.wait_for_service(timeout_sec=10.0)
-    future = client.call_async(GetParameters.Request(names=['lambda', 'mode']))
+    future = client.call_async(GetParameters.Request(names=['lambda', 'mode', 'state_bounds']))
     assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
-    assert [v.double_value for v in future.result().values][:1] == [1.0]
-    assert future.result().values[1].string_value == 'fl'
+    lambda_, mode, state_bounds = future.result().values
+    assert (lambda_.double_value, mode.string_value) == (1.0, 'fl')
+    assert list(state_bounds.double_array_value) == [-2.0, 2.0, -20.0, 20.0]
     wait_for_log(bridge, re.escape(f'Setting parameter {prefix}lambda failed: '))
 
 

@@ -287,9 +287,10 @@ def test_channels_come_and_go_with_their_publishers(node_processes):
     assert code == 0, stderr
     assert alone['channels'] == ['/diagnostics']           # its own counters, nothing else
     plant = node_processes('truss_plant', 'plant_node', *REALTIME)
-    code, with_plant, stderr = live_client('channels', url, '--until', '/truss/state')
+    code, with_plant, stderr = live_client('channels', url, '--until', '/truss/state',
+                                           '--until', '/clock')
     assert code == 0, stderr
-    assert {'/truss/state', '/clock', '/diagnostics'} <= set(with_plant['channels'])
+    assert with_plant['channels'] == ['/clock', '/diagnostics', '/truss/state']
     assert plant.stop() == 0
     # /clock is unadvertised after /truss/state (the bridge goes through its topics in order)
     code, after, stderr = live_client('channels', url, '--until-gone', '/clock')

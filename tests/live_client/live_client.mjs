@@ -10,8 +10,9 @@
 //       in S seconds from T (default 1) seconds after the first, checks that rate within F
 //       (default 0.05) of HZ, then unsubscribes and counts what still arrives more than
 //       0.5 s later (after_unsubscribe); --all 1 prints every decoded message too
-//   node live_client.mjs channels URL [--until TOPIC] [--until-gone TOPIC]
-//       the advertised channels, once TOPIC is among them / is no longer
+//   node live_client.mjs channels URL [--until TOPIC]... [--until-gone TOPIC]
+//       the advertised channels, once each --until TOPIC is among them and the --until-gone
+//       one no longer is
 //   node live_client.mjs stall URL
 //       subscribes every channel, and once the first message came never reads again (a
 //       client that fell behind) until it is killed; prints the channels it subscribed
@@ -46,10 +47,10 @@ function parseArgs(argv) {
   if (!command || !url) {
     fail("usage: live_client.mjs stream|params URL ...", 2);
   }
-  const options = { command, url, positional: [], get: [], set: [] };
+  const options = { command, url, positional: [], get: [], set: [], until: [] };
   for (let i = 0; i < rest.length; i++) {
     const arg = rest[i];
-    if (arg === "--get" || arg === "--set") {
+    if (arg === "--get" || arg === "--set" || arg === "--until") {
       options[arg.slice(2)].push(rest[++i]);
     } else if (arg.startsWith("--")) {
       const value = rest[++i];
@@ -174,9 +175,8 @@ async function channels(options) {
   await waitFor(client, () => state.serverInfo, "the server's serverInfo");
   await waitFor(client, () => state.channels.size > 0, "a first advertisement");
   const topics = () => [...state.channels.values()].map((c) => c.topic);
-  if (options.until) {
-    await waitFor(client, () => topics().includes(options.until),
-      `${options.until} to be advertised`);
+  for (const topic of options.until) {
+    await waitFor(client, () => topics().includes(topic), `${topic} to be advertised`);
   }
   if (options["until-gone"]) {
     await waitFor(client, () => !topics().includes(options["until-gone"]),

@@ -20,8 +20,18 @@ from fuzzy_fl_controller.live_bridge import LIVE_TOPIC_TYPES
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
 from fuzzy_fl_controller.tools.simulate import load_scenario
 from truss_plant.parameters import ParameterError
+from truss_plant.ros_interface import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
 
 CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
+
+
+def resolved(topic: str) -> str:
+    """The channel name of a topic: its name resolved in the root namespace (the nodes')."""
+    return '/' + topic.lstrip('/')
+
+
+STATE, CLOCK, DIAGNOSTICS = map(resolved, (STATE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC))
+LIVE_CHANNEL_TYPES = {resolved(t): msgtype for t, msgtype in LIVE_TOPIC_TYPES.items()}
 REALTIME = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
 
 
@@ -72,14 +82,14 @@ def nominal_state_rate() -> float:
 def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(live_loop):
     url, bridge, _ = live_loop
     nominal = nominal_state_rate()
-    code, result, stderr = live_client('stream', url, '/truss/state', '--seconds', '5',
+    code, result, stderr = live_client('stream', url, STATE, '--seconds', '5',
                                        '--nominal-rate', repr(nominal), '--tolerance', '0.05')
     assert code == 0, (stderr, result and {k: result[k] for k in ('received', 'step_gaps')},
                        bridge.log_tail())
     channels = {c['topic']: c for c in result['channels']}
-    assert set(channels) == set(LIVE_TOPIC_TYPES)
+    assert set(channels) == set(LIVE_CHANNEL_TYPES)
     store = mcap_format.truss_typestore()
-    for topic, msgtype in LIVE_TOPIC_TYPES.items():
+    for topic, msgtype in LIVE_CHANNEL_TYPES.items():
         assert channels[topic]['schemaName'] == msgtype
         assert (channels[topic]['encoding'], channels[topic]['schemaEncoding']) == \
             ('cdr', 'ros2msg')
@@ -217,7 +227,7 @@ def test_layout_plots_fields_that_exist_on_relayed_topics():
     (script,) = layout['userNodes'].values()
     script_inputs = json.loads(re.search(r'inputs = (\[.*?\]);', script['sourceCode']).group(1))
     script_output = re.search(r'output = "(.*?)";', script['sourceCode']).group(1)
-    assert set(script_inputs) <= set(LIVE_TOPIC_TYPES)
+    assert set(script_inputs) <= set(LIVE_CHANNEL_TYPES)
     paths = list(_message_paths(layout['configById']))
     assert len(paths) >= 15
     for path in paths:
@@ -225,8 +235,8 @@ def test_layout_plots_fields_that_exist_on_relayed_topics():
         if topic == script_output:
             assert fields == 'x_d', path
             continue
-        assert topic in LIVE_TOPIC_TYPES, path
-        assert _field_exists(store, LIVE_TOPIC_TYPES[topic], fields), path
+        assert topic in LIVE_CHANNEL_TYPES, path
+        assert _field_exists(store, LIVE_CHANNEL_TYPES[topic], fields), path
     shown = set(re.findall(r'"(\w+![\w]+)"', json.dumps(layout['layout'])))
     assert shown == set(layout['configById'])          # every panel placed, none missing
     assert {p.split('!')[0] for p in shown} >= {'Plot', 'DiagnosticSummary', 'Parameters'}
@@ -234,14 +244,14 @@ def test_layout_plots_fields_that_exist_on_relayed_topics():
     assert {'x and x_d', 'u', 's and d_hat', 'rule activations psi_r'} <= titles
     phase = layout['configById']['Plot!phase_plane']
     assert (phase['xAxisVal'], phase['xAxisPath']['value'], phase['paths'][0]['value']) == \
-        ('custom', '/truss/state.x', '/truss/state.x_dot')
+        ('custom', f'{STATE}.x', f'{STATE}.x_dot')
 
 
 def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
     """/diagnostics (plant, controller, bridge: one status each per second) is relayed, and
     the bridge's own status carries what it relayed and lost."""
     url, _, _ = live_loop
-    code, result, stderr = live_client('stream', url, '/diagnostics', '--seconds', '4',
+    code, result, stderr = live_client('stream', url, DIAGNOSTICS, '--seconds', '4',
                                        '--nominal-rate', '3', '--tolerance', '0.34',
                                        '--all', '1')
     assert code == 0, stderr
@@ -265,11 +275,17 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
         wait_for_log(bridge, r'clients watch /fuzzy_fl_controller\.lambda')
         client = ros_node.create_client(SetParameters, '/fuzzy_fl_controller/set_parameters')
         assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(SetParameters.Request(parameters=[Parameter(
+        request = SetParameters.Request(parameters=[Parameter(
             name='lambda', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                double_value=0.9))]))
-        assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
-        assert future.result().results[0].successful
+                                                double_value=0.9))])
+        # each set publishes a parameter event; the first ones can go out before discovery
+        # has matched the bridge's subscription with the controller's publisher
+        deadline = time.monotonic() + 30.0
+        while watcher.poll() is None and time.monotonic() < deadline:
+            future = client.call_async(request)
+            assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
+            assert future.result().results[0].successful
+            spin_until(ros_node, lambda: watcher.poll() is not None, 1.0)
         out, err = watcher.communicate(timeout=30)
     finally:
         if watcher.poll() is None:
@@ -283,19 +299,19 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
 def test_channels_come_and_go_with_their_publishers(node_processes):
     bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
     url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
-    code, alone, stderr = live_client('channels', url, '--until', '/diagnostics')
+    code, alone, stderr = live_client('channels', url, '--until', DIAGNOSTICS)
     assert code == 0, stderr
-    assert alone['channels'] == ['/diagnostics']           # its own counters, nothing else
+    assert alone['channels'] == [DIAGNOSTICS]           # its own counters, nothing else
     plant = node_processes('truss_plant', 'plant_node', *REALTIME)
-    code, with_plant, stderr = live_client('channels', url, '--until', '/truss/state',
-                                           '--until', '/clock')
+    code, with_plant, stderr = live_client('channels', url, '--until', STATE,
+                                           '--until', CLOCK)
     assert code == 0, stderr
-    assert with_plant['channels'] == ['/clock', '/diagnostics', '/truss/state']
+    assert with_plant['channels'] == sorted([CLOCK, DIAGNOSTICS, STATE])
     assert plant.stop() == 0
-    # /clock is unadvertised after /truss/state (the bridge goes through its topics in order)
-    code, after, stderr = live_client('channels', url, '--until-gone', '/clock')
+    # /clock goes after the state's channel (the bridge goes through its topics in order)
+    code, after, stderr = live_client('channels', url, '--until-gone', CLOCK)
     assert code == 0, stderr
-    assert after['channels'] == ['/diagnostics']
+    assert after['channels'] == [DIAGNOSTICS]
 
 
 def test_a_port_in_use_stops_the_bridge_with_the_address_named(node_processes):

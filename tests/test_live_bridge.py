@@ -101,7 +101,7 @@ def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(l
     assert last['tau'] == pytest.approx(last['step'] * plant.step_size, rel=1e-12)
     assert result['received'] == pytest.approx(5 * nominal, rel=0.05)
     assert result['after_unsubscribe'] == 0          # the unsubscribe was honoured
-    wait_for_log(bridge, r'client \d+ unsubscribed /truss/state')
+    wait_for_log(bridge, r'client \d+ unsubscribed ' + re.escape(STATE))
 
 
 def _refusal(name: str, value) -> str:

@@ -8,7 +8,7 @@ import numpy as np
 
 from conftest import PAPER_YAML
 from fuzzy_fl_controller.closed_loop import simulate
-from fuzzy_fl_controller.tools.simulate import load_scenario
+from fuzzy_fl_controller.scenario import load_scenario
 
 PERIODS = 2
 RIGS = {'/rig_a': ["fuzzy_fl_controller.mode='fl'"],

@@ -11,6 +11,9 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
   <exec_depend>truss_plant</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
@@ -23,9 +26,10 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!-- Imported but without a rosdep key (not packaged for Ubuntu; rosdep's python.yaml has
-       no entry for them): the Python packages mcap, mcap-ros2-support and rosbags. They are
-       installed from PyPI by scripts/setup (requirements.txt, pinned in constraints.txt);
-       on a full ROS install: pip install mcap mcap-ros2-support rosbags. -->
+       no entry for them): the Python packages mcap, mcap-ros2-support, rosbags and
+       foxglove-sdk (live_bridge). They are installed from PyPI by scripts/setup
+       (requirements.txt, pinned in constraints.txt); on a full ROS install:
+       pip install mcap mcap-ros2-support rosbags foxglove-sdk. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

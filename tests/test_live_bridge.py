@@ -1,0 +1,327 @@
+"""The Foxglove live view: live_bridge against a Foxglove protocol client nobody here wrote.
+
+The client is tests/live_client (``@foxglove/ws-protocol``, ``@foxglove/rosmsg2-serialization``,
+installed by scripts/setup with ``npm ci``), run by Node.js.
+"""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import PAPER_YAML, ROOT, spin_until
+from fuzzy_fl_controller import mcap_format
+from fuzzy_fl_controller.live_bridge import LIVE_TOPIC_TYPES
+from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.scenario import load_scenario
+from truss_plant.parameters import ParameterError
+from truss_plant.topics import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
+
+CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
+
+
+def resolved(topic: str) -> str:
+    """The channel name of a topic: its name resolved in the root namespace (the nodes')."""
+    return '/' + topic.lstrip('/')
+
+
+STATE, CLOCK, DIAGNOSTICS = map(resolved, (STATE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC))
+LIVE_CHANNEL_TYPES = {resolved(t): msgtype for t, msgtype in LIVE_TOPIC_TYPES.items()}
+REALTIME = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+
+
+def live_client(*args, timeout=60):
+    """Run the JS client; (exit code, its JSON result or None, stderr)."""
+    node = shutil.which('node')
+    assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
+    assert os.path.isdir(os.path.join(CLIENT_DIR, 'node_modules', '@foxglove', 'ws-protocol')), \
+        'tests/live_client is not installed: run scripts/setup (it runs npm ci there)'
+    result = subprocess.run([node, os.path.join(CLIENT_DIR, 'live_client.mjs'), *args],
+                            capture_output=True, text=True, timeout=timeout, cwd=CLIENT_DIR)
+    lines = result.stdout.strip().splitlines()
+    return result.returncode, (json.loads(lines[-1]) if lines else None), result.stderr
+
+
+def wait_for_log(proc, pattern: str, timeout: float = 30.0) -> re.Match:
+    """The first match of ``pattern`` in the process's log, waiting for it."""
+    deadline = time.monotonic() + timeout
+    while True:
+        with open(proc.log_path, encoding='utf-8', errors='replace') as f:
+            match = re.search(pattern, f.read())
+        if match:
+            return match
+        assert proc.poll() is None, f'{proc.name} exited:\n{proc.log_tail()}'
+        assert time.monotonic() < deadline, \
+            f'{proc.name} never logged {pattern!r}:\n{proc.log_tail()}'
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def live_loop(node_processes):
+    """Realtime plant and controller of the paper case, and a live_bridge on a free port."""
+    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    controller = node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME)
+    node_processes('truss_plant', 'plant_node', *REALTIME)
+    wait_for_log(controller, 'control period')         # its parameter services are up
+    return url, bridge, controller
+
+
+def nominal_state_rate() -> float:
+    """States per wall second of the realtime plant: 1 / (h seconds_per_tau)."""
+    plant, _, tree = load_scenario(PAPER_YAML, [])
+    seconds_per_tau = tree['/**']['seconds_per_tau']
+    return 1.0 / (plant.step_size * seconds_per_tau)
+
+
+def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(live_loop):
+    url, bridge, _ = live_loop
+    nominal = nominal_state_rate()
+    code, result, stderr = live_client('stream', url, STATE, '--seconds', '5',
+                                       '--nominal-rate', repr(nominal), '--tolerance', '0.05')
+    assert code == 0, (stderr, result and {k: result[k] for k in ('received', 'step_gaps')},
+                       bridge.log_tail())
+    channels = {c['topic']: c for c in result['channels']}
+    assert set(channels) == set(LIVE_CHANNEL_TYPES)
+    store = mcap_format.truss_typestore()
+    for topic, msgtype in LIVE_CHANNEL_TYPES.items():
+        assert channels[topic]['schemaName'] == msgtype
+        assert (channels[topic]['encoding'], channels[topic]['schemaEncoding']) == \
+            ('cdr', 'ros2msg')
+    assert result['schema'] == mcap_format.schema_text(store, 'truss_msgs/msg/TrussState')
+    first, last = result['first'], result['last']
+    assert set(first) == {'header', 'step', 'tau', 'x', 'x_dot', 'force', 'command_requested'}
+    assert last['step'] - first['step'] >= 0.9 * 5 * nominal
+    plant, _, _ = load_scenario(PAPER_YAML, [])
+    assert last['tau'] == pytest.approx(last['step'] * plant.step_size, rel=1e-12)
+    assert result['received'] == pytest.approx(5 * nominal, rel=0.05)
+    assert result['after_unsubscribe'] == 0          # the unsubscribe was honoured
+    wait_for_log(bridge, r'client \d+ unsubscribed ' + re.escape(STATE))
+
+
+def _refusal(name: str, value) -> str:
+    """The reason the controller gives for ``value`` (its ParamSpec's error text)."""
+    spec = next(s for s in CONTROLLER_NODE_PARAMS if s.name == name)
+    with pytest.raises(ParameterError) as refused:
+        spec.coerce(value)
+    return str(refused.value)
+
+
+def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
+    from rcl_interfaces.srv import GetParameters
+    url, bridge, _ = live_loop
+    prefix = '/fuzzy_fl_controller.'
+    code, result, stderr = live_client(
+        'params', url, '--get', prefix + 'lambda', '--get', prefix + 'mode',
+        '--set', prefix + 'lambda=0.8', '--set', prefix + 'lambda=1',
+        '--set', prefix + 'mode="fl"', '--set', prefix + 'lambda=-1',
+        '--set', prefix + 'mode=5', '--set', prefix + 'x_desired=[0.5, 0]',
+        '--set', prefix + 'state_bounds=[-2, 2, -20, 20]')
+    assert code == 0, stderr
+    assert 'parameters' in result['capabilities']
+    assert result['get']['values'] == {prefix + 'lambda': 0.6, prefix + 'mode': 'fuzzy'}
+    assert result['get']['types'][prefix + 'lambda'] == 'float64'
+    good_lambda, whole_lambda, good_mode, bad_lambda, bad_mode, read_only, bounds = \
+        result['set']
+    for accepted, value in ((good_lambda, 0.8), (whole_lambda, 1.0), (good_mode, 'fl'),
+                            (bounds, [-2.0, 2.0, -20.0, 20.0])):
+        assert accepted['values'] == {accepted['name']: value}
+        assert accepted['statuses'] == []
+    assert bounds['types'] == {bounds['name']: 'float64_array'}   # whole numbers, still doubles
+    for refused, kept, reason in (
+            (bad_lambda, 1.0, _refusal('lambda', -1.0)),
+            (bad_mode, 'fl', _refusal('mode', 5)),
+            (read_only, [0.68, 0.0], 'Trying to set a read-only parameter: x_desired.')):
+        assert refused['values'] == {refused['name']: kept}
+        assert [s['message'] for s in refused['statuses']] == \
+            [f"Setting parameter {refused['name']} failed: {reason}"]
+        assert refused['statuses'][0]['level'] == 2          # error
+    # the controller itself holds the accepted values
+    client = ros_node.create_client(GetParameters, '/fuzzy_fl_controller/get_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(GetParameters.Request(names=['lambda', 'mode', 'state_bounds']))
+    assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
+    lambda_, mode, state_bounds = future.result().values
+    assert (lambda_.double_value, mode.string_value) == (1.0, 'fl')
+    assert list(state_bounds.double_array_value) == [-2.0, 2.0, -20.0, 20.0]
+    wait_for_log(bridge, re.escape(f'Setting parameter {prefix}lambda failed: '))
+
+
+def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
+    """run_experiment --live: a client that subscribed everything and stopped reading; the
+    lockstep run still ends with every state and command recorded."""
+    node = shutil.which('node')
+    assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
+    run = subprocess.Popen([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+                            '--params', PAPER_YAML, '--periods', '10', '--out', str(tmp_path),
+                            '--no-progress', '--live', '0', '--timeout', '300'],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stalled = None
+    try:
+        line = run.stderr.readline()
+        while line and 'live view: ' not in line:
+            line = run.stderr.readline()
+        assert line, 'run_experiment ended without printing the live view address'
+        url = re.search(r'live view: (ws://\S+)', line).group(1)
+        stalled = subprocess.Popen([node, os.path.join(CLIENT_DIR, 'live_client.mjs'), 'stall',
+                                    url], stdout=subprocess.PIPE, text=True, cwd=CLIENT_DIR)
+        started = stalled.stdout.readline()
+        assert json.loads(started)['stalled'], 'the client subscribed nothing'
+        errors = run.stderr.read()
+        assert run.wait(timeout=300) == 0, errors
+        output = run.stdout.read()
+    finally:
+        for proc in (stalled, run):
+            if proc is not None and proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert '20000 states, 4000 commands recorded' in output
+    bridge_log = (tmp_path / 'live_bridge.log').read_text()
+    relayed = int(re.search(r'relayed (\d+)', bridge_log).group(1))
+    assert relayed > 0, bridge_log
+
+
+LAYOUT = os.path.join(ROOT, 'config', 'foxglove_layout.json')
+PATH_RE = re.compile(r'^(/[\w/]+)\.([\w.\[\]]+)$')
+
+
+def _message_paths(value):
+    """Every string in the layout's panel configs that is a message path /topic.field..."""
+    if isinstance(value, dict):
+        for v in value.values():
+            yield from _message_paths(v)
+    elif isinstance(value, list):
+        for v in value:
+            yield from _message_paths(v)
+    elif isinstance(value, str) and PATH_RE.match(value):
+        yield value
+
+
+def _field_exists(store, msgtype: str, fields: str) -> bool:
+    """``fields`` (a.b[2].c) names a field of ``msgtype`` in its definition."""
+    for part in fields.split('.'):
+        name, _, index = part.partition('[')
+        found = dict(store.fielddefs[msgtype][1]).get(name)
+        if found is None:
+            return False
+        kind, detail = found
+        if index:                                    # an array: look at its elements
+            if kind.name not in ('ARRAY', 'SEQUENCE'):
+                return False
+            kind, detail = detail[0]
+        msgtype = detail if kind.name == 'NAME' else None
+        if msgtype is None and part != fields.split('.')[-1]:
+            return False                             # a base type has no fields
+    return True
+
+
+def test_layout_plots_fields_that_exist_on_relayed_topics():
+    with open(LAYOUT, encoding='utf-8') as f:
+        layout = json.load(f)
+    store = mcap_format.truss_typestore()
+    (script,) = layout['userNodes'].values()
+    script_inputs = json.loads(re.search(r'inputs = (\[.*?\]);', script['sourceCode']).group(1))
+    script_output = re.search(r'output = "(.*?)";', script['sourceCode']).group(1)
+    assert set(script_inputs) <= set(LIVE_CHANNEL_TYPES)
+    paths = list(_message_paths(layout['configById']))
+    assert len(paths) >= 15
+    for path in paths:
+        topic, fields = PATH_RE.match(path).groups()
+        if topic == script_output:
+            assert fields == 'x_d', path
+            continue
+        assert topic in LIVE_CHANNEL_TYPES, path
+        assert _field_exists(store, LIVE_CHANNEL_TYPES[topic], fields), path
+    shown = set(re.findall(r'"(\w+![\w]+)"', json.dumps(layout['layout'])))
+    assert shown == set(layout['configById'])          # every panel placed, none missing
+    assert {p.split('!')[0] for p in shown} >= {'Plot', 'DiagnosticSummary', 'Parameters'}
+    titles = {c.get('foxglovePanelTitle') for c in layout['configById'].values()}
+    assert {'x and x_d', 'u', 's and d_hat', 'rule activations psi_r'} <= titles
+    phase = layout['configById']['Plot!phase_plane']
+    assert (phase['xAxisVal'], phase['xAxisPath']['value'], phase['paths'][0]['value']) == \
+        ('custom', f'{STATE}.x', f'{STATE}.x_dot')
+
+
+def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
+    """/diagnostics (plant, controller, bridge: one status each per second) is relayed, and
+    the bridge's own status carries what it relayed and lost."""
+    url, _, _ = live_loop
+    code, result, stderr = live_client('stream', url, DIAGNOSTICS, '--seconds', '4',
+                                       '--nominal-rate', '3', '--tolerance', '0.34',
+                                       '--all', '1')
+    assert code == 0, stderr
+    statuses = {s['name']: s for m in result['messages'] for s in m['status']}
+    assert {'/truss_plant', '/fuzzy_fl_controller', '/live_bridge'} <= set(statuses)
+    bridge = {kv['key']: kv['value'] for kv in statuses['/live_bridge']['values']}
+    assert {'relayed', 'lost_before_bridge', 'client_backlog', 'clients_subscribed'} <= \
+        set(bridge)
+    assert int(bridge['relayed']) > 0 and bridge['client_backlog'] == '1024'
+
+
+def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loop, ros_node):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    url, bridge, _ = live_loop
+    watcher = subprocess.Popen([shutil.which('node'), os.path.join(CLIENT_DIR, 'live_client.mjs'),
+                                'watch', url, '/fuzzy_fl_controller.lambda', '0.9'],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               cwd=CLIENT_DIR)
+    try:
+        wait_for_log(bridge, r'clients watch /fuzzy_fl_controller\.lambda')
+        client = ros_node.create_client(SetParameters, '/fuzzy_fl_controller/set_parameters')
+        assert client.wait_for_service(timeout_sec=10.0)
+        request = SetParameters.Request(parameters=[Parameter(
+            name='lambda', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                double_value=0.9))])
+        # each set publishes a parameter event; the first ones can go out before discovery
+        # has matched the bridge's subscription with the controller's publisher
+        deadline = time.monotonic() + 30.0
+        while watcher.poll() is None and time.monotonic() < deadline:
+            future = client.call_async(request)
+            assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
+            assert future.result().results[0].successful
+            spin_until(ros_node, lambda: watcher.poll() is not None, 1.0)
+        out, err = watcher.communicate(timeout=30)
+    finally:
+        if watcher.poll() is None:
+            watcher.kill()
+            watcher.wait()
+    assert watcher.returncode == 0, err
+    assert json.loads(out.splitlines()[-1])['update'] == [
+        {'name': '/fuzzy_fl_controller.lambda', 'value': 0.9, 'type': 'float64'}]
+
+
+def test_channels_come_and_go_with_their_publishers(node_processes):
+    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    code, alone, stderr = live_client('channels', url, '--until', DIAGNOSTICS)
+    assert code == 0, stderr
+    assert alone['channels'] == [DIAGNOSTICS]           # its own counters, nothing else
+    plant = node_processes('truss_plant', 'plant_node', *REALTIME)
+    code, with_plant, stderr = live_client('channels', url, '--until', STATE,
+                                           '--until', CLOCK)
+    assert code == 0, stderr
+    assert with_plant['channels'] == sorted([CLOCK, DIAGNOSTICS, STATE])
+    assert plant.stop() == 0
+    # /clock goes after the state's channel (the bridge goes through its topics in order)
+    code, after, stderr = live_client('channels', url, '--until-gone', CLOCK)
+    assert code == 0, stderr
+    assert after['channels'] == [DIAGNOSTICS]
+
+
+def test_a_port_in_use_stops_the_bridge_with_the_address_named(node_processes):
+    first = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    port = wait_for_log(first, r'live view on ws://127\.0\.0\.1:(\d+)').group(1)
+    second = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', f'port:={port}',
+                            name='second_bridge')
+    second.expected_exit_code = 2
+    deadline = time.monotonic() + 30
+    while second.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert second.poll() == 2, second.log_tail()
+    assert f'cannot serve on 127.0.0.1:{port}' in second.log_tail()

@@ -136,7 +136,9 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
     for refused, kept, reason in (
             (bad_lambda, 1.0, _refusal('lambda', -1.0)),
             (bad_mode, 'fl', _refusal('mode', 5)),
-            (read_only, [0.68, 0.0], 'Trying to set a read-only parameter: x_desired.')):
+            (read_only, [0.68, 0.0], "parameter 'x_desired' needs a reconfiguration: "
+                                     'refused while the node is active (deactivate and '
+                                     'cleanup first)')):
         assert refused['values'] == {refused['name']: kept}
         assert [s['message'] for s in refused['statuses']] == \
             [f"Setting parameter {refused['name']} failed: {reason}"]

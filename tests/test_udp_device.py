@@ -193,26 +193,39 @@ def test_check_plant_passes_against_driver_node_and_truss_device(node_processes,
 def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
         ros_node, node_processes, truss_device):
     """Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
-    kill -9 of the device: the driver's read times out (AdapterError naming the device) and
-    it publishes no more states, the controller goes to the safe command; a new device on the
-    same port with a new driver (and controller) converges again."""
+    kill -9 of the device: the driver's read times out (AdapterError naming the device),
+    /diagnostics says ERROR within 100 ms, the driver ends unconfigured and publishes no
+    more states, the controller goes to the safe command; a new device on the same port,
+    the driver configured and activated again (lifecycle services), the same controller
+    converges again."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from lifecycle_client import change_state, get_state
+    errors = []
+    ros_node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda msg: errors.extend(time.monotonic() for st in msg.status
+                                  if st.name == '/truss_plant'
+                                  and st.level == DiagnosticStatus.ERROR), 10)
     probe = Probe(ros_node)
     device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
-    controller = node_processes('fuzzy_fl_controller', 'controller_node',
-                                *_realtime(SECONDS_PER_TAU_1KHZ), name='controller_1')
+    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
     driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                           '-p', 'expected_subscribers:=2', name='driver_1')
+                           '-p', 'expected_subscribers:=2')
     probe.spin_until(lambda: probe.tau_after(0, 50.0), 60.0, 'the driver did not reach tau 50')
     probe.converged(0)
     assert all(s.fault == '' for s in probe.statuses[-100:])
+    assert not errors, 'the driver reported ERROR before the kill'
 
     _kill9(device.proc)
     killed = time.monotonic()
-    probe.spin_until(lambda: driver.last_line_with('AdapterError: '), 10.0,
-                     'the driver logged no AdapterError')
+    probe.spin_until(lambda: errors, 10.0, 'the driver sent no ERROR on /diagnostics')
+    # the read timeout (0.05 s) plus the way here; arrival at this probe is later than the
+    # driver's report, so this bounds the driver's own delay from above
+    assert errors[0] - killed < 0.1 + 0.05, f'ERROR {errors[0] - killed:.3f} s after the kill'
     reason = driver.last_line_with('AdapterError: ')
     assert reason.startswith(f'no sample from the device at {device.address} for '), reason
     assert '(device_read_timeout 0.05 s' in reason
+    assert get_state(ros_node, 'truss_plant') == 'unconfigured'
     probe.spin_until(lambda: len(probe.statuses) > 5 and all(
         s.fault == 'state_stale' and s.force == 0.0 for s in probe.statuses[-5:]), 5.0,
         'the controller did not go to the safe command')
@@ -222,25 +235,17 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     held = [(s.x, s.x_dot, s.force) for s in probe.states]
     run = len(list(next(itertools.groupby(reversed(held)))[1]))
     assert 1 <= run <= 150, f'the last sample was published {run} times (0.05 s: ~50)'
-    assert time.monotonic() - killed < 10.0
-    assert driver.stop() == 0
 
-    # A new controller too: the safe commands of this one carry the step of the dead plant's
-    # last state, and a new realtime plant side then ignores every command of the new plant's
-    # lower steps as out of order (plant_node/controller_node, not the transport).
-    assert controller.stop() == 0
-    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ),
-                   name='controller_2')
+    # the rig comes back: configure and activate the same driver, the same controller
     port = int(device.address.rsplit(':', 1)[1])
     device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
     since = len(probe.states)
-    _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                  '-p', 'expected_subscribers:=2', name='driver_2')
+    assert change_state(ros_node, 'truss_plant', 'configure')
+    assert change_state(ros_node, 'truss_plant', 'activate')
     probe.spin_until(lambda: probe.tau_after(since, 40.0), 60.0,
-                     'the new driver did not reach tau 40')
-    assert probe.states[since].step == 0
+                     'the reconfigured driver did not reach tau 40')
     probe.converged(since)
-    assert device.proc.stop() == 0
+    assert device.proc.stop() == 0          # the driver exits 0: its fault was recovered
 
 
 def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(

@@ -13,7 +13,6 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
   <exec_depend>truss_plant</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

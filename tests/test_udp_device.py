@@ -56,7 +56,9 @@ class Device:
 @pytest.fixture
 def truss_device(tmp_path):
     """Start truss_device processes; on teardown stop them and check a clean exit (0, or
-    -9 where a test killed one)."""
+    -9 where a test killed one). Request it before ``node_processes``: fixtures end in the
+    reverse order, so the driver stops before its device (a device gone first is a fault of
+    the driver, exit code 1)."""
     started = []
 
     def start(name, seconds_per_tau, port=0, *args):
@@ -172,7 +174,7 @@ def test_a_udp_driver_that_cannot_start_exits_2_naming_why(params, message):
     assert 'Traceback' not in result.stderr
 
 
-def test_check_plant_passes_against_driver_node_and_truss_device(node_processes, truss_device,
+def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, node_processes,
                                                                  tmp_path):
     device = truss_device('truss_device', SECONDS_PER_TAU_100HZ)
     _start_driver(node_processes, device, SECONDS_PER_TAU_100HZ,
@@ -191,7 +193,7 @@ def test_check_plant_passes_against_driver_node_and_truss_device(node_processes,
 
 
 def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
-        ros_node, node_processes, truss_device):
+        ros_node, truss_device, node_processes):
     """Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
     kill -9 of the device: the driver's read times out (AdapterError naming the device),
     /diagnostics says ERROR within 100 ms, the driver ends unconfigured and publishes no
@@ -245,11 +247,11 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     probe.spin_until(lambda: probe.tau_after(since, 40.0), 60.0,
                      'the reconfigured driver did not reach tau 40')
     probe.converged(since)
-    assert device.proc.stop() == 0          # the driver exits 0: its fault was recovered
+    assert driver.stop() == 0               # its fault was recovered: exit code 0
 
 
 def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
-        ros_node, node_processes, truss_device):
+        ros_node, truss_device, node_processes):
     """device_restart resync (and a read timeout longer than the restart takes): kill -9 of
     truss_device and a new one on its port; the driver holds the last sample meanwhile, then
     reads the new session (x back at its initial 0.3) and the loop converges again, all
@@ -284,7 +286,7 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
 
 
 def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
-        ros_node, node_processes, truss_device):
+        ros_node, truss_device, node_processes):
     """SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the
     driver keeps its rate, publishing the held sample (x frozen) during the stall; the
     device, resumed, catches up its steps and zeroes the force of those that its command
@@ -322,7 +324,7 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
 
 
 def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
-        ros_node, node_processes, truss_device):
+        ros_node, truss_device, node_processes):
     """Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
     the device's, a few thousand per second for 2 s while the fuzzy controller holds x_d:
     nothing crashes, no read of the driver fails, the loop stays at x_d, the device counts."""

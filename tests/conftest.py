@@ -1,7 +1,12 @@
-"""Shared fixtures for the multi-process ROS tests (run them through scripts/test)."""
+"""Shared fixtures and helpers for the tests (run them through scripts/test).
+
+The isolation of every test (its own ROS domain, no process outliving it) is in the root
+conftest.py, for the whole suite.
+"""
 
 import os
 import time
+import warnings
 
 import pytest
 
@@ -9,6 +14,17 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
 
 
+class RetriedAttempt(UserWarning):
+    """A failed attempt of a test that retries internally (shown in the warnings summary)."""
+
+
+def report_failed_attempt(what: str, attempt: int, attempts: int, detail: str) -> None:
+    """Make a failed attempt of an internal retry visible in the run's output."""
+    warnings.warn(RetriedAttempt(f'{what}: attempt {attempt} of {attempts} failed: {detail}'),
+                  stacklevel=2)
+
+
+# ---------------------------------------------------------------- ROS helpers
 @pytest.fixture
 def ros_node():
     """An rclpy node in a private context, with an executor; shut down after the test."""
@@ -34,6 +50,21 @@ def spin_until(node, predicate, timeout: float) -> bool:
             return True
         node.executor_for_test.spin_once(timeout_sec=0.05)
     return predicate()
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.02):
+    """Poll ``predicate()`` until true; fail naming ``what`` did not happen within ``timeout``.
+
+    Returns the predicate's (true) value.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            pytest.fail(f'{what}: did not happen within {timeout} s', pytrace=False)
+        time.sleep(interval)
 
 
 @pytest.fixture

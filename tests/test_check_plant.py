@@ -8,10 +8,11 @@ import sys
 
 import pytest
 
-from conftest import PAPER_YAML, ROOT
+from conftest import PAPER_YAML, ROOT, report_failed_attempt
 
 CLAUSES = ['topic types', 'qos', 'rate', 'jitter', 'monotonic', 'command response',
            'handshake']
+TIMING_CLAUSES = {'rate', 'jitter'}           # the ones a loaded machine can fail
 BROKEN_PLANT = os.path.join(ROOT, 'tests', 'broken_plant.py')
 # h = pi / 500 tau per plant step; this scale makes it 10 ms of wall time (plant at 100 Hz),
 # a rate whose default jitter bound (5 ms) a loaded two-core machine holds
@@ -57,9 +58,16 @@ def test_simulated_plant_conforms_in_realtime(node_processes, tmp_path):
     args = ('--set', "/**.time_mode='realtime'",
             '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}',
             '--max-jitter-us', '15000')
-    code, report, out = check_plant(tmp_path, *args)
-    if [name for name, ok in verdicts(report).items() if not ok] == ['jitter']:
-        code, report, out = check_plant(tmp_path, *args)    # one more window
+    # Only the timing clauses depend on the machine's load: a window where they alone fail
+    # is measured once more, and the failed attempt is reported (a RetriedAttempt warning).
+    attempts = 2
+    for attempt in range(1, attempts + 1):
+        code, report, out = check_plant(tmp_path, *args)
+        failed = [name for name, ok in verdicts(report).items() if not ok] if report else None
+        if attempt == attempts or not failed or not set(failed) <= TIMING_CLAUSES:
+            break
+        measured = {c['name']: c['measured'] for c in report['clauses'] if not c['passed']}
+        report_failed_attempt('realtime check_plant', attempt, attempts, str(measured))
     assert code == 0, out
     assert report['mode'] == 'realtime', out
     assert all(verdicts(report).values()), out

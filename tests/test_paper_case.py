@@ -54,8 +54,11 @@ def test_controlled_metrics_match_the_reference(runs, mode):
 
 
 def test_fuzzy_beats_fl_and_adaptive_beats_fuzzy(runs):
-    errors = [runs[m][3]['rms_error'] for m in ('fl', 'fuzzy', 'adaptive')]
-    assert errors[0] > 10 * errors[1] > 10 * errors[2] / 4
+    """Each mode's rms and max error is below the previous one's (by 10x and 3x here)."""
+    for key in ('rms_error', 'max_abs_error'):
+        fl, fuzzy, adaptive = (runs[m][3][key] for m in ('fl', 'fuzzy', 'adaptive'))
+        assert fl > 10 * fuzzy, key
+        assert fuzzy > 3 * adaptive, key
 
 
 def test_uncontrolled_response_is_large_and_snaps_through(runs):

@@ -4,7 +4,10 @@ import os
 import threading
 import time
 
+import numpy as np
 import pytest
+
+from conftest import wait_for
 
 
 def _steady():
@@ -17,11 +20,13 @@ class Ticks:
 
     def __init__(self, stall: float = 0.0, stop_after: int = 0):
         self.dues = []
+        self.times = []                 # time.monotonic() at each tick
         self.stall = stall
         self.stop_after = stop_after
         self.thread_names = set()
 
     def __call__(self, due):
+        self.times.append(time.monotonic())
         self.dues.append(due)
         self.thread_names.add(threading.current_thread().name)
         if self.stall and len(self.dues) == 3:
@@ -33,28 +38,34 @@ def test_ticks_at_the_period_on_its_own_thread_and_stops():
     from truss_plant.ros_interface import RateLoop
     ticks = Ticks()
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
+    start = time.monotonic()
     loop.start()
-    time.sleep(0.4)
+    wait_for(lambda: sum(ticks.dues) >= 200, 20.0, '200 periods of 2 ms ticked')
     loop.stop()
-    assert not loop.running
+    stopped = time.monotonic()
+    assert not loop.running                       # the thread ended: no tick after stop()
     assert ticks.thread_names == {'test_loop'}
-    assert 180 <= sum(ticks.dues) <= 201          # 0.4 s / 2 ms, absolute schedule
-    n = len(ticks.dues)
-    time.sleep(0.02)
-    assert len(ticks.dues) == n                   # stopped means no more ticks
+    periods = np.cumsum(ticks.dues)               # absolute schedule: never ahead of time
+    assert np.all(np.array(ticks.times) - start >= periods * 0.002), 'a tick came early'
+    assert periods[-1] <= (stopped - start) / 0.002
 
 
 def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
+    """A 21 ms stall in the third tick: the next tick is passed the 10 or more periods due,
+    and the schedule stays start + k period (a schedule restarted after the stall would lag
+    it by 10 periods from then on)."""
     from truss_plant.ros_interface import RateLoop
     ticks = Ticks(stall=0.021)
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
     start = time.monotonic()
     loop.start()
-    time.sleep(0.3)
+    wait_for(lambda: len(ticks.dues) >= 100, 20.0, '100 ticks of a 2 ms loop')
     loop.stop()
-    elapsed = time.monotonic() - start
-    assert max(ticks.dues) >= 10                  # the 21 ms stall: 10 or 11 periods at once
-    assert abs(sum(ticks.dues) - elapsed / 0.002) <= 2
+    assert max(ticks.dues) >= 10                  # the 21 ms stall: 10 or more at once
+    periods = np.cumsum(ticks.dues)
+    behind = (np.array(ticks.times) - start) / 0.002 - periods   # periods the tick is late
+    assert np.all(behind >= 0), 'a tick came early'
+    assert np.median(behind[-50:]) < 2.0, behind[-50:]
 
 
 def test_tick_returning_false_ends_the_loop():
@@ -62,8 +73,7 @@ def test_tick_returning_false_ends_the_loop():
     ticks = Ticks(stop_after=5)
     loop = RateLoop(_steady(), 1_000_000, ticks, 'test_loop')
     loop.start()
-    time.sleep(0.1)
-    assert not loop.running
+    wait_for(lambda: not loop.running, 10.0, 'the loop ended after tick returned False')
     assert len(ticks.dues) == 5
     loop.stop()                                   # stopping an ended loop is fine
 
@@ -79,8 +89,7 @@ def test_refused_priority_is_reported_and_the_loop_runs_anyway(monkeypatch):
     loop = ros_interface.RateLoop(_steady(), 1_000_000, ticks, 'test_loop', priority=50,
                                   on_priority_refused=reasons.append)
     loop.start()
-    time.sleep(0.1)
-    loop.stop()
+    wait_for(lambda: not loop.running, 10.0, 'the loop ended after its third tick')
     assert len(ticks.dues) == 3
     assert len(reasons) == 1 and 'Operation not permitted' in reasons[0]
     assert ros_interface.set_thread_priority(0) is None      # 0: nothing asked, nothing refused
@@ -117,14 +126,14 @@ def test_follows_simulation_time_and_restarts_after_a_backward_jump():
     for ms in range(10_001, 10_101):              # 100 ms simulated, 1 ms per update
         set_time(ms)
         time.sleep(0.0005)
-    time.sleep(0.05)
-    assert 19 <= sum(ticks.dues) <= 20
+    wait_for(lambda: sum(ticks.dues) >= 19, 10.0, '19 periods ticked after 100 ms of /clock')
+    assert sum(ticks.dues) <= 20
     before = sum(ticks.dues)
     set_time(0)                                   # jumped back
-    time.sleep(0.05)
     for ms in range(1, 51):
         set_time(ms)
         time.sleep(0.0005)
-    time.sleep(0.05)
+    wait_for(lambda: sum(ticks.dues) - before >= 9, 10.0,
+             '9 periods ticked after the backward jump and 50 ms of /clock')
     loop.stop()
-    assert 9 <= sum(ticks.dues) - before <= 10
+    assert sum(ticks.dues) - before <= 10

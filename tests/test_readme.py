@@ -2,6 +2,7 @@
 
 import os
 
+import pytest
 from fuzzy_fl_controller.tools.param_table import BEGIN, END, table
 from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS
 from truss_plant.model import PLANT_PARAMS
@@ -35,10 +36,8 @@ def test_regenerating_the_table_replaces_only_the_block_and_a_failure_loses_noth
         raise ValueError('a spec the table cannot show')
     path.write_text(original, encoding='utf-8')
     monkeypatch.setattr(param_table, 'table', broken)
-    try:
+    with pytest.raises(ValueError, match='a spec the table cannot show'):
         param_table.update(str(path))
-    except ValueError:
-        pass
     assert path.read_text(encoding='utf-8') == original
     assert sorted(os.listdir(tmp_path)) == ['README.md']
 

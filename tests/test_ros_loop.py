@@ -9,8 +9,10 @@ import time
 from ament_index_python.packages import get_package_prefix
 import numpy as np
 import pytest
+from scipy.stats import theilslopes
 
-from conftest import PAPER_YAML, spin_until
+from conftest import PAPER_YAML, spin_until, wait_for
+from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.tools.processes import find_executable
 from fuzzy_fl_controller.tools.simulate import load_scenario
@@ -62,6 +64,16 @@ def test_runner_rejects_an_inconsistent_parameter_set_before_starting(tmp_path):
     assert not (tmp_path / 'truss_plant.log').exists()
 
 
+def _gone(pid: int) -> bool:
+    """True once process ``pid`` has ended (reaped: an orphan's parent here is pytest, the
+    suite's subreaper, see conftest.py)."""
+    try:
+        os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        pass
+    return not os.path.exists(f'/proc/{pid}')
+
+
 def _child_pid(parent, name, timeout):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -89,28 +101,44 @@ def long_run(tmp_path):
             runner.wait(30)
 
 
-def test_runner_names_the_process_that_failed(tmp_path):
+def _wait_until_the_loop_steps(ros_node, runner):
+    """Wait for the plant of ``runner`` to be up and stepping: a state past step 0 seen by a
+    best-effort probe (it never holds the plant back)."""
+    from rclpy.qos import qos_profile_sensor_data
+    from truss_msgs.msg import TrussState
+    from truss_plant.ros_interface import STATE_TOPIC
+    steps = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: steps.append(m.step),
+                                 qos_profile_sensor_data)
+    assert spin_until(ros_node, lambda: (steps and steps[-1] > 0) or runner.poll() is not None,
+                      60.0), 'no state past step 0 within 60 s of the runner\'s start'
+    assert runner.poll() is None, runner.communicate()[1]
+
+
+def test_runner_names_the_process_that_failed(ros_node, tmp_path):
     with long_run(tmp_path) as runner:
         victim = _child_pid(runner.pid, 'controller_node', 30)
-        assert victim is not None
-        time.sleep(2.0)                      # mid-run
+        assert victim is not None, 'no controller_node child of the runner within 30 s'
+        _wait_until_the_loop_steps(ros_node, runner)      # mid-run
         os.kill(victim, 9)
         _, err = runner.communicate(timeout=60)
     assert runner.returncode == 1
     assert 'FAILED: fuzzy_fl_controller exited early with code -9' in err
 
 
-def test_runner_stops_everything_on_sigint(tmp_path):
+@pytest.mark.parametrize('signal_number', [2, 15])
+def test_runner_stops_everything_on_sigint_and_sigterm(ros_node, tmp_path, signal_number):
     with long_run(tmp_path) as runner:
         plant = _child_pid(runner.pid, 'plant_node', 30)
-        assert plant is not None
-        time.sleep(2.0)
-        runner.send_signal(2)
+        assert plant is not None, 'no plant_node child of the runner within 30 s'
+        _wait_until_the_loop_steps(ros_node, runner)
+        runner.send_signal(signal_number)
         _, err = runner.communicate(timeout=60)
-    assert 'FAILED: interrupted' in err and runner.returncode == 1
-    assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1
+    assert 'FAILED: interrupted' in err and runner.returncode == 1, err
+    assert _gone(plant)
     assert 'shutting down' in (tmp_path / 'truss_plant.log').read_text()
-    assert (tmp_path / 'trajectory.csv').exists()
+    recorded = np.loadtxt(tmp_path / 'trajectory.csv', delimiter=',', skiprows=1, ndmin=2)
+    assert len(recorded) >= 1, 'no state recorded before the signal'
 
 
 def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_path):
@@ -126,13 +154,20 @@ def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_pa
                                  LOOP_QOS)
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
     node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=2')
-    assert spin_until(ros_node, lambda: len(arrivals['command']) > 200, 20.0)
-    t0 = time.monotonic() + 0.5          # past start-up, then a 5 s window
-    spin_until(ros_node, lambda: time.monotonic() > t0 + 5.2, 10.0)
-    for topic, nominal in (('state', 1000.0), ('command', 200.0)):
-        t = np.array(arrivals[topic])
-        count = np.count_nonzero((t >= t0) & (t < t0 + 5.0))
-        assert count / 5.0 == pytest.approx(nominal, rel=0.02), topic
+    assert spin_until(ros_node, lambda: len(arrivals['command']) > 200, 20.0), \
+        'fewer than 200 commands within 20 s of the start'
+    n_state, n_command = len(arrivals['state']), len(arrivals['command'])
+    assert spin_until(ros_node, lambda: len(arrivals['state']) >= n_state + 5000
+                      and len(arrivals['command']) >= n_command + 1000, 30.0), \
+        'fewer than 5000 states and 1000 commands within 30 s'
+    # the rate is the slope of the message count over arrival time, by Theil-Sen: robust to
+    # a backlog the probe itself builds up (and catches up) while it is starved of CPU
+    for topic, nominal, start in (('state', 1000.0, n_state), ('command', 200.0, n_command)):
+        t = np.array(arrivals[topic][start:])
+        index = np.arange(len(t))
+        pick = slice(None, None, max(len(t) // 500, 1))
+        rate = theilslopes(index[pick], t[pick]).slope
+        assert rate == pytest.approx(nominal, rel=0.02), topic
 
 
 def _fifo_priorities(pid: int) -> list:
@@ -154,7 +189,8 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
     either way the loop runs."""
     from truss_msgs.msg import ForceCommand
     from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, set_thread_priority
-    allowed = set_thread_priority(1) is None
+    refused = set_thread_priority(1)
+    allowed = refused is None
     if allowed:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
@@ -178,6 +214,9 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
             if priority and not allowed:
                 assert 'SCHED_FIFO refused' in proc.log_tail(), proc.log_tail()
         assert plant.stop() == 0 and controller.stop() == 0
+    if not allowed:
+        pytest.skip(f'SCHED_FIFO refused here ({refused}): the loops ran and warned, but '
+                    'their FIFO priorities were not checked')
 
 
 def _call_set_parameters(node, target, parameters):
@@ -190,41 +229,77 @@ def _call_set_parameters(node, target, parameters):
     return future.result().results
 
 
+class LockstepRequester:
+    """Plays the lockstep plant to a controller: publishes requests, collects the answers."""
+
+    def __init__(self, ros_node):
+        from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+        from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
+                                               STATUS_QOS, STATUS_TOPIC)
+        self.node = ros_node
+        self.commands, self.statuses = [], []
+        ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,
+                                     STATUS_QOS)
+        # the controller answers once its command topic has a subscriber (here: the probe)
+        ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, self.commands.append,
+                                     LOOP_QOS)
+        self.state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+        self.message = TrussState
+        self.step = 0
+        assert spin_until(ros_node, lambda: self.state_pub.get_subscription_count() > 0,
+                          15.0), 'the controller did not subscribe to the states in 15 s'
+
+    def request(self, x, x_dot=0.0, step=None):
+        """Request a command for (x, x_dot) at a new step (or ``step``); (command, status)."""
+        if step is None:
+            self.step += 5
+            step = self.step
+        n, m = len(self.commands), len(self.statuses)
+        self.state_pub.publish(self.message(step=step, x=x, x_dot=x_dot,
+                                            command_requested=True))
+        assert spin_until(self.node, lambda: len(self.commands) > n, 10.0), \
+            f'no command for the request of step {step} within 10 s'
+        assert self.commands[-1].step == step
+        if not spin_until(self.node, lambda: len(self.statuses) > m, 2.0):
+            return self.commands[-1], None
+        assert self.statuses[-1].step == step
+        return self.commands[-1], self.statuses[-1]
+
+
 def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, tmp_path):
+    """Each answer is the core's (control_law) for the parameters of the moment: from the
+    file, after valid changes; refused changes leave them as they were."""
     from rclpy.parameter import Parameter
-    from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_plant.ros_interface import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                           STATUS_TOPIC)
     params = tmp_path / 'controller.yaml'
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n'
                       '    mode: fl\n    lambda: 0.8\n    x_desired: [0.5, 0.0]\n')
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', str(params))
-    statuses = []
-    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
-    # the controller answers once its command topic has a subscriber (here: the probe)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, lambda m: None, LOOP_QOS)
-    state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
-    step = [0]
+    core = FuzzyFeedbackLinearization.from_dict({'mode': 'fl', 'lambda': 0.8,
+                                                 'x_desired': [0.5, 0.0]})
+    loop = LockstepRequester(ros_node)
 
-    def request():
-        step[0] += 5
-        state_pub.publish(TrussState(step=step[0], x=0.6, x_dot=0.0, command_requested=True))
+    def answer_is_the_cores(x, x_dot=0.0):
+        command, status = loop.request(x, x_dot)
+        expected = core.compute(x, x_dot)
+        assert command.force == pytest.approx(expected.force, rel=1e-12, abs=1e-15)
+        assert status.force == command.force
+        assert status.disturbance_estimate == pytest.approx(
+            expected.disturbance_estimate, rel=1e-12, abs=1e-15)
+        assert status.s == pytest.approx(expected.s, rel=1e-12)
+        return status
 
-    assert spin_until(ros_node, lambda: state_pub.get_subscription_count() > 0, 10.0)
-    request()
-    assert spin_until(ros_node, lambda: statuses, 10.0)
-    first = statuses[-1]
+    first = answer_is_the_cores(0.6)
     assert first.mode == 'fl' and first.error == pytest.approx(0.1)      # from the file
     assert first.s == pytest.approx(0.8 ** 2 * 0.1)                      # lambda = 0.8
+    assert first.disturbance_estimate == 0.0                              # fl: no d_hat
 
     ok = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
                               [Parameter('mode', value='fuzzy'), Parameter('lambda', value=0.6)])
     assert all(r.successful for r in ok)
-    n = len(statuses)
-    request()
-    assert spin_until(ros_node, lambda: len(statuses) > n, 10.0)
-    assert statuses[-1].mode == 'fuzzy' and statuses[-1].s == pytest.approx(0.036)
-    assert statuses[-1].disturbance_estimate != 0.0
+    core.reconfigure(**{'mode': 'fuzzy', 'lambda': 0.6})
+    status = answer_is_the_cores(0.6)
+    assert status.mode == 'fuzzy' and status.s == pytest.approx(0.036)
+    assert status.disturbance_estimate != 0.0
 
     bad = _call_set_parameters(ros_node, 'fuzzy_fl_controller', [Parameter('lambda', value=-1.0)])
     assert not bad[0].successful and "'lambda' = -1.0" in bad[0].reason
@@ -234,10 +309,62 @@ def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, 
     bad = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
                                [Parameter('alpha2_hat', value=90.0)])
     assert not bad[0].successful and 'read-only' in bad[0].reason
-    n = len(statuses)
-    request()
-    assert spin_until(ros_node, lambda: len(statuses) > n, 10.0)
-    assert statuses[-1].s == pytest.approx(0.036)                         # still lambda 0.6
+    assert answer_is_the_cores(0.6).s == pytest.approx(0.036)            # still lambda 0.6
+
+
+def test_valid_changes_of_outputs_bounds_and_limit_change_the_force(ros_node, node_processes):
+    """fuzzy_outputs, force_limit and state_bounds changed at run time: each next force is
+    the core's for the new values, and differs from the one before."""
+    from rclpy.parameter import Parameter
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML)
+    core = load_scenario(PAPER_YAML, [])[1]
+    loop = LockstepRequester(ros_node)
+    x = core.config.x_desired[0] + 0.03                   # inside the rules' support
+    before, status = loop.request(x)
+    assert before.force == pytest.approx(core.compute(x, 0.0).force, rel=1e-12)
+
+    def change(name, value):
+        result = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
+                                      [Parameter(name, value=value)])
+        assert result[0].successful, result[0].reason
+
+    outputs = [0.5 * d for d in core.config.fuzzy_outputs]
+    change('fuzzy_outputs', outputs)
+    core.reconfigure(fuzzy_outputs=tuple(outputs))
+    expected = core.compute(x, 0.0)
+    after, status = loop.request(x)
+    assert after.force == pytest.approx(expected.force, rel=1e-12) and after.force != before.force
+    assert status.disturbance_estimate == pytest.approx(expected.disturbance_estimate, rel=1e-12)
+    assert list(status.rule_outputs) == pytest.approx(outputs)
+
+    limit = abs(after.force) / 2
+    change('force_limit', limit)
+    after, status = loop.request(x)
+    assert abs(after.force) == pytest.approx(limit) and status.saturated
+
+    change('state_bounds', [-1.5, x - 0.01, -20.0, 20.0])     # x is now out of bounds
+    after, status = loop.request(x)
+    assert after.force == 0.0 and status.fault == 'state_out_of_bounds'
+
+
+def test_adaptive_mode_adapts_once_per_request_over_ros(ros_node, node_processes):
+    """Adaptive mode (eq. of the adaptive law): a repeated request for a step gets the same
+    command without adapting again, so each answer equals the core's after one update per
+    step."""
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML,
+                   '-p', 'mode:=adaptive')
+    core = load_scenario(PAPER_YAML, ["fuzzy_fl_controller.mode='adaptive'"])[1]
+    loop = LockstepRequester(ros_node)
+    x_d = core.config.x_desired[0]
+    for k, (x, x_dot) in enumerate(((x_d + 0.04, 0.1), (x_d + 0.02, -0.2), (x_d - 0.01, 0.0))):
+        command, status = loop.request(x, x_dot)
+        expected = core.compute(x, x_dot)
+        assert command.force == pytest.approx(expected.force, rel=1e-12), k
+        assert list(status.rule_outputs) == pytest.approx(list(expected.rule_outputs),
+                                                          rel=1e-12, abs=1e-15), k
+        repeated, none = loop.request(x, x_dot, step=command.step)   # the plant asks again
+        assert repeated.force == command.force and none is None      # no new sample
+    assert any(d != 0.0 for d in core.adaptive_outputs)              # it did adapt
 
 
 @pytest.mark.parametrize('package, executable, param, value, pattern', [
@@ -280,14 +407,10 @@ def test_unreadable_parameter_file_stops_the_node_with_a_reason(tmp_path, conten
 def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):
     with long_run(tmp_path) as runner:
         plant = _child_pid(runner.pid, 'plant_node', 30)
-        assert plant is not None
+        assert plant is not None, 'no plant_node child of the runner within 30 s'
         runner.kill()
         runner.wait(30)
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and subprocess.run(
-                ['ps', '-p', str(plant)], capture_output=True).returncode == 0:
-            time.sleep(0.2)
-    assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1
+        wait_for(lambda: _gone(plant), 15.0, 'the plant ended after its runner was SIGKILLed')
 
 
 def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_processes):

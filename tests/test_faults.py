@@ -67,10 +67,13 @@ def _plant_tau(proc) -> float:
 
 
 def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
-        node_processes, tmp_path):
+        ros_node, node_processes, tmp_path):
     """kill -9 of the controller mid-run (lockstep, recorded): the plant times out at each
     control instant and goes on with safe_force, the recorder keeps every state, and a
-    restarted controller takes over; the loop converges to x_d again."""
+    restarted controller takes over; the loop converges to x_d again.
+
+    lockstep_timeout is 0.2 s: ten times a loaded machine's usual hiccup, so that the live
+    controller's late answers do not count as timeouts."""
     from fuzzy_fl_controller.log_reader import read_run
     out = tmp_path / 'run.mcap'
     recorder = node_processes('fuzzy_fl_controller', 'recorder_node', '-p', f'output:={out}')
@@ -79,13 +82,16 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
                                 name='controller_1')
     plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                            '-p', 'periods:=16.0', '-p', 'shutdown_when_done:=true',
-                           '-p', 'expected_subscribers:=2', '-p', 'lockstep_timeout:=0.02')
+                           '-p', 'expected_subscribers:=2', '-p', 'lockstep_timeout:=0.2')
+    plant_counters = _diagnostics(ros_node, 'truss_plant')
     deadline = time.monotonic() + 120
     while _plant_tau(plant) < 25.0:               # 4 of 16 periods, the error has settled
         assert time.monotonic() < deadline and plant.poll() is None, plant.log_tail()
-        time.sleep(0.05)
+        ros_node.executor_for_test.spin_once(timeout_sec=0.05)
     _kill9(controller)
-    time.sleep(3.0)                                # ~150 control instants with safe_force
+    # 12 control instants with safe_force, as the plant reports them on /diagnostics
+    assert spin_until(ros_node, lambda: int(plant_counters().get('timeouts', 0)) >= 12, 60.0), \
+        f'fewer than 12 timeouts on /diagnostics within 60 s of the kill: {plant_counters()}'
     tau_during_outage = _plant_tau(plant)
     node_processes('fuzzy_fl_controller', 'controller_node', *controller_args,
                    name='controller_2')
@@ -95,7 +101,7 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     assert plant.poll() == 0, plant.log_tail()
     summary = plant.last_line_with('run complete:')
     timeouts = int(summary.split('timeouts ')[1].split(',')[0])
-    assert timeouts > 50, summary
+    assert timeouts >= 12, summary
     time.sleep(0.5)                                # the last messages reach the recorder
     assert recorder.stop() == 0, recorder.log_tail()
     log = read_run(str(out))

@@ -5,7 +5,6 @@ import signal
 import struct
 import subprocess
 import sys
-import time
 
 from mcap.reader import make_reader
 import numpy as np
@@ -119,14 +118,21 @@ def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, c
     assert 'is not an MCAP file' in capsys.readouterr().err
 
 
-def test_replay_loop_stops_cleanly_on_sigint(runs):
+def test_replay_loop_stops_cleanly_on_sigint(runs, ros_node):
+    from truss_msgs.msg import TrussState
+    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC
+    received = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: received.append(m.step),
+                                 LOOP_QOS)
     proc = subprocess.Popen(
         [sys.executable, '-m', 'fuzzy_fl_controller.tools.replay', runs['off'], '--loop',
          '--rate', '20'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         stdin=subprocess.DEVNULL)
     try:
         assert any('[mcap_player]: playing' in line for line in iter(proc.stderr.readline, ''))
-        time.sleep(0.5)                           # a pass takes about 0.1 s: it loops
+        one_pass = PERIODS * 2000                 # states per pass: more than two = it loops
+        assert spin_until(ros_node, lambda: len(received) > 2 * one_pass, 60.0), \
+            f'{len(received)} states received within 60 s: fewer than two passes'
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:

@@ -351,12 +351,17 @@ def test_adaptive_mode_adapts_once_per_request_over_ros(ros_node, node_processes
     """Adaptive mode (eq. of the adaptive law): a repeated request for a step gets the same
     command without adapting again, so each answer equals the core's after one update per
     step."""
-    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML,
-                   '-p', 'mode:=adaptive')
+    from rclpy.parameter import Parameter
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML)
     core = load_scenario(PAPER_YAML, ["fuzzy_fl_controller.mode='adaptive'"])[1]
     loop = LockstepRequester(ros_node)
+    ok = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
+                              [Parameter('mode', value='adaptive')])
+    assert ok[0].successful, ok[0].reason
     x_d = core.config.x_desired[0]
-    for k, (x, x_dot) in enumerate(((x_d + 0.04, 0.1), (x_d + 0.02, -0.2), (x_d - 0.01, 0.0))):
+    # small errors: each update stays well inside the projection bound, so a second update
+    # on one state would show in the next answer
+    for k, (x, x_dot) in enumerate(((x_d + 0.01, 0.0), (x_d + 0.02, 0.0), (x_d - 0.01, 0.0))):
         command, status = loop.request(x, x_dot)
         expected = core.compute(x, x_dot)
         assert command.force == pytest.approx(expected.force, rel=1e-12), k
@@ -365,6 +370,7 @@ def test_adaptive_mode_adapts_once_per_request_over_ros(ros_node, node_processes
         repeated, none = loop.request(x, x_dot, step=command.step)   # the plant asks again
         assert repeated.force == command.force and none is None      # no new sample
     assert any(d != 0.0 for d in core.adaptive_outputs)              # it did adapt
+    assert max(abs(d) for d in core.adaptive_outputs) < core.config.output_bound / 2
 
 
 @pytest.mark.parametrize('package, executable, param, value, pattern', [

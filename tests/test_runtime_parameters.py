@@ -1,0 +1,158 @@
+"""Parameters changed at run time take effect (issue 13, section 4): the plant's
+lockstep_timeout, safe_force and command_timeout, and a realtime controller's law; and the
+driver refuses lockstep with a hardware adapter."""
+
+import time
+
+import pytest
+
+from conftest import PAPER_YAML, spin_until
+from fuzzy_fl_controller.tools.simulate import load_scenario
+
+
+def _set(ros_node, target, **values):
+    """Set parameters of node ``target`` over its service; fail naming a refusal."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = ros_node.create_client(SetParameters, f'/{target}/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0), f'no /{target}/set_parameters in 10 s'
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
+    assert spin_until(ros_node, future.done, 10.0), f'/{target}/set_parameters: no answer'
+    for name, result in zip(values, future.result().results):
+        assert result.successful, f'{name}: {result.reason}'
+
+
+def test_lockstep_plant_takes_new_lockstep_timeout_and_safe_force(ros_node, node_processes):
+    """Started with a 30 s lockstep_timeout and safe_force 0, changed to 0.3 s and 0.0123: the
+    next unanswered request times out after 0.3 s and the plant goes on with 0.0123."""
+    from truss_msgs.msg import ForceCommand, TrussState
+    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    states = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
+    plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                           '-p', 'expected_subscribers:=1', '-p', 'lockstep_timeout:=30.0',
+                           '-p', 'safe_force:=0.0')
+    assert spin_until(ros_node, lambda: states, 15.0), 'no first state within 15 s'
+    assert states[-1].step == 0 and states[-1].command_requested
+    _set(ros_node, 'truss_plant', lockstep_timeout=0.3, safe_force=0.0123)
+    command_pub.publish(ForceCommand(step=0, force=0.5))      # answer the request of step 0
+    assert spin_until(ros_node, lambda: len(states) >= 16, 15.0), \
+        f'{len(states)} states within 15 s: the new lockstep_timeout did not apply'
+    assert [s.step for s in states[:16]] == list(range(16))
+    assert all(s.force == 0.5 for s in states[1:6])              # the command of step 0
+    assert all(s.force == 0.0123 for s in states[6:16])          # timed out: the new safe_force
+    assert 'within 0.3 s: going on with safe_force = 0.0123' in plant.log_tail(40), \
+        plant.log_tail(40)
+
+
+def test_realtime_plant_takes_a_new_command_timeout(ros_node, node_processes):
+    """command_timeout raised from 0.2 s to 3 s at run time: after the last command the plant
+    holds it at least 3 s before it applies safe_force."""
+    from truss_msgs.msg import ForceCommand, TrussState
+    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    arrivals = []
+    ros_node.create_subscription(TrussState, STATE_TOPIC,
+                                 lambda m: arrivals.append((time.monotonic(), m.force)),
+                                 LOOP_QOS)
+    command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
+    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                   '-p', 'time_mode:=realtime', '-p', 'expected_subscribers:=1',
+                   '-p', 'command_timeout:=0.2', '-p', 'safe_force:=0.0123')
+    assert spin_until(ros_node, lambda: arrivals, 15.0), 'no first state within 15 s'
+    step = [0]
+
+    def command_and_spin():
+        step[0] += 1
+        command_pub.publish(ForceCommand(step=step[0], force=0.5))
+        ros_node.executor_for_test.spin_once(timeout_sec=0.01)
+        return len(arrivals) > 20 and all(f == 0.5 for _, f in arrivals[-20:])
+    deadline = time.monotonic() + 15.0
+    while not command_and_spin():
+        assert time.monotonic() < deadline, 'the plant did not apply the commands in 15 s'
+    _set(ros_node, 'truss_plant', command_timeout=3.0)
+    command_pub.publish(ForceCommand(step=step[0] + 1, force=0.5))
+    last_sent = time.monotonic()
+    n = len(arrivals)
+    assert spin_until(ros_node, lambda: any(f == 0.0123 for _, f in arrivals[n:]), 15.0), \
+        'safe_force never applied within 15 s of the last command'
+    first_safe = next(t for t, f in arrivals[n:] if f == 0.0123)
+    # the plant received the last command after it was sent and published the first safe
+    # state 3 s after that at the earliest; the probe saw it later still
+    assert first_safe - last_sent >= 3.0, first_safe - last_sent
+
+
+def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processes):
+    """A realtime controller fed a constant state: after lambda and fuzzy_outputs change, its
+    commands are the core's for the new values."""
+    from truss_msgs.msg import ControllerStatus, TrussState
+    from truss_plant.ros_interface import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    statuses = []
+    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
+    state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML,
+                   '-p', 'time_mode:=realtime', '-p', 'state_timeout:=5.0')
+    core = load_scenario(PAPER_YAML, [])[1]
+    x = core.config.x_desired[0] + 0.03
+    assert spin_until(ros_node, lambda: state_pub.get_subscription_count() > 0, 15.0)
+    step = [0]
+
+    def feed_until(predicate, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not (statuses and predicate(statuses[-1])):
+            assert time.monotonic() < deadline, f'{what} within {timeout} s'
+            step[0] += 1
+            state_pub.publish(TrussState(step=step[0], x=x, x_dot=0.0))
+            ros_node.executor_for_test.spin_once(timeout_sec=0.005)
+        return statuses[-1]
+
+    before = feed_until(lambda s: s.fault == '', 15.0, 'no fault-free status')
+    assert before.force == pytest.approx(core.compute(x, 0.0).force, rel=1e-12)
+    outputs = [0.5 * d for d in core.config.fuzzy_outputs]
+    _set(ros_node, 'fuzzy_fl_controller', **{'lambda': 0.8, 'fuzzy_outputs': outputs})
+    core.reconfigure(**{'lambda': 0.8, 'fuzzy_outputs': tuple(outputs)})
+    expected = core.compute(x, 0.0)
+    after = feed_until(lambda s: s.s == pytest.approx(expected.s, rel=1e-12), 10.0,
+                       'no status with the new lambda')
+    assert after.force == pytest.approx(expected.force, rel=1e-12)
+    assert after.disturbance_estimate == pytest.approx(expected.disturbance_estimate, rel=1e-12)
+    assert after.force != before.force
+
+
+def test_driver_refuses_lockstep_with_a_hardware_adapter():
+    """A driver whose adapter is hardware (simulated = False) stops at start-up in lockstep,
+    naming the adapter; the same driver starts in realtime."""
+    import rclpy
+    from truss_plant.adapter import ADAPTER_PARAMS, Measurement, TrussAdapter
+    from truss_plant.plant_node import TrussPlantNode
+    from truss_plant.ros_interface import StartupError
+
+    class BenchRig(TrussAdapter):
+        """A hardware adapter as the driver template's step 1 has one write: a rig at rest
+        (its sensors read a still truss, its actuator holds the force written)."""
+
+        step_size = 0.001
+        force = 0.0
+
+        def read(self) -> Measurement:
+            return Measurement(0.3, 0.0, self.force)
+
+        def write(self, force: float) -> None:
+            self.force = force
+
+    for mode, refused in (('lockstep', True), ('realtime', False)):
+        rclpy.init(args=['--ros-args', '--params-file', PAPER_YAML, '-p', f'time_mode:={mode}'])
+        node = None
+        try:
+            if refused:
+                with pytest.raises(StartupError, match='time_mode lockstep needs a simulated '
+                                   'adapter; BenchRig is hardware: use realtime'):
+                    TrussPlantNode(lambda params: BenchRig(), ADAPTER_PARAMS)
+            else:
+                node = TrussPlantNode(lambda params: BenchRig(), ADAPTER_PARAMS)
+                assert not node.lockstep
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()

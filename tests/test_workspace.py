@@ -128,7 +128,7 @@ def test_ros_distributions_match_constraints():
     assert len(installed) > 50, 'expected the ROS 2 Jazzy wheels to be installed'
     mismatched = {n: (v, pins.get(n)) for n, v in installed.items() if pins.get(n) != v}
     assert not mismatched, f'installed vs pinned: {mismatched}'
-    assert installed['ros-rclpy'] == '7.1.6'
+    assert installed['ros-rclpy'].startswith('7.1.')    # Jazzy's rclpy series
     assert installed['ros-rcutils'].startswith('6.7.')  # Jazzy, not Kilted (6.9.x)
 
 

@@ -51,7 +51,8 @@ def test_unforced_truss_settles_in_a_stable_equilibrium():
     sim = TrussSimulator(cfg)
     for _ in range(60000):
         sim.step()
-    stable = [x for x, s in unforced_equilibria(0.69, 124.0, 14500.0, 0.866) if s]
+    t = cfg.truss                      # the equilibria of the simulated truss's own parameters
+    stable = [x for x, s in unforced_equilibria(t.theta, t.alpha2, t.alpha3, t.b) if s]
     assert min(abs(sim.x - x) for x in stable) < 1e-4
 
 

@@ -1,7 +1,7 @@
 """The suite's isolation (issue 13, section 2), for every test under the root (``tests/``
 and ``src/*/test/``); the helpers of the ROS tests are in tests/conftest.py.
 
-* a ROS domain of its own: ``ROS_DOMAIN_ID`` is leased for the test from 1..200 by an
+* a ROS domain of its own: ``ROS_DOMAIN_ID`` is leased for the test from 101..200 by an
   exclusive ``flock`` on ``/tmp/truss-test-domains/<id>.lock``, so that suites running at
   the same time never share a domain, and successive tests of one suite take successive
   domains (a straggler of one test is never a peer in the next). ``TRUSS_TEST_DOMAIN_ID``
@@ -22,7 +22,7 @@ import warnings
 
 import pytest
 
-LEASED_DOMAINS = range(1, 201)          # 201..232 stay free for fixed-domain runs by hand
+LEASED_DOMAINS = range(101, 201)   # not 0, 77 (env.sh), 1..100 (old scripts/test), 201..232
 DOMAIN_LOCK_DIR = '/tmp/truss-test-domains'
 STRAY_GRACE_SECONDS = 10.0              # a node stopping on SIGTERM needs well under this
 PR_SET_CHILD_SUBREAPER = 36

@@ -102,16 +102,20 @@ def long_run(tmp_path):
 
 
 def _wait_until_the_loop_steps(ros_node, runner):
-    """Wait for the plant of ``runner`` to be up and stepping: a state past step 0 seen by a
-    best-effort probe (it never holds the plant back)."""
-    from rclpy.qos import qos_profile_sensor_data
-    from truss_msgs.msg import TrussState
-    from truss_plant.ros_interface import STATE_TOPIC
-    steps = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: steps.append(m.step),
-                                 qos_profile_sensor_data)
-    assert spin_until(ros_node, lambda: (steps and steps[-1] > 0) or runner.poll() is not None,
-                      60.0), 'no state past step 0 within 60 s of the runner\'s start'
+    """Wait for the plant of ``runner`` to be up and stepping on commands: its counters on
+    /diagnostics show an applied command. (A probe on the loop's topics would count as one
+    of the subscribers the plant waits for, and let it start before the recorder.)"""
+    from diagnostic_msgs.msg import DiagnosticArray
+    applied = []
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.endswith('truss_plant'):
+                applied.extend(int(kv.value) for kv in status.values
+                               if kv.key == 'commands_applied')
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    assert spin_until(ros_node, lambda: any(applied) or runner.poll() is not None, 60.0), \
+        'no applied command on /diagnostics within 60 s of the runner\'s start'
     assert runner.poll() is None, runner.communicate()[1]
 
 
@@ -141,33 +145,49 @@ def test_runner_stops_everything_on_sigint_and_sigterm(ros_node, tmp_path, signa
     assert len(recorded) >= 1, 'no state recorded before the signal'
 
 
+def _sched_fifo_refused():
+    """Why this process may not use SCHED_FIFO, or None (then it is back at SCHED_OTHER)."""
+    from truss_plant.ros_interface import set_thread_priority
+    refused = set_thread_priority(1)
+    if refused is None:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return refused
+
+
 def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_path):
+    """The realtime plant publishes at 1 kHz and the controller at 200 Hz, within 2 % over
+    5 s (1000 commands). Their loops run under SCHED_FIFO where the OS allows it, as on a
+    loaded machine they must (thread_priority); the rates are measured by Theil-Sen slopes,
+    robust to a backlog the probe builds up and catches up while it is starved of CPU: the
+    commands' by their stamps (the controller's clock at publishing), the states' by their
+    arrival (their stamps are simulation time)."""
     from truss_msgs.msg import ForceCommand, TrussState
     from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    priority = 0 if _sched_fifo_refused() else 50
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
-            '-p', f'seconds_per_tau:={SECONDS_PER_TAU_1KHZ!r}']
-    arrivals = {'state': [], 'command': []}
+            '-p', f'seconds_per_tau:={SECONDS_PER_TAU_1KHZ!r}',
+            '-p', f'thread_priority:={priority}']
+    times = {'state': [], 'command': []}
     ros_node.create_subscription(TrussState, STATE_TOPIC,
-                                 lambda m: arrivals['state'].append(time.monotonic()), LOOP_QOS)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC,
-                                 lambda m: arrivals['command'].append(time.monotonic()),
-                                 LOOP_QOS)
+                                 lambda m: times['state'].append(time.monotonic()), LOOP_QOS)
+    ros_node.create_subscription(
+        ForceCommand, COMMAND_TOPIC,
+        lambda m: times['command'].append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec),
+        LOOP_QOS)
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
     node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=2')
-    assert spin_until(ros_node, lambda: len(arrivals['command']) > 200, 20.0), \
+    assert spin_until(ros_node, lambda: len(times['command']) > 200, 20.0), \
         'fewer than 200 commands within 20 s of the start'
-    n_state, n_command = len(arrivals['state']), len(arrivals['command'])
-    assert spin_until(ros_node, lambda: len(arrivals['state']) >= n_state + 5000
-                      and len(arrivals['command']) >= n_command + 1000, 30.0), \
+    n_state, n_command = len(times['state']), len(times['command'])
+    assert spin_until(ros_node, lambda: len(times['state']) >= n_state + 5000
+                      and len(times['command']) >= n_command + 1000, 30.0), \
         'fewer than 5000 states and 1000 commands within 30 s'
-    # the rate is the slope of the message count over arrival time, by Theil-Sen: robust to
-    # a backlog the probe itself builds up (and catches up) while it is starved of CPU
     for topic, nominal, start in (('state', 1000.0, n_state), ('command', 200.0, n_command)):
-        t = np.array(arrivals[topic][start:])
+        t = np.array(times[topic][start:])
         index = np.arange(len(t))
         pick = slice(None, None, max(len(t) // 500, 1))
         rate = theilslopes(index[pick], t[pick]).slope
-        assert rate == pytest.approx(nominal, rel=0.02), topic
+        assert rate == pytest.approx(nominal, rel=0.02), f'{topic} (thread_priority {priority})'
 
 
 def _fifo_priorities(pid: int) -> list:
@@ -188,11 +208,9 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
     executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
     either way the loop runs."""
     from truss_msgs.msg import ForceCommand
-    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, set_thread_priority
-    refused = set_thread_priority(1)
+    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS
+    refused = _sched_fifo_refused()
     allowed = refused is None
-    if allowed:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
     commands = []
     ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)

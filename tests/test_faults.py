@@ -157,8 +157,10 @@ def test_bad_states_are_rejected_counted_and_answered_safely(ros_node, node_proc
     ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
     counters = _diagnostics(ros_node, 'fuzzy_fl_controller')
     state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    # state_timeout far above the test's pauses: an older state within it is out of order
+    # (after it, a restarted plant), however slowly this loaded machine runs the test
     controller = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
-                                PAPER_YAML, '-p', 'state_timeout:=2.0')
+                                PAPER_YAML, '-p', 'state_timeout:=30.0')
     assert spin_until(ros_node, lambda: state_pub.get_subscription_count() > 0, 15.0)
 
     def request(step, x, x_dot=0.0, sec=None, wait=3.0, status=True):

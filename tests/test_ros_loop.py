@@ -9,7 +9,6 @@ import time
 from ament_index_python.packages import get_package_prefix
 import numpy as np
 import pytest
-from scipy.stats import theilslopes
 
 from conftest import PAPER_YAML, spin_until, wait_for
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
@@ -156,38 +155,40 @@ def _sched_fifo_refused():
 
 def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_path):
     """The realtime plant publishes at 1 kHz and the controller at 200 Hz, within 2 % over
-    5 s (1000 commands). Their loops run under SCHED_FIFO where the OS allows it, as on a
-    loaded machine they must (thread_priority); the rates are measured by Theil-Sen slopes,
-    robust to a backlog the probe builds up and catches up while it is starved of CPU: the
-    commands' by their stamps (the controller's clock at publishing), the states' by their
-    arrival (their stamps are simulation time)."""
-    from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.ros_interface import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    5 s. Their loops run under SCHED_FIFO where the OS allows it, as on a loaded machine they
+    must (thread_priority). The rates are the nodes' own: their message counters over the
+    stamps of two /diagnostics samples 5 s apart, both taken by the node at once, so a probe
+    starved of CPU (which receives fewer messages than are sent) cannot shift them."""
+    from diagnostic_msgs.msg import DiagnosticArray
     priority = 0 if _sched_fifo_refused() else 50
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
             '-p', f'seconds_per_tau:={SECONDS_PER_TAU_1KHZ!r}',
             '-p', f'thread_priority:={priority}']
-    times = {'state': [], 'command': []}
-    ros_node.create_subscription(TrussState, STATE_TOPIC,
-                                 lambda m: times['state'].append(time.monotonic()), LOOP_QOS)
-    ros_node.create_subscription(
-        ForceCommand, COMMAND_TOPIC,
-        lambda m: times['command'].append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec),
-        LOOP_QOS)
+    counter = {'truss_plant': 'published', 'fuzzy_fl_controller': 'commands'}
+    samples = {name: [] for name in counter}           # (stamp seconds, count)
+
+    def on_diagnostics(msg):
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        for status in msg.status:
+            for name, key in counter.items():
+                if status.name.endswith(name):
+                    value = {kv.key: kv.value for kv in status.values}[key]
+                    samples[name].append((stamp, int(value)))
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
-    node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=2')
-    assert spin_until(ros_node, lambda: len(times['command']) > 200, 20.0), \
-        'fewer than 200 commands within 20 s of the start'
-    n_state, n_command = len(times['state']), len(times['command'])
-    assert spin_until(ros_node, lambda: len(times['state']) >= n_state + 5000
-                      and len(times['command']) >= n_command + 1000, 30.0), \
-        'fewer than 5000 states and 1000 commands within 30 s'
-    for topic, nominal, start in (('state', 1000.0, n_state), ('command', 200.0, n_command)):
-        t = np.array(times[topic][start:])
-        index = np.arange(len(t))
-        pick = slice(None, None, max(len(t) // 500, 1))
-        rate = theilslopes(index[pick], t[pick]).slope
-        assert rate == pytest.approx(nominal, rel=0.02), f'{topic} (thread_priority {priority})'
+    node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=1')
+
+    def window(name):
+        """The first sample past start-up (100 counted) and the first one 5 s after it."""
+        running = [s for s in samples[name] if s[1] > 100]
+        later = [s for s in running if running and s[0] >= running[0][0] + 5.0]
+        return (running[0], later[0]) if later else None
+    assert spin_until(ros_node, lambda: all(window(n) for n in counter), 40.0), \
+        f'no 5 s of counters on /diagnostics within 40 s: {samples}'
+    for name, nominal in (('truss_plant', 1000.0), ('fuzzy_fl_controller', 200.0)):
+        (t0, n0), (t1, n1) = window(name)
+        rate = (n1 - n0) / (t1 - t0)
+        assert rate == pytest.approx(nominal, rel=0.02), f'{name} (thread_priority {priority})'
 
 
 def _fifo_priorities(pid: int) -> list:

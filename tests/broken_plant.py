@@ -117,7 +117,8 @@ def main(argv=None) -> int:
     rclpy.init()
     node = BrokenPlant(args.faults, args.seconds_per_tau)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():          # ends also when SIGTERM came before the spin began
+            rclpy.spin_once(node, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -52,8 +52,8 @@ def test_ticks_at_the_period_on_its_own_thread_and_stops():
 
 def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
     """A 21 ms stall in the third tick: the next tick is passed the 10 or more periods due,
-    and the schedule stays start + k period (a schedule restarted after the stall would lag
-    it by 10 periods from then on)."""
+    and the schedule stays origin + k period: the ticks' lag behind it does not grow (a
+    schedule restarted after a late tick would lag by that tick's lateness from then on)."""
     from truss_plant.ros_interface import RateLoop
     ticks = Ticks(stall=0.021)
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
@@ -65,7 +65,8 @@ def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
     periods = np.cumsum(ticks.dues)
     behind = (np.array(ticks.times) - start) / 0.002 - periods   # periods the tick is late
     assert np.all(behind >= 0), 'a tick came early'
-    assert np.median(behind[-50:]) < 2.0, behind[-50:]
+    # lag past the loop's own origin (its thread starts after ``start``: the least lag)
+    assert np.median(behind[-50:]) - behind.min() < 2.0, behind
 
 
 def test_tick_returning_false_ends_the_loop():

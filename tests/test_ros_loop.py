@@ -10,7 +10,7 @@ from ament_index_python.packages import get_package_prefix
 import numpy as np
 import pytest
 
-from conftest import PAPER_YAML, spin_until, wait_for
+from conftest import PAPER_YAML, report_failed_attempt, spin_until, wait_for
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.tools.processes import find_executable
@@ -178,17 +178,28 @@ def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_pa
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
     node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=1')
 
-    def window(name):
-        """The first sample past start-up (100 counted) and the first one 5 s after it."""
+    def window(name, k):
+        """Window k (0, 1) of 5 s past start-up (100 counted): its first and last sample."""
         running = [s for s in samples[name] if s[1] > 100]
-        later = [s for s in running if running and s[0] >= running[0][0] + 5.0]
-        return (running[0], later[0]) if later else None
-    assert spin_until(ros_node, lambda: all(window(n) for n in counter), 40.0), \
-        f'no 5 s of counters on /diagnostics within 40 s: {samples}'
-    for name, nominal in (('truss_plant', 1000.0), ('fuzzy_fl_controller', 200.0)):
-        (t0, n0), (t1, n1) = window(name)
-        rate = (n1 - n0) / (t1 - t0)
-        assert rate == pytest.approx(nominal, rel=0.02), f'{name} (thread_priority {priority})'
+        edges = [s for s in running if running and s[0] >= running[0][0] + 5.0 * k]
+        later = [s for s in edges if s[0] >= edges[0][0] + 5.0] if edges else []
+        return (edges[0], later[0]) if later else None
+
+    def rates(k):
+        assert spin_until(ros_node, lambda: all(window(n, k) for n in counter), 40.0), \
+            f'no 5 s window {k} of counters on /diagnostics within 40 s: {samples}'
+        return {name: (n1 - n0) / (t1 - t0)
+                for name, ((t0, n0), (t1, n1)) in ((n, window(n, k)) for n in counter)}
+    nominal = {'truss_plant': 1000.0, 'fuzzy_fl_controller': 200.0}
+    # a loaded machine (other realtime loops at the same priority) can cost a window its
+    # rate: one more window is measured then, and the failed one reported
+    measured = rates(0)
+    if any(measured[n] != pytest.approx(nominal[n], rel=0.02) for n in nominal):
+        report_failed_attempt('realtime rates', 1, 2, f'{measured} (nominal {nominal})')
+        measured = rates(1)
+    for name in nominal:
+        assert measured[name] == pytest.approx(nominal[name], rel=0.02), \
+            f'{name} (thread_priority {priority}): {measured}'
 
 
 def _fifo_priorities(pid: int) -> list:

@@ -52,8 +52,12 @@ def recorded_messages(path):
     return out
 
 
-def replay_into(node, path, *args):
-    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS."""
+def replay_into(node, path, *args, expect=None):
+    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS.
+
+    ``expect`` ({topic: count}): after the player ends (its messages acknowledged, so in the
+    probe's history), spin until that many were taken, however far behind the probe is.
+    """
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: [] for t in TOPICS}
@@ -67,7 +71,10 @@ def replay_into(node, path, *args):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
     try:
         spin_until(node, lambda: proc.poll() is not None, timeout=60)
-        spin_until(node, lambda: False, timeout=0.3)      # whatever is still on its way
+        if expect is None:
+            spin_until(node, lambda: False, timeout=0.3)      # whatever is still on its way
+        else:
+            spin_until(node, lambda: all(len(got[t]) >= n for t, n in expect.items()), 30.0)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -80,9 +87,9 @@ def replay_into(node, path, *args):
 
 def test_replay_delivers_every_message_in_order(runs, ros_node):
     path = runs['fuzzy']
-    got, code, err = replay_into(ros_node, path)
-    assert code == 0, err
     ref = recorded_messages(path)
+    got, code, err = replay_into(ros_node, path, expect={t: len(ref[t]) for t in TOPICS})
+    assert code == 0, err
     assert len(ref['/truss/state']) == PERIODS * 2000
     for topic in TOPICS:         # the recorded /clock is replayed like any topic
         assert len(got[topic]) == len(ref[topic]), topic

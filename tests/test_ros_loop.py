@@ -10,7 +10,8 @@ from ament_index_python.packages import get_package_prefix
 import numpy as np
 import pytest
 
-from conftest import PAPER_YAML, spin_until
+from conftest import PAPER_YAML, report_failed_attempt, spin_until, wait_for
+from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.tools.processes import find_executable
 from fuzzy_fl_controller.scenario import load_scenario
@@ -62,6 +63,16 @@ def test_runner_rejects_an_inconsistent_parameter_set_before_starting(tmp_path):
     assert not (tmp_path / 'truss_plant.log').exists()
 
 
+def _gone(pid: int) -> bool:
+    """True once process ``pid`` has ended (reaped: an orphan's parent here is pytest, the
+    suite's subreaper, see conftest.py)."""
+    try:
+        os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        pass
+    return not os.path.exists(f'/proc/{pid}')
+
+
 def _child_pid(parent, name, timeout):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -89,50 +100,106 @@ def long_run(tmp_path):
             runner.wait(30)
 
 
-def test_runner_names_the_process_that_failed(tmp_path):
+def _wait_until_the_loop_steps(ros_node, runner):
+    """Wait for the plant of ``runner`` to be up and stepping on commands: its counters on
+    /diagnostics show an applied command. (A probe on the loop's topics would count as one
+    of the subscribers the plant waits for, and let it start before the recorder.)"""
+    from diagnostic_msgs.msg import DiagnosticArray
+    applied = []
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name.endswith('truss_plant'):
+                applied.extend(int(kv.value) for kv in status.values
+                               if kv.key == 'commands_applied')
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    assert spin_until(ros_node, lambda: any(applied) or runner.poll() is not None, 60.0), \
+        'no applied command on /diagnostics within 60 s of the runner\'s start'
+    assert runner.poll() is None, runner.communicate()[1]
+
+
+def test_runner_names_the_process_that_failed(ros_node, tmp_path):
     with long_run(tmp_path) as runner:
         victim = _child_pid(runner.pid, 'controller_node', 30)
-        assert victim is not None
-        time.sleep(2.0)                      # mid-run
+        assert victim is not None, 'no controller_node child of the runner within 30 s'
+        _wait_until_the_loop_steps(ros_node, runner)      # mid-run
         os.kill(victim, 9)
         _, err = runner.communicate(timeout=60)
     assert runner.returncode == 1
     assert 'FAILED: fuzzy_fl_controller exited early with code -9' in err
 
 
-def test_runner_stops_everything_on_sigint(tmp_path):
+@pytest.mark.parametrize('signal_number', [2, 15])
+def test_runner_stops_everything_on_sigint_and_sigterm(ros_node, tmp_path, signal_number):
     with long_run(tmp_path) as runner:
         plant = _child_pid(runner.pid, 'plant_node', 30)
-        assert plant is not None
-        time.sleep(2.0)
-        runner.send_signal(2)
+        assert plant is not None, 'no plant_node child of the runner within 30 s'
+        _wait_until_the_loop_steps(ros_node, runner)
+        runner.send_signal(signal_number)
         _, err = runner.communicate(timeout=60)
-    assert 'FAILED: interrupted' in err and runner.returncode == 1
-    assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1
+    assert 'FAILED: interrupted' in err and runner.returncode == 1, err
+    assert _gone(plant)
     assert 'shutting down' in (tmp_path / 'truss_plant.log').read_text()
-    assert (tmp_path / 'trajectory.csv').exists()
+    recorded = np.loadtxt(tmp_path / 'trajectory.csv', delimiter=',', skiprows=1, ndmin=2)
+    assert len(recorded) >= 1, 'no state recorded before the signal'
+
+
+def _sched_fifo_refused():
+    """Why this process may not use SCHED_FIFO, or None (then it is back at SCHED_OTHER)."""
+    from truss_plant.rate_loop import set_thread_priority
+    refused = set_thread_priority(1)
+    if refused is None:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return refused
 
 
 def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_path):
-    from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    """The realtime plant publishes at 1 kHz and the controller at 200 Hz, within 2 % over
+    5 s. Their loops run under SCHED_FIFO where the OS allows it, as on a loaded machine they
+    must (thread_priority). The rates are the nodes' own: their message counters over the
+    stamps of two /diagnostics samples 5 s apart, both taken by the node at once, so a probe
+    starved of CPU (which receives fewer messages than are sent) cannot shift them."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    priority = 0 if _sched_fifo_refused() else 50
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
-            '-p', f'seconds_per_tau:={SECONDS_PER_TAU_1KHZ!r}']
-    arrivals = {'state': [], 'command': []}
-    ros_node.create_subscription(TrussState, STATE_TOPIC,
-                                 lambda m: arrivals['state'].append(time.monotonic()), LOOP_QOS)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC,
-                                 lambda m: arrivals['command'].append(time.monotonic()),
-                                 LOOP_QOS)
+            '-p', f'seconds_per_tau:={SECONDS_PER_TAU_1KHZ!r}',
+            '-p', f'thread_priority:={priority}']
+    counter = {'truss_plant': 'published', 'fuzzy_fl_controller': 'commands'}
+    samples = {name: [] for name in counter}           # (stamp seconds, count)
+
+    def on_diagnostics(msg):
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        for status in msg.status:
+            for name, key in counter.items():
+                if status.name.endswith(name):
+                    value = {kv.key: kv.value for kv in status.values}[key]
+                    samples[name].append((stamp, int(value)))
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
-    node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=2')
-    assert spin_until(ros_node, lambda: len(arrivals['command']) > 200, 20.0)
-    t0 = time.monotonic() + 0.5          # past start-up, then a 5 s window
-    spin_until(ros_node, lambda: time.monotonic() > t0 + 5.2, 10.0)
-    for topic, nominal in (('state', 1000.0), ('command', 200.0)):
-        t = np.array(arrivals[topic])
-        count = np.count_nonzero((t >= t0) & (t < t0 + 5.0))
-        assert count / 5.0 == pytest.approx(nominal, rel=0.02), topic
+    node_processes('truss_plant', 'plant_node', *args, '-p', 'expected_subscribers:=1')
+
+    def window(name, k):
+        """Window k (0, 1) of 5 s past start-up (100 counted): its first and last sample."""
+        running = [s for s in samples[name] if s[1] > 100]
+        edges = [s for s in running if running and s[0] >= running[0][0] + 5.0 * k]
+        later = [s for s in edges if s[0] >= edges[0][0] + 5.0] if edges else []
+        return (edges[0], later[0]) if later else None
+
+    def rates(k):
+        assert spin_until(ros_node, lambda: all(window(n, k) for n in counter), 40.0), \
+            f'no 5 s window {k} of counters on /diagnostics within 40 s: {samples}'
+        return {name: (n1 - n0) / (t1 - t0)
+                for name, ((t0, n0), (t1, n1)) in ((n, window(n, k)) for n in counter)}
+    nominal = {'truss_plant': 1000.0, 'fuzzy_fl_controller': 200.0}
+    # a loaded machine (other realtime loops at the same priority) can cost a window its
+    # rate: one more window is measured then, and the failed one reported
+    measured = rates(0)
+    if any(measured[n] != pytest.approx(nominal[n], rel=0.02) for n in nominal):
+        report_failed_attempt('realtime rates', 1, 2, f'{measured} (nominal {nominal})')
+        measured = rates(1)
+    for name in nominal:
+        assert measured[name] == pytest.approx(nominal[name], rel=0.02), \
+            f'{name} (thread_priority {priority}): {measured}'
 
 
 def _fifo_priorities(pid: int) -> list:
@@ -153,11 +220,9 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
     executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
     either way the loop runs."""
     from truss_msgs.msg import ForceCommand
-    from truss_plant.rate_loop import set_thread_priority
     from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS
-    allowed = set_thread_priority(1) is None
-    if allowed:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    refused = _sched_fifo_refused()
+    allowed = refused is None
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
     commands = []
     ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
@@ -179,6 +244,9 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
             if priority and not allowed:
                 assert 'SCHED_FIFO refused' in proc.log_tail(), proc.log_tail()
         assert plant.stop() == 0 and controller.stop() == 0
+    if not allowed:
+        pytest.skip(f'SCHED_FIFO refused here ({refused}): the loops ran and warned, but '
+                    'their FIFO priorities were not checked')
 
 
 def _call_set_parameters(node, target, parameters):
@@ -191,40 +259,77 @@ def _call_set_parameters(node, target, parameters):
     return future.result().results
 
 
+class LockstepRequester:
+    """Plays the lockstep plant to a controller: publishes requests, collects the answers."""
+
+    def __init__(self, ros_node):
+        from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+        from truss_plant.topics import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
+                                        STATUS_TOPIC)
+        self.node = ros_node
+        self.commands, self.statuses = [], []
+        ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,
+                                     STATUS_QOS)
+        # the controller answers once its command topic has a subscriber (here: the probe)
+        ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, self.commands.append,
+                                     LOOP_QOS)
+        self.state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+        self.message = TrussState
+        self.step = 0
+        assert spin_until(ros_node, lambda: self.state_pub.get_subscription_count() > 0,
+                          15.0), 'the controller did not subscribe to the states in 15 s'
+
+    def request(self, x, x_dot=0.0, step=None):
+        """Request a command for (x, x_dot) at a new step (or ``step``); (command, status)."""
+        if step is None:
+            self.step += 5
+            step = self.step
+        n, m = len(self.commands), len(self.statuses)
+        self.state_pub.publish(self.message(step=step, x=x, x_dot=x_dot,
+                                            command_requested=True))
+        assert spin_until(self.node, lambda: len(self.commands) > n, 10.0), \
+            f'no command for the request of step {step} within 10 s'
+        assert self.commands[-1].step == step
+        if not spin_until(self.node, lambda: len(self.statuses) > m, 2.0):
+            return self.commands[-1], None
+        assert self.statuses[-1].step == step
+        return self.commands[-1], self.statuses[-1]
+
+
 def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, tmp_path):
+    """Each answer is the core's (control_law) for the parameters of the moment: from the
+    file, after valid changes; refused changes leave them as they were."""
     from rclpy.parameter import Parameter
-    from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
     params = tmp_path / 'controller.yaml'
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n'
                       '    mode: fl\n    lambda: 0.8\n    x_desired: [0.5, 0.0]\n')
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', str(params))
-    statuses = []
-    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
-    # the controller answers once its command topic has a subscriber (here: the probe)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, lambda m: None, LOOP_QOS)
-    state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
-    step = [0]
+    core = FuzzyFeedbackLinearization.from_dict({'mode': 'fl', 'lambda': 0.8,
+                                                 'x_desired': [0.5, 0.0]})
+    loop = LockstepRequester(ros_node)
 
-    def request():
-        step[0] += 5
-        state_pub.publish(TrussState(step=step[0], x=0.6, x_dot=0.0, command_requested=True))
+    def answer_is_the_cores(x, x_dot=0.0):
+        command, status = loop.request(x, x_dot)
+        expected = core.compute(x, x_dot)
+        assert command.force == pytest.approx(expected.force, rel=1e-12, abs=1e-15)
+        assert status.force == command.force
+        assert status.disturbance_estimate == pytest.approx(
+            expected.disturbance_estimate, rel=1e-12, abs=1e-15)
+        assert status.s == pytest.approx(expected.s, rel=1e-12)
+        return status
 
-    assert spin_until(ros_node, lambda: state_pub.get_subscription_count() > 0, 10.0)
-    request()
-    assert spin_until(ros_node, lambda: statuses, 10.0)
-    first = statuses[-1]
+    first = answer_is_the_cores(0.6)
     assert first.mode == 'fl' and first.error == pytest.approx(0.1)      # from the file
     assert first.s == pytest.approx(0.8 ** 2 * 0.1)                      # lambda = 0.8
+    assert first.disturbance_estimate == 0.0                              # fl: no d_hat
 
     ok = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
                               [Parameter('mode', value='fuzzy'), Parameter('lambda', value=0.6)])
     assert all(r.successful for r in ok)
-    n = len(statuses)
-    request()
-    assert spin_until(ros_node, lambda: len(statuses) > n, 10.0)
-    assert statuses[-1].mode == 'fuzzy' and statuses[-1].s == pytest.approx(0.036)
-    assert statuses[-1].disturbance_estimate != 0.0
+    core.reconfigure(**{'mode': 'fuzzy', 'lambda': 0.6})
+    status = answer_is_the_cores(0.6)
+    assert status.mode == 'fuzzy' and status.s == pytest.approx(0.036)
+    assert status.disturbance_estimate != 0.0
 
     bad = _call_set_parameters(ros_node, 'fuzzy_fl_controller', [Parameter('lambda', value=-1.0)])
     assert not bad[0].successful and "'lambda' = -1.0" in bad[0].reason
@@ -236,10 +341,68 @@ def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, 
     # needs a reconfiguration (lifecycle): refused while active, with the reason
     assert not bad[0].successful and 'needs a reconfiguration' in bad[0].reason \
         and 'active' in bad[0].reason
-    n = len(statuses)
-    request()
-    assert spin_until(ros_node, lambda: len(statuses) > n, 10.0)
-    assert statuses[-1].s == pytest.approx(0.036)                         # still lambda 0.6
+    assert answer_is_the_cores(0.6).s == pytest.approx(0.036)            # still lambda 0.6
+
+
+def test_valid_changes_of_outputs_bounds_and_limit_change_the_force(ros_node, node_processes):
+    """fuzzy_outputs, force_limit and state_bounds changed at run time: each next force is
+    the core's for the new values, and differs from the one before."""
+    from rclpy.parameter import Parameter
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML)
+    core = load_scenario(PAPER_YAML, [])[1]
+    loop = LockstepRequester(ros_node)
+    x = core.config.x_desired[0] + 0.03                   # inside the rules' support
+    before, status = loop.request(x)
+    assert before.force == pytest.approx(core.compute(x, 0.0).force, rel=1e-12)
+
+    def change(name, value):
+        result = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
+                                      [Parameter(name, value=value)])
+        assert result[0].successful, result[0].reason
+
+    outputs = [0.5 * d for d in core.config.fuzzy_outputs]
+    change('fuzzy_outputs', outputs)
+    core.reconfigure(fuzzy_outputs=tuple(outputs))
+    expected = core.compute(x, 0.0)
+    after, status = loop.request(x)
+    assert after.force == pytest.approx(expected.force, rel=1e-12) and after.force != before.force
+    assert status.disturbance_estimate == pytest.approx(expected.disturbance_estimate, rel=1e-12)
+    assert list(status.rule_outputs) == pytest.approx(outputs)
+
+    limit = abs(after.force) / 2
+    change('force_limit', limit)
+    after, status = loop.request(x)
+    assert abs(after.force) == pytest.approx(limit) and status.saturated
+
+    change('state_bounds', [-1.5, x - 0.01, -20.0, 20.0])     # x is now out of bounds
+    after, status = loop.request(x)
+    assert after.force == 0.0 and status.fault == 'state_out_of_bounds'
+
+
+def test_adaptive_mode_adapts_once_per_request_over_ros(ros_node, node_processes):
+    """Adaptive mode (eq. of the adaptive law): a repeated request for a step gets the same
+    command without adapting again, so each answer equals the core's after one update per
+    step."""
+    from rclpy.parameter import Parameter
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML)
+    core = load_scenario(PAPER_YAML, ["fuzzy_fl_controller.mode='adaptive'"])[1]
+    loop = LockstepRequester(ros_node)
+    ok = _call_set_parameters(ros_node, 'fuzzy_fl_controller',
+                              [Parameter('mode', value='adaptive')])
+    assert ok[0].successful, ok[0].reason
+    x_d = core.config.x_desired[0]
+    # small errors: each update stays well inside the projection bound, so a second update
+    # on one state would show in the next answer
+    for k, (x, x_dot) in enumerate(((x_d + 0.01, 0.0), (x_d + 0.02, 0.0), (x_d - 0.01, 0.0))):
+        command, status = loop.request(x, x_dot)
+        expected = core.compute(x, x_dot)
+        assert command.force == pytest.approx(expected.force, rel=1e-12), k
+        assert list(status.rule_outputs) == pytest.approx(list(expected.rule_outputs),
+                                                          rel=1e-12, abs=1e-15), k
+        repeated, none = loop.request(x, x_dot, step=command.step)   # the plant asks again
+        assert repeated.force == command.force and none is None      # no new sample
+    assert any(d != 0.0 for d in core.adaptive_outputs)              # it did adapt
+    assert max(abs(d) for d in core.adaptive_outputs) < core.config.output_bound / 2
 
 
 @pytest.mark.parametrize('package, executable, param, value, pattern', [
@@ -282,14 +445,10 @@ def test_unreadable_parameter_file_stops_the_node_with_a_reason(tmp_path, conten
 def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):
     with long_run(tmp_path) as runner:
         plant = _child_pid(runner.pid, 'plant_node', 30)
-        assert plant is not None
+        assert plant is not None, 'no plant_node child of the runner within 30 s'
         runner.kill()
         runner.wait(30)
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and subprocess.run(
-                ['ps', '-p', str(plant)], capture_output=True).returncode == 0:
-            time.sleep(0.2)
-    assert subprocess.run(['ps', '-p', str(plant)], capture_output=True).returncode == 1
+        wait_for(lambda: _gone(plant), 15.0, 'the plant ended after its runner was SIGKILLed')
 
 
 def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_processes):

@@ -75,8 +75,7 @@ def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
     d(tau) = gamma sin(Omega tau) - xi x' - g(x) + xi_hat x' + g_hat(x), at every sample.
     """
     p, c = plant.truss, controller.config
-    g = np.array([restoring_force(xi, p.theta, p.alpha2, p.alpha3, p.b) for xi in traj.x])
-    g_hat = np.array([restoring_force(xi, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
-                      for xi in traj.x])
+    g = restoring_force(traj.x, p.theta, p.alpha2, p.alpha3, p.b)
+    g_hat = restoring_force(traj.x, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
     return (p.gamma * np.sin(p.omega * traj.tau) - p.xi * traj.x_dot - g
             + c.xi * traj.x_dot + g_hat)

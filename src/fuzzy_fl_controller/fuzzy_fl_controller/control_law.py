@@ -12,11 +12,18 @@ is part of the disturbance d.
 * adaptive fuzzy FL (beyond the paper): D_hat(0) = 0, dD_hat_r/dtau = vartheta s psi_r(s),
   integrated once per control sample (explicit Euler over the control period) and projected
   onto |D_hat_r| <= D_max.
+
+The arithmetic of the law is written once, in the module functions below (:func:`gains`,
+:func:`nominal_dynamics`, :func:`feedback_force`, :func:`saturate`, :func:`adapt`), on floats
+or numpy arrays alike: :class:`FuzzyFeedbackLinearization` calls them with the floats of one
+controller, the batch engine with arrays of M controllers.
 """
 
 from dataclasses import dataclass
 import math
 from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
 
 from fuzzy_fl_controller import fuzzy
 from truss_plant.model import CONTROL_RATE_FACTOR, restoring_force
@@ -66,9 +73,38 @@ CONTROLLER_PARAMS = [
 ]
 
 
-def gains(lam: float) -> Tuple[float, float]:
+def gains(lam):
     """k = [k0, k1] = [lambda^2, 2 lambda]: binomial coefficients c_i lambda^(n-i) for n = 2."""
     return lam * lam, 2.0 * lam
+
+
+def nominal_dynamics(x, x_dot, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):
+    """f_hat(x, x') = -xi_hat x' - g_hat(x), g_hat the restoring force with the estimates."""
+    return -xi_hat * x_dot - restoring_force(x, theta_hat, alpha2_hat, alpha3_hat, b_hat)
+
+
+def feedback_force(f_hat, error, error_dot, k0, k1, d_hat):
+    """u = -f_hat + x_d'' - k0 e - k1 e' - d_hat (eq. lawfuzzy; eq. lawfl with d_hat = 0).
+
+    x_d'' = 0 (a constant set point).
+    """
+    return -f_hat - k0 * error - k1 * error_dot - d_hat
+
+
+def saturate(value, limit):
+    """min(max(value, -limit), limit): the force saturation and the projection of D_hat."""
+    if isinstance(value, np.ndarray) or isinstance(limit, np.ndarray):
+        return np.minimum(np.maximum(value, -limit), limit)
+    return min(max(value, -limit), limit)
+
+
+def adapt(outputs, rate, s, psi, bound):
+    """One adaptation step D_hat_r <- proj(D_hat_r + T_c vartheta s psi_r), |D_hat_r| <= D_max.
+
+    ``rate`` = T_c vartheta (explicit Euler of dD_hat_r/dtau = vartheta s psi_r over one
+    control period).
+    """
+    return saturate(outputs + rate * s * psi, bound)
 
 
 @dataclass(frozen=True)
@@ -160,7 +196,7 @@ class FuzzyFeedbackLinearization:
     def nominal_dynamics(self, x: float, x_dot: float) -> float:
         """f_hat(x, x') = -xi_hat x' - g_hat(x) with alpha2_hat, alpha3_hat."""
         c = self.config
-        return -c.xi * x_dot - restoring_force(x, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
+        return nominal_dynamics(x, x_dot, c.xi, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
 
     def rule_outputs(self) -> Sequence[float]:
         """The D_hat in use for the current mode."""
@@ -183,16 +219,10 @@ class FuzzyFeedbackLinearization:
         if c.mode == 'off':
             u = 0.0
         else:
-            u = -self.nominal_dynamics(x, x_dot) - k0 * error - k1 * error_dot - d_hat
-        u_sat = min(max(u, -c.force_limit), c.force_limit)
+            u = feedback_force(self.nominal_dynamics(x, x_dot), error, error_dot, k0, k1, d_hat)
+        u_sat = saturate(u, c.force_limit)
         if c.mode == 'adaptive':
-            self._adapt(s, psi)
+            rate = c.control_period * c.adaptation_rate
+            self.adaptive_outputs = [adapt(d, rate, s, p, c.output_bound)
+                                     for d, p in zip(self.adaptive_outputs, psi)]
         return ControlOutput(u_sat, u, u_sat != u, error, error_dot, s, d_hat, psi, outputs)
-
-    def _adapt(self, s: float, psi: Sequence[float]) -> None:
-        """D_hat_r += T_c vartheta s psi_r, projected onto [-D_max, D_max]."""
-        c = self.config
-        gain = c.control_period * c.adaptation_rate * s
-        bound = c.output_bound
-        self.adaptive_outputs = [min(max(d + gain * p, -bound), bound)
-                                 for d, p in zip(self.adaptive_outputs, psi)]

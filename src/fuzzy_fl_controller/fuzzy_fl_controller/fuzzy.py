@@ -9,26 +9,44 @@ so the memberships sum to 1 and the normalised activations psi_r = w_r / sum(w) 
 import bisect
 from typing import List, Sequence
 
+import numpy as np
+
 from truss_plant.parameters import strictly_increasing
 
 
+def rule_interval(s, centers: Sequence[float]):
+    """(r, w): the rules r and r + 1 that fire at s, psi_r = 1 - w and psi_r+1 = w.
+
+    w = (s - C_r)/(C_r+1 - C_r) on [C_r, C_r+1); below C_1: (r, w) = (1, 0) (psi_1 = 1, the
+    left trapezoid), from C_N on: (N - 1, 1) (psi_N = 1), r counted from 0 here. ``s`` is a
+    float (r an int) or an array (r an integer array): the one definition of the activations
+    for the scalar controller and the batch engine.
+    """
+    n = len(centers)
+    if isinstance(s, np.ndarray):
+        c = np.asarray(centers, dtype=float)
+        r = np.searchsorted(c, s, side='right') - 1
+        np.clip(r, 0, n - 2, out=r)
+        w = (s - c[r]) / (c[r + 1] - c[r])
+        return r, np.clip(w, 0.0, 1.0, out=w)
+    if s <= centers[0]:
+        return 0, 0.0
+    if s >= centers[-1]:
+        return n - 2, 1.0
+    r = bisect.bisect_right(centers, s) - 1
+    return r, (s - centers[r]) / (centers[r + 1] - centers[r])
+
+
 def activations(s: float, centers: Sequence[float]) -> List[float]:
-    """Normalised rule activations Psi(s) = [psi_1(s), ..., psi_N(s)].
+    """Normalised rule activations Psi(s) = [psi_1(s), ..., psi_N(s)] (:func:`rule_interval`).
 
     At most two neighbouring rules fire; between C_r and C_{r+1} the activations are linear
     in s and sum to 1.
     """
-    n = len(centers)
-    psi = [0.0] * n
-    if s <= centers[0]:
-        psi[0] = 1.0
-    elif s >= centers[-1]:
-        psi[-1] = 1.0
-    else:
-        r = bisect.bisect_right(centers, s) - 1
-        weight = (s - centers[r]) / (centers[r + 1] - centers[r])
-        psi[r] = 1.0 - weight
-        psi[r + 1] = weight
+    psi = [0.0] * len(centers)
+    r, w = rule_interval(s, centers)
+    psi[r] = 1.0 - w
+    psi[r + 1] = w
     return psi
 
 

@@ -14,10 +14,12 @@ from fuzzy_fl_controller.control_law import ControllerConfig, FuzzyFeedbackLinea
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
 from fuzzy_fl_controller.tools import sweep
 from truss_plant import chaos
+from truss_plant.integrator import rk4_step
 from truss_plant.model import PlantConfig
 from truss_plant.parameters import ParameterError
 
 TOL = 1e-9
+SUMMED = ('rms_error', 'mean_error', 'rms_force')
 PLANT = PlantConfig.from_dict({})
 CONTROLLER = ControllerConfig.from_dict({})
 
@@ -63,13 +65,13 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
         assert set(got) == set(METRIC_KEYS)
         assert got['snap_through_count'] == ref['snap_through_count'], (i, cfg.mode)
         for k in METRIC_KEYS:
-            assert abs(got[k] - ref[k]) <= TOL, (i, cfg.mode, k, got[k], ref[k])
+            if k in SUMMED:         # summation order differs (streamed vs np.mean's pairwise)
+                assert abs(got[k] - ref[k]) <= TOL, (i, cfg.mode, k, got[k], ref[k])
+            else:                   # the same operations on the same numbers: to the last bit
+                assert got[k] == ref[k], (i, cfg.mode, k, got[k], ref[k])
             worst = max(worst, abs(got[k] - ref[k]))
-        np.testing.assert_allclose(result.final_state[i], [traj.x[-1], traj.x_dot[-1]],
-                                   rtol=0, atol=TOL)
-        if cfg.mode == 'adaptive':
-            np.testing.assert_allclose(result.rule_outputs[i], controller.adaptive_outputs,
-                                       rtol=0, atol=TOL)
+        assert result.final_state[i].tolist() == [traj.x[-1], traj.x_dot[-1]], (i, cfg.mode)
+        assert result.rule_outputs[i].tolist() == list(controller.rule_outputs()), i
     # the scenarios exercise what they are meant to
     snaps = result.metrics['snap_through_count']
     assert snaps[ctls.mode == 0].max() > 0, 'some uncontrolled truss should snap through'
@@ -117,12 +119,18 @@ def test_invalid_scenario_is_rejected_with_its_index():
 def test_poincare_map_and_lyapunov_exponent_match_truss_plant_chaos():
     gammas = [0.02, 0.05]
     plants = batch.PlantBatch.from_config(PLANT, gamma=gammas)
-    xs, vs = batch.poincare_batch(plants, periods=4, transient_periods=2)
-    lle = batch.largest_lyapunov_batch(plants, periods=3, transient_periods=1)
+    xs, vs = chaos.poincare_batch(plants, periods=4, transient_periods=2)
+    lle = chaos.largest_lyapunov_batch(plants, periods=3, transient_periods=1)
     for i in range(len(gammas)):
         points = chaos.poincare_section(plants.config(i), periods=4, transient_periods=2)
-        np.testing.assert_allclose(xs[i], [p[0] for p in points], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(vs[i], [p[1] for p in points], rtol=0, atol=1e-12)
+        assert xs[i].tolist() == [p[0] for p in points]
+        assert vs[i].tolist() == [p[1] for p in points]
+        # and the batch of floats is the scalar plant stepped alone
+        x, v = plants.config(i).initial_state
+        h = plants.step_size
+        for k in range(3 * plants.steps_per_period):      # transient 2, then the first
+            x, v = rk4_step(k * h, x, v, 0.0, h, plants.config(i).truss)
+        assert (x, v) == points[0]
     ref = chaos.largest_lyapunov_exponent(plants.config(1), periods=3, transient_periods=1)
     assert abs(lle[1] - ref) <= TOL, (lle[1], ref)
     assert lle[0] != lle[1]

@@ -94,3 +94,22 @@ def test_invalid_parameters_are_rejected_with_a_clear_error(values, pattern):
 def test_config_round_trips_through_its_parameter_dict():
     cfg = ControllerConfig.from_dict({'mode': 'adaptive', 'lambda': 0.7})
     assert ControllerConfig.from_dict(cfg.as_dict()) == cfg
+
+
+def test_law_functions_take_floats_and_arrays_alike():
+    import numpy as np
+    from fuzzy_fl_controller import fuzzy
+    from fuzzy_fl_controller.control_law import adapt, gains, saturate
+    centers = [-0.1, -0.05, -0.002, 0.002, 0.05, 0.1]
+    s = np.array([-0.3, -0.1, -0.07, -0.002, 0.0, 0.001, 0.05, 0.09, 0.1, 0.4])
+    r, w = fuzzy.rule_interval(s, centers)
+    for i, si in enumerate(s):
+        psi = fuzzy.activations(float(si), centers)
+        assert (psi[r[i]], psi[r[i] + 1]) == (1.0 - w[i], w[i]), si
+        assert sum(psi) == pytest.approx(1.0)
+    lam = np.array([0.3, 0.6])
+    assert [g.tolist() for g in gains(lam)] == [list(v) for v in zip(*map(gains, [0.3, 0.6]))]
+    u = np.array([-2.0, 0.5, 3.0])
+    assert saturate(u, 1.0).tolist() == [saturate(float(v), 1.0) for v in u] == [-1.0, 0.5, 1.0]
+    assert adapt(np.array([0.04, 0.0]), 2.0, 0.01, np.array([1.0, 0.3]), 0.05).tolist() == \
+        [adapt(0.04, 2.0, 0.01, 1.0, 0.05), adapt(0.0, 2.0, 0.01, 0.3, 0.05)]

@@ -129,3 +129,30 @@ def test_plant_config_step_and_validation():
         PlantConfig.from_dict({'omega': 0.0})
     with pytest.raises(ParameterError, match=r"'xi' = nan"):
         PlantConfig.from_dict({'xi': float('nan')})
+
+
+def test_one_definition_for_floats_and_arrays_agrees_to_the_last_bit():
+    import numpy as np
+    from truss_plant.model import restoring_force, restoring_force_and_stiffness
+    from truss_plant.plant_batch import PlantBatch
+    xs = np.linspace(-1.2, 1.2, 101)
+    g = restoring_force(xs, **PAPER)
+    gk = restoring_force_and_stiffness(xs, **PAPER)
+    assert isinstance(g, np.ndarray) and g.shape == xs.shape
+    assert g.tolist() == [restoring_force(float(x), **PAPER) for x in xs]
+    assert gk[1].tolist() == [restoring_force_and_stiffness(float(x), **PAPER)[1] for x in xs]
+    plants = PlantBatch.from_config(PlantConfig.from_dict({}), alpha2=[100.0, 124.0, 150.0])
+    xv = np.array([0.3, -0.7, 0.01])
+    acc = acceleration(1.25, xv, xv[::-1].copy(), 0.002, plants)
+    assert acc.tolist() == [acceleration(1.25, float(xv[i]), float(xv[2 - i]), 0.002,
+                                         plants.config(i).truss) for i in range(3)]
+
+
+def test_range_check_is_one_for_floats_and_arrays():
+    import numpy as np
+    from truss_plant.model import PLANT_PARAMS
+    spec = {s.name: s for s in PLANT_PARAMS}['b']      # 0 < b <= 1
+    values = np.array([0.5, 0.0, 1.0, 1.5, np.nan, np.inf])
+    assert spec.out_of_range(values).tolist() == [False, True, False, True, True, True]
+    assert [bool(spec.out_of_range(float(v))) for v in values] == \
+        spec.out_of_range(values).tolist()

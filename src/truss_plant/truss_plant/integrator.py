@@ -1,35 +1,41 @@
 """Fixed-step fourth-order Runge-Kutta integration of the truss (the paper's RK4 scheme)."""
 
-import math
-from typing import Tuple
-
-from truss_plant.model import PlantConfig, TrussParams, restoring_force
+from truss_plant.model import PlantConfig, equation_of_motion, excitation
 
 
-def rk4_step(tau: float, x: float, x_dot: float, u: float, h: float,
-             p: TrussParams) -> Tuple[float, float]:
+def rk4_step(tau: float, x, x_dot, u, h: float, p):
     """One classical RK4 step of x' = y, y' = gamma sin(Omega tau) - xi y - g(x) + u.
 
     The excitation gamma sin(Omega tau) is evaluated at each stage time (tau, tau + h/2,
     tau + h); the control force ``u`` is held constant over the step (zero-order hold).
+    ``x``, ``x_dot``, ``u`` and the fields of ``p`` (TrussParams or PlantBatch) are floats or
+    arrays of shape (M,); tau and h are shared.
     """
-    gam, om, xi = p.gamma, p.omega, p.xi
-    th, a2, a3, b = p.theta, p.alpha2, p.alpha3, p.b
-    hh = 0.5 * h
-    forcing_mid = gam * math.sin(om * (tau + hh))
+    return rk4_step_forced(x, x_dot, u, h, p, excitation(tau, p),
+                           excitation(tau + 0.5 * h, p), excitation(tau + h, p))
 
+
+def rk4_step_forced(x, x_dot, u, h: float, p, forcing_start, forcing_mid, forcing_end):
+    """The RK4 step of :func:`rk4_step` given the excitation at tau, tau + h/2 and tau + h.
+
+    k1 = f(tau, y), k2 = f(tau + h/2, y + h/2 k1), k3 = f(tau + h/2, y + h/2 k2),
+    k4 = f(tau + h, y + h k3), y <- y + h/6 (k1 + 2 k2 + 2 k3 + k4), y = (x, x'), with
+    f = (x', :func:`truss_plant.model.equation_of_motion`). The single RK4 of the project:
+    the plant, the batch engine (compiled, with a table of sin(Omega tau) shared by its
+    scenarios) and the chaos indicators step with it.
+    """
+    hh = 0.5 * h
     k1x = x_dot
-    k1v = gam * math.sin(om * tau) - xi * x_dot - restoring_force(x, th, a2, a3, b) + u
+    k1v = equation_of_motion(forcing_start, x, x_dot, u, p)
     x2, v2 = x + hh * k1x, x_dot + hh * k1v
     k2x = v2
-    k2v = forcing_mid - xi * v2 - restoring_force(x2, th, a2, a3, b) + u
+    k2v = equation_of_motion(forcing_mid, x2, v2, u, p)
     x3, v3 = x + hh * k2x, x_dot + hh * k2v
     k3x = v3
-    k3v = forcing_mid - xi * v3 - restoring_force(x3, th, a2, a3, b) + u
+    k3v = equation_of_motion(forcing_mid, x3, v3, u, p)
     x4, v4 = x + h * k3x, x_dot + h * k3v
     k4x = v4
-    k4v = gam * math.sin(om * (tau + h)) - xi * v4 - restoring_force(x4, th, a2, a3, b) + u
-
+    k4v = equation_of_motion(forcing_end, x4, v4, u, p)
     return (x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
             x_dot + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
 

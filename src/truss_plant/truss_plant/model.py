@@ -18,13 +18,28 @@ linearization scheme applied to vibration control of a smart structure"):
   sign (it reads +[-alpha2 + 10 alpha3] r^2 inside x{...} where -[...] follows from motion2).
 
 ``u`` is the nondimensional control force (the actuator force divided by m L0 omega0^2).
+
+Every function of the dynamics is written once, in plain arithmetic, and takes floats or numpy
+arrays alike (the batch engine passes arrays of shape (M,)): +, -, *, / and the square root are
+correctly rounded in both, so a scenario of a batch reproduces the scalar call to the last bit.
 """
 
 from dataclasses import dataclass
 import math
 from typing import List, Tuple
 
+import numpy as np
+
 from truss_plant.parameters import ParamSpec, DOUBLE, DOUBLE_ARRAY, validate
+
+
+def sqrt(value):
+    """Square root of a float (math.sqrt) or element-wise of an array (numpy.sqrt).
+
+    Both are IEEE correctly rounded, so they agree bit for bit; math.sqrt is the fast path of
+    the scalar core.
+    """
+    return np.sqrt(value) if isinstance(value, np.ndarray) else math.sqrt(value)
 
 
 @dataclass(frozen=True)
@@ -45,49 +60,76 @@ class TrussParams:
     alpha3: float
 
 
-def stress(eps: float, theta: float, alpha2: float, alpha3: float) -> float:
+def stress(eps, theta, alpha2, alpha3):
     """Nondimensional stress sigma/(a1 T_M) = (theta-1) eps - alpha2 eps^3 + alpha3 eps^5."""
     e2 = eps * eps
     return eps * ((theta - 1.0) + e2 * (-alpha2 + alpha3 * e2))
 
 
-def free_energy_density(eps: float, theta: float, alpha2: float, alpha3: float) -> float:
+def free_energy_density(eps, theta, alpha2, alpha3):
     """Nondimensional free energy psi(eps) with d psi/d eps = stress (sixth-degree polynomial)."""
     e2 = eps * eps
     return e2 * (0.5 * (theta - 1.0) + e2 * (-0.25 * alpha2 + alpha3 * e2 / 6.0))
 
 
-def strain(x: float, b: float) -> float:
+def strain(x, b):
     """Bar strain eps = L/L0 - 1 = sqrt(x^2 + b^2) - 1 (eq. strain with cos(phi) = b/r)."""
-    return math.sqrt(x * x + b * b) - 1.0
+    return sqrt(x * x + b * b) - 1.0
 
 
-def restoring_force(x: float, theta: float, alpha2: float, alpha3: float, b: float) -> float:
-    """Nondimensional restoring force g(x) = x sigma_bar(eps)/r (both bars, vertical part)."""
-    r = math.sqrt(x * x + b * b)
+def restoring_force(x, theta, alpha2, alpha3, b):
+    """Nondimensional restoring force g(x) = x sigma_bar(eps)/r (both bars, vertical part).
+
+    r = sqrt(x^2 + b^2), eps = r - 1 (eq. strain), sigma_bar of :func:`stress`; floats or
+    arrays. The single definition of g: the plant, the controller's g_hat, the batch engine,
+    the chaos indicators and the bench's solve_ivp right-hand side all call it.
+    """
+    r = sqrt(x * x + b * b)
     return x * stress(r - 1.0, theta, alpha2, alpha3) / r
 
 
-def restoring_force_stiffness(x: float, theta: float, alpha2: float, alpha3: float,
-                              b: float) -> float:
-    """Derivative dg/dx of the restoring force (tangent stiffness of the truss)."""
-    r = math.sqrt(x * x + b * b)
+def restoring_force_and_stiffness(x, theta, alpha2, alpha3, b):
+    """(g(x), dg/dx): the restoring force and the tangent stiffness of the truss.
+
+    dg/dx = sigma_bar/r + x (sigma_bar' x/r)/r - x sigma_bar x/r^3 (dr/dx = x/r), with
+    sigma_bar' = (theta - 1) - 3 alpha2 eps^2 + 5 alpha3 eps^4. Powers are written as
+    products so that floats and arrays agree to the last bit.
+    """
+    r = sqrt(x * x + b * b)
     eps = r - 1.0
     sig = stress(eps, theta, alpha2, alpha3)
-    dsig = (theta - 1.0) - 3.0 * alpha2 * eps * eps + 5.0 * alpha3 * eps ** 4
-    # g = x sig / r ; dr/dx = x / r
-    return sig / r + x * (dsig * x / r) / r - x * sig * x / r ** 3
+    e2 = eps * eps
+    dsig = (theta - 1.0) - 3.0 * alpha2 * e2 + 5.0 * alpha3 * (e2 * e2)
+    return x * sig / r, sig / r + x * (dsig * x / r) / r - x * sig * x / (r * r * r)
 
 
-def potential(x: float, theta: float, alpha2: float, alpha3: float, b: float) -> float:
+def restoring_force_stiffness(x, theta, alpha2, alpha3, b):
+    """Derivative dg/dx of the restoring force (:func:`restoring_force_and_stiffness`)."""
+    return restoring_force_and_stiffness(x, theta, alpha2, alpha3, b)[1]
+
+
+def potential(x, theta, alpha2, alpha3, b):
     """Potential V(x) = psi(eps(x)); dV/dx = g(x)."""
     return free_energy_density(strain(x, b), theta, alpha2, alpha3)
 
 
-def acceleration(tau: float, x: float, x_dot: float, u: float, p: TrussParams) -> float:
+def equation_of_motion(forcing, x, x_dot, u, p):
+    """x'' = forcing - xi x' - g(x) + u, with forcing = gamma sin(Omega tau) already evaluated.
+
+    ``p`` holds xi, theta, alpha2, alpha3, b: a TrussParams, or arrays of them (PlantBatch).
+    The one right-hand side of the nondimensional equation of motion.
+    """
+    return forcing - p.xi * x_dot - restoring_force(x, p.theta, p.alpha2, p.alpha3, p.b) + u
+
+
+def acceleration(tau, x, x_dot, u, p):
     """Nondimensional equation of motion x'' = gamma sin(Omega tau) - xi x' - g(x) + u."""
-    return (p.gamma * math.sin(p.omega * tau) - p.xi * x_dot
-            - restoring_force(x, p.theta, p.alpha2, p.alpha3, p.b) + u)
+    return equation_of_motion(excitation(tau, p), x, x_dot, u, p)
+
+
+def excitation(tau, p):
+    """The excitation gamma sin(Omega tau): one ``math.sin`` per time, shared by a batch."""
+    return p.gamma * math.sin(p.omega * tau)
 
 
 def unforced_equilibria(theta: float, alpha2: float, alpha3: float,

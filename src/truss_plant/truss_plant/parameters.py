@@ -124,6 +124,21 @@ class ParamSpec:
             return [float(v) for v in items]
         raise ValueError(f'unknown parameter type {self.type}')
 
+    def out_of_range(self, value):
+        """True where a number is not finite or outside [minimum, maximum] (the range check).
+
+        Plain comparisons: ``value`` is a float or a numpy array (then an element-wise mask);
+        the single range check of the nodes, the parameter files and the batch engine.
+        """
+        bad = (value != value) | (value == math.inf) | (value == -math.inf)
+        if self.minimum is not None:
+            bad = bad | (value < self.minimum)
+            if self.exclusive_minimum:
+                bad = bad | (value == self.minimum)
+        if self.maximum is not None:
+            bad = bad | (value > self.maximum)
+        return bad
+
     def _check_range(self, result: Any, original: Any) -> None:
         def fail():
             raise ParameterError(self.name, original, self.accepted())
@@ -132,14 +147,8 @@ class ParamSpec:
             fail()
         numbers = result if self.type == DOUBLE_ARRAY else (
             [result] if self.type in (DOUBLE, INTEGER) else [])
-        for v in numbers:
-            if not math.isfinite(v):
-                fail()
-            if self.minimum is not None:
-                if v < self.minimum or (self.exclusive_minimum and v == self.minimum):
-                    fail()
-            if self.maximum is not None and v > self.maximum:
-                fail()
+        if any(self.out_of_range(v) for v in numbers):
+            fail()
         if self.length is not None and len(result) != self.length:
             fail()
         if self.min_length is not None and len(result) < self.min_length:

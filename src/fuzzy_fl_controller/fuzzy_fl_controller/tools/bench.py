@@ -52,7 +52,7 @@ import numpy as np
 from fuzzy_fl_controller import batch
 from fuzzy_fl_controller.closed_loop import check_compatible, simulate
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
-from truss_plant.model import PlantConfig, restoring_force
+from truss_plant.model import PlantConfig, equation_of_motion, excitation
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT') or os.getcwd()
 PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')
@@ -452,11 +452,10 @@ def ivp_closed_loop(plant: PlantConfig, controller: FuzzyFeedbackLinearization,
     n = plant.steps_for_periods(periods)
     h = plant.step_size
     p = plant.truss
-    gam, om, xi, th, a2, a3, b = p.gamma, p.omega, p.xi, p.theta, p.alpha2, p.alpha3, p.b
 
     def rhs(t, y, u):
-        return (y[1], gam * math.sin(om * t) - xi * y[1]
-                - restoring_force(y[0], th, a2, a3, b) + u)
+        """(x', x'') with the model's one right-hand side (model.equation_of_motion)."""
+        return y[1], equation_of_motion(excitation(t, p), y[0], y[1], u, p)
 
     x, v, force = np.empty(n), np.empty(n), np.zeros(n)
     y = np.array(plant.initial_state, dtype=float)

@@ -33,6 +33,7 @@ from fuzzy_fl_controller import batch
 from fuzzy_fl_controller.control_law import MODES
 from fuzzy_fl_controller.metrics import METRIC_KEYS
 from fuzzy_fl_controller.tools.simulate import add_scenario_arguments, load_scenario
+from truss_plant import chaos
 
 CHUNK_MAX = 5000          # scenarios per task: the work arrays stay in a core's L2 cache
 _COUNTER = None           # shared progress counter of a worker process (runs completed)
@@ -131,7 +132,7 @@ def _run_over_gamma(args, kernel, label: str):
 
 
 def cmd_bifurcation(args) -> int:
-    plants, t0, results = _run_over_gamma(args, batch.poincare_batch, 'bifurcation')
+    plants, t0, results = _run_over_gamma(args, chaos.poincare_batch, 'bifurcation')
     xs = np.concatenate([r[0] for r in results])
     vs = np.concatenate([r[1] for r in results])
     wall = time.perf_counter() - t0
@@ -163,7 +164,7 @@ def cmd_bifurcation(args) -> int:
 
 
 def cmd_lyapunov(args) -> int:
-    plants, t0, results = _run_over_gamma(args, batch.largest_lyapunov_batch, 'lyapunov')
+    plants, t0, results = _run_over_gamma(args, chaos.largest_lyapunov_batch, 'lyapunov')
     lle = np.concatenate(results)
     wall = time.perf_counter() - t0
     os.makedirs(args.out, exist_ok=True)

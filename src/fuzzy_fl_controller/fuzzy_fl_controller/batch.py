@@ -33,7 +33,10 @@ Nothing here imports rclpy.
 """
 
 from dataclasses import dataclass, replace
+import hashlib
 import math
+import os
+import sys
 from typing import Callable, Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
@@ -209,6 +212,8 @@ def _compiled_kernel():
 
     from fuzzy_fl_controller import control_law
     from truss_plant import integrator, model
+    numba.config.CACHE_DIR = _cache_dir((model, integrator, control_law, fuzzy,
+                                         sys.modules[__name__]))
 
     @overload(model.sqrt)
     def _sqrt(value):
@@ -244,7 +249,7 @@ def _compiled_kernel():
     truss = _ScenarioTruss
     off, adaptive = MODES.index('off'), MODES.index('adaptive')
 
-    @numba.njit(nogil=True)
+    @numba.njit(nogil=True, cache=True)
     def kernel(pl, ct, d, centers, sines, h, n, n_dec, out, final):
         """Structure of arrays: per step, one loop over the scenarios (independent, so the
         CPU overlaps their dependency chains and LLVM may vectorize the plant's loop)."""
@@ -321,6 +326,22 @@ def _compiled_kernel():
 
     _KERNEL = kernel
     return kernel
+
+
+def _cache_dir(modules) -> str:
+    """Where numba caches the compiled kernel: a directory named by a hash of the sources.
+
+    numba checks only the kernel's own file for changes; the kernel inlines functions of
+    other modules, so the cache is keyed by all of them: a change to any (say the restoring
+    force) compiles afresh. Base: $TRUSS_NUMBA_CACHE, else ~/.cache/truss_fuzzy_fl/numba.
+    """
+    digest = hashlib.sha256()
+    for module in modules:
+        with open(module.__file__, 'rb') as f:
+            digest.update(f.read())
+    base = os.environ.get('TRUSS_NUMBA_CACHE') or os.path.join(
+        os.path.expanduser('~'), '.cache', 'truss_fuzzy_fl', 'numba')
+    return os.path.join(base, digest.hexdigest()[:16])
 
 
 class _ScenarioTruss(NamedTuple):

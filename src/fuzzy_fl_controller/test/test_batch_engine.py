@@ -146,7 +146,7 @@ def test_sweep_montecarlo_command_line(tmp_path):
     out = tmp_path / 'mc'
     proc = subprocess.run(
         [sys.executable, '-m', 'fuzzy_fl_controller.tools.sweep', 'montecarlo',
-         '--scenarios', '8', '--periods', '2', '--jobs', '2', '--seed', '3', '--check', '2',
+         '--scenarios', '8', '--periods', '2', '--workers', '2', '--seed', '3', '--check', '2',
          '--gamma-spread', '0.1', '--out', str(out)],
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -154,15 +154,17 @@ def test_sweep_montecarlo_command_line(tmp_path):
     assert header == ['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
     assert len(rows) == 8 * 3
     assert sorted({r[1] for r in rows}) == ['adaptive', 'fl', 'fuzzy']
-    alpha2 = np.array([float(r[2]) for r in rows[:8]])
+    assert [int(r[0]) for r in rows] == [i for i in range(8) for _ in range(3)]
+    alpha2 = np.array([float(r[2]) for r in rows[::3]])
     assert np.all((alpha2 >= 0.8 * 124) & (alpha2 <= 1.2 * 124)) and len(set(alpha2)) == 8
-    assert len({r[4] for r in rows[:8]}) == 8       # gamma spread applied
+    assert len({r[4] for r in rows[::3]}) == 8      # gamma spread applied
     assert (out / 'montecarlo.png').stat().st_size > 0
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['runs'] == 24
     assert summary['check']['max_abs_deviation_all'] <= TOL
     assert 'scalar check' in proc.stdout and 'montecarlo: 8 scenarios' in proc.stdout
-    assert 'runs' in proc.stderr                    # the progress bar goes to stderr
+    assert 'scenario' in proc.stderr                # the progress bar goes to stderr
+    assert 'dashboard http://127.0.0.1:' in proc.stderr
 
 
 @pytest.mark.parametrize('command,csv_name,columns', [
@@ -172,7 +174,7 @@ def test_sweep_montecarlo_command_line(tmp_path):
 def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
     out = tmp_path / command
     assert sweep.main([command, '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '3',
-                       '--transient', '1', '--periods', '2', '--jobs', '1', '--quiet',
+                       '--transient', '1', '--periods', '2', '--workers', '1', '--quiet',
                        '--out', str(out)]) == 0
     header, rows = _read_csv(out / csv_name)
     assert header == columns
@@ -183,13 +185,12 @@ def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
     assert command in capsys.readouterr().out
 
 
-def test_split_covers_every_index_once():
-    for total, jobs in ((1, 2), (7, 2), (10000, 2), (30001, 3)):
-        parts = sweep.split(total, jobs)
-        assert len(parts) % jobs == 0 or total < jobs
+def test_batches_cover_every_index_once_in_whole_units():
+    for total, size, unit in ((1, 5, 1), (7, 2, 1), (10000, 3000, 1000), (30001, 10000, 1000)):
+        parts = sweep.batches(total, size, unit)
+        assert all(p.start % unit == 0 for p in parts)
         assert np.array_equal(np.concatenate([np.arange(total)[p] for p in parts]),
                               np.arange(total))
-        assert max(p.stop - p.start for p in parts) <= sweep.CHUNK_MAX
 
 
 def test_solve_ivp_peer_holds_the_force_per_interval_like_the_core():
@@ -212,12 +213,14 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     out.parent.mkdir()
     out.write_text(json.dumps({'sections': {'lockstep': {'kept': True}}}))
     assert bench.main(['--sections', 'core', '--quick', '--sizes', '1', '--methods',
-                       '--jobs', '1', '--out', str(out)]) == 0
+                       '--out', str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc['sections']['lockstep'] == {'kept': True}          # other sections kept
     core = doc['sections']['core']
     assert core['scalar']['runs_per_second'] > 0
     assert [b['M'] for b in core['batch']] == [1]
     assert {'load_average', 'cpu_count', 'python', 'numpy'} <= set(doc['machine'])
-    assert 'runs/s' in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert 'runs/s' in printed and 'C reference peer' in printed
+    assert core['jit']['cold_seconds'] > 0
     assert set(doc['sections']) == {'lockstep', 'core'}             # only what was asked

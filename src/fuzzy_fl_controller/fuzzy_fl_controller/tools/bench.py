@@ -1,7 +1,7 @@
 """scripts/bench: benchmarks against the floor; writes bench/results.json and prints tables.
 
     bench [--sections KEY ...] [--periods P] [--round-trips N] [--messages M] [--duration S]
-          [--soak-states N] [--sizes M ...] [--repeat R] [--jobs J]
+          [--soak-states N] [--sizes M ...] [--repeat R] [--sweep-scenarios N]
           [--methods RK45 DOP853 ...] [--quick]
           [--out FILE]
 
@@ -27,10 +27,18 @@ its own key into the JSON (results of sections not run are kept), next to the ma
   paper case through plant, controller and recorder, with each process's resident memory
   sampled every second: at 5 % of the run (after start-up), at the end, its growth.
 * ``core`` (section 4, the core alone): paper runs per second (config/paper.yaml, mode fuzzy,
-  40 forcing periods) of the scalar core (closed_loop.simulate), of the vectorized batch
-  engine at M = 1, 100, 1000, 10000 scenarios per call and over ``--jobs`` processes, and of
-  scipy.integrate.solve_ivp closed loops (the force held over each control interval, so
-  integrated interval by interval) at the tolerance that matches the RK4's trajectory error.
+  40 forcing periods) of the scalar core (closed_loop.simulate), of the batch engine (the
+  numba kernel, JIT warm-up measured apart: cold and from the cache) at M = 1, 100, 1000,
+  10000 scenarios per call, of the compiled C reference peer (tools/bench_compiled: the same
+  loop in C, cc -O3 -march=native, over max(--sizes) scenarios, one core) with the engine's
+  ns per scenario-step over it, and of scipy.integrate.solve_ivp closed loops (the force
+  held over each control interval, so integrated interval by interval) at the tolerance that
+  matches the RK4's trajectory error.
+* ``sweep`` (section 6): ``scripts/sweep montecarlo`` of --sweep-scenarios (10,000) paper-case
+  runs on the default LocalCluster (one worker per CPU), wall time from the call to its
+  files (cluster start and JIT cache load included), against the same runs in one process and
+  on a plain process pool of as many processes: ratio_dask_to_best_in_process and
+  seconds_10k_40 (scaled to 10,000 runs x 40 periods).
 
 The ROS sections start their processes with localhost-only discovery
 (ROS_AUTOMATIC_DISCOVERY_RANGE, as scripts/env.sh sets it) in ROS_DOMAIN_ID.
@@ -537,10 +545,22 @@ def core_table(r: dict) -> str:
 
     row('scalar core (closed_loop.simulate)', 1, r['scalar']['seconds_per_run'])
     for b in r['batch']:
-        row('batch engine, 1 process', b['M'], b['seconds'])
-    if r.get('batch_parallel'):
-        b = r['batch_parallel']
-        row(f"batch engine, {b['jobs']} processes", b['M'], b['seconds'])
+        row('batch engine (numba kernel), 1 process', b['M'], b['seconds'])
+    ref = r.get('compiled_reference')
+    if ref and 'ns_per_scenario_step' in ref:
+        m = ref['scenarios']
+        row(f"C reference peer ({' '.join(ref['flags'])}), 1 core", m,
+            ref['ns_per_scenario_step'] * 1e-9 * m * steps)
+        lines.append(f"engine / C reference at M = {m}: {ref['engine_over_reference']:.2f} x "
+                     f"(same run; x_final of scenario 0 differs by "
+                     f"{ref['x_final_difference']:.1g}: FMA contraction in -O3)")
+    elif ref:
+        lines.append(f"C reference peer: {ref['error']}")
+    jit = r.get('jit')
+    if jit:
+        lines.append(f"JIT warm-up (first call in a new process, counted in no row above): "
+                     f"{jit['cold_seconds']:.1f} s compiling, {jit['cached_seconds']:.1f} s "
+                     f"with the on-disk cache (numba import included)")
     ivp = r.get('solve_ivp')
     if ivp:
         for method, m in ivp['methods'].items():
@@ -558,10 +578,27 @@ def core_table(r: dict) -> str:
     return '\n'.join(lines)
 
 
+def _jit_warmup() -> dict:
+    """Seconds of a new process's first simulate_batch call: compiling, then from the cache."""
+    import tempfile
+    code = ('import time; t = time.perf_counter(); from fuzzy_fl_controller import batch; '
+            'from truss_plant.model import PlantConfig; '
+            'from fuzzy_fl_controller.control_law import ControllerConfig; '
+            'p = batch.PlantBatch.from_config(PlantConfig.from_dict({}), size=1); '
+            'c = batch.ControllerBatch.from_config(ControllerConfig.from_dict({}), size=1); '
+            'batch.simulate_batch(p, c, 0.01); print(time.perf_counter() - t)')
+    with tempfile.TemporaryDirectory(prefix='truss_numba_') as cache:
+        env = dict(os.environ, TRUSS_NUMBA_CACHE=cache)
+        times = [float(subprocess.run([sys.executable, '-c', code], env=env, check=True,
+                                      capture_output=True, text=True).stdout)
+                 for _ in range(2)]
+    return {'cold_seconds': times[0], 'cached_seconds': times[1]}
+
+
 @benchmark('core', '4. The core alone: paper runs per second', core_table)
 def bench_core(opts) -> dict:
-    """Section 4: scalar core, batch engine (M = sizes, and over jobs), solve_ivp."""
-    from fuzzy_fl_controller.tools import sweep
+    """Section 4: scalar core, batch engine (M = sizes), C reference peer, solve_ivp."""
+    from fuzzy_fl_controller.tools.bench_compiled import run_reference
     plant, cfg = _paper_case('fuzzy')
     steps = plant.steps_for_periods(opts.periods)
     result = {'case': f'config/paper.yaml, mode fuzzy, {opts.periods:g} forcing periods '
@@ -571,6 +608,8 @@ def bench_core(opts) -> dict:
                                                      opts.periods))
     result['scalar'] = {'seconds_per_run': seconds, 'runs_per_second': 1.0 / seconds}
     result['batch'] = []
+    batch.simulate_batch(batch.PlantBatch.from_config(plant, size=1),     # JIT warm-up,
+                         batch.ControllerBatch.from_config(cfg, size=1), 0.01)  # see 'jit'
     for m in opts.sizes:
         plants = batch.PlantBatch.from_config(plant, size=m)
         ctls = batch.ControllerBatch.from_config(cfg, size=m)
@@ -578,21 +617,92 @@ def bench_core(opts) -> dict:
                            lambda: batch.simulate_batch(plants, ctls, opts.periods))
         result['batch'].append({'M': m, 'seconds': seconds, 'runs_per_second': m / seconds,
                                 'ns_per_scenario_step': seconds / (m * steps) * 1e9})
-    if opts.jobs > 1:
-        m = max(opts.sizes)
-        plants = batch.PlantBatch.from_config(plant, size=m)
-        ctls = batch.ControllerBatch.from_config(cfg, size=m)
-        parts = sweep.split(m, opts.jobs)
-        t0 = time.perf_counter()
-        sweep.run_chunks(batch.simulate_batch,
-                         [(plants.take(p), ctls.take(p), opts.periods) for p in parts],
-                         [p.stop - p.start for p in parts], opts.jobs, 'batch', show=False)
-        seconds = time.perf_counter() - t0
-        result['batch_parallel'] = {'M': m, 'jobs': opts.jobs, 'seconds': seconds,
-                                    'runs_per_second': m / seconds}
+    result['jit'] = _jit_warmup()
+    m = max(opts.sizes)
+    try:
+        ref = run_reference(plant, cfg, opts.periods, m)
+        engine = next(b for b in result['batch'] if b['M'] == m)
+        plants = batch.PlantBatch.from_config(plant, size=1)
+        ctls = batch.ControllerBatch.from_config(cfg, size=1)
+        x_final = float(batch.simulate_batch(plants, ctls, opts.periods).metrics['x_final'][0])
+        ref.update(engine_ns_per_scenario_step=engine['ns_per_scenario_step'],
+                   engine_over_reference=engine['ns_per_scenario_step']
+                   / ref['ns_per_scenario_step'],
+                   x_final_difference=abs(x_final - ref['x_final_0']))
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        ref = {'error': f'not run: {exc}'}
+    result['compiled_reference'] = ref
     if opts.methods:
         result['solve_ivp'] = _ivp_section(opts, plant, cfg)
     return result
+
+
+# ----------------------------------------------------------------- sweep: the engine on Dask
+
+
+def _pool_peer(plants, ctls, periods: float, jobs: int) -> float:
+    """Seconds of the former home-made pool (processes over equal chunks): a peer only."""
+    import concurrent.futures as cf
+    edges = np.linspace(0, len(plants), jobs + 1).round().astype(int)
+    parts = [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+    with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(batch.simulate_batch, [plants.take(p) for p in parts],
+                      [ctls.take(p) for p in parts], [periods] * jobs))   # start + JIT load
+        t0 = time.perf_counter()
+        list(pool.map(batch.simulate_batch, [plants.take(p) for p in parts],
+                      [ctls.take(p) for p in parts], [periods] * jobs))
+        return time.perf_counter() - t0
+
+
+def sweep_table(r: dict) -> str:
+    lines = [f"case: {r['case']}", '| engine | seconds | runs/s |', '|---|---|---|']
+    for name, key in (('batch engine, 1 process', 'in_process'),
+                      (f"process pool peer, {r['workers']} processes", 'pool'),
+                      (f"sweep on a Dask LocalCluster of {r['workers']} workers (all in)",
+                       'dask')):
+        lines.append(f"| {name} | {r[key]['seconds']:.3g} | {r[key]['runs_per_second']:.4g} |")
+    lines.append(f"ratio Dask / best in-process: {r['ratio_dask_to_best_in_process']:.3f} "
+                 f"(target >= 0.95); seconds_10k_40 = {r['seconds_10k_40']:.1f} "
+                 f"(target < 25)")
+    return '\n'.join(lines)
+
+
+@benchmark('sweep', '6. Sweeps on Dask: LocalCluster against one process and a pool',
+           sweep_table)
+def bench_sweep(opts) -> dict:
+    """scripts/sweep montecarlo (mode fuzzy, no spread: the paper case --sweep-scenarios
+    times) on the default LocalCluster, wall time from the command's start to its files,
+    against the same scenarios in one process and on a process pool of as many workers."""
+    import tempfile
+    from fuzzy_fl_controller.tools import sweep
+    plant, cfg = _paper_case('fuzzy')
+    m, periods = opts.sweep_scenarios, opts.periods
+    workers = os.cpu_count() or 1
+    plants = batch.PlantBatch.from_config(plant, size=m)
+    ctls = batch.ControllerBatch.from_config(cfg, size=m)
+    batch.simulate_batch(plants.take(slice(0, 1)), ctls.take(slice(0, 1)), 0.01)  # JIT
+    t0 = time.perf_counter()
+    batch.simulate_batch(plants, ctls, periods)
+    in_process = time.perf_counter() - t0
+    pool = _pool_peer(plants, ctls, periods, workers)
+    with tempfile.TemporaryDirectory(prefix='truss_sweep_bench_') as out:
+        t0 = time.perf_counter()
+        code = sweep.main(['montecarlo', '--params', PAPER_YAML, '--set',
+                           'fuzzy_fl_controller.mode=fuzzy', '--modes', 'fuzzy',
+                           '--spread', '0', '--scenarios', str(m), '--periods', f'{periods:g}',
+                           '--workers', str(workers), '--batch-size', str(max(1000, m // 8)),
+                           '--quiet', '--out', out])
+        dask_seconds = time.perf_counter() - t0
+        if code != 0:
+            raise RuntimeError(f'sweep montecarlo exited with {code}')
+    best = min(in_process, pool)
+    return {'case': f'{m} paper-case runs (mode fuzzy) of {periods:g} periods',
+            'scenarios': m, 'periods': periods, 'workers': workers,
+            'in_process': {'seconds': in_process, 'runs_per_second': m / in_process},
+            'pool': {'seconds': pool, 'runs_per_second': m / pool},
+            'dask': {'seconds': dask_seconds, 'runs_per_second': m / dask_seconds},
+            'ratio_dask_to_best_in_process': best / dask_seconds,
+            'seconds_10k_40': dask_seconds * (10000 / m) * (40 / periods)}
 
 
 # ----------------------------------------------------------------- soak
@@ -717,8 +827,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--sizes', type=int, nargs='+', default=[1, 100, 1000, 10000],
                         help='scenarios per batch call (default: 1 100 1000 10000)')
     parser.add_argument('--repeat', type=int, default=3, help='best of R (default: 3)')
-    parser.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
-                        help='processes for the parallel batch row (default: CPU count)')
+    parser.add_argument('--sweep-scenarios', type=int, default=10000,
+                        help='sweep: paper-case runs per engine (default: 10000)')
     parser.add_argument('--methods', nargs='*', default=['RK45', 'DOP853'],
                         help='solve_ivp methods (default: RK45 DOP853; none to skip)')
     parser.add_argument('--quick', action='store_true',
@@ -732,6 +842,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         opts.round_trips, opts.messages = min(opts.round_trips, 300), min(opts.messages, 3000)
         opts.duration = min(opts.duration, 3.0)
         opts.soak_states = min(opts.soak_states, 20000)
+        opts.sweep_scenarios = min(opts.sweep_scenarios, 200)
     machine = machine_state()
     print(f"machine: {machine['cpu_count']} x {machine['cpu_model']}, load average "
           + ' '.join(f'{v:.2f}' for v in machine['load_average'])

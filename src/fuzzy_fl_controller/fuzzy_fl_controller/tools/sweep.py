@@ -1,11 +1,12 @@
-"""scripts/sweep: parameter sweeps on the vectorized batch engine, over all cores.
+"""scripts/sweep: parameter sweeps on the compiled batch engine, on a Dask cluster.
 
     sweep bifurcation [--params FILE] [--set ...] [--gamma-min G0 --gamma-max G1 --points N]
-                      [--transient P] [--periods P] [--jobs J] --out DIR
+                      [--transient P] [--periods P] [CLUSTER] --out DIR
     sweep lyapunov    (the same options)
     sweep montecarlo  [--params FILE] [--set ...] [--scenarios N] [--periods P] [--spread F]
                       [--gamma-spread F] [--xi-spread F] [--modes M ...] [--seed S]
-                      [--check N] [--jobs J] --out DIR
+                      [--check N] [CLUSTER] --out DIR
+    CLUSTER: [--workers N | --scheduler ADDRESS] [--batch-size B] [--resume] [--quiet]
 
 bifurcation: the stroboscopic Poincare map x(2 pi n/Omega) of the uncontrolled truss against
 gamma (DIR/bifurcation.csv, .png). lyapunov: the largest Lyapunov exponent against gamma
@@ -14,147 +15,206 @@ drawn uniformly within +-spread of the parameter file's values, the controller's
 unchanged, every plant run under each mode (DIR/montecarlo.csv with one row per scenario and
 mode, DIR/montecarlo.png with the metric histograms per mode, DIR/summary.json). --check N
 reruns N random rows with the scalar core and reports the largest metric deviation.
+
+The work goes to Dask in batches (--batch-size scenarios per task): a LocalCluster of
+--workers processes on 127.0.0.1 by default, or the cluster of --scheduler ADDRESS (or of
+DASK_SCHEDULER_ADDRESS). Each finished batch is written to DIR/batches/ as it arrives;
+--resume computes only the batches missing there. The random parameters of Monte Carlo block
+j (RANDOM_BLOCK scenarios) come from the j-th child of SeedSequence(seed).spawn, so the
+results are bit-identical for any number of workers, batch size and cluster. Run timings go
+to DIR/run.json (the result files hold results only).
 """
 
 import argparse
-import concurrent.futures as cf
 import csv
 import json
 import math
-import multiprocessing
 import os
+import resource
 import sys
 import time
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
 
 from fuzzy_fl_controller import batch
-from fuzzy_fl_controller.control_law import MODES
+from fuzzy_fl_controller.control_law import MODES, ControllerConfig
 from fuzzy_fl_controller.metrics import METRIC_KEYS
 from fuzzy_fl_controller.tools.simulate import add_scenario_arguments, load_scenario
 from truss_plant import chaos
+from truss_plant.model import PlantConfig
 
-CHUNK_MAX = 5000          # scenarios per task: the work arrays stay in a core's L2 cache
-_COUNTER = None           # shared progress counter of a worker process (runs completed)
-
-
-# ----------------------------------------------------------------- parallel chunks
+RANDOM_BLOCK = 1000        # Monte Carlo scenarios per random stream (SeedSequence child)
+GAMMA_BATCH = 64           # gamma values per task of bifurcation / lyapunov
 
 
-def _init_worker(counter) -> None:
-    global _COUNTER
-    _COUNTER = counter
+class SchedulerUnreachable(RuntimeError):
+    """The Dask scheduler at the given address did not answer."""
 
 
-class _Reporter:
-    """Progress callback (k, n) of one chunk of ``size`` runs, adding run fractions to a sink."""
-
-    def __init__(self, size: int, sink: Callable[[float], None]):
-        self.size, self.sink, self.done = size, sink, 0.0
-
-    def __call__(self, k: int, n: int) -> None:
-        now = self.size * k / n
-        self.sink(now - self.done)
-        self.done = now
+# ----------------------------------------------------------------- the cluster
 
 
-def _shared_sink(delta: float) -> None:
-    with _COUNTER.get_lock():
-        _COUNTER.value += delta
+class Cluster:
+    """A Dask client: on a LocalCluster (127.0.0.1) or on the scheduler at ``address``.
 
-
-def _task(func: Callable, args: tuple, size: int, sink=None):
-    """Run ``func(*args, progress=...)`` in a worker, reporting to the shared counter."""
-    return func(*args, progress=_Reporter(size, sink or _shared_sink))
-
-
-def run_chunks(func: Callable, chunks: Sequence[tuple], sizes: Sequence[int], jobs: int,
-               desc: str, unit: str = 'run', show: bool = True) -> list:
-    """``[func(*chunk, progress=cb) for chunk in chunks]`` on ``jobs`` processes.
-
-    A tqdm bar on stderr counts ``sum(sizes)`` units (a chunk's ``progress(k, n)`` callbacks
-    advance it by size k/n); results come back in the order of ``chunks``.
+    LocalCluster: ``workers`` processes of one thread each (the engine is single-threaded
+    numba code; one process per core), each with memory_limit = system memory / workers.
     """
+
+    def __init__(self, workers: Optional[int] = None, address: Optional[str] = None,
+                 connect_timeout: str = '10s'):
+        import dask
+        from distributed import Client, LocalCluster
+        self.cluster = None
+        self.address = address
+        dask.config.set({'distributed.worker.daemon': False})
+        if address:
+            try:
+                self.client = Client(address, timeout=connect_timeout)
+            except (OSError, TimeoutError) as exc:
+                raise SchedulerUnreachable(
+                    f'cannot reach the Dask scheduler at {address} '
+                    f'(within {connect_timeout}): {exc}') from None
+        else:
+            self.cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
+                                        threads_per_worker=1, processes=True,
+                                        host='127.0.0.1', dashboard_address='127.0.0.1:0',
+                                        memory_limit='auto')
+            self.client = Client(self.cluster)
+
+    @property
+    def dashboard(self) -> Optional[str]:
+        """The dashboard's address, if the scheduler serves one."""
+        try:
+            return self.client.dashboard_link
+        except Exception:          # no dashboard (dask scheduler --no-dashboard)
+            return None
+
+    def describe(self) -> str:
+        workers = self.client.scheduler_info().get('workers', {})
+        where = self.address or f'LocalCluster {self.client.scheduler.address}'
+        return (f'dask: {where}, {len(workers)} workers'
+                + (f', dashboard {self.dashboard}' if self.dashboard else ''))
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def __enter__(self) -> 'Cluster':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def batches(total: int, size: int, unit: int = 1) -> List[slice]:
+    """Index slices covering range(total), ``size`` each (rounded up to a multiple of unit)."""
+    size = max(unit, unit * math.ceil(size / unit))
+    return [slice(a, min(a + size, total)) for a in range(0, total, size)]
+
+
+def _batch_path(out: str, name: str, part: slice) -> str:
+    return os.path.join(out, 'batches', f'{name}-{part.start:09d}-{part.stop:09d}.npy')
+
+
+def _save_atomic(path: str, array: np.ndarray) -> None:
+    tmp = path + '.part'
+    with open(tmp, 'wb') as f:
+        np.save(f, array, allow_pickle=False)
+    os.replace(tmp, path)
+
+
+def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[slice],
+                out: str, name: str, resume: bool, show: bool, unit: str) -> List[str]:
+    """``func(*args, part) -> array`` for every part on the cluster, each saved as it arrives.
+
+    Returns the batch files in the order of ``parts``. With ``resume``, parts whose file
+    exists are not computed again. A tqdm bar on stderr counts the items of the finished
+    batches (distributed.as_completed); a lost worker's batches are rescheduled by Dask.
+    """
+    from distributed import as_completed
     from tqdm import tqdm
-    total = float(sum(sizes))
-    fmt = ('{l_bar}{bar}| {n:.0f}/{total:.0f} ' + unit + 's [{elapsed}<{remaining}, '
-           '{rate_fmt}]')
-    with tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=not show,
-              bar_format=fmt, dynamic_ncols=True) as bar:
-        if jobs <= 1 or len(chunks) == 1:
-            return [_task(func, c, s, sink=bar.update) for c, s in zip(chunks, sizes)]
-        counter = multiprocessing.Value('d', 0.0)
-        with cf.ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker,
-                                    initargs=(counter,)) as pool:
-            futures = [pool.submit(_task, func, c, s) for c, s in zip(chunks, sizes)]
-            pending = set(futures)
-            while pending:
-                done, pending = cf.wait(pending, timeout=0.2, return_when=cf.FIRST_EXCEPTION)
-                bar.update(min(counter.value, total) - bar.n)
-                failed = [f for f in done if f.exception() is not None]
-                if failed:
-                    for f in pending:
-                        f.cancel()
-                    raise failed[0].exception()
-            return [f.result() for f in futures]
-
-
-def split(total: int, jobs: int, chunk_max: int = CHUNK_MAX) -> List[slice]:
-    """Index slices covering range(total): a multiple of ``jobs`` chunks, <= chunk_max each."""
-    n = max(1, min(total, jobs * math.ceil(math.ceil(total / chunk_max) / jobs)))
-    edges = np.linspace(0, total, n + 1).round().astype(int)
-    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    os.makedirs(os.path.join(out, 'batches'), exist_ok=True)
+    paths = [_batch_path(out, name, p) for p in parts]
+    if not resume:
+        for path in paths:
+            if os.path.exists(path):
+                os.remove(path)
+    todo = [(p, path) for p, path in zip(parts, paths) if not os.path.exists(path)]
+    total = sum(p.stop - p.start for p in parts)
+    done = total - sum(p.stop - p.start for p, _ in todo)
+    with tqdm(total=total, initial=done, desc=name, unit=unit, file=sys.stderr,
+              disable=not show, dynamic_ncols=True) as bar:
+        if not todo:
+            return paths
+        futures = {cluster.client.submit(func, *args, p, key=f'{name}-{p.start}-{p.stop}',
+                                         pure=False): (p, path) for p, path in todo}
+        for future in as_completed(futures):
+            part, path = futures.pop(future)
+            _save_atomic(path, future.result())
+            future.release()
+            bar.update(part.stop - part.start)
+    return paths
 
 
 # ----------------------------------------------------------------- bifurcation, lyapunov
 
 
-def _gamma_plants(args) -> batch.PlantBatch:
+def _gamma_grid(args) -> np.ndarray:
+    return np.linspace(args.gamma_min, args.gamma_max, args.points)
+
+
+def _poincare_task(plant: PlantConfig, gammas: np.ndarray, periods: int, transient: int,
+                   part: slice) -> np.ndarray:
+    plants = batch.PlantBatch.from_config(plant, gamma=gammas[part])
+    return np.stack(chaos.poincare_batch(plants, periods, transient))
+
+
+def _lyapunov_task(plant: PlantConfig, gammas: np.ndarray, periods: int, transient: int,
+                   part: slice) -> np.ndarray:
+    plants = batch.PlantBatch.from_config(plant, gamma=gammas[part])
+    return chaos.largest_lyapunov_batch(plants, periods, transient)
+
+
+def _run_over_gamma(args, task, label: str):
+    """(gammas, wall seconds, per-batch results in gamma order) of ``task`` on the cluster."""
     plant, _, _ = load_scenario(args.params, args.overrides)
-    gammas = np.linspace(args.gamma_min, args.gamma_max, args.points)
-    return batch.PlantBatch.from_config(plant, gamma=gammas)
-
-
-def _gamma_chunks(plants: batch.PlantBatch, jobs: int) -> List[batch.PlantBatch]:
-    """Chunks of >= 64 gamma values (below, numpy's per-call overhead dominates anyway)."""
-    return [plants.take(p) for p in split(len(plants), min(jobs, max(1, len(plants) // 64)))]
-
-
-def _run_over_gamma(args, kernel, label: str):
-    """(plants, start time, per-chunk results) of ``kernel`` over the gamma grid."""
-    plants = _gamma_plants(args)
+    gammas = _gamma_grid(args)
+    batch.PlantBatch.from_config(plant, gamma=gammas)          # check them all first
     t0 = time.perf_counter()
-    chunks = _gamma_chunks(plants, args.jobs)
-    results = run_chunks(kernel, [(c, args.periods, args.transient) for c in chunks],
-                         [len(c) for c in chunks], args.jobs, label, 'gamma', not args.quiet)
-    return plants, t0, results
+    with _cluster(args) as cluster:
+        paths = run_batches(cluster, task, (plant, gammas, args.periods, args.transient),
+                            batches(len(gammas), args.batch_size or GAMMA_BATCH), args.out,
+                            label, args.resume, not args.quiet, 'gamma')
+    wall = time.perf_counter() - t0
+    _write_run(args, label, wall, len(gammas))
+    return gammas, wall, [np.load(p) for p in paths]
 
 
 def cmd_bifurcation(args) -> int:
-    plants, t0, results = _run_over_gamma(args, chaos.poincare_batch, 'bifurcation')
+    gammas, wall, results = _run_over_gamma(args, _poincare_task, 'bifurcation')
     xs = np.concatenate([r[0] for r in results])
     vs = np.concatenate([r[1] for r in results])
-    wall = time.perf_counter() - t0
-    os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, 'bifurcation.csv'), 'w', newline='') as f:
         w = csv.writer(f)
         w.writerow(['gamma', 'period', 'x', 'x_dot'])
-        for i, g in enumerate(plants.gamma):
+        for i, g in enumerate(gammas):
             for n in range(args.periods):
                 w.writerow([repr(float(g)), args.transient + n + 1, repr(float(xs[i, n])),
                             repr(float(vs[i, n]))])
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5))
-    ax.plot(np.repeat(plants.gamma, args.periods), xs.ravel(), '.k', ms=1.5, alpha=0.6)
+    fig, ax = plt.subplots(figsize=(10, 6))
+    ax.plot(np.repeat(gammas, args.periods), xs.ravel(), ',k', alpha=0.5)
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_ylabel('x at tau = 2 pi n / Omega')
-    ax.set_title(f'Bifurcation diagram of the uncontrolled truss ({args.periods} periods '
-                 f'after {args.transient})')
+    ax.set_title(f'Bifurcation diagram of the uncontrolled truss ({len(gammas)} gamma values, '
+                 f'{args.periods} periods after {args.transient})')
     _save(fig, os.path.join(args.out, 'bifurcation.png'))
     # distinct stroboscopic values per gamma: 1 = period-1 orbit, many = chaos/quasi-periodic
     distinct = [len(np.unique(np.round(row, 6))) for row in xs]
-    print(f'bifurcation: {len(plants)} gamma values in [{args.gamma_min:g}, '
+    print(f'bifurcation: {len(gammas)} gamma values in [{args.gamma_min:g}, '
           f'{args.gamma_max:g}], {args.transient} + {args.periods} periods, {wall:.1f} s')
     print(f'  period-1 (one Poincare point): {sum(d == 1 for d in distinct)}; '
           f'>= {args.periods // 2} distinct points: '
@@ -164,66 +224,81 @@ def cmd_bifurcation(args) -> int:
 
 
 def cmd_lyapunov(args) -> int:
-    plants, t0, results = _run_over_gamma(args, chaos.largest_lyapunov_batch, 'lyapunov')
+    gammas, wall, results = _run_over_gamma(args, _lyapunov_task, 'lyapunov')
     lle = np.concatenate(results)
-    wall = time.perf_counter() - t0
-    os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, 'lyapunov.csv'), 'w', newline='') as f:
         w = csv.writer(f)
         w.writerow(['gamma', 'lle'])
-        for g, v in zip(plants.gamma, lle):
+        for g, v in zip(gammas, lle):
             w.writerow([repr(float(g)), repr(float(v))])
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(plants.gamma, lle, '.-', ms=3)
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(gammas, lle, '.-', ms=2, lw=0.6)
     ax.axhline(0.0, color='k', lw=0.8)
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_ylabel('largest Lyapunov exponent (1/tau)')
-    ax.set_title(f'Largest Lyapunov exponent, uncontrolled truss ({args.periods} periods '
-                 f'after {args.transient})')
+    ax.set_title(f'Largest Lyapunov exponent, uncontrolled truss ({len(gammas)} gamma values, '
+                 f'{args.periods} periods after {args.transient})')
     _save(fig, os.path.join(args.out, 'lyapunov.png'))
-    positive = plants.gamma[lle > 0]
-    print(f'lyapunov: {len(plants)} gamma values in [{args.gamma_min:g}, {args.gamma_max:g}],'
+    positive = gammas[lle > 0]
+    print(f'lyapunov: {len(gammas)} gamma values in [{args.gamma_min:g}, {args.gamma_max:g}],'
           f' {args.transient} + {args.periods} periods, {wall:.1f} s')
     print(f'  LLE > 0 (chaotic) at {len(positive)} of them'
           + (f', gamma {positive.min():.4g} .. {positive.max():.4g}' if len(positive) else '')
-          + f'; max LLE {np.max(lle):.4g} at gamma = {plants.gamma[np.argmax(lle)]:.4g}')
+          + f'; max LLE {np.max(lle):.4g} at gamma = {gammas[np.argmax(lle)]:.4g}')
     print(f'  wrote {args.out}/lyapunov.csv, lyapunov.png')
     return 0
 
 
 # ----------------------------------------------------------------- monte carlo
 
-
-def montecarlo_batches(args):
-    """(plants, controllers, scenario index, sampled parameters) of every run, mode-major."""
-    plant, controller, _ = load_scenario(args.params, args.overrides)
-    rng = np.random.default_rng(args.seed)
-    n = args.scenarios
-    t = plant.truss
-
-    def spread(value, fraction):
-        return value * rng.uniform(1.0 - fraction, 1.0 + fraction, n) if fraction \
-            else np.full(n, value)
-
-    drawn = {'alpha2': spread(t.alpha2, args.spread), 'alpha3': spread(t.alpha3, args.spread),
-             'gamma': spread(t.gamma, args.gamma_spread), 'xi': spread(t.xi, args.xi_spread)}
-    k = len(args.modes)
-    plants = batch.PlantBatch.from_config(plant, **{p: np.tile(v, k) for p, v in drawn.items()})
-    controllers = batch.ControllerBatch.from_config(controller.config,
-                                                    mode=np.repeat(args.modes, n))
-    return plants, controllers, np.tile(np.arange(n), k), drawn
+DRAWN = ('alpha2', 'alpha3', 'gamma', 'xi')
+COLUMNS = ('scenario', 'mode') + DRAWN + METRIC_KEYS
 
 
-def _montecarlo_chunk(plants, controllers, periods, progress=None):
-    return batch.simulate_batch(plants, controllers, periods, progress=progress).metrics
+def draw_scenarios(plant: PlantConfig, spreads: Dict[str, float], seed: int, total: int,
+                   part: slice) -> Dict[str, np.ndarray]:
+    """The drawn parameters of scenarios ``part`` (whole RANDOM_BLOCKs but for the last).
+
+    Block j = scenarios [j B, (j + 1) B) draws from default_rng(SeedSequence(seed,
+    spawn_key=(j,))), the j-th child of SeedSequence(seed).spawn: per parameter in DRAWN
+    order, value * uniform(1 - spread, 1 + spread, block size).
+    """
+    if part.start % RANDOM_BLOCK:
+        raise ValueError(f'a Monte Carlo batch starts at a multiple of {RANDOM_BLOCK}')
+    out = {k: [] for k in DRAWN}
+    for start in range(part.start, part.stop, RANDOM_BLOCK):
+        size = min(start + RANDOM_BLOCK, total) - start
+        rng = np.random.default_rng(np.random.SeedSequence(seed,
+                                                           spawn_key=(start // RANDOM_BLOCK,)))
+        for k in DRAWN:
+            f = spreads[k]
+            out[k].append(getattr(plant.truss, k) * rng.uniform(1.0 - f, 1.0 + f, size))
+    return {k: np.concatenate(v)[:part.stop - part.start] for k, v in out.items()}
 
 
-def _check_one(plants, controllers, periods, progress=None):
-    out = batch.scalar_reference(plants, controllers, 0, periods)
-    if progress is not None:
-        progress(1, 1)
-    return out
+def _montecarlo_task(plant: PlantConfig, controller: ControllerConfig, modes: Sequence[str],
+                     spreads: Dict[str, float], seed: int, total: int, periods: float,
+                     part: slice) -> np.ndarray:
+    """Rows (COLUMNS, floats) of scenarios ``part`` x ``modes``, scenario-major."""
+    drawn = draw_scenarios(plant, spreads, seed, total, part)
+    k = len(modes)
+    plants = batch.PlantBatch.from_config(plant, **{p: np.repeat(v, k) for p, v in
+                                                    drawn.items()})
+    controllers = batch.ControllerBatch.from_config(controller, mode=list(modes) *
+                                                    (part.stop - part.start))
+    metrics = batch.simulate_batch(plants, controllers, periods).metrics
+    scenario = np.repeat(np.arange(part.start, part.stop), k).astype(float)
+    return np.column_stack([scenario, controllers.mode.astype(float)]
+                           + [getattr(plants, p) for p in DRAWN]
+                           + [metrics[m].astype(float) for m in METRIC_KEYS])
+
+
+def _csv_rows(table: np.ndarray) -> Iterator[list]:
+    for row in table:
+        yield ([int(row[0]), MODES[int(row[1])]] + [repr(float(v)) for v in row[2:6]]
+               + [int(v) if k == 'snap_through_count' else repr(float(v))
+                  for k, v in zip(METRIC_KEYS, row[6:])])
 
 
 def cmd_montecarlo(args) -> int:
@@ -232,72 +307,108 @@ def cmd_montecarlo(args) -> int:
         if not 0.0 <= f < 1.0:
             print(f'sweep: error: {name} = {f} must be in [0, 1)', file=sys.stderr)
             return 2
-    plants, controllers, scenario_index, drawn = montecarlo_batches(args)
-    total = len(plants)
+    plant, controller, _ = load_scenario(args.params, args.overrides)
+    spreads = {'alpha2': args.spread, 'alpha3': args.spread, 'gamma': args.gamma_spread,
+               'xi': args.xi_spread}
+    for k in DRAWN:                                            # the extremes are valid
+        batch.PlantBatch.from_config(plant, **{k: [getattr(plant.truss, k) * (1 + s * spreads[k])
+                                                   for s in (-1, 1)]})
+    n = args.scenarios
+    parts = batches(n, args.batch_size or 10 * RANDOM_BLOCK, RANDOM_BLOCK)
     t0 = time.perf_counter()
-    parts = split(total, args.jobs)
-    results = run_chunks(_montecarlo_chunk,
-                         [(plants.take(p), controllers.take(p), args.periods) for p in parts],
-                         [p.stop - p.start for p in parts], args.jobs, 'montecarlo',
-                         show=not args.quiet)
+    with _cluster(args) as cluster:
+        paths = run_batches(cluster, _montecarlo_task,
+                            (plant, controller.config, tuple(args.modes), spreads, args.seed,
+                             n, args.periods),
+                            parts, args.out, 'montecarlo', args.resume, not args.quiet,
+                            'scenario')
     wall = time.perf_counter() - t0
-    metrics = {k: np.concatenate([r[k] for r in results]) for k in METRIC_KEYS}
-    modes = [MODES[c] for c in controllers.mode]
-    os.makedirs(args.out, exist_ok=True)
-    columns = ['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
+    runs = n * len(args.modes)
+    summary = {'scenarios': n, 'periods': args.periods, 'modes': list(args.modes),
+               'runs': runs, 'seed': args.seed, 'random_block': RANDOM_BLOCK,
+               'spread': spreads, 'per_mode': {}}
     with open(os.path.join(args.out, 'montecarlo.csv'), 'w', newline='') as f:
         w = csv.writer(f)
-        w.writerow(columns)
-        for i in range(total):
-            w.writerow([int(scenario_index[i]), modes[i]]
-                       + [repr(float(getattr(plants, p)[i]))
-                          for p in ('alpha2', 'alpha3', 'gamma', 'xi')]
-                       + [int(metrics[k][i]) if k == 'snap_through_count'
-                          else repr(float(metrics[k][i])) for k in METRIC_KEYS])
-    summary = {'scenarios': args.scenarios, 'periods': args.periods, 'modes': args.modes,
-               'runs': total, 'seed': args.seed, 'jobs': args.jobs, 'wall_seconds': wall,
-               'runs_per_second': total / wall,
-               'spread': {'alpha2': args.spread, 'alpha3': args.spread,
-                          'gamma': args.gamma_spread, 'xi': args.xi_spread},
-               'per_mode': {}}
+        w.writerow(COLUMNS)
+        for path in paths:                                     # streamed, batch by batch
+            w.writerows(_csv_rows(np.load(path)))
+    keys = ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')
+    cols = [COLUMNS.index(k) for k in ('mode',) + keys + ('snap_through_count',)]
+    table = np.concatenate([np.load(p, mmap_mode='r')[:, cols] for p in paths])
+    metrics = {k: table[:, i + 1] for i, k in enumerate(keys + ('snap_through_count',))}
     for mode in args.modes:
-        sel = np.array([m == mode for m in modes])
+        sel = table[:, 0] == MODES.index(mode)
         summary['per_mode'][mode] = {
             k: {'median': float(np.median(metrics[k][sel])),
                 'p95': float(np.percentile(metrics[k][sel], 95)),
-                'max': float(np.max(metrics[k][sel]))}
-            for k in ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')}
+                'max': float(np.max(metrics[k][sel]))} for k in keys}
         summary['per_mode'][mode]['runs_with_snap_through'] = int(
             np.count_nonzero(metrics['snap_through_count'][sel]))
     if args.check:
-        summary['check'] = check_against_scalar(args, plants, controllers, metrics, modes)
-    _histograms(args, metrics, modes)
+        summary['check'] = check_against_scalar(args, plant, controller.config, paths, runs)
+    _histograms(args, metrics, table[:, 0])
     with open(os.path.join(args.out, 'summary.json'), 'w', encoding='utf-8') as f:
         json.dump(summary, f, indent=2)
         f.write('\n')
-    print(format_summary(summary))
-    print(f'  wrote {args.out}/montecarlo.csv, montecarlo.png, summary.json')
+    run = _write_run(args, 'montecarlo', wall, runs)
+    print(format_summary(summary, run))
+    print(f'  wrote {args.out}/montecarlo.csv, montecarlo.png, summary.json, run.json')
     return 0
 
 
-def check_against_scalar(args, plants, controllers, metrics, modes) -> dict:
+def _write_run(args, command: str, wall: float, items: int) -> dict:
+    """DIR/run.json: how this run went (wall time, cluster, client memory), not results."""
+    run = {'command': command, 'wall_seconds': wall, 'items_per_second': items / wall,
+           'workers': args.workers, 'scheduler': args.scheduler, 'batch_size': args.batch_size,
+           'resume': args.resume,
+           'client_max_rss_mib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, 'run.json'), 'w', encoding='utf-8') as f:
+        json.dump(run, f, indent=2)
+        f.write('\n')
+    return run
+
+
+def _cluster(args) -> Cluster:
+    cluster = Cluster(args.workers, args.scheduler, f'{args.connect_timeout:g}s')
+    if not args.quiet:
+        print(cluster.describe(), file=sys.stderr, flush=True)
+    return cluster
+
+
+def check_against_scalar(args, plant: PlantConfig, controller: ControllerConfig,
+                         paths: Sequence[str], runs: int) -> dict:
     """Rerun ``args.check`` random rows with the scalar core; the largest deviations."""
+    from dataclasses import replace
     rng = np.random.default_rng([args.seed, 1])
-    rows = rng.choice(len(plants), size=min(args.check, len(plants)), replace=False)
-    refs = run_chunks(_check_one, [(plants.take([i]), controllers.take([i]), args.periods)
-                                   for i in rows],
-                      [1] * len(rows), args.jobs, 'scalar check', show=not args.quiet)
-    dev = {k: max(abs(float(metrics[k][i]) - float(ref[k])) for i, ref in zip(rows, refs))
-           for k in METRIC_KEYS}
-    return {'rows': [int(i) for i in rows], 'modes': sorted({modes[i] for i in rows}),
+    rows = np.sort(rng.choice(runs, size=min(args.check, runs), replace=False))
+    picked, offset = [], 0
+    for path in paths:
+        table = np.load(path, mmap_mode='r')
+        picked += [np.array(table[i - offset]) for i in rows
+                   if offset <= i < offset + len(table)]
+        offset += len(table)
+    dev = {k: 0.0 for k in METRIC_KEYS}
+    for row in picked:
+        values = dict(zip(COLUMNS, row))
+        truss = replace(plant.truss, **{k: float(values[k]) for k in DRAWN})
+        plants = batch.PlantBatch.from_config(PlantConfig(truss, plant.initial_state,
+                                                          plant.plant_rate_factor), size=1)
+        ctls = batch.ControllerBatch.from_config(controller, mode=[int(values['mode'])])
+        ref = batch.scalar_reference(plants, ctls, 0, args.periods)
+        for k in METRIC_KEYS:
+            dev[k] = max(dev[k], abs(float(values[k]) - float(ref[k])))
+    return {'rows': [int(i) for i in rows],
+            'modes': sorted({MODES[int(r[1])] for r in picked}),
             'max_abs_deviation': dev, 'max_abs_deviation_all': max(dev.values())}
 
 
-def format_summary(s: dict) -> str:
+def format_summary(s: dict, run: dict) -> str:
     """The printed summary: runs, speed, one line per mode, the scalar check."""
+    where = run['scheduler'] or f"LocalCluster of {run['workers']} workers"
     lines = [f"montecarlo: {s['scenarios']} scenarios x {len(s['modes'])} modes = {s['runs']} "
-             f"runs of {s['periods']:g} periods in {s['wall_seconds']:.1f} s "
-             f"({s['runs_per_second']:.0f} runs/s, {s['jobs']} jobs)",
+             f"runs of {s['periods']:g} periods in {run['wall_seconds']:.1f} s "
+             f"({run['items_per_second']:.0f} runs/s, {where})",
              '| mode | max_abs_error median / p95 / max | rms_error median / p95 | '
              'rms_force median | max_abs_force max | runs with snap-through |',
              '|---|---|---|---|---|---|']
@@ -314,7 +425,8 @@ def format_summary(s: dict) -> str:
     return '\n'.join(lines)
 
 
-def _histograms(args, metrics: Dict[str, np.ndarray], modes: List[str]) -> None:
+def _histograms(args, metrics: Dict[str, np.ndarray], modes: np.ndarray) -> None:
+    """DIR/montecarlo.png: per mode, histograms of four metrics (``modes``: MODES indices)."""
     plt = _pyplot()
     keys = ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
@@ -325,7 +437,7 @@ def _histograms(args, metrics: Dict[str, np.ndarray], modes: List[str]) -> None:
         hi = max(values.max(), lo * 10)
         bins = np.geomspace(lo, hi, 50)
         for mode in args.modes:
-            v = values[np.array([m == mode for m in modes])]
+            v = values[modes == MODES.index(mode)]
             ax.hist(np.clip(v, lo, hi), bins=bins, histtype='step', lw=1.4, label=mode)
         ax.set_xscale('log')
         ax.set_xlabel(key + (' (last half)' if key != 'x_final' else ''))
@@ -359,8 +471,22 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     def common(p):
         add_scenario_arguments(p)
-        p.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
-                       help='worker processes (default: the number of CPUs)')
+        where = p.add_mutually_exclusive_group()
+        where.add_argument('--workers', type=int, default=os.cpu_count() or 1,
+                           help='worker processes of the LocalCluster on 127.0.0.1 '
+                           '(default: the number of CPUs)')
+        where.add_argument('--scheduler', metavar='ADDRESS',
+                           default=os.environ.get('DASK_SCHEDULER_ADDRESS') or None,
+                           help='run on the Dask cluster of this scheduler, e.g. '
+                           'tcp://10.0.0.5:8786 (default: $DASK_SCHEDULER_ADDRESS)')
+        p.add_argument('--connect-timeout', type=float, default=10.0, metavar='S',
+                       help='seconds the --scheduler gets to answer (default: 10)')
+        p.add_argument('--batch-size', type=int, default=None, metavar='B',
+                       help=f'items per task (Monte Carlo: scenarios, rounded up to a multiple '
+                       f'of {RANDOM_BLOCK}, default {10 * RANDOM_BLOCK}; gamma sweeps: gamma '
+                       f'values, default {GAMMA_BATCH})')
+        p.add_argument('--resume', action='store_true',
+                       help='keep the batch files in DIR/batches and compute only the missing')
         p.add_argument('--out', required=True, metavar='DIR', help='output directory')
         p.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -390,8 +516,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--check', type=int, default=0, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')
     args = parser.parse_args(argv)
-    if args.jobs < 1:
-        parser.error('--jobs must be >= 1')
+    if args.scheduler:
+        args.workers = None
+    elif args.workers < 1:
+        parser.error('--workers must be >= 1')
+    if args.batch_size is not None and args.batch_size < 1:
+        parser.error('--batch-size must be >= 1')
     for name in ('points', 'periods', 'scenarios'):
         if getattr(args, name, 1) <= 0:
             parser.error(f'--{name} must be > 0')
@@ -400,6 +530,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         return {'bifurcation': cmd_bifurcation, 'lyapunov': cmd_lyapunov,
                 'montecarlo': cmd_montecarlo}[args.command](args)
+    except SchedulerUnreachable as exc:
+        print(f'sweep: error: {exc}', file=sys.stderr)
+        return 2
     except ValueError as exc:  # ParameterError and ParameterFileError are ValueErrors
         print(f'sweep: error: {exc}', file=sys.stderr)
         return 2

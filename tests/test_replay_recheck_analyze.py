@@ -13,8 +13,8 @@ import pytest
 
 from conftest import PAPER_YAML, spin_until
 from fuzzy_fl_controller import mcap_format
-from fuzzy_fl_controller.closed_loop import simulate
-from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
+from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
 from fuzzy_fl_controller.tools import analyze, recheck, replay
 from fuzzy_fl_controller.tools.simulate import load_scenario
 from truss_plant.chaos import poincare_section
@@ -191,8 +191,9 @@ def test_analysis_metrics_equal_simulate(analysis, mode):
     traj = simulate(plant, controller, PERIODS)
     expected = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
     got = json.loads((analysis / mode / 'metrics.json').read_text())
-    assert set(got) == set(METRIC_KEYS)
-    for key in METRIC_KEYS:
+    assert set(got) == set(METRIC_KEYS) | set(THEOREM_KEYS)    # a simulated lockstep log
+    expected.update(theorem_numbers(traj, plant, controller.config))
+    for key in METRIC_KEYS + THEOREM_KEYS:
         assert abs(got[key] - expected[key]) <= 1e-9, key
 
 

@@ -45,7 +45,7 @@ from fuzzy_fl_controller import fuzzy
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, MODES, ControllerConfig,
                                              FuzzyFeedbackLinearization)
-from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics, theorem_bounds
 from truss_plant.model import decimation
 from truss_plant.parameters import ParameterError
 from truss_plant.plant_batch import PlantBatch, batch_size, broadcast_column, check_values
@@ -175,9 +175,11 @@ class BatchResult:
     """Per-scenario results of :func:`simulate_batch`.
 
     ``metrics``: the keys of ``metrics.METRIC_KEYS``, each an array of shape (M,)
-    (snap_through_count as integers). ``final_state``: (M, 2) state [x, x'] at the last
-    sample N - 1. ``rule_outputs``: (M, N_rules) D_hat in use after the run (the adapted ones
-    in mode 'adaptive', the configured ones in 'fuzzy', zeros in 'off' and 'fl').
+    (snap_through_count as integers), and with ``theorem=True`` those of
+    ``metrics.THEOREM_KEYS`` (theorem_holds as booleans). ``final_state``: (M, 2) state
+    [x, x'] at the last sample N - 1. ``rule_outputs``: (M, N_rules) D_hat in use after the
+    run (the adapted ones in mode 'adaptive', the configured ones in 'fuzzy', zeros in 'off'
+    and 'fl').
     """
 
     metrics: Dict[str, np.ndarray]
@@ -186,7 +188,8 @@ class BatchResult:
 
     def row(self, i: int) -> Dict[str, float]:
         """Metrics of scenario ``i`` as a dict like ``metrics.compute_metrics`` returns."""
-        return {k: (int(v[i]) if k == 'snap_through_count' else float(v[i]))
+        return {k: (int(v[i]) if k == 'snap_through_count' else
+                    bool(v[i]) if k == 'theorem_holds' else float(v[i]))
                 for k, v in self.metrics.items()}
 
 
@@ -210,9 +213,9 @@ def _compiled_kernel():
     import numba
     from numba.extending import overload, register_jitable
 
-    from fuzzy_fl_controller import control_law
+    from fuzzy_fl_controller import closed_loop, control_law
     from truss_plant import integrator, model
-    numba.config.CACHE_DIR = _cache_dir((model, integrator, control_law, fuzzy,
+    numba.config.CACHE_DIR = _cache_dir((model, integrator, control_law, fuzzy, closed_loop,
                                          sys.modules[__name__]))
 
     @overload(model.sqrt)
@@ -239,8 +242,11 @@ def _compiled_kernel():
 
     for f in (model.stress, model.restoring_force, model.equation_of_motion,
               integrator.rk4_step_forced, control_law.gains, control_law.nominal_dynamics,
-              control_law.feedback_force, control_law.adapt):
+              control_law.feedback_force, control_law.adapt, control_law.error_dynamics,
+              closed_loop.disturbance):
         register_jitable(f)
+    disturbance_, eom_, error_dynamics_ = (closed_loop.disturbance, model.equation_of_motion,
+                                           control_law.error_dynamics)
     rk4 = integrator.rk4_step_forced
     gains_, f_hat_, force_, saturate_, adapt_ = (
         control_law.gains, control_law.nominal_dynamics, control_law.feedback_force,
@@ -250,21 +256,23 @@ def _compiled_kernel():
     off, adaptive = MODES.index('off'), MODES.index('adaptive')
 
     @numba.njit(nogil=True, cache=True)
-    def kernel(pl, ct, d, centers, sines, h, n, n_dec, out, final):
+    def kernel(pl, ct, d, centers, sines, h, n, n_dec, theorem, out, final):
         """Structure of arrays: per step, one loop over the scenarios (independent, so the
         CPU overlaps their dependency chains and LLVM may vectorize the plant's loop)."""
         theta, gamma, xi, b, alpha2, alpha3, x, v = pl
         mode, lam, x_d, x_d_dot, xi_h, th_h, a2_h, a3_h, b_h, rate, bound, limit = ct
         sin0, sin_mid, sin_end = sines
-        sum_e, sum_e2, sum_u2, max_u, e_max, e_min, snaps, x_out = out
+        sum_e, sum_e2, sum_u2, max_u, e_max, e_min, snaps, x_out, eps, e_dot_max, resid = out
         m = len(theta)
         half = n // 2
         u = np.zeros(m)
+        d_hat_held = np.zeros(m)
         last_neg = np.empty(m, dtype=np.bool_)
         seen = np.empty(m, dtype=np.bool_)
         for i in range(m):
             sum_e[i] = sum_e2[i] = sum_u2[i] = max_u[i] = snaps[i] = 0.0
             e_max[i], e_min[i] = -np.inf, np.inf
+            eps[i] = e_dot_max[i] = resid[i] = 0.0
             last_neg[i] = x[i] < 0.0
             seen[i] = x[i] != 0.0
         next_control = 0
@@ -302,12 +310,28 @@ def _compiled_kernel():
                                            b_h[i]), error, error_dot, k0, k1, d_hat)
                     ui = saturate_(ui, limit[i])
                     u[i] = ui
+                    d_hat_held[i] = d_hat
                     if mode[i] == adaptive:
                         d[i, r] = adapt_(d[i, r], rate[i], s, psi_lo, bound[i])
                         d[i, r + 1] = adapt_(d[i, r + 1], rate[i], s, w, bound[i])
                     if held > 0:
                         sum_u2[i] += held * (ui * ui)
                         max_u[i] = max(max_u[i], abs(ui))
+            if theorem and k >= half:  # Theorem 1 (metrics.theorem_metrics), streamed
+                for i in range(m):
+                    p = truss(theta[i], gamma[i], xi[i], b[i], alpha2[i], alpha3[i])
+                    forcing = gamma[i] * sin0[k]
+                    error = x[i] - x_d[i]
+                    error_dot = v[i] - x_d_dot[i]
+                    dd = disturbance_(forcing, x[i], v[i], p, xi_h[i], th_h[i], a2_h[i],
+                                      a3_h[i], b_h[i]) - d_hat_held[i]
+                    eps[i] = max(eps[i], abs(dd))
+                    e_dot_max[i] = max(e_dot_max[i], abs(error_dot))
+                    if k < n - 1:
+                        k0, k1 = gains_(lam[i])
+                        x_ddot = eom_(forcing, x[i], v[i], u[i], p)
+                        resid[i] = max(resid[i], abs(error_dynamics_(x_ddot, error, error_dot,
+                                                                     k0, k1) - dd))
             if k < n - 1:              # the state after the last step is never sampled
                 s0, s1, s2 = sin0[k], sin_mid[k], sin_end[k]
                 for i in range(m):
@@ -369,7 +393,7 @@ def excitation_table(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
 
 def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: float,
                    progress: Optional[Progress] = None,
-                   chunk: int = 1024) -> BatchResult:
+                   chunk: int = 1024, theorem: bool = False) -> BatchResult:
     """Closed loop of M scenarios for ``periods`` forcing periods; metrics streamed.
 
     Same timing as :func:`closed_loop.simulate`: samples k = 0 .. N - 1 (N =
@@ -406,20 +430,25 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
     sines = excitation_table(plant.omega, h, n)
     # kernel outputs: sum_e -> mean_error, sum_e2 -> rms_error, sum_u2 -> rms_force, max_u,
     # e_max -> max_abs_error, e_min (work), snaps, x_final
-    out = tuple(np.empty(m) for _ in range(8))
+    out = tuple(np.empty(m) for _ in range(11))
     final = np.empty((m, 2))
     for a in range(0, m, chunk):
         b = min(a + chunk, m)
         pl_chunk = tuple(col[a:b].copy() for col in pl)        # x, v are stepped in place
         kernel(pl_chunk, tuple(col[a:b] for col in ct), outputs[a:b], centers, sines, h, n,
-               n_dec, tuple(o[a:b] for o in out), final[a:b])
+               n_dec, theorem, tuple(o[a:b] for o in out), final[a:b])
         if progress is not None:
             progress(b, m)
-    sum_e, sum_e2, sum_u2, max_u, e_max, _, snaps, x_final = out
+    sum_e, sum_e2, sum_u2, max_u, e_max, _, snaps, x_final, eps, e_dot_max, resid = out
     metrics = {'max_abs_error': e_max, 'rms_error': sum_e2, 'mean_error': sum_e,
                'rms_force': sum_u2, 'max_abs_force': max_u,
                'snap_through_count': snaps.astype(np.int64), 'x_final': x_final}
     assert tuple(metrics) == METRIC_KEYS
+    if theorem:
+        bound_x, bound_x_dot = theorem_bounds(eps, controller.lam)
+        metrics.update(epsilon=eps, bound_x=bound_x, bound_x_dot=bound_x_dot,
+                       max_abs_error_dot=e_dot_max, sampled_loop_residual=resid,
+                       theorem_holds=(e_max <= bound_x) & (e_dot_max <= bound_x_dot))
     return BatchResult(metrics, final, outputs)
 
 

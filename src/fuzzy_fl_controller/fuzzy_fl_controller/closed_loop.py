@@ -11,9 +11,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
+from fuzzy_fl_controller.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
+                                             error_dynamics, gains, nominal_dynamics)
+from fuzzy_fl_controller.metrics import theorem_metrics
 from truss_plant.integrator import TrussSimulator
-from truss_plant.model import PlantConfig, decimation, restoring_force
+from truss_plant.model import PlantConfig, decimation, equation_of_motion, excitation
 
 
 @dataclass
@@ -68,14 +70,48 @@ def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods
     return Trajectory(np.arange(n) * sim.h, x, v, u, d_hat)
 
 
-def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
-                       controller: FuzzyFeedbackLinearization) -> np.ndarray:
+def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):
     """d = x'' - f_hat - u: everything the nominal model misses, excitation included.
 
-    d(tau) = gamma sin(Omega tau) - xi x' - g(x) + xi_hat x' + g_hat(x), at every sample.
+    d = [gamma sin(Omega tau) - xi x' - g(x)] - [-xi_hat x' - g_hat(x)] (the plant's
+    equation of motion at u = 0 minus control_law.nominal_dynamics); floats or arrays.
     """
-    p, c = plant.truss, controller.config
-    g = restoring_force(traj.x, p.theta, p.alpha2, p.alpha3, p.b)
-    g_hat = restoring_force(traj.x, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
-    return (p.gamma * np.sin(p.omega * traj.tau) - p.xi * traj.x_dot - g
-            + c.xi * traj.x_dot + g_hat)
+    return (equation_of_motion(forcing, x, x_dot, 0.0, p)
+            - nominal_dynamics(x, x_dot, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat))
+
+
+def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
+                       controller: FuzzyFeedbackLinearization) -> np.ndarray:
+    """d(tau_k) of :func:`disturbance` at every sample of a trajectory."""
+    c = controller.config
+    return disturbance(excitation(traj.tau, plant.truss), traj.x, traj.x_dot, plant.truss,
+                       c.xi, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
+
+
+def theorem_numbers(traj: Trajectory, plant: PlantConfig,
+                    config: ControllerConfig) -> dict:
+    """Theorem 1 measured on a closed-loop trajectory (metrics.theorem_metrics).
+
+    The samples must be the steps k = 0 .. N - 1 of a run in the timing of :func:`simulate`
+    (a simulation, or the log of a simulated plant). d_hat is the controller's, replayed on
+    the samples at the control instants (a fresh controller of ``config``: for 'adaptive'
+    the same D_hat as in the run); x~'' is the plant's acceleration with the force applied
+    from the sample on, force[k + 1].
+    """
+    n_dec = decimation(plant.plant_rate_factor, config.control_rate_factor)
+    n = len(traj.x)
+    controller = FuzzyFeedbackLinearization(config)
+    d_hat = np.empty(n)
+    for k in range(0, n, n_dec):
+        d_hat[k:k + n_dec] = controller.compute(float(traj.x[k]),
+                                                float(traj.x_dot[k])).disturbance_estimate
+    forcing = excitation(traj.tau, plant.truss)
+    error = traj.x - config.x_desired[0]
+    error_dot = traj.x_dot - config.x_desired[1]
+    u_next = np.append(traj.force[1:], np.nan)
+    k0, k1 = gains(config.lam)
+    x_ddot = equation_of_motion(forcing, traj.x, traj.x_dot, u_next, plant.truss)
+    d = disturbance(forcing, traj.x, traj.x_dot, plant.truss, config.xi, config.theta,
+                    config.alpha2_hat, config.alpha3_hat, config.b)
+    return theorem_metrics(error, error_dot, d - d_hat,
+                           error_dynamics(x_ddot, error, error_dot, k0, k1), config.lam)

@@ -91,6 +91,12 @@ def feedback_force(f_hat, error, error_dot, k0, k1, d_hat):
     return -f_hat - k0 * error - k1 * error_dot - d_hat
 
 
+def error_dynamics(error_ddot, error, error_dot, k0, k1):
+    """x~'' + k1 x~' + k0 x~: zero under the FL law with a perfect model (eq. cl), d - d_hat
+    with the fuzzy compensation in the continuous loop (eq. clwd)."""
+    return error_ddot + k1 * error_dot + k0 * error
+
+
 def saturate(value, limit):
     """min(max(value, -limit), limit): the force saturation and the projection of D_hat."""
     if isinstance(value, np.ndarray) or isinstance(limit, np.ndarray):

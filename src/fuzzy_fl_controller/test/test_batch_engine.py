@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from fuzzy_fl_controller import batch
-from fuzzy_fl_controller.closed_loop import simulate
+from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.control_law import ControllerConfig, FuzzyFeedbackLinearization
-from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
 from fuzzy_fl_controller.tools import sweep
 from truss_plant import chaos
 from truss_plant.integrator import rk4_step
@@ -78,6 +78,21 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
     assert result.metrics['max_abs_force'][1] == 0.005
     assert np.max(np.abs(result.rule_outputs[3])) == ctls.output_bound[3]
     assert worst < TOL
+
+
+def test_theorem_numbers_of_the_batch_are_those_of_the_scalar_trajectory():
+    plants, ctls = _heterogeneous()
+    result = batch.simulate_batch(plants, ctls, 3, theorem=True)
+    assert set(THEOREM_KEYS) <= set(result.metrics)
+    for i in range(len(plants)):
+        cfg = ctls.config(i)
+        traj = simulate(plants.config(i), FuzzyFeedbackLinearization(cfg), 3)
+        ref = theorem_numbers(traj, plants.config(i), cfg)
+        got = result.row(i)
+        for k in THEOREM_KEYS:          # maxima of the same numbers: to the last bit
+            assert got[k] == ref[k], (i, cfg.mode, k, got[k], ref[k])
+    assert result.metrics['theorem_holds'].any()
+    assert (result.metrics['sampled_loop_residual'] > 0).all()
 
 
 def test_projection_keeps_the_adaptive_outputs_within_the_bound():
@@ -151,7 +166,8 @@ def test_sweep_montecarlo_command_line(tmp_path):
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     header, rows = _read_csv(out / 'montecarlo.csv')
-    assert header == ['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
+    assert header == (['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
+                      + list(THEOREM_KEYS))
     assert len(rows) == 8 * 3
     assert sorted({r[1] for r in rows}) == ['adaptive', 'fl', 'fuzzy']
     assert [int(r[0]) for r in rows] == [i for i in range(8) for _ in range(3)]
@@ -162,6 +178,9 @@ def test_sweep_montecarlo_command_line(tmp_path):
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['runs'] == 24
     assert summary['check']['max_abs_deviation_all'] <= TOL
+    assert set(summary['theorem']['per_mode']) == {'fl', 'fuzzy', 'adaptive'}
+    assert set(summary['theorem']['corollary_against_fl']) == {'fuzzy', 'adaptive'}
+    assert (out / 'theorem.png').stat().st_size > 0
     assert 'scalar check' in proc.stdout and 'montecarlo: 8 scenarios' in proc.stdout
     assert 'scenario' in proc.stderr                # the progress bar goes to stderr
     assert 'dashboard http://127.0.0.1:' in proc.stderr

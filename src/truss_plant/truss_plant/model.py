@@ -128,7 +128,13 @@ def acceleration(tau, x, x_dot, u, p):
 
 
 def excitation(tau, p):
-    """The excitation gamma sin(Omega tau): one ``math.sin`` per time, shared by a batch."""
+    """The excitation gamma sin(Omega tau), with libm's sin (``math.sin``).
+
+    ``tau`` is one time (shared by a batch: p.gamma may be an array) or an array of times
+    (then one math.sin each, so that a trajectory's excitation is the plant's, bit for bit).
+    """
+    if isinstance(tau, np.ndarray):
+        return p.gamma * np.array([math.sin(p.omega * t) for t in tau.tolist()])
     return p.gamma * math.sin(p.omega * tau)
 
 

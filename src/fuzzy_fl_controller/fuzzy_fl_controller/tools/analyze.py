@@ -27,7 +27,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from fuzzy_fl_controller import scenario
-from fuzzy_fl_controller.closed_loop import Trajectory
+from fuzzy_fl_controller.closed_loop import Trajectory, theorem_numbers
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.log_reader import RunLog, read_run
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
@@ -99,9 +99,12 @@ def load_run(path: str, params_file: Optional[str] = None) -> AnalyzedRun:
     metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
     stem = os.path.splitext(os.path.basename(path))[0]
     name = mode or stem
-    if any(plant_params.get(spec.name, spec.default) != spec.default
-           for spec in ADAPTER_PARAMS):
+    hardware = any(plant_params.get(spec.name, spec.default) != spec.default
+                   for spec in ADAPTER_PARAMS)
+    if hardware:
         name += '_hw'          # driver_node with simulated hardware imperfections
+    elif time_mode == 'lockstep' and np.array_equal(steps, np.arange(len(steps))):
+        metrics.update(theorem_numbers(traj, plant, controller.config))  # docs/theorem.md
     return AnalyzedRun(name, path, mode, time_mode, plant, controller, traj, steps,
                        metrics, {})
 

@@ -15,7 +15,8 @@ from typing import List, Optional
 import numpy as np
 
 from fuzzy_fl_controller import scenario
-from fuzzy_fl_controller.closed_loop import Trajectory, check_compatible, simulate
+from fuzzy_fl_controller.closed_loop import (Trajectory, check_compatible, simulate,
+                                             theorem_numbers)
 from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
@@ -99,6 +100,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f'simulate: error: {exc}', file=sys.stderr)
         return 2
     metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+    metrics.update(theorem_numbers(traj, plant, controller.config))      # docs/theorem.md
     write_outputs(args.out, traj, metrics, effective_parameters(plant, controller))
     print(json.dumps(metrics, indent=2))
     return 0

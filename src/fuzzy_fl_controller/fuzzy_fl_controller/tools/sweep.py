@@ -39,7 +39,7 @@ import numpy as np
 
 from fuzzy_fl_controller import batch
 from fuzzy_fl_controller.control_law import MODES, ControllerConfig
-from fuzzy_fl_controller.metrics import METRIC_KEYS
+from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS
 from fuzzy_fl_controller.tools.simulate import add_scenario_arguments, load_scenario
 from truss_plant import chaos
 from truss_plant.model import PlantConfig
@@ -253,7 +253,8 @@ def cmd_lyapunov(args) -> int:
 # ----------------------------------------------------------------- monte carlo
 
 DRAWN = ('alpha2', 'alpha3', 'gamma', 'xi')
-COLUMNS = ('scenario', 'mode') + DRAWN + METRIC_KEYS
+COLUMNS = ('scenario', 'mode') + DRAWN + METRIC_KEYS + THEOREM_KEYS
+INTEGER_COLUMNS = ('scenario', 'snap_through_count', 'theorem_holds')
 
 
 def draw_scenarios(plant: PlantConfig, spreads: Dict[str, float], seed: int, total: int,
@@ -287,18 +288,17 @@ def _montecarlo_task(plant: PlantConfig, controller: ControllerConfig, modes: Se
                                                     drawn.items()})
     controllers = batch.ControllerBatch.from_config(controller, mode=list(modes) *
                                                     (part.stop - part.start))
-    metrics = batch.simulate_batch(plants, controllers, periods).metrics
+    metrics = batch.simulate_batch(plants, controllers, periods, theorem=True).metrics
     scenario = np.repeat(np.arange(part.start, part.stop), k).astype(float)
     return np.column_stack([scenario, controllers.mode.astype(float)]
                            + [getattr(plants, p) for p in DRAWN]
-                           + [metrics[m].astype(float) for m in METRIC_KEYS])
+                           + [metrics[m].astype(float) for m in METRIC_KEYS + THEOREM_KEYS])
 
 
 def _csv_rows(table: np.ndarray) -> Iterator[list]:
     for row in table:
-        yield ([int(row[0]), MODES[int(row[1])]] + [repr(float(v)) for v in row[2:6]]
-               + [int(v) if k == 'snap_through_count' else repr(float(v))
-                  for k, v in zip(METRIC_KEYS, row[6:])])
+        yield [MODES[int(v)] if k == 'mode' else int(v) if k in INTEGER_COLUMNS
+               else repr(float(v)) for k, v in zip(COLUMNS, row)]
 
 
 def cmd_montecarlo(args) -> int:
@@ -344,15 +344,18 @@ def cmd_montecarlo(args) -> int:
                 'max': float(np.max(metrics[k][sel]))} for k in keys}
         summary['per_mode'][mode]['runs_with_snap_through'] = int(
             np.count_nonzero(metrics['snap_through_count'][sel]))
+    summary['theorem'] = theorem_summary(paths, args.modes, n)
     if args.check:
         summary['check'] = check_against_scalar(args, plant, controller.config, paths, runs)
     _histograms(args, metrics, table[:, 0])
+    _theorem_plot(args, paths)
     with open(os.path.join(args.out, 'summary.json'), 'w', encoding='utf-8') as f:
         json.dump(summary, f, indent=2)
         f.write('\n')
     run = _write_run(args, 'montecarlo', wall, runs)
     print(format_summary(summary, run))
-    print(f'  wrote {args.out}/montecarlo.csv, montecarlo.png, summary.json, run.json')
+    print(f'  wrote {args.out}/montecarlo.csv, montecarlo.png, theorem.png, summary.json, '
+          'run.json')
     return 0
 
 
@@ -374,6 +377,57 @@ def _cluster(args) -> Cluster:
     if not args.quiet:
         print(cluster.describe(), file=sys.stderr, flush=True)
     return cluster
+
+
+def _theorem_columns(paths: Sequence[str], n: int, k: int, names: Sequence[str]):
+    """The columns ``names`` of every run as arrays of shape (scenarios, modes)."""
+    cols = [COLUMNS.index(c) for c in names]
+    table = np.concatenate([np.load(p, mmap_mode='r')[:, cols] for p in paths])
+    return {c: table[:, i].reshape(n, k) for i, c in enumerate(names)}
+
+
+def theorem_summary(paths: Sequence[str], modes: Sequence[str], n: int) -> dict:
+    """Theorem 1 over the scenarios: per mode the fraction where the bound holds; the
+    Corollary: per compensated mode against 'fl' (same plant), the fractions where its
+    epsilon is below FL's delta and where its max |x~| is below FL's."""
+    names = ('theorem_holds', 'epsilon', 'bound_x', 'max_abs_error', 'sampled_loop_residual')
+    c = _theorem_columns(paths, n, len(modes), names)
+    out = {'per_mode': {}}
+    for j, m in enumerate(modes):
+        out['per_mode'][m] = {
+            'theorem_holds_fraction': float(np.mean(c['theorem_holds'][:, j])),
+            'epsilon_median': float(np.median(c['epsilon'][:, j])),
+            'bound_x_median': float(np.median(c['bound_x'][:, j])),
+            'sampled_loop_residual_max': float(np.max(c['sampled_loop_residual'][:, j]))}
+    if 'fl' in modes:
+        fl = list(modes).index('fl')
+        eps, err = c['epsilon'], c['max_abs_error']
+        out['corollary_against_fl'] = {
+            m: {'epsilon_below_delta_fraction': float(np.mean(eps[:, j] < eps[:, fl])),
+                'error_below_fl_fraction': float(np.mean(err[:, j] < err[:, fl]))}
+            for j, m in enumerate(modes) if m not in ('fl', 'off')}
+    return out
+
+
+def _theorem_plot(args, paths: Sequence[str]) -> None:
+    """DIR/theorem.png: measured max |x~| against the bound eps/lambda^2, per mode."""
+    k = len(args.modes)
+    c = _theorem_columns(paths, args.scenarios, k, ('bound_x', 'max_abs_error'))
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 6))
+    for j, mode in enumerate(args.modes):
+        ax.loglog(c['bound_x'][:, j], c['max_abs_error'][:, j], '.', ms=2, alpha=0.5,
+                  label=mode, rasterized=True)
+    positive = c['max_abs_error'][c['max_abs_error'] > 0]
+    lo = float(np.min(positive)) if len(positive) else 1e-9
+    hi = max(float(np.max(c['bound_x'])), lo * 10)
+    ax.loglog([lo, hi], [lo, hi], 'k-', lw=0.8, label='max |x~| = eps/lambda^2')
+    ax.set_xlabel('Theorem 1 bound eps / lambda^2 (eps = max |d - d_hat|, last half)')
+    ax.set_ylabel('measured max |x~| (last half)')
+    ax.set_title(f'Theorem 1 on {args.scenarios} random plants: below the line it holds')
+    ax.legend(fontsize=8, markerscale=4)
+    fig.tight_layout()
+    _save(fig, os.path.join(args.out, 'theorem.png'))
 
 
 def check_against_scalar(args, plant: PlantConfig, controller: ControllerConfig,
@@ -417,6 +471,16 @@ def format_summary(s: dict, run: dict) -> str:
         lines.append(f"| {mode} | {a['median']:.3g} / {a['p95']:.3g} / {a['max']:.3g} | "
                      f"{r['median']:.3g} / {r['p95']:.3g} | {m['rms_force']['median']:.3g} | "
                      f"{m['max_abs_force']['max']:.3g} | {m['runs_with_snap_through']} |")
+    t = s.get('theorem')
+    if t:
+        held = ', '.join(f"{m} {100 * v['theorem_holds_fraction']:.1f} %"
+                         for m, v in t['per_mode'].items())
+        lines.append("Theorem 1 (|x~| <= eps/lambda^2, |x~'| <= 2 eps/lambda, last half) "
+                     f'holds in: {held}')
+        for m, v in t.get('corollary_against_fl', {}).items():
+            lines.append(f"Corollary, {m} against fl: eps < delta in "
+                         f"{100 * v['epsilon_below_delta_fraction']:.1f} %, smaller max |x~| in "
+                         f"{100 * v['error_below_fl_fraction']:.1f} % of the plants")
     if 'check' in s:
         c = s['check']
         lines.append(f"scalar check: {len(c['rows'])} runs ({', '.join(c['modes'])}) recomputed "

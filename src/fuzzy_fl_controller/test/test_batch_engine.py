@@ -204,6 +204,21 @@ def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
     assert command in capsys.readouterr().out
 
 
+def test_sweep_lyapunov_map_over_gamma_and_xi(tmp_path, capsys):
+    out = tmp_path / 'map'
+    assert sweep.main(['lyapunov', '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '2',
+                       '--xi-points', '3', '--transient', '1', '--periods', '1',
+                       '--workers', '1', '--quiet', '--out', str(out)]) == 0
+    header, rows = _read_csv(out / 'lyapunov.csv')
+    assert header == ['gamma', 'xi', 'lle'] and len(rows) == 6
+    assert [float(r[1]) for r in rows[:3]] == pytest.approx([0.01, 0.055, 0.1])
+    plants = batch.PlantBatch.from_config(PLANT, gamma=[0.05], xi=[0.055])
+    lle = chaos.largest_lyapunov_batch(plants, periods=1, transient_periods=1)
+    assert float(rows[4][2]) == lle[0]          # the same scenario alone: the same bits
+    assert (out / 'lyapunov.png').stat().st_size > 0
+    assert '6 points' in capsys.readouterr().out
+
+
 def test_batches_cover_every_index_once_in_whole_units():
     for total, size, unit in ((1, 5, 1), (7, 2, 1), (10000, 3000, 1000), (30001, 10000, 1000)):
         parts = sweep.batches(total, size, unit)

@@ -646,8 +646,9 @@ def _pool_peer(plants, ctls, periods: float, jobs: int) -> float:
     edges = np.linspace(0, len(plants), jobs + 1).round().astype(int)
     parts = [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
     with cf.ProcessPoolExecutor(max_workers=jobs) as pool:
-        list(pool.map(batch.simulate_batch, [plants.take(p) for p in parts],
-                      [ctls.take(p) for p in parts], [periods] * jobs))   # start + JIT load
+        one = slice(0, 1)
+        list(pool.map(batch.simulate_batch, [plants.take(one)] * jobs, [ctls.take(one)] * jobs,
+                      [0.01] * jobs))                                      # start + JIT load
         t0 = time.perf_counter()
         list(pool.map(batch.simulate_batch, [plants.take(p) for p in parts],
                       [ctls.take(p) for p in parts], [periods] * jobs))

@@ -162,39 +162,48 @@ def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[s
 # ----------------------------------------------------------------- bifurcation, lyapunov
 
 
-def _gamma_grid(args) -> np.ndarray:
-    return np.linspace(args.gamma_min, args.gamma_max, args.points)
+def _grid(args) -> Dict[str, np.ndarray]:
+    """The parameter grid: gamma values, or gamma x xi (gamma-major) for a Lyapunov map."""
+    gammas = np.linspace(args.gamma_min, args.gamma_max, args.points)
+    if getattr(args, 'xi_points', 0):
+        xis = np.linspace(args.xi_min, args.xi_max, args.xi_points)
+        return {'gamma': np.repeat(gammas, len(xis)), 'xi': np.tile(xis, len(gammas))}
+    return {'gamma': gammas}
 
 
-def _poincare_task(plant: PlantConfig, gammas: np.ndarray, periods: int, transient: int,
-                   part: slice) -> np.ndarray:
-    plants = batch.PlantBatch.from_config(plant, gamma=gammas[part])
-    return np.stack(chaos.poincare_batch(plants, periods, transient))
+def _plants(plant: PlantConfig, grid: Dict[str, np.ndarray], part: slice):
+    return batch.PlantBatch.from_config(plant, **{k: v[part] for k, v in grid.items()})
 
 
-def _lyapunov_task(plant: PlantConfig, gammas: np.ndarray, periods: int, transient: int,
-                   part: slice) -> np.ndarray:
-    plants = batch.PlantBatch.from_config(plant, gamma=gammas[part])
-    return chaos.largest_lyapunov_batch(plants, periods, transient)
+def _poincare_task(plant: PlantConfig, grid: Dict[str, np.ndarray], periods: int,
+                   transient: int, part: slice) -> np.ndarray:
+    return np.stack(chaos.poincare_batch(_plants(plant, grid, part), periods, transient))
+
+
+def _lyapunov_task(plant: PlantConfig, grid: Dict[str, np.ndarray], periods: int,
+                   transient: int, part: slice) -> np.ndarray:
+    return chaos.largest_lyapunov_batch(_plants(plant, grid, part), periods, transient)
 
 
 def _run_over_gamma(args, task, label: str):
-    """(gammas, wall seconds, per-batch results in gamma order) of ``task`` on the cluster."""
+    """(grid, wall seconds, per-batch results in grid order) of ``task`` on the cluster."""
     plant, _, _ = load_scenario(args.params, args.overrides)
-    gammas = _gamma_grid(args)
-    batch.PlantBatch.from_config(plant, gamma=gammas)          # check them all first
+    grid = _grid(args)
+    _plants(plant, grid, slice(None))                          # check them all first
+    size = len(grid['gamma'])
     t0 = time.perf_counter()
     with _cluster(args) as cluster:
-        paths = run_batches(cluster, task, (plant, gammas, args.periods, args.transient),
-                            batches(len(gammas), args.batch_size or GAMMA_BATCH), args.out,
-                            label, args.resume, not args.quiet, 'gamma')
+        paths = run_batches(cluster, task, (plant, grid, args.periods, args.transient),
+                            batches(size, args.batch_size or GAMMA_BATCH), args.out,
+                            label, args.resume, not args.quiet, 'point')
     wall = time.perf_counter() - t0
-    _write_run(args, label, wall, len(gammas))
-    return gammas, wall, [np.load(p) for p in paths]
+    _write_run(args, label, wall, size)
+    return grid, wall, [np.load(p) for p in paths]
 
 
 def cmd_bifurcation(args) -> int:
-    gammas, wall, results = _run_over_gamma(args, _poincare_task, 'bifurcation')
+    grid, wall, results = _run_over_gamma(args, _poincare_task, 'bifurcation')
+    gammas = grid['gamma']
     xs = np.concatenate([r[0] for r in results])
     vs = np.concatenate([r[1] for r in results])
     with open(os.path.join(args.out, 'bifurcation.csv'), 'w', newline='') as f:
@@ -224,25 +233,39 @@ def cmd_bifurcation(args) -> int:
 
 
 def cmd_lyapunov(args) -> int:
-    gammas, wall, results = _run_over_gamma(args, _lyapunov_task, 'lyapunov')
+    grid, wall, results = _run_over_gamma(args, _lyapunov_task, 'lyapunov')
     lle = np.concatenate(results)
+    names = list(grid)
     with open(os.path.join(args.out, 'lyapunov.csv'), 'w', newline='') as f:
         w = csv.writer(f)
-        w.writerow(['gamma', 'lle'])
-        for g, v in zip(gammas, lle):
-            w.writerow([repr(float(g)), repr(float(v))])
+        w.writerow(names + ['lle'])
+        for i, v in enumerate(lle):
+            w.writerow([repr(float(grid[k][i])) for k in names] + [repr(float(v))])
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(gammas, lle, '.-', ms=2, lw=0.6)
-    ax.axhline(0.0, color='k', lw=0.8)
+    gammas = grid['gamma']
+    if 'xi' in grid:                                           # the Lyapunov map
+        shape = (args.points, args.xi_points)
+        fig, ax = plt.subplots(figsize=(10, 6))
+        mesh = ax.pcolormesh(gammas.reshape(shape), grid['xi'].reshape(shape),
+                             lle.reshape(shape), cmap='RdBu_r', shading='nearest',
+                             vmin=-np.max(np.abs(lle)), vmax=np.max(np.abs(lle)))
+        fig.colorbar(mesh, ax=ax, label='largest Lyapunov exponent (1/tau)')
+        ax.contour(gammas.reshape(shape), grid['xi'].reshape(shape), lle.reshape(shape),
+                   levels=[0.0], colors='k', linewidths=0.6)
+        ax.set_ylabel('xi (damping)')
+    else:
+        fig, ax = plt.subplots(figsize=(10, 4))
+        ax.plot(gammas, lle, '.-', ms=2, lw=0.6)
+        ax.axhline(0.0, color='k', lw=0.8)
+        ax.set_ylabel('largest Lyapunov exponent (1/tau)')
     ax.set_xlabel('gamma (forcing amplitude)')
-    ax.set_ylabel('largest Lyapunov exponent (1/tau)')
-    ax.set_title(f'Largest Lyapunov exponent, uncontrolled truss ({len(gammas)} gamma values, '
+    ax.set_title(f'Largest Lyapunov exponent, uncontrolled truss ({len(lle)} points, '
                  f'{args.periods} periods after {args.transient})')
     _save(fig, os.path.join(args.out, 'lyapunov.png'))
     positive = gammas[lle > 0]
-    print(f'lyapunov: {len(gammas)} gamma values in [{args.gamma_min:g}, {args.gamma_max:g}],'
-          f' {args.transient} + {args.periods} periods, {wall:.1f} s')
+    print(f'lyapunov: {len(lle)} points, gamma in [{args.gamma_min:g}, {args.gamma_max:g}]'
+          + (f' x xi in [{args.xi_min:g}, {args.xi_max:g}]' if 'xi' in grid else '')
+          + f', {args.transient} + {args.periods} periods, {wall:.1f} s')
     print(f'  LLE > 0 (chaotic) at {len(positive)} of them'
           + (f', gamma {positive.min():.4g} .. {positive.max():.4g}' if len(positive) else '')
           + f'; max LLE {np.max(lle):.4g} at gamma = {gammas[np.argmax(lle)]:.4g}')
@@ -565,6 +588,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                        help='forcing periods discarded first')
         p.add_argument('--periods', type=int, default=periods,
                        help=f'forcing periods recorded (default: {periods})')
+        if name == 'lyapunov':
+            p.add_argument('--xi-points', type=int, default=0, metavar='Q',
+                           help='a Lyapunov map over gamma x Q damping values (default: '
+                           '0, gamma only)')
+            p.add_argument('--xi-min', type=float, default=0.01)
+            p.add_argument('--xi-max', type=float, default=0.1)
     p = sub.add_parser('montecarlo', help='FL vs fuzzy vs adaptive on random plants')
     common(p)
     p.add_argument('--scenarios', type=int, default=1000, help='random plants (default: 1000)')

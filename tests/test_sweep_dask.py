@@ -76,6 +76,10 @@ def test_resume_computes_only_the_missing_batches(reference, tmp_path):
     assert files[1].exists()
     assert {f: f.stat().st_mtime_ns for f in kept} == kept   # not computed again
     assert _results(out) == _results(reference)
+    other_seed = [('12' if a == '11' else a) for a in MC]
+    proc = _sweep(other_seed + ['--scenarios', '2500', '--workers', '1', '--batch-size', '1000',
+                                '--resume', '--out', str(out)])
+    assert proc.returncode == 2 and 'holds the batches of another' in proc.stderr, proc.stderr
 
 
 def _free_port():

@@ -552,8 +552,8 @@ def core_table(r: dict) -> str:
         row(f"C reference peer ({' '.join(ref['flags'])}), 1 core", m,
             ref['ns_per_scenario_step'] * 1e-9 * m * steps)
         lines.append(f"engine / C reference at M = {m}: {ref['engine_over_reference']:.2f} x "
-                     f"(same run; x_final of scenario 0 differs by "
-                     f"{ref['x_final_difference']:.1g}: FMA contraction in -O3)")
+                     f"(same run, target <= 2; |x_final engine - C| of scenario 0: "
+                     f"{ref['x_final_difference']:.1g}, -O3 may fuse multiply-adds)")
     elif ref:
         lines.append(f"C reference peer: {ref['error']}")
     jit = r.get('jit')
@@ -650,9 +650,14 @@ def _pool_peer(plants, ctls, periods: float, jobs: int) -> float:
         list(pool.map(batch.simulate_batch, [plants.take(one)] * jobs, [ctls.take(one)] * jobs,
                       [0.01] * jobs))                                      # start + JIT load
         t0 = time.perf_counter()
-        list(pool.map(batch.simulate_batch, [plants.take(p) for p in parts],
+        list(pool.map(_theorem_run, [plants.take(p) for p in parts],
                       [ctls.take(p) for p in parts], [periods] * jobs))
         return time.perf_counter() - t0
+
+
+def _theorem_run(plants, ctls, periods: float):
+    """What a Monte Carlo task computes: the closed loop with the theorem numbers."""
+    return batch.simulate_batch(plants, ctls, periods, theorem=True)
 
 
 def sweep_table(r: dict) -> str:
@@ -663,8 +668,9 @@ def sweep_table(r: dict) -> str:
                        'dask')):
         lines.append(f"| {name} | {r[key]['seconds']:.3g} | {r[key]['runs_per_second']:.4g} |")
     lines.append(f"ratio Dask / best in-process: {r['ratio_dask_to_best_in_process']:.3f} "
-                 f"(target >= 0.95); seconds_10k_40 = {r['seconds_10k_40']:.1f} "
-                 f"(target < 25)")
+                 f"(target >= 0.95; from the first task to the last result alone: "
+                 f"{r['ratio_compute_only']:.3f}, the rest is cluster start, CSV and plots); "
+                 f"seconds_10k_40 = {r['seconds_10k_40']:.1f} (target < 25)")
     return '\n'.join(lines)
 
 
@@ -673,7 +679,8 @@ def sweep_table(r: dict) -> str:
 def bench_sweep(opts) -> dict:
     """scripts/sweep montecarlo (mode fuzzy, no spread: the paper case --sweep-scenarios
     times) on the default LocalCluster, wall time from the command's start to its files,
-    against the same scenarios in one process and on a process pool of as many workers."""
+    against the same runs (with the theorem numbers, as a Monte Carlo task computes them) in
+    one process and on a process pool of as many workers."""
     import tempfile
     from fuzzy_fl_controller.tools import sweep
     plant, cfg = _paper_case('fuzzy')
@@ -683,7 +690,7 @@ def bench_sweep(opts) -> dict:
     ctls = batch.ControllerBatch.from_config(cfg, size=m)
     batch.simulate_batch(plants.take(slice(0, 1)), ctls.take(slice(0, 1)), 0.01)  # JIT
     t0 = time.perf_counter()
-    batch.simulate_batch(plants, ctls, periods)
+    _theorem_run(plants, ctls, periods)
     in_process = time.perf_counter() - t0
     pool = _pool_peer(plants, ctls, periods, workers)
     with tempfile.TemporaryDirectory(prefix='truss_sweep_bench_') as out:
@@ -691,18 +698,22 @@ def bench_sweep(opts) -> dict:
         code = sweep.main(['montecarlo', '--params', PAPER_YAML, '--set',
                            'fuzzy_fl_controller.mode=fuzzy', '--modes', 'fuzzy',
                            '--spread', '0', '--scenarios', str(m), '--periods', f'{periods:g}',
-                           '--workers', str(workers), '--batch-size', str(max(1000, m // 8)),
+                           '--workers', str(workers), '--batch-size', '1000',
                            '--quiet', '--out', out])
         dask_seconds = time.perf_counter() - t0
         if code != 0:
             raise RuntimeError(f'sweep montecarlo exited with {code}')
+        with open(os.path.join(out, 'run.json'), encoding='utf-8') as f:
+            compute = json.load(f)['compute_seconds']
     best = min(in_process, pool)
     return {'case': f'{m} paper-case runs (mode fuzzy) of {periods:g} periods',
             'scenarios': m, 'periods': periods, 'workers': workers,
             'in_process': {'seconds': in_process, 'runs_per_second': m / in_process},
             'pool': {'seconds': pool, 'runs_per_second': m / pool},
-            'dask': {'seconds': dask_seconds, 'runs_per_second': m / dask_seconds},
+            'dask': {'seconds': dask_seconds, 'runs_per_second': m / dask_seconds,
+                     'compute_seconds': compute},
             'ratio_dask_to_best_in_process': best / dask_seconds,
+            'ratio_compute_only': best / compute,
             'seconds_10k_40': dask_seconds * (10000 / m) * (40 / periods)}
 
 

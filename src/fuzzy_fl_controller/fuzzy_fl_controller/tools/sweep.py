@@ -27,9 +27,11 @@ to DIR/run.json (the result files hold results only).
 
 import argparse
 import csv
+import hashlib
 import json
 import math
 import os
+import pickle
 import resource
 import sys
 import time
@@ -46,6 +48,7 @@ from truss_plant.model import PlantConfig
 
 RANDOM_BLOCK = 1000        # Monte Carlo scenarios per random stream (SeedSequence child)
 GAMMA_BATCH = 64           # gamma values per task of bifurcation / lyapunov
+COMPUTE_SECONDS: Dict[str, float] = {}   # first submit to last result, per sweep name
 
 
 class SchedulerUnreachable(RuntimeError):
@@ -64,11 +67,9 @@ class Cluster:
 
     def __init__(self, workers: Optional[int] = None, address: Optional[str] = None,
                  connect_timeout: str = '10s'):
-        import dask
         from distributed import Client, LocalCluster
         self.cluster = None
         self.address = address
-        dask.config.set({'distributed.worker.daemon': False})
         if address:
             try:
                 self.client = Client(address, timeout=connect_timeout)
@@ -131,17 +132,28 @@ def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[s
     """``func(*args, part) -> array`` for every part on the cluster, each saved as it arrives.
 
     Returns the batch files in the order of ``parts``. With ``resume``, parts whose file
-    exists are not computed again. A tqdm bar on stderr counts the items of the finished
-    batches (distributed.as_completed); a lost worker's batches are rescheduled by Dask.
+    exists are not computed again (DIR/batches/NAME.sweep, a hash of ``args``, must match:
+    batches of a sweep with other parameters are refused). A tqdm bar on stderr counts the
+    items of the finished batches (distributed.as_completed); a lost worker's batches are
+    rescheduled by Dask.
     """
     from distributed import as_completed
     from tqdm import tqdm
     os.makedirs(os.path.join(out, 'batches'), exist_ok=True)
     paths = [_batch_path(out, name, p) for p in parts]
+    stamp = os.path.join(out, 'batches', f'{name}.sweep')
+    fingerprint = hashlib.sha256(pickle.dumps((func.__name__, args), protocol=4)).hexdigest()
+    if resume and os.path.exists(stamp):
+        with open(stamp, encoding='utf-8') as f:
+            if f.read().strip() != fingerprint:
+                raise ValueError(f'--resume: {out}/batches holds the batches of another '
+                                 f'{name} sweep (other parameters); use a new --out')
     if not resume:
         for path in paths:
             if os.path.exists(path):
                 os.remove(path)
+    with open(stamp, 'w', encoding='utf-8') as f:
+        f.write(fingerprint + '\n')
     todo = [(p, path) for p, path in zip(parts, paths) if not os.path.exists(path)]
     total = sum(p.stop - p.start for p in parts)
     done = total - sum(p.stop - p.start for p, _ in todo)
@@ -149,6 +161,7 @@ def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[s
               disable=not show, dynamic_ncols=True) as bar:
         if not todo:
             return paths
+        t0 = time.perf_counter()
         futures = {cluster.client.submit(func, *args, p, key=f'{name}-{p.start}-{p.stop}',
                                          pure=False): (p, path) for p, path in todo}
         for future in as_completed(futures):
@@ -156,6 +169,7 @@ def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[s
             _save_atomic(path, future.result())
             future.release()
             bar.update(part.stop - part.start)
+    COMPUTE_SECONDS[name] = time.perf_counter() - t0
     return paths
 
 
@@ -385,6 +399,7 @@ def cmd_montecarlo(args) -> int:
 def _write_run(args, command: str, wall: float, items: int) -> dict:
     """DIR/run.json: how this run went (wall time, cluster, client memory), not results."""
     run = {'command': command, 'wall_seconds': wall, 'items_per_second': items / wall,
+           'compute_seconds': COMPUTE_SECONDS.get(command),
            'workers': args.workers, 'scheduler': args.scheduler, 'batch_size': args.batch_size,
            'resume': args.resume,
            'client_max_rss_mib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}

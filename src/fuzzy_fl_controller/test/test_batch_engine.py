@@ -246,8 +246,8 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     out = tmp_path / 'bench' / 'results.json'
     out.parent.mkdir()
     out.write_text(json.dumps({'sections': {'lockstep': {'kept': True}}}))
-    assert bench.main(['--sections', 'core', '--quick', '--sizes', '1', '--methods',
-                       '--out', str(out)]) == 0
+    assert bench.main(['--sections', 'core', 'sweep', '--quick', '--sizes', '1', '--methods',
+                       '--sweep-scenarios', '20', '--out', str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc['sections']['lockstep'] == {'kept': True}          # other sections kept
     core = doc['sections']['core']
@@ -257,4 +257,7 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert 'runs/s' in printed and 'C reference peer' in printed
     assert core['jit']['cold_seconds'] > 0
-    assert set(doc['sections']) == {'lockstep', 'core'}             # only what was asked
+    sweep_section = doc['sections']['sweep']
+    assert sweep_section['ratio_dask_to_best_in_process'] > 0
+    assert sweep_section['seconds_10k_40'] > 0 and sweep_section['scenarios'] == 20
+    assert set(doc['sections']) == {'lockstep', 'core', 'sweep'}    # only what was asked

@@ -352,6 +352,14 @@ def _compiled_kernel():
     return kernel
 
 
+def load_kernel() -> None:
+    """Compile the kernel, or load it from the cache, now (a worker's start-up): one
+    scenario of the default configuration for a hundredth of a period."""
+    from truss_plant.model import PlantConfig
+    simulate_batch(PlantBatch.from_config(PlantConfig.from_dict({}), size=1),
+                   ControllerBatch.from_config(ControllerConfig.from_dict({}), size=1), 0.01)
+
+
 def _cache_dir(modules) -> str:
     """Where numba caches the compiled kernel: a directory named by a hash of the sources.
 

@@ -83,6 +83,7 @@ class Cluster:
                                         host='127.0.0.1', dashboard_address='127.0.0.1:0',
                                         memory_limit='auto')
             self.client = Client(self.cluster)
+        self.client.run(batch.load_kernel)          # compile or load the kernel everywhere
 
     @property
     def dashboard(self) -> Optional[str]:

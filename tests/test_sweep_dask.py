@@ -95,6 +95,10 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert f'cannot reach the Dask scheduler at {address}' in proc.stderr
     assert 'Traceback' not in proc.stderr
+    env = dict(os.environ, DASK_SCHEDULER_ADDRESS=address)       # the same from the variable
+    proc = _sweep(MC + ['--scenarios', '10', '--connect-timeout', '2',
+                        '--out', str(tmp_path / 'y')], timeout=120, env=env)
+    assert proc.returncode == 2 and address in proc.stderr, proc.stderr
 
 
 def _start(args, log):

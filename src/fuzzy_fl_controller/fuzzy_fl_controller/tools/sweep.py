@@ -575,13 +575,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     def common(p):
         add_scenario_arguments(p)
         where = p.add_mutually_exclusive_group()
-        where.add_argument('--workers', type=int, default=os.cpu_count() or 1,
+        where.add_argument('--workers', type=int, default=None,
                            help='worker processes of the LocalCluster on 127.0.0.1 '
                            '(default: the number of CPUs)')
-        where.add_argument('--scheduler', metavar='ADDRESS',
-                           default=os.environ.get('DASK_SCHEDULER_ADDRESS') or None,
+        where.add_argument('--scheduler', metavar='ADDRESS', default=None,
                            help='run on the Dask cluster of this scheduler, e.g. '
-                           'tcp://10.0.0.5:8786 (default: $DASK_SCHEDULER_ADDRESS)')
+                           'tcp://10.0.0.5:8786 (default: $DASK_SCHEDULER_ADDRESS, unless '
+                           '--workers is given)')
         p.add_argument('--connect-timeout', type=float, default=10.0, metavar='S',
                        help='seconds the --scheduler gets to answer (default: 10)')
         p.add_argument('--batch-size', type=int, default=None, metavar='B',
@@ -625,10 +625,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--check', type=int, default=0, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')
     args = parser.parse_args(argv)
-    if args.scheduler:
-        args.workers = None
-    elif args.workers < 1:
-        parser.error('--workers must be >= 1')
+    if args.scheduler is None and args.workers is None:
+        args.scheduler = os.environ.get('DASK_SCHEDULER_ADDRESS') or None
+    if args.scheduler is None:
+        if args.workers is None:
+            args.workers = os.cpu_count() or 1
+        if args.workers < 1:
+            parser.error('--workers must be >= 1')
     if args.batch_size is not None and args.batch_size < 1:
         parser.error('--batch-size must be >= 1')
     for name in ('points', 'periods', 'scenarios'):

@@ -19,7 +19,7 @@ ROSDEP_KEYS = {
     'launch': 'launch', 'launch_ros': 'launch_ros', 'lifecycle_msgs': 'lifecycle_msgs',
     'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'ruamel': 'python3-ruamel.yaml',
     'matplotlib': 'python3-matplotlib', 'scipy': 'python3-scipy', 'tqdm': 'python3-tqdm',
-    'dask': 'python3-dask', 'distributed': 'python3-distributed',
+    'dask': 'python3-dask', 'distributed': 'python3-distributed', 'numba': 'python3-numba',
     'pytest': 'python3-pytest', 'hypothesis': 'python3-hypothesis',
     'mcap': None, 'mcap_ros2': None, 'rosbags': None, 'foxglove': None,
 }

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from conftest import PAPER_YAML, spin_until
-from fuzzy_fl_controller.tools.simulate import load_scenario
+from fuzzy_fl_controller.scenario import load_scenario
 
 
 def _set(ros_node, target, **values):

@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 
 from fuzzy_fl_controller import batch
-from fuzzy_fl_controller.closed_loop import simulate
+from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.control_law import ControllerConfig, FuzzyFeedbackLinearization
-from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
 from fuzzy_fl_controller.tools import sweep
 from truss_plant import chaos
+from truss_plant.integrator import rk4_step
 from truss_plant.model import PlantConfig
 from truss_plant.parameters import ParameterError
 
 TOL = 1e-9
+SUMMED = ('rms_error', 'mean_error', 'rms_force')
 PLANT = PlantConfig.from_dict({})
 CONTROLLER = ControllerConfig.from_dict({})
 
@@ -63,19 +65,34 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
         assert set(got) == set(METRIC_KEYS)
         assert got['snap_through_count'] == ref['snap_through_count'], (i, cfg.mode)
         for k in METRIC_KEYS:
-            assert abs(got[k] - ref[k]) <= TOL, (i, cfg.mode, k, got[k], ref[k])
+            if k in SUMMED:         # summation order differs (streamed vs np.mean's pairwise)
+                assert abs(got[k] - ref[k]) <= TOL, (i, cfg.mode, k, got[k], ref[k])
+            else:                   # the same operations on the same numbers: to the last bit
+                assert got[k] == ref[k], (i, cfg.mode, k, got[k], ref[k])
             worst = max(worst, abs(got[k] - ref[k]))
-        np.testing.assert_allclose(result.final_state[i], [traj.x[-1], traj.x_dot[-1]],
-                                   rtol=0, atol=TOL)
-        if cfg.mode == 'adaptive':
-            np.testing.assert_allclose(result.rule_outputs[i], controller.adaptive_outputs,
-                                       rtol=0, atol=TOL)
+        assert result.final_state[i].tolist() == [traj.x[-1], traj.x_dot[-1]], (i, cfg.mode)
+        assert result.rule_outputs[i].tolist() == list(controller.rule_outputs()), i
     # the scenarios exercise what they are meant to
     snaps = result.metrics['snap_through_count']
     assert snaps[ctls.mode == 0].max() > 0, 'some uncontrolled truss should snap through'
     assert result.metrics['max_abs_force'][1] == 0.005
     assert np.max(np.abs(result.rule_outputs[3])) == ctls.output_bound[3]
     assert worst < TOL
+
+
+def test_theorem_numbers_of_the_batch_are_those_of_the_scalar_trajectory():
+    plants, ctls = _heterogeneous()
+    result = batch.simulate_batch(plants, ctls, 3, theorem=True)
+    assert set(THEOREM_KEYS) <= set(result.metrics)
+    for i in range(len(plants)):
+        cfg = ctls.config(i)
+        traj = simulate(plants.config(i), FuzzyFeedbackLinearization(cfg), 3)
+        ref = theorem_numbers(traj, plants.config(i), cfg)
+        got = result.row(i)
+        for k in THEOREM_KEYS:          # maxima of the same numbers: to the last bit
+            assert got[k] == ref[k], (i, cfg.mode, k, got[k], ref[k])
+    assert result.metrics['theorem_holds'].any()
+    assert (result.metrics['sampled_loop_residual'] > 0).all()
 
 
 def test_projection_keeps_the_adaptive_outputs_within_the_bound():
@@ -117,12 +134,18 @@ def test_invalid_scenario_is_rejected_with_its_index():
 def test_poincare_map_and_lyapunov_exponent_match_truss_plant_chaos():
     gammas = [0.02, 0.05]
     plants = batch.PlantBatch.from_config(PLANT, gamma=gammas)
-    xs, vs = batch.poincare_batch(plants, periods=4, transient_periods=2)
-    lle = batch.largest_lyapunov_batch(plants, periods=3, transient_periods=1)
+    xs, vs = chaos.poincare_batch(plants, periods=4, transient_periods=2)
+    lle = chaos.largest_lyapunov_batch(plants, periods=3, transient_periods=1)
     for i in range(len(gammas)):
         points = chaos.poincare_section(plants.config(i), periods=4, transient_periods=2)
-        np.testing.assert_allclose(xs[i], [p[0] for p in points], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(vs[i], [p[1] for p in points], rtol=0, atol=1e-12)
+        assert xs[i].tolist() == [p[0] for p in points]
+        assert vs[i].tolist() == [p[1] for p in points]
+        # and the batch of floats is the scalar plant stepped alone
+        x, v = plants.config(i).initial_state
+        h = plants.step_size
+        for k in range(3 * plants.steps_per_period):      # transient 2, then the first
+            x, v = rk4_step(k * h, x, v, 0.0, h, plants.config(i).truss)
+        assert (x, v) == points[0]
     ref = chaos.largest_lyapunov_exponent(plants.config(1), periods=3, transient_periods=1)
     assert abs(lle[1] - ref) <= TOL, (lle[1], ref)
     assert lle[0] != lle[1]
@@ -138,23 +161,29 @@ def test_sweep_montecarlo_command_line(tmp_path):
     out = tmp_path / 'mc'
     proc = subprocess.run(
         [sys.executable, '-m', 'fuzzy_fl_controller.tools.sweep', 'montecarlo',
-         '--scenarios', '8', '--periods', '2', '--jobs', '2', '--seed', '3', '--check', '2',
+         '--scenarios', '8', '--periods', '2', '--workers', '2', '--seed', '3', '--check', '2',
          '--gamma-spread', '0.1', '--out', str(out)],
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     header, rows = _read_csv(out / 'montecarlo.csv')
-    assert header == ['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
+    assert header == (['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
+                      + list(THEOREM_KEYS))
     assert len(rows) == 8 * 3
     assert sorted({r[1] for r in rows}) == ['adaptive', 'fl', 'fuzzy']
-    alpha2 = np.array([float(r[2]) for r in rows[:8]])
+    assert [int(r[0]) for r in rows] == [i for i in range(8) for _ in range(3)]
+    alpha2 = np.array([float(r[2]) for r in rows[::3]])
     assert np.all((alpha2 >= 0.8 * 124) & (alpha2 <= 1.2 * 124)) and len(set(alpha2)) == 8
-    assert len({r[4] for r in rows[:8]}) == 8       # gamma spread applied
+    assert len({r[4] for r in rows[::3]}) == 8      # gamma spread applied
     assert (out / 'montecarlo.png').stat().st_size > 0
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['runs'] == 24
     assert summary['check']['max_abs_deviation_all'] <= TOL
+    assert set(summary['theorem']['per_mode']) == {'fl', 'fuzzy', 'adaptive'}
+    assert set(summary['theorem']['corollary_against_fl']) == {'fuzzy', 'adaptive'}
+    assert (out / 'theorem.png').stat().st_size > 0
     assert 'scalar check' in proc.stdout and 'montecarlo: 8 scenarios' in proc.stdout
-    assert 'runs' in proc.stderr                    # the progress bar goes to stderr
+    assert 'scenario' in proc.stderr                # the progress bar goes to stderr
+    assert 'dashboard http://127.0.0.1:' in proc.stderr
 
 
 @pytest.mark.parametrize('command,csv_name,columns', [
@@ -164,7 +193,7 @@ def test_sweep_montecarlo_command_line(tmp_path):
 def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
     out = tmp_path / command
     assert sweep.main([command, '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '3',
-                       '--transient', '1', '--periods', '2', '--jobs', '1', '--quiet',
+                       '--transient', '1', '--periods', '2', '--workers', '1', '--quiet',
                        '--out', str(out)]) == 0
     header, rows = _read_csv(out / csv_name)
     assert header == columns
@@ -175,13 +204,27 @@ def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
     assert command in capsys.readouterr().out
 
 
-def test_split_covers_every_index_once():
-    for total, jobs in ((1, 2), (7, 2), (10000, 2), (30001, 3)):
-        parts = sweep.split(total, jobs)
-        assert len(parts) % jobs == 0 or total < jobs
+def test_sweep_lyapunov_map_over_gamma_and_xi(tmp_path, capsys):
+    out = tmp_path / 'map'
+    assert sweep.main(['lyapunov', '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '2',
+                       '--xi-points', '3', '--transient', '1', '--periods', '1',
+                       '--workers', '1', '--quiet', '--out', str(out)]) == 0
+    header, rows = _read_csv(out / 'lyapunov.csv')
+    assert header == ['gamma', 'xi', 'lle'] and len(rows) == 6
+    assert [float(r[1]) for r in rows[:3]] == pytest.approx([0.01, 0.055, 0.1])
+    plants = batch.PlantBatch.from_config(PLANT, gamma=[0.05], xi=[0.055])
+    lle = chaos.largest_lyapunov_batch(plants, periods=1, transient_periods=1)
+    assert float(rows[4][2]) == lle[0]          # the same scenario alone: the same bits
+    assert (out / 'lyapunov.png').stat().st_size > 0
+    assert '6 points' in capsys.readouterr().out
+
+
+def test_batches_cover_every_index_once_in_whole_units():
+    for total, size, unit in ((1, 5, 1), (7, 2, 1), (10000, 3000, 1000), (30001, 10000, 1000)):
+        parts = sweep.batches(total, size, unit)
+        assert all(p.start % unit == 0 for p in parts)
         assert np.array_equal(np.concatenate([np.arange(total)[p] for p in parts]),
                               np.arange(total))
-        assert max(p.stop - p.start for p in parts) <= sweep.CHUNK_MAX
 
 
 def test_solve_ivp_peer_holds_the_force_per_interval_like_the_core():
@@ -203,13 +246,18 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     out = tmp_path / 'bench' / 'results.json'
     out.parent.mkdir()
     out.write_text(json.dumps({'sections': {'lockstep': {'kept': True}}}))
-    assert bench.main(['--sections', 'core', '--quick', '--sizes', '1', '--methods',
-                       '--jobs', '1', '--out', str(out)]) == 0
+    assert bench.main(['--sections', 'core', 'sweep', '--quick', '--sizes', '1', '--methods',
+                       '--sweep-scenarios', '20', '--out', str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc['sections']['lockstep'] == {'kept': True}          # other sections kept
     core = doc['sections']['core']
     assert core['scalar']['runs_per_second'] > 0
     assert [b['M'] for b in core['batch']] == [1]
     assert {'load_average', 'cpu_count', 'python', 'numpy'} <= set(doc['machine'])
-    assert 'runs/s' in capsys.readouterr().out
-    assert set(doc['sections']) == {'lockstep', 'core'}             # only what was asked
+    printed = capsys.readouterr().out
+    assert 'runs/s' in printed and 'C reference peer' in printed
+    assert core['jit']['cold_seconds'] > 0
+    sweep_section = doc['sections']['sweep']
+    assert sweep_section['ratio_dask_to_best_in_process'] > 0
+    assert sweep_section['seconds_10k_40'] > 0 and sweep_section['scenarios'] == 20
+    assert set(doc['sections']) == {'lockstep', 'core', 'sweep'}    # only what was asked

@@ -11,7 +11,7 @@ import json
 import sys
 from typing import List, Optional
 
-from fuzzy_fl_controller.closed_loop import simulate
+from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.metrics import compute_metrics
 from fuzzy_fl_controller.run_outputs import write_outputs
 from fuzzy_fl_controller.scenario import (add_scenario_arguments, effective_parameters,
@@ -32,6 +32,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f'simulate: error: {exc}', file=sys.stderr)
         return 2
     metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+    metrics.update(theorem_numbers(traj, plant, controller.config))      # docs/theorem.md
     write_outputs(args.out, traj, metrics, effective_parameters(plant, controller))
     print(json.dumps(metrics, indent=2))
     return 0

@@ -10,8 +10,10 @@ Subscribes ``/truss/state``, publishes ``/truss/force_command`` and
   SCHED_FIFO at ``thread_priority``) runs at the control period of ROS time, so it follows
   ``/clock`` under ``use_sim_time``, and computes the force from the newest state received
   (latest-state semantics); a late tick takes the samples it missed (at most
-  MAX_CATCH_UP), so the average rate holds, and counts a late cycle. The executor thread
-  receives the states and serves parameters and diagnostics.
+  MAX_CATCH_UP), so the average rate holds, and counts a late cycle. A sample on the state
+  already controlled (with no parameter changed since) publishes that control step's output
+  again, without a second control (or adaptation) step. The executor thread receives the
+  states and serves parameters and diagnostics.
 
 Safety (:mod:`fuzzy_fl_controller.safety`): a non-finite state or one outside
 ``state_bounds`` is rejected; a lockstep request carrying it is answered with the safe command
@@ -141,6 +143,10 @@ class RealtimeControl:
         self.node = node
         self.loop: Optional[RateLoop] = None
         self.latest_state: Optional[TrussState] = None
+        # (state, parameter generation, output) of the last control step: a catch-up sample
+        # on the same state with the same parameters repeats that output, so an adaptive law
+        # adapts once per state, as a repeated lockstep request does not adapt twice
+        self.last_step = None
 
     def start(self) -> None:
         node = self.node
@@ -202,8 +208,12 @@ class RealtimeControl:
                     f"no valid state for {node.params['state_timeout']:g} s: publishing the "
                     'safe command (zero force) until fresh states return')
             node.publish_output(node.safe.safe('state_stale'), self.latest_state.step, stamp)
-        else:
-            node.control(self.latest_state, stamp)
+            return
+        state, last = self.latest_state, self.last_step
+        if last is not None and last[0] is state and last[1] == node.parameter_generation:
+            node.publish_output(last[2], state.step, stamp)      # no second control step
+            return
+        self.last_step = (state, node.parameter_generation, node.control(state, stamp))
 
     def fault_step(self) -> Optional[int]:
         return self.latest_state.step if self.latest_state is not None else None
@@ -225,6 +235,7 @@ class FuzzyFLControllerNode(ManagedNode):
         self.mode = None
         self.command_pub = self.status_pub = self.state_sub = None
         self.controller = self.safe = None
+        self.parameter_generation = 0     # counts run-time parameter changes
         self.start_managed(self.counters, FAULT_COUNTERS, live=self._publisher_counters)
 
     def _publisher_counters(self) -> dict:
@@ -284,6 +295,7 @@ class FuzzyFLControllerNode(ManagedNode):
 
     def apply_changes(self, changes: dict) -> None:
         with self.lock:
+            self.parameter_generation += 1
             self.params.update(changes)
             if self.controller is not None:
                 self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
@@ -327,9 +339,11 @@ class FuzzyFLControllerNode(ManagedNode):
         self.mode.on_accepted(msg)
 
     # --- commands -----------------------------------------------------------------------
-    def control(self, state: TrussState, stamp) -> None:
-        """One control step for ``state``: publish its command and status."""
-        self.publish_output(self.safe.compute(state.x, state.x_dot), state.step, stamp)
+    def control(self, state: TrussState, stamp) -> ControlOutput:
+        """One control step for ``state``: publish its command and status; the output."""
+        out = self.safe.compute(state.x, state.x_dot)
+        self.publish_output(out, state.step, stamp)
+        return out
 
     def publish_output(self, out: ControlOutput, step: int, stamp) -> None:
         """Publish the command and the status of one control sample."""

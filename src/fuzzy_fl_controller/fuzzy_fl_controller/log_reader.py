@@ -25,8 +25,12 @@ class RunLog:
     warning: Optional[str] = None     # what an unfinished file lacks (None when finished)
 
     def trajectory(self) -> Trajectory:
-        """The state samples in step order, as scripts/simulate writes them."""
+        """The state samples in step order, one per plant step, as scripts/simulate writes
+        them (a lockstep plant re-sends its first request until the controller answers: the
+        same sample again, recorded each time; the first is kept)."""
         order = np.argsort(self.states['step'], kind='stable')
+        _, first = np.unique(self.states['step'][order], return_index=True)
+        order = order[first]
         s = {k: v[order] for k, v in self.states.items()}
         return Trajectory(s['tau'], s['x'], s['x_dot'], s['force'],
                           np.full(len(order), np.nan))

@@ -28,6 +28,7 @@ import sys
 import time
 from typing import List, Optional
 
+import numpy as np
 
 from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import read_run
@@ -164,7 +165,9 @@ def run(args) -> int:
         if len(traj.x):
             metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
             write_outputs(args.out, traj, metrics, scenario.to_parameter_yaml(tree))
-        n_states, n_commands = len(traj.x), len(log.commands['step'])
+        # one per plant step and control step: a re-sent request is answered again with
+        # the same command, and both copies are in the log
+        n_states, n_commands = len(traj.x), len(np.unique(log.commands['step']))
         print(f'{n_states} states, {n_commands} commands recorded in '
               f'{time.monotonic() - start:.1f} s: {mcap_path}')
         expected_commands = n_steps // decimation(plant.plant_rate_factor,

@@ -54,30 +54,31 @@ def test_realtime_plant_takes_a_new_command_timeout(ros_node, node_processes):
     from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     arrivals = []
     ros_node.create_subscription(TrussState, STATE_TOPIC,
-                                 lambda m: arrivals.append((time.monotonic(), m.force)),
+                                 lambda m: arrivals.append((time.monotonic(), m.force, m.step)),
                                  LOOP_QOS)
     command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
     node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                    '-p', 'time_mode:=realtime', '-p', 'expected_subscribers:=1',
                    '-p', 'command_timeout:=0.2', '-p', 'safe_force:=0.0123')
     assert spin_until(ros_node, lambda: arrivals, 15.0), 'no first state within 15 s'
-    step = [0]
+
+    def command():          # as a controller answers: the step of the newest state seen
+        command_pub.publish(ForceCommand(step=arrivals[-1][2], force=0.5))
 
     def command_and_spin():
-        step[0] += 1
-        command_pub.publish(ForceCommand(step=step[0], force=0.5))
+        command()
         ros_node.executor_for_test.spin_once(timeout_sec=0.01)
-        return len(arrivals) > 20 and all(f == 0.5 for _, f in arrivals[-20:])
+        return len(arrivals) > 20 and all(f == 0.5 for _, f, _ in arrivals[-20:])
     deadline = time.monotonic() + 15.0
     while not command_and_spin():
         assert time.monotonic() < deadline, 'the plant did not apply the commands in 15 s'
     _set(ros_node, 'truss_plant', command_timeout=3.0)
-    command_pub.publish(ForceCommand(step=step[0] + 1, force=0.5))
+    command()
     last_sent = time.monotonic()
     n = len(arrivals)
-    assert spin_until(ros_node, lambda: any(f == 0.0123 for _, f in arrivals[n:]), 15.0), \
+    assert spin_until(ros_node, lambda: any(f == 0.0123 for _, f, _ in arrivals[n:]), 15.0), \
         'safe_force never applied within 15 s of the last command'
-    first_safe = next(t for t, f in arrivals[n:] if f == 0.0123)
+    first_safe = next(t for t, f, _ in arrivals[n:] if f == 0.0123)
     # the plant received the last command after it was sent and published the first safe
     # state 3 s after that at the earliest; the probe saw it later still
     assert first_safe - last_sent >= 3.0, first_safe - last_sent
@@ -125,7 +126,7 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
     naming the adapter; the same driver starts in realtime."""
     import rclpy
     from truss_plant.adapter import ADAPTER_PARAMS, Measurement, TrussAdapter
-    from truss_plant.plant_node import TrussPlantNode
+    from truss_plant.plant_node import RealtimeStepping, TrussPlantNode
     from truss_plant.node_runtime import StartupError
 
     class BenchRig(TrussAdapter):
@@ -151,7 +152,7 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
                     TrussPlantNode(lambda params: BenchRig(), ADAPTER_PARAMS)
             else:
                 node = TrussPlantNode(lambda params: BenchRig(), ADAPTER_PARAMS)
-                assert not node.lockstep
+                assert isinstance(node.mode, RealtimeStepping) and node.active
         finally:
             if node is not None:
                 node.destroy_node()

@@ -25,7 +25,6 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-numba</exec_depend>
-  <exec_depend>python3-dask</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
   <!-- Imported but without a rosdep key (not packaged for Ubuntu; rosdep's python.yaml has
        no entry for them): the Python packages mcap, mcap-ros2-support, rosbags and

@@ -92,3 +92,18 @@ def test_watchdog_counts_each_outage_once():
     assert not w.expired(3.5)
     with pytest.raises(ValueError):
         Watchdog(0.0)
+
+
+def test_the_rig_side_and_the_core_import_no_rclpy():
+    """truss_device runs as firmware would, without ROS; the numerical core is rclpy-free."""
+    import subprocess
+    import sys
+    modules = ('truss_plant.model', 'truss_plant.integrator', 'truss_plant.plant_batch',
+               'truss_plant.chaos', 'truss_plant.adapter', 'truss_plant.watchdog',
+               'truss_plant.protocol', 'truss_plant.udp_adapter', 'truss_plant.scheduling',
+               'truss_plant.device')
+    code = ('import sys\n' + ''.join(f'import {m}\n' for m in modules)
+            + "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == '[]'

@@ -28,7 +28,6 @@ It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with
 
 import argparse
 import math
-import os
 import secrets
 import select
 import signal
@@ -44,6 +43,7 @@ from truss_plant.integrator import TrussSimulator
 from truss_plant.model import PLANT_PARAMS, PlantConfig
 from truss_plant.node_parameters import TIMING_PARAMS
 from truss_plant.parameters import DOUBLE_ARRAY, ParameterError, validate
+from truss_plant.scheduling import set_thread_priority
 from truss_plant import protocol
 
 DEFAULT_PORT = 9870
@@ -53,19 +53,6 @@ MAX_CATCH_UP = 1.0          # wall seconds behind after which the schedule start
 # Linux: SO_TIMESTAMPNS puts each datagram's receive time (CLOCK_REALTIME) beside it
 SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
 TIMESPEC = struct.Struct('@qq')
-
-
-def set_process_priority(priority: int) -> Optional[str]:
-    """Run the device under SCHED_FIFO at ``priority`` (0: leave it); None, or why the OS
-    refused. (The nodes' ``set_thread_priority`` does the same, in a module that imports
-    rclpy: the firmware emulator must run without ROS.)"""
-    if priority == 0:
-        return None
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError) as exc:
-        return f'{type(exc).__name__}: {exc}'
-    return None
 
 
 def load_params_file(path: str) -> dict:
@@ -334,7 +321,7 @@ def main(argv=None) -> int:
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: device.stop())
-    refused = set_process_priority(args.priority)
+    refused = set_thread_priority(args.priority)
     if refused:
         log(f'priority {args.priority}: SCHED_FIFO refused ({refused}); running at normal '
             'priority')

@@ -1,7 +1,7 @@
 """``RateLoop``: a node's own timing thread (plant stepping, control loop), as ros2_control's
-control loop, and ``set_thread_priority`` (SCHED_FIFO)."""
+control loop, under SCHED_FIFO where allowed (:func:`truss_plant.scheduling.
+set_thread_priority`)."""
 
-import os
 import sys
 import threading
 import time
@@ -10,20 +10,7 @@ from typing import Any, Callable, Optional
 from rclpy.clock import Clock, ClockType, JumpThreshold
 from rclpy.duration import Duration
 
-
-def set_thread_priority(priority: int) -> Optional[str]:
-    """Run the calling thread under SCHED_FIFO at ``priority`` (1-99; 0: leave it alone).
-
-    Returns None on success, else why the OS refused (no CAP_SYS_NICE and no rtprio limit,
-    or not Linux): the caller warns and goes on at normal priority, as ros2_control does.
-    """
-    if priority == 0:
-        return None
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError) as exc:
-        return f'{type(exc).__name__}: {exc}'
-    return None
+from truss_plant.scheduling import set_thread_priority
 
 
 # GIL hand-over bound while a RateLoop runs: the loop thread waits at most this long for the

@@ -192,6 +192,19 @@ def end_stray_processes(keep=(), grace: float = STRAY_GRACE_SECONDS):
     return live
 
 
+# helper processes Python's multiprocessing starts for the pytest process itself the first
+# time a test uses it (a Dask LocalCluster, a process pool), meant to live as long as it does
+INTERPRETER_HELPERS = ('from multiprocessing.resource_tracker import main',
+                       'from multiprocessing.forkserver import main')
+
+
+def _interpreter_helpers():
+    """Pids of this process's own multiprocessing helpers (INTERPRETER_HELPERS)."""
+    table = _process_table()
+    return {pid for pid, (ppid, _, cmd) in table.items()
+            if ppid == os.getpid() and any(h in cmd for h in INTERPRETER_HELPERS)}
+
+
 @pytest.fixture(autouse=True)
 def _no_stray_processes(_test_ros_domain):
     """Every process the test started is gone before the next test starts.
@@ -200,7 +213,7 @@ def _no_stray_processes(_test_ros_domain):
     """
     before = set(_live(descendants()))
     yield
-    left = end_stray_processes(keep=before)
+    left = end_stray_processes(keep=before | _interpreter_helpers())
     assert not left, ('processes the test left running (SIGKILLed after '
                       f'{STRAY_GRACE_SECONDS} s): ' + '; '.join(
                           f'{pid}: {cmd[:200]}' for pid, cmd in left.items()))

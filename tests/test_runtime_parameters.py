@@ -159,31 +159,34 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
             rclpy.try_shutdown()
 
 
-def test_realtime_catch_up_does_not_adapt_twice_on_one_state():
+def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
     """Adaptive mode in realtime: every control sample on the same state (the loop's own
     ticks and a late tick's catch-up of 5) publishes a command, but the rule outputs adapt
     once for that state, exactly as the core does for one control step."""
     import rclpy
     from truss_msgs.msg import TrussState
-    from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
+    from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
     from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
-    from truss_plant.parameters import pick
+    params = tmp_path / 'adaptive.yaml'             # after paper.yaml: its values win
+    params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n    mode: adaptive\n'
+                      '    state_timeout: 30.0\n    thread_priority: 0\n')
     rclpy.init(args=['--ros-args', '--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
-                     '-p', 'mode:=adaptive', '-p', 'state_timeout:=30.0',
-                     '-p', 'thread_priority:=0'])
+                     '--params-file', str(params)])
     node = None
     try:
         node = FuzzyFLControllerNode()
-        core = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, node.params))
-        x = core.config.x_desired[0] + 0.05
-        node.mode.on_state(TrussState(step=5, tau=0.03, x=x, x_dot=0.1))
+        assert node.controller.config.mode == 'adaptive'
+        core = FuzzyFeedbackLinearization(node.controller.config)
+        x = core.config.x_desired[0] + 0.001    # a small s: one step stays below D_hat_max
+        node.mode.on_state(TrussState(step=5, tau=0.03, x=x, x_dot=0.0))
         wait_for(lambda: node.counters['commands'] >= 10, 30.0,
                  'ten control samples of the realtime loop on the one state')
         node.mode._on_period(5)                   # a late tick: five samples due at once
-        core.compute(x, 0.1)                      # one control step of the core
+        core.compute(x, 0.0)                      # one control step of the core
         assert node.counters['commands'] >= 15
         assert node.controller.adaptive_outputs == core.adaptive_outputs
-        assert any(d != 0.0 for d in core.adaptive_outputs)
+        adapted = [abs(d) for d in core.adaptive_outputs]
+        assert 0.0 < max(adapted) < 0.2 * core.config.output_bound, adapted
     finally:
         if node is not None:
             node.destroy_node()

@@ -141,8 +141,9 @@ class TrussDevice:
         return now
 
     def receive(self) -> None:
-        """Take every datagram waiting: keep the newest ACTUATOR packet, count the rest."""
-        while True:
+        """Take the datagrams waiting (at most MAX_DATAGRAMS_PER_RECEIVE, so that a flood at
+        any rate cannot hold the schedule): keep the newest ACTUATOR packet, count the rest."""
+        for _ in range(protocol.MAX_DATAGRAMS_PER_RECEIVE):
             try:
                 data, ancdata, _, sender = self.sock.recvmsg(
                     protocol.MAX_PACKET_SIZE + 1, socket.CMSG_SPACE(TIMESPEC.size))

@@ -42,6 +42,9 @@ ACTUATOR_PAYLOAD = struct.Struct('!d')
 CRC = struct.Struct('!I')
 PAYLOADS = {SENSOR: SENSOR_PAYLOAD, ACTUATOR: ACTUATOR_PAYLOAD}
 MAX_PACKET_SIZE = HEADER.size + max(p.size for p in PAYLOADS.values()) + CRC.size
+# datagrams one receive takes at most, at either end: a flood of any rate leaves the rest
+# in the socket (or to the kernel's drops) instead of holding the loop that receives
+MAX_DATAGRAMS_PER_RECEIVE = 256
 MAX_SESSION = 2**32 - 1
 MAX_SEQUENCE = 2**64 - 1
 

@@ -213,9 +213,10 @@ class UdpTruss(TrussAdapter):
             select.select([self.sock], [], [], seconds)
 
     def _receive(self) -> None:
-        """Take every datagram waiting; keep the newest in-order sample of the device."""
+        """Take the datagrams waiting (at most MAX_DATAGRAMS_PER_RECEIVE, so that a flood at
+        any rate cannot hold the node's step); keep the newest in-order sample of the device."""
         c = self.counters
-        while True:
+        for _ in range(protocol.MAX_DATAGRAMS_PER_RECEIVE):
             try:
                 data, sender = self.sock.recvfrom(protocol.MAX_PACKET_SIZE + 1)
             except (BlockingIOError, InterruptedError):

@@ -177,8 +177,8 @@ def test_a_udp_driver_that_cannot_start_exits_2_naming_why(params, message):
 def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, node_processes,
                                                                  tmp_path):
     device = truss_device('truss_device', SECONDS_PER_TAU_100HZ)
-    _start_driver(node_processes, device, SECONDS_PER_TAU_100HZ,
-                  '-p', 'expected_subscribers:=1')
+    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_100HZ,
+                           '-p', 'expected_subscribers:=1')
     args = ('--set', "/**.time_mode='realtime'",
             '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}',
             '--max-jitter-us', '15000')
@@ -188,6 +188,7 @@ def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, n
     assert code == 0 and all(verdicts(report).values()), out
     assert report['mode'] == 'realtime'
     device.wait_for_line('driver 127.0.0.1:')
+    assert driver.stop() == 0               # the driver first: a device gone is its fault
     assert device.proc.stop() == 0
     assert 'stopped; ' in device.log()
 
@@ -331,10 +332,8 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
     probe = Probe(ros_node)
     device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
     node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
-    # a read timeout of 0.2 s: what is tested is that the flood is counted and ignored, not
-    # how late a device starved by the flood's sender on 2 cores may be
     driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                           '-p', 'expected_subscribers:=2', '-p', 'device_read_timeout:=0.2')
+                           '-p', 'expected_subscribers:=2')
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
     host, port = re.match(r'(\S+):(\d+) ', device.wait_for_line('truss_device: driver ')).groups()
     driver_port = (host, port)
@@ -356,8 +355,9 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
     _assert_increasing(probe.states[flood_start:])
     assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
     probe.converged(flood_start)
-    # no read of the driver timed out: a new sample came at least every 0.2 s all along
+    # no read of the driver timed out: a new sample came at least every 0.05 s all along
     assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+    assert driver.stop() == 0               # the driver first: a device gone is its fault
     assert device.proc.stop() == 0
     summary = device.log().split('stopped; ')[1]
     malformed = int(summary.split('malformed ')[1].split(',')[0])

@@ -64,7 +64,10 @@ def wait_for_log(proc, pattern: str, timeout: float = 30.0) -> re.Match:
 @pytest.fixture
 def live_loop(node_processes):
     """Realtime plant and controller of the paper case, and a live_bridge on a free port."""
-    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    # parameter_timeout 10 s: on a loaded machine the bridge may discover the controller's
+    # parameter services later than 2 s (the default) after the controller offers them
+    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0',
+                            '-p', 'parameter_timeout:=10.0')
     url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME)
     node_processes('truss_plant', 'plant_node', *REALTIME)

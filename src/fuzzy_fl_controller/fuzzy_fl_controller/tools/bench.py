@@ -793,7 +793,8 @@ def bench_soak(opts) -> dict:
                 build_parameter_tree(PAPER_YAML, [], 'lockstep', periods)))
         mcap_path = os.path.join(out, 'soak.mcap')
         procs = [NodeProcess('mcap_recorder', 'fuzzy_fl_controller', 'recorder_node',
-                             ['-p', f'output:={mcap_path}'], os.path.join(out, 'rec.log')),
+                             ['-p', f'output:={mcap_path}', '-p', f'last_step:={steps - 1}'],
+                             os.path.join(out, 'rec.log')),
                  NodeProcess('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node',
                              ['--params-file', params], os.path.join(out, 'ctl.log')),
                  NodeProcess('truss_plant', 'truss_plant', 'plant_node',
@@ -813,9 +814,12 @@ def bench_soak(opts) -> dict:
                     if mib is not None:
                         samples[p.name].append((done, mib))
             result['wall_seconds'] = time.perf_counter() - t0
-            time.sleep(0.5)
         finally:
-            result['exit_codes'] = {p.name: p.stop() for p in reversed(procs)}
+            # the plant has ended; the recorder next, while the controller is still there to
+            # deliver its last commands (a writer that exits first takes its unacknowledged
+            # samples with it): its drain waits for last_step's state and answer
+            recorder, controller, plant_proc = procs
+            result['exit_codes'] = {p.name: p.stop() for p in (plant_proc, recorder, controller)}
         log = read_run(mcap_path)
     result['states_recorded'] = int(len(log.states['step']))
     result['commands_recorded'] = int(len(log.commands['step']))

@@ -328,8 +328,9 @@ def bench_lockstep(opts) -> dict:
             lines = [ln.split('shutting down; ', 1)[1] for ln in f if 'shutting down; ' in ln]
         result['plant_counters'] = shutdown_counters(lines[-1]) if lines else {}
     t = log.states['log_time']
-    result['states_recorded'] = int(len(log.states['step']))
-    result['commands_recorded'] = int(len(log.commands['step']))
+    # one per plant step and control step (a re-sent first request is in the log twice)
+    result['states_recorded'] = int(len(np.unique(log.states['step'])))
+    result['commands_recorded'] = int(len(np.unique(log.commands['step'])))
     result['loop_seconds'] = float(t.max() - t.min()) * 1e-9 if len(t) > 1 else math.nan
     result['real_time_factor_loop'] = result['simulated_seconds'] / result['loop_seconds']
     result['real_time_factor_wall'] = result['simulated_seconds'] / result['wall_seconds']
@@ -821,8 +822,9 @@ def bench_soak(opts) -> dict:
             recorder, controller, plant_proc = procs
             result['exit_codes'] = {p.name: p.stop() for p in (plant_proc, recorder, controller)}
         log = read_run(mcap_path)
-    result['states_recorded'] = int(len(log.states['step']))
-    result['commands_recorded'] = int(len(log.commands['step']))
+    # one per plant step and control step (a re-sent first request is in the log twice)
+    result['states_recorded'] = int(len(np.unique(log.states['step'])))
+    result['commands_recorded'] = int(len(np.unique(log.commands['step'])))
     result['memory'] = {}
     for name, rows in samples.items():
         warm = [mib for done, mib in rows if done >= 0.05] or [mib for _, mib in rows]

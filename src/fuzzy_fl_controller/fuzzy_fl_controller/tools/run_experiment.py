@@ -9,7 +9,8 @@ starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and
 ``plant_node`` (found through the ament index, as ``ros2 run`` finds them) with
 ``--ros-args --params-file``, lets the plant simulate N forcing periods (it exits when done,
 ``shutdown_when_done``; its log shows the tau covered), stops the other processes with
-SIGINT (the recorder last) and exits non-zero, naming the
+SIGINT (in lockstep the recorder, then the controller; in realtime the recorder last) and
+exits non-zero, naming the
 process and, for a node that took its fault path (exit code 1), the reason, if any of them
 failed, or, in lockstep, if a message is missing from the recording.
 DIR also gets trajectory.csv and metrics.json computed from the recording (as
@@ -153,7 +154,14 @@ def run(args) -> int:
             signal.signal(sig, signal.SIG_IGN)
         if args.progress:
             print(file=sys.stderr)
-        for p in reversed(processes):          # the recorder last, after the loop is quiet
+        # plant, then controller, the recorder last, after the loop is quiet; in lockstep the
+        # recorder before the controller: the run is over, and a controller that exits first
+        # takes its unacknowledged commands with it (1,710 of 2,400 recorded on a loaded
+        # machine), while the recorder's drain waits for the answer to the last request
+        order = list(reversed(processes))              # plant, controller, recorder[, live]
+        if args.mode == 'lockstep':
+            order[1], order[2] = order[2], order[1]
+        for p in order:
             if p.process is not None:
                 code = p.stop()
                 if code != 0 and not any(f.startswith(p.name) for f in failures):

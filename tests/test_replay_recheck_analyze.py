@@ -12,6 +12,7 @@ import pytest
 
 from conftest import PAPER_YAML, spin_until
 from fuzzy_fl_controller import mcap_format
+from fuzzy_fl_controller.analysis import load_run, poincare_points
 from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
 from fuzzy_fl_controller.tools import analyze, recheck, replay
@@ -222,8 +223,8 @@ def test_analysis_writes_the_figures_and_the_index(analysis):
 
 
 def test_poincare_section_of_the_off_run_is_the_stroboscopic_map(runs):
-    run = analyze.load_run(runs['off'])
-    points = analyze.poincare_points(run)
+    run = load_run(runs['off'])
+    points = poincare_points(run)
     reference = np.array([run.plant.initial_state]
                          + poincare_section(run.plant, PERIODS - 1))
     assert points.shape == (PERIODS, 2)

@@ -22,8 +22,9 @@ from fuzzy_fl_controller.log_reader import read_run
 from fuzzy_fl_controller.mcap_format import truss_typestore
 from fuzzy_fl_controller.mcap_reader import McapFile, McapReadError
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
+from fuzzy_fl_controller.player import Recording
 from fuzzy_fl_controller.scenario import configs_from_tree, parse_parameter_tree, read_yaml
-from fuzzy_fl_controller.tools import analyze, info, recheck, recover, replay
+from fuzzy_fl_controller.tools import analyze, info, recheck, recover
 
 DATA = Path(ROOT, 'tests', 'data')
 RECORDING = DATA / 'paper_1period.mcap'
@@ -99,7 +100,7 @@ def test_the_reader_tools_accept_a_cut_file_and_warn(cut_copy, tmp_path, capsys)
     assert 'analyze: warning: ' in capsys.readouterr().err
     assert recheck.main([str(cut_copy)]) == 0
     assert 'recheck: warning: ' in capsys.readouterr().err
-    recording = replay.Recording(str(cut_copy))
+    recording = Recording(str(cut_copy))
     assert 'is unfinished' in recording.warning
     n = read_run(str(cut_copy)).counts['/truss/state']
     assert recording.channels['/truss/state'].count == n

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_YAML, spin_until
-from fuzzy_fl_controller import mcap_format
+from fuzzy_fl_controller import mcap_format, player
 from fuzzy_fl_controller.analysis import load_run, poincare_points
 from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
@@ -60,7 +60,7 @@ def replay_into(node, path, *args, expect=None):
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: [] for t in TOPICS}
     for topic in TOPICS:
-        cls = replay.message_class(mcap_format.TRUSS_TOPIC_TYPES[topic])
+        cls = player.message_class(mcap_format.TRUSS_TOPIC_TYPES[topic])
         node.create_subscription(cls, topic, lambda data, t=topic: got[t].append(data), qos,
                                  raw=True)
     proc = subprocess.Popen(
@@ -150,17 +150,17 @@ def test_replay_loop_stops_cleanly_on_sigint(runs, ros_node):
 
 def test_replay_qos_follows_the_recorded_offers(runs):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
-    recording = replay.Recording(runs['fl'])
+    recording = player.Recording(runs['fl'])
     state = recording.channels['/truss/state'].qos   # offers recorded without a history
     assert (state.reliability, state.durability, state.history) == (
         ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_ALL)
     offered = mcap_format.offered_qos_yaml([mcap_format.qos('keep_last', 7, 'best_effort',
                                                             'transient_local')])
-    q = replay.publisher_qos(offered)
+    q = player.publisher_qos(offered)
     assert (q.reliability, q.durability, q.history, q.depth) == (
         ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.TRANSIENT_LOCAL,
         HistoryPolicy.KEEP_LAST, 7)
-    assert replay.publisher_qos('[not: yaml') is replay.LOOP_QOS
+    assert player.publisher_qos('[not: yaml') is player.LOOP_QOS
 
 
 # ----------------------------------------------------------------- recheck

@@ -12,6 +12,7 @@ from fuzzy_fl_controller import batch
 from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.control_law import ControllerConfig, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
+from fuzzy_fl_controller.sweeps import batches
 from fuzzy_fl_controller.tools import sweep
 from truss_plant import chaos
 from truss_plant.integrator import rk4_step
@@ -221,7 +222,7 @@ def test_sweep_lyapunov_map_over_gamma_and_xi(tmp_path, capsys):
 
 def test_batches_cover_every_index_once_in_whole_units():
     for total, size, unit in ((1, 5, 1), (7, 2, 1), (10000, 3000, 1000), (30001, 10000, 1000)):
-        parts = sweep.batches(total, size, unit)
+        parts = batches(total, size, unit)
         assert all(p.start % unit == 0 for p in parts)
         assert np.array_equal(np.concatenate([np.arange(total)[p] for p in parts]),
                               np.arange(total))

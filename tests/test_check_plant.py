@@ -135,7 +135,7 @@ def test_help_says_no_controller_may_run():
 
 def _realtime_observation(intervals_us):
     """A realtime Observation whose states arrive after the given intervals."""
-    from fuzzy_fl_controller.tools.check_plant import Observation
+    from fuzzy_fl_controller.plant_check import Observation
     from truss_msgs.msg import TrussState
     t = [10**18]
     for dt in intervals_us:
@@ -147,7 +147,7 @@ def _realtime_observation(intervals_us):
 
 
 def test_jitter_default_bound_is_half_a_period():
-    from fuzzy_fl_controller.tools.check_plant import Timing, clause_jitter, clause_rate
+    from fuzzy_fl_controller.plant_check import Timing, clause_jitter, clause_rate
     timing = Timing(h=math.pi / 500, decimation=5, seconds_per_tau=SECONDS_PER_TAU_100HZ,
                     time_mode='realtime', lockstep_timeout=1.0)
     steady = [10000 + (400 if k % 2 else -400) for k in range(500)]
@@ -168,7 +168,7 @@ def test_jitter_default_bound_is_half_a_period():
 
 def test_timing_comes_from_a_driver_parameter_file_too(tmp_path):
     """A driver's own parameters in the file are passed over; the timing is the plant's."""
-    from fuzzy_fl_controller.tools.check_plant import load_timing
+    from fuzzy_fl_controller.plant_check import load_timing
     params = tmp_path / 'driver.yaml'
     params.write_text('/**:\n  ros__parameters:\n    omega: 0.5\n'
                       'truss_plant:\n  ros__parameters:\n    plant_rate_factor: 1000.0\n'

@@ -88,8 +88,8 @@ def test_lockstep_stamps_every_message_in_simulation_time(ros_node, node_process
 def test_check_plant_stamp_clause_follows_the_time_base():
     """Realtime wall-time stamps pass when they match the source timestamps and fail when
     a stamp is off; simulation-time stamps are held to tau seconds_per_tau."""
-    from fuzzy_fl_controller.tools.check_plant import (Observation, Timing, clause_monotonic,
-                                                       stamp_basis)
+    from fuzzy_fl_controller.plant_check import (Observation, Timing, clause_monotonic,
+                                                 stamp_basis)
     from truss_msgs.msg import TrussState
     timing = Timing(h=H, decimation=5, seconds_per_tau=1.0, time_mode='realtime',
                     lockstep_timeout=1.0)

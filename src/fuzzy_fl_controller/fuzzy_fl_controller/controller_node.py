@@ -284,7 +284,7 @@ class FuzzyFLControllerNode(ManagedNode):
     def release(self) -> None:
         for pub in (self.command_pub, self.status_pub):
             if pub is not None:
-                self.destroy_publisher(pub.publisher)
+                self.destroy_acknowledged(pub)
         if self.state_sub is not None:
             self.destroy_subscription(self.state_sub)
         self.command_pub = self.status_pub = self.state_sub = None

@@ -30,6 +30,12 @@ THREAD_PRIORITY = ParamSpec(
     'and runs at normal priority.',
     minimum=0, maximum=99, read_only=True)
 
+ACK_TIMEOUT = ParamSpec(
+    'ack_timeout', DOUBLE, 2.0, 'Before the loop topics are destroyed (cleanup, shutdown, '
+    'the end of a run): wall seconds to wait until every matched subscriber has acknowledged '
+    "what was published (the publishers' wait_for_all_acked), so a slow or late reader such "
+    'as a recorder still gets the last messages; 0: do not wait.', minimum=0.0)
+
 AUTOSTART = ParamSpec(
     'autostart', BOOL, True, 'Lifecycle: configure and activate the node at start (false: '
     'it waits unconfigured for ~/change_state, e.g. ros2 lifecycle set). Parameters marked '
@@ -59,6 +65,7 @@ PLANT_NODE_ONLY_PARAMS = [
               'every control instant.',
               read_only=True),
     THREAD_PRIORITY,
+    ACK_TIMEOUT,
     AUTOSTART,
 ]
 

@@ -367,7 +367,7 @@ class TrussPlantNode(ManagedNode):
         if self.state_pub is not None:
             self.dropped_before += self.state_pub.dropped
             self.retries_before += self.state_pub.retries
-            self.destroy_publisher(self.state_pub.publisher)
+            self.destroy_acknowledged(self.state_pub)
         if self.clock_pub is not None:
             self.destroy_publisher(self.clock_pub)
         if self.command_sub is not None:

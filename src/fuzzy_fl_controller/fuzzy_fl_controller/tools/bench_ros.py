@@ -38,6 +38,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -47,6 +48,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.tools.processes import die_with_parent
+from truss_plant.node_parameters import ACK_TIMEOUT
 from truss_plant.node_runtime import spin_node
 from truss_plant.topics import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LATEST_QOS, LOOP_QOS,
                                 STATE_TOPIC, STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher)
@@ -444,9 +446,11 @@ class ReplicaPlant(Node):
             self._publish_next(request=(i == self.decimation - 1))
 
     def destroy_node(self) -> None:
-        """Report the counters as one JSON line on stdout, then destroy."""
+        """Report the counters as one JSON line on stdout, then destroy once the readers
+        acknowledged every state (as the plant's ``ack_timeout``)."""
         print(json.dumps({**self.counters, 'publish_retries': self.state_pub.retries}),
               flush=True)
+        self.state_pub.publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT.default))
         super().destroy_node()
 
 
@@ -514,8 +518,11 @@ class ReplicaController(Node):
         self.counters['commands'] += 1
 
     def destroy_node(self) -> None:
-        """Report the counters as one JSON line on stdout, then destroy."""
+        """Report the counters as one JSON line on stdout, then destroy once the readers
+        acknowledged every command and status (as the controller's ``ack_timeout``)."""
         print(json.dumps(self.counters), flush=True)
+        for pub in (self.command_pub, self.status_pub):
+            pub.publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT.default))
         super().destroy_node()
 
 

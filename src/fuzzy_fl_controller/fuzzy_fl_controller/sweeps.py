@@ -368,22 +368,26 @@ def montecarlo(args) -> str:
         w.writerow(COLUMNS)
         for path in paths:                                     # streamed, batch by batch
             w.writerows(_csv_rows(np.load(path)))
-    keys = ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')
-    cols = [COLUMNS.index(k) for k in ('mode',) + keys + ('snap_through_count',)]
-    table = np.concatenate([np.load(p, mmap_mode='r')[:, cols] for p in paths])
-    metrics = {k: table[:, i + 1] for i, k in enumerate(keys + ('snap_through_count',))}
+    # the client holds one or two columns of the results at a time, never the whole table
+    modes = column(paths, 'mode')
+    selections = {mode: modes == MODES.index(mode) for mode in args.modes}
     for mode in args.modes:
-        sel = table[:, 0] == MODES.index(mode)
-        summary['per_mode'][mode] = {
-            k: {'median': float(np.median(metrics[k][sel])),
-                'p95': float(np.percentile(metrics[k][sel], 95)),
-                'max': float(np.max(metrics[k][sel]))} for k in keys}
-        summary['per_mode'][mode]['runs_with_snap_through'] = int(
-            np.count_nonzero(metrics['snap_through_count'][sel]))
+        summary['per_mode'][mode] = {}
+    for k in HISTOGRAM_KEYS:
+        values = column(paths, k)
+        for mode, sel in selections.items():
+            summary['per_mode'][mode][k] = {'median': float(np.median(values[sel])),
+                                            'p95': float(np.percentile(values[sel], 95)),
+                                            'max': float(np.max(values[sel]))}
+    snap = column(paths, 'snap_through_count')
+    for mode, sel in selections.items():
+        summary['per_mode'][mode]['runs_with_snap_through'] = int(np.count_nonzero(snap[sel]))
+    del snap
     summary['theorem'] = theorem_summary(paths, args.modes, n)
     if args.check:
         summary['check'] = check_against_scalar(args, plant, controller.config, paths, runs)
-    _histograms(args, metrics, table[:, 0])
+    _histograms(args, paths, modes)
+    del modes, selections
     _theorem_plot(args, paths)
     with open(os.path.join(args.out, 'summary.json'), 'w', encoding='utf-8') as f:
         json.dump(summary, f, indent=2)
@@ -414,29 +418,36 @@ def _cluster(args) -> Cluster:
     return cluster
 
 
-def _theorem_columns(paths: Sequence[str], n: int, k: int, names: Sequence[str]):
-    """The columns ``names`` of every run as arrays of shape (scenarios, modes)."""
-    cols = [COLUMNS.index(c) for c in names]
-    table = np.concatenate([np.load(p, mmap_mode='r')[:, cols] for p in paths])
-    return {c: table[:, i].reshape(n, k) for i, c in enumerate(names)}
+HISTOGRAM_KEYS = ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')
+THEOREM_PLOT_POINTS = 20000      # per mode at most; beyond, every k-th scenario is drawn
+
+
+def column(paths: Sequence[str], name: str) -> np.ndarray:
+    """Column ``name`` of every run in the batch files ``paths``, read batch by batch: the
+    client holds one batch and the column (8 MB per 10^6 runs). (A memory map would not do:
+    a column of the row-major batches touches every page, and all files count as resident.)"""
+    i = COLUMNS.index(name)
+    return np.concatenate([np.load(p)[:, i].copy() for p in paths])
 
 
 def theorem_summary(paths: Sequence[str], modes: Sequence[str], n: int) -> dict:
     """Theorem 1 over the scenarios: per mode the fraction where the bound holds; the
     Corollary: per compensated mode against 'fl' (same plant), the fractions where its
     epsilon is below FL's delta and where its max |x~| is below FL's."""
-    names = ('theorem_holds', 'epsilon', 'bound_x', 'max_abs_error', 'sampled_loop_residual')
-    c = _theorem_columns(paths, n, len(modes), names)
-    out = {'per_mode': {}}
-    for j, m in enumerate(modes):
-        out['per_mode'][m] = {
-            'theorem_holds_fraction': float(np.mean(c['theorem_holds'][:, j])),
-            'epsilon_median': float(np.median(c['epsilon'][:, j])),
-            'bound_x_median': float(np.median(c['bound_x'][:, j])),
-            'sampled_loop_residual_max': float(np.max(c['sampled_loop_residual'][:, j]))}
+    def c(name: str) -> np.ndarray:                 # (scenarios, modes), one at a time
+        return column(paths, name).reshape(n, len(modes))
+
+    out = {'per_mode': {m: {} for m in modes}}
+    for key, name, reduce in (('theorem_holds_fraction', 'theorem_holds', np.mean),
+                              ('epsilon_median', 'epsilon', np.median),
+                              ('bound_x_median', 'bound_x', np.median),
+                              ('sampled_loop_residual_max', 'sampled_loop_residual', np.max)):
+        values = c(name)
+        for j, m in enumerate(modes):
+            out['per_mode'][m][key] = float(reduce(values[:, j]))
     if 'fl' in modes:
         fl = list(modes).index('fl')
-        eps, err = c['epsilon'], c['max_abs_error']
+        eps, err = c('epsilon'), c('max_abs_error')
         out['corollary_against_fl'] = {
             m: {'epsilon_below_delta_fraction': float(np.mean(eps[:, j] < eps[:, fl])),
                 'error_below_fl_fraction': float(np.mean(err[:, j] < err[:, fl]))}
@@ -446,20 +457,29 @@ def theorem_summary(paths: Sequence[str], modes: Sequence[str], n: int) -> dict:
 
 def _theorem_plot(args, paths: Sequence[str]) -> None:
     """DIR/theorem.png: measured max |x~| against the bound eps/lambda^2, per mode."""
-    k = len(args.modes)
-    c = _theorem_columns(paths, args.scenarios, k, ('bound_x', 'max_abs_error'))
+    n, k = args.scenarios, len(args.modes)
+    stride = max(1, math.ceil(n / THEOREM_PLOT_POINTS))
+    drawn = {}
+    for name in ('bound_x', 'max_abs_error'):      # the extremes from every run
+        values = column(paths, name).reshape(n, k)
+        drawn[name] = values[::stride].copy()
+        if name == 'bound_x':
+            hi_bound = float(np.max(values))
+        else:
+            positive = values[values > 0]
+            lo = float(np.min(positive)) if len(positive) else 1e-9
+        del values
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 6))
     for j, mode in enumerate(args.modes):
-        ax.loglog(c['bound_x'][:, j], c['max_abs_error'][:, j], '.', ms=2, alpha=0.5,
+        ax.loglog(drawn['bound_x'][:, j], drawn['max_abs_error'][:, j], '.', ms=2, alpha=0.5,
                   label=mode, rasterized=True)
-    positive = c['max_abs_error'][c['max_abs_error'] > 0]
-    lo = float(np.min(positive)) if len(positive) else 1e-9
-    hi = max(float(np.max(c['bound_x'])), lo * 10)
+    hi = max(hi_bound, lo * 10)
     ax.loglog([lo, hi], [lo, hi], 'k-', lw=0.8, label='max |x~| = eps/lambda^2')
     ax.set_xlabel('Theorem 1 bound eps / lambda^2 (eps = max |d - d_hat|, last half)')
     ax.set_ylabel('measured max |x~| (last half)')
-    ax.set_title(f'Theorem 1 on {args.scenarios} random plants: below the line it holds')
+    shown = '' if stride == 1 else f' (every {stride}th drawn)'
+    ax.set_title(f'Theorem 1 on {n} random plants{shown}: below the line it holds')
     ax.legend(fontsize=8, markerscale=4)
     fig.tight_layout()
     _save(fig, os.path.join(args.out, 'theorem.png'))
@@ -524,13 +544,13 @@ def format_summary(s: dict, run: dict) -> str:
     return '\n'.join(lines)
 
 
-def _histograms(args, metrics: Dict[str, np.ndarray], modes: np.ndarray) -> None:
-    """DIR/montecarlo.png: per mode, histograms of four metrics (``modes``: MODES indices)."""
+def _histograms(args, paths: Sequence[str], modes: np.ndarray) -> None:
+    """DIR/montecarlo.png: per mode, histograms of four metrics of the batch files ``paths``
+    (one column read at a time; ``modes``: the MODES index of each run)."""
     plt = _pyplot()
-    keys = ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
-    for ax, key in zip(axes.ravel(), keys):
-        values = np.abs(metrics[key])
+    for ax, key in zip(axes.ravel(), HISTOGRAM_KEYS):
+        values = np.abs(column(paths, key))
         positive = values[values > 0]
         lo = positive.min() if len(positive) else 1e-12
         hi = max(values.max(), lo * 10)

@@ -11,6 +11,7 @@ from conftest import PAPER_YAML, ROOT, spin_until
 from lifecycle_client import change_state, get_state
 
 FAILING_DRIVER = os.path.join(ROOT, 'tests', 'failing_driver.py')
+FAILING_CONTROLLER = os.path.join(ROOT, 'tests', 'failing_controller.py')
 DIAGNOSTICS_PERIOD = 1.0          # s, CounterDiagnostics
 FAIL_AFTER = 300
 
@@ -26,17 +27,28 @@ def _start_failing_driver(tmp_path, fail_in, *ros_args, fail_after=FAIL_AFTER):
     return proc
 
 
-def _plant_diagnostics(ros_node):
+def _start_failing_controller(tmp_path, fail_after, *ros_args):
+    from fuzzy_fl_controller.tools.processes import NodeProcess
+    proc = NodeProcess('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node',
+                       list(ros_args), str(tmp_path / 'fuzzy_fl_controller.log'))
+    proc.command = [sys.executable, FAILING_CONTROLLER, '--fail-after', str(fail_after),
+                    '--io-log', str(tmp_path / 'law.log'), *proc.command[1:]]
+    proc.start()
+    return proc
+
+
+def _plant_diagnostics(ros_node, node_name='/truss_plant'):
     """(publication wall time: the header stamp, DiagnosticStatus) of every /diagnostics
-    status of the plant (stamped from its clock, wall time here). The stamp, not the
-    arrival: the probe's Python executor may be seconds behind a lockstep flood of states."""
+    status of the plant (or of ``node_name``; stamped from its clock, wall time here). The
+    stamp, not the arrival: the probe's Python executor may be seconds behind a lockstep
+    flood of states."""
     from diagnostic_msgs.msg import DiagnosticArray
     from truss_plant.topics import stamp_to_ns
     received = []
 
     def on_msg(msg):
         sent = stamp_to_ns(msg.header.stamp) * 1e-9
-        received.extend((sent, s) for s in msg.status if s.name == '/truss_plant')
+        received.extend((sent, s) for s in msg.status if s.name == node_name)
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', on_msg, 10)
     return received
 
@@ -152,3 +164,80 @@ def test_adapter_that_cannot_open_fails_configure_safely(ros_node, tmp_path):
         time.sleep(0.05)
     assert driver.poll() == 2, driver.log_tail()
     assert 'cannot start: configure: OSError' in driver.log_tail(), driver.log_tail()
+
+
+CONTROL_FAIL_AFTER = 60           # control steps: about 2 s of realtime at seconds_per_tau 1
+PLANT_SAFE_FORCE = 0.001          # the plant's safe_force, told apart from the safe command 0
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_processes,
+                                                             tmp_path, mode):
+    """controller_node (autostart) whose control law raises ZeroDivisionError at its 61st
+    control step, against the real plant_node: /diagnostics ERROR with the reason within one
+    diagnostics period, the controller unconfigured (on_error), one safe command (force 0,
+    fault controller_fault) and then no command at all, so the plant's own watchdog applies
+    its safe_force (lockstep: timeouts, realtime: command_lapses); the reason and the
+    counters in the log, exit code 1."""
+    from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+    from truss_plant.topics import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
+                                    STATUS_QOS, STATUS_TOPIC)
+    states, commands, statuses = [], [], []
+    # the newest state only: a probe that keeps all would hold the lockstep loop back
+    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LATEST_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
+    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
+    diagnostics = _plant_diagnostics(ros_node, '/fuzzy_fl_controller')
+    plant_diagnostics = _plant_diagnostics(ros_node)
+    args = ('--params-file', PAPER_YAML, '-p', f'time_mode:={mode}')
+    controller = _start_failing_controller(tmp_path, CONTROL_FAIL_AFTER, *args)
+    # the probe hears the controller's /diagnostics before a plant (and the failure) exists
+    assert spin_until(ros_node, lambda: diagnostics, 30.0), \
+        f'no /diagnostics from the controller\n{controller.log_tail()}'
+    node_processes('truss_plant', 'plant_node', *args, '-p', f'safe_force:={PLANT_SAFE_FORCE}')
+    watchdog = 'timeouts' if mode == 'lockstep' else 'command_lapses'
+
+    def plant_counter(key):
+        return max((int({kv.key: kv.value for kv in s.values}.get(key, 0))
+                    for _, s in plant_diagnostics), default=0)
+    try:
+        assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
+            f'no ERROR on /diagnostics from the controller\n{controller.log_tail()}'
+        t_error, status = _errors(diagnostics)[0]
+        assert spin_until(ros_node, lambda: get_state(ros_node, 'fuzzy_fl_controller') ==
+                          'unconfigured', 10.0), 'the controller did not end unconfigured'
+        law = (tmp_path / 'law.log').read_text().split('\n')
+        assert sum(line.startswith('compute ') for line in law) == CONTROL_FAIL_AFTER
+        fail_time = float(next(line for line in law if line.startswith('fail ')).split()[1])
+        latency = t_error - fail_time
+        print(f'{mode}: control law failure to /diagnostics ERROR {latency * 1e3:.1f} ms')
+        assert latency < DIAGNOSTICS_PERIOD, f'ERROR {latency:.3f} s after the failure'
+        assert 'ZeroDivisionError' in status.message and 'control law' in status.message, \
+            status.message
+        where = '_on_state' if mode == 'lockstep' else 'control thread died'
+        assert status.message.startswith(where), status.message
+
+        # the plant's watchdog takes over: its safe_force in the states, its counter counts
+        assert spin_until(ros_node, lambda: plant_counter(watchdog) >= 1 and states
+                          and states[-1].force == PLANT_SAFE_FORCE, 10.0), \
+            (f'the plant did not apply its safe_force: {watchdog} {plant_counter(watchdog)}, '
+             f'last force {states[-1].force if states else None}')
+        n_commands, n_states = len(commands), len(states)
+        more = 10 if mode == 'lockstep' else 100     # 2 lockstep timeouts, 0.6 s of realtime
+        assert spin_until(ros_node, lambda: len(states) >= n_states + more, 10.0), \
+            'the plant stopped publishing'
+        assert len(commands) == n_commands, 'commands after the fault'
+        assert all(s.force == PLANT_SAFE_FORCE for s in states[n_states:])
+
+        answered = {s.step for s in statuses if s.fault == ''}
+        assert 0 < len(answered) <= CONTROL_FAIL_AFTER, len(answered)
+        faulted = [s for s in statuses if s.fault]
+        assert [(s.fault, s.force) for s in faulted] == [('controller_fault', 0.0)], faulted
+        assert statuses[-1] is faulted[0], 'a status after the safe command'
+        assert commands[-1].force == 0.0 and commands[-1].step == faulted[0].step
+        fault_line = controller.last_line_with('FAULT: ')
+        assert 'ZeroDivisionError' in fault_line and 'commands ' in fault_line, fault_line
+        assert 'Traceback' in controller.log_tail(200)
+    finally:
+        code = controller.stop()
+    assert code == 1, f'exit {code} after an unrecovered fault\n{controller.log_tail()}'

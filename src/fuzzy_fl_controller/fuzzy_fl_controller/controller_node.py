@@ -42,6 +42,7 @@ import time
 from typing import Optional
 
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
@@ -57,6 +58,7 @@ from truss_plant.topics import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC
 from truss_plant.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
+SAFE_COMMAND_ACK_TIMEOUT = 0.25  # s: the fault path's safe command waits for its readers
 FAULT_COUNTERS = ('states_non_finite', 'states_out_of_bounds', 'states_out_of_order',
                   'safe_commands', 'state_lapses', 'late_cycles')
 
@@ -126,8 +128,11 @@ class LockstepControl:
             self.matched = self._subscribers_matched()
             if not self.matched:
                 return
-        msg, self.pending_request = self.pending_request, None
+        msg = self.pending_request
+        # open until answered: a control step that raises leaves it for the fault path's
+        # safe command (fault_step)
         self.node.control(msg, msg.header.stamp)
+        self.pending_request = None
 
     def fault_step(self) -> Optional[int]:
         """Step for the safe command after a fault: the open request's, if any."""
@@ -268,7 +273,14 @@ class FuzzyFLControllerNode(ManagedNode):
         self.mode.start()
 
     def deactivate(self) -> None:
-        """Stop controlling; after a fault, one safe command where it can be published."""
+        """Stop controlling; after a fault, one safe command where it can be published.
+
+        Then it waits for the subscribers' acknowledgment of it, at most
+        SAFE_COMMAND_ACK_TIMEOUT in all: on_error destroys the publishers next, and a reliable
+        writer destroyed at once takes the samples not yet delivered with it (the plant never
+        got the safe command: tests/test_fault_path.py). Fast DDS acknowledges with the
+        writer's next heartbeat, often after the timeout, so the wait mostly runs out.
+        """
         if self.mode is None:
             return
         step = self.mode.fault_step()
@@ -277,6 +289,10 @@ class FuzzyFLControllerNode(ManagedNode):
             try:
                 self.publish_output(self.safe.safe('controller_fault'), step,
                                     self.get_clock().now().to_msg())
+                deadline = time.monotonic() + SAFE_COMMAND_ACK_TIMEOUT
+                for pub in (self.command_pub, self.status_pub):
+                    left = max(0.0, deadline - time.monotonic())
+                    pub.publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
             except Exception as exc:
                 self.get_logger().error(f'the safe command could not be published: '
                                         f'{type(exc).__name__}: {exc}')

@@ -9,6 +9,7 @@ the adapter and the device do, and that the node stops publishing; the node's ow
 
 import itertools
 import math
+import os
 import re
 import signal
 import socket
@@ -19,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import PAPER_YAML, spin_until
+from conftest import PAPER_YAML, spin_until, wait_for
 from test_check_plant import SECONDS_PER_TAU_100HZ, check_plant, verdicts
 
 SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 Hz
@@ -142,6 +143,14 @@ def _assert_increasing(states):
     """Steps increase strictly (a realtime publisher may drop a state for a slow reader)."""
     steps = np.array([s.step for s in states])
     assert np.all(np.diff(steps) > 0), 'steps repeated or went back'
+
+
+def _text(path):
+    """The text of a file ('' while it does not exist)."""
+    try:
+        return path.read_text(errors='replace')
+    except FileNotFoundError:
+        return ''
 
 
 def _kill9(proc):
@@ -363,3 +372,42 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
     malformed = int(summary.split('malformed ')[1].split(',')[0])
     assert 0 < malformed <= sent // 2, summary
     assert 'ignored a malformed packet from 127.0.0.1' in device.log()
+
+
+def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
+        truss_device, tmp_path):
+    """run_experiment --plant driver_node with adapter:=udp (realtime, its own processes)
+    against a truss_device that is killed (-9) mid-run: the driver's read times out, it
+    takes its fault path and exits with code 1 at once (shutdown_when_done), and
+    run_experiment exits 1 with 'FAILED: truss_plant exited with code 1: <the reason>' on
+    stderr; the controller and the recorder stop cleanly (no other failure is reported)."""
+    device = truss_device('truss_device', 1.0)
+    out = tmp_path / 'run'
+    run = subprocess.Popen(
+        [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+         PAPER_YAML, '--mode', 'realtime', '--periods', '1000', '--out', str(out),
+         '--no-progress', '--timeout', '240', '--plant', 'driver_node',
+         '--set', "truss_plant.adapter='udp'",
+         '--set', f"truss_plant.device_address='{device.address}'"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        # mid-run: the driver connected to the device and stepping, the controller active
+        device.wait_for_line('truss_device: driver ', 60.0)
+        for name in ('truss_plant', 'fuzzy_fl_controller'):
+            wait_for(lambda: run.poll() is not None or ']: activated' in _text(
+                out / f'{name}.log'), 60.0, f'{name} of run_experiment activated')
+        assert run.poll() is None, run.communicate()
+        _kill9(device.proc)
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+            run.wait()
+    assert run.returncode == 1, f'exit {run.returncode}\n{stdout}\n{stderr}'
+    failures = [line for line in stderr.splitlines() if 'FAILED: ' in line]
+    assert len(failures) == 1, stderr
+    assert failures[0].startswith(
+        'run_experiment: FAILED: truss_plant exited with code 1: stepping thread died: '
+        f'AdapterError: no sample from the device at {device.address} for '), failures[0]
+    assert f'--- last lines of {out}/truss_plant.log' in stderr
+    assert (out / 'run.mcap').exists(), 'no recording of the failed run'

@@ -52,6 +52,20 @@ def test_the_recording_reads_as_when_it_was_written():
     assert _fingerprint(log) == EXPECTED
 
 
+def test_steps_recorded_counts_each_plant_and_control_step_once():
+    """One state per plant step and one command per control step: the copies of a
+    re-sent lockstep request (and of its repeated answer) count once."""
+    from fuzzy_fl_controller.log_reader import RunLog
+    log = read_run(str(RECORDING))
+    assert log.steps_recorded() == (2000, 400)
+    resent = {k: np.concatenate([v[:1], v]) for k, v in log.states.items()}
+    repeated = {k: np.concatenate([v[:1], v]) for k, v in log.commands.items()}
+    copy = RunLog(log.path, resent, repeated, log.status, log.metadata)
+    assert len(copy.states['step']) == 2001 and len(copy.commands['step']) == 401
+    assert copy.steps_recorded() == (2000, 400)
+    assert copy.steps_recorded().commands == 400
+
+
 def test_the_indexed_mcap_reader_and_rosbags_read_it():
     with open(RECORDING, 'rb') as f:
         reader = make_reader(f)

@@ -1,7 +1,7 @@
 """Read a recorded run (MCAP, rosbag2 flavour) back into arrays for analysis and checks."""
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional
+from typing import Dict, List, NamedTuple, Optional
 
 import numpy as np
 
@@ -9,6 +9,13 @@ from fuzzy_fl_controller.closed_loop import Trajectory
 from fuzzy_fl_controller.mcap_reader import McapFile
 
 STATE_FIELDS = ('step', 'tau', 'x', 'x_dot', 'force')
+
+
+class StepCounts(NamedTuple):
+    """Plant steps (states) and control steps (commands) in a log, each counted once."""
+
+    states: int
+    commands: int
 
 
 @dataclass
@@ -23,6 +30,14 @@ class RunLog:
     counts: Dict[str, int] = field(default_factory=dict)
     truncated: bool = False
     warning: Optional[str] = None     # what an unfinished file lacks (None when finished)
+
+    def steps_recorded(self) -> StepCounts:
+        """How many plant steps and control steps the log holds: distinct ``step`` values
+        of the states and of the commands. A lockstep plant re-sends its first request until
+        the controller answers, and a repeated request is answered again with the same
+        command: each copy is in the log and counts once."""
+        return StepCounts(int(len(np.unique(self.states['step']))),
+                          int(len(np.unique(self.commands['step']))))
 
     def trajectory(self) -> Trajectory:
         """The state samples in step order, one per plant step, as scripts/simulate writes

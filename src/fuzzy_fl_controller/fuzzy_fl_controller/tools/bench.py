@@ -328,9 +328,7 @@ def bench_lockstep(opts) -> dict:
             lines = [ln.split('shutting down; ', 1)[1] for ln in f if 'shutting down; ' in ln]
         result['plant_counters'] = shutdown_counters(lines[-1]) if lines else {}
     t = log.states['log_time']
-    # one per plant step and control step (a re-sent first request is in the log twice)
-    result['states_recorded'] = int(len(np.unique(log.states['step'])))
-    result['commands_recorded'] = int(len(np.unique(log.commands['step'])))
+    result['states_recorded'], result['commands_recorded'] = log.steps_recorded()
     result['loop_seconds'] = float(t.max() - t.min()) * 1e-9 if len(t) > 1 else math.nan
     result['real_time_factor_loop'] = result['simulated_seconds'] / result['loop_seconds']
     result['real_time_factor_wall'] = result['simulated_seconds'] / result['wall_seconds']
@@ -776,7 +774,7 @@ def bench_soak(opts) -> dict:
     from fuzzy_fl_controller import scenario
     from fuzzy_fl_controller.log_reader import read_run
     from fuzzy_fl_controller.tools.bench_ros import rss_mib
-    from fuzzy_fl_controller.tools.processes import NodeProcess
+    from fuzzy_fl_controller.tools.processes import NodeProcess, stop_run
     from fuzzy_fl_controller.tools.run_experiment import build_parameter_tree
     from truss_plant.model import decimation
     _ros_environment()
@@ -816,15 +814,10 @@ def bench_soak(opts) -> dict:
                         samples[p.name].append((done, mib))
             result['wall_seconds'] = time.perf_counter() - t0
         finally:
-            # the plant has ended; the recorder next, while the controller is still there to
-            # deliver its last commands (a writer that exits first takes its unacknowledged
-            # samples with it): its drain waits for last_step's state and answer
             recorder, controller, plant_proc = procs
-            result['exit_codes'] = {p.name: p.stop() for p in (plant_proc, recorder, controller)}
+            result['exit_codes'] = stop_run(plant_proc, controller, recorder, lockstep=True)
         log = read_run(mcap_path)
-    # one per plant step and control step (a re-sent first request is in the log twice)
-    result['states_recorded'] = int(len(np.unique(log.states['step'])))
-    result['commands_recorded'] = int(len(np.unique(log.commands['step'])))
+    result['states_recorded'], result['commands_recorded'] = log.steps_recorded()
     result['memory'] = {}
     for name, rows in samples.items():
         warm = [mib for done, mib in rows if done >= 0.05] or [mib for _, mib in rows]

@@ -7,7 +7,7 @@
 import os
 import signal
 import subprocess
-from typing import List, Optional
+from typing import Dict, List, Optional, Sequence
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
@@ -89,3 +89,19 @@ class NodeProcess:
                 return ''.join(f.readlines()[-lines:])
         except OSError:
             return ''
+
+
+def stop_run(plant: NodeProcess, controller: NodeProcess, recorder: NodeProcess,
+             lockstep: bool, others: Sequence[NodeProcess] = ()) -> Dict[str, int]:
+    """Stop the processes of a run (those started) in the order that loses nothing; the exit
+    code of each by name.
+
+    The plant first (the loop ends). Lockstep: the recorder next, while the controller is
+    still there: a writer that exits first takes its unacknowledged samples with it (a
+    controller stopped before the recorder left 1,710 of 2,400 commands recorded on a loaded
+    machine), and the recorder's drain waits for the state and the answer of its
+    ``last_step``; the controller last. Realtime: the controller, then the recorder, after
+    the loop is quiet. ``others`` (a live bridge, say) after them.
+    """
+    middle = (recorder, controller) if lockstep else (controller, recorder)
+    return {p.name: p.stop() for p in (plant, *middle, *others) if p.process is not None}

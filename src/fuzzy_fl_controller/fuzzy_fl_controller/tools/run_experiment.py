@@ -9,7 +9,8 @@ starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and
 ``plant_node`` (found through the ament index, as ``ros2 run`` finds them) with
 ``--ros-args --params-file``, lets the plant simulate N forcing periods (it exits when done,
 ``shutdown_when_done``; its log shows the tau covered), stops the other processes with
-SIGINT (in lockstep the recorder, then the controller; in realtime the recorder last) and
+SIGINT (``processes.stop_run``: in lockstep the recorder, then the controller; in realtime
+the recorder last) and
 exits non-zero, naming the
 process and, for a node that took its fault path (exit code 1), the reason, if any of them
 failed, or, in lockstep, if a message is missing from the recording.
@@ -29,12 +30,10 @@ import sys
 import time
 from typing import List, Optional
 
-import numpy as np
-
 from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.log_reader import read_run
 from fuzzy_fl_controller.metrics import compute_metrics
-from fuzzy_fl_controller.tools.processes import NodeProcess
+from fuzzy_fl_controller.tools.processes import NodeProcess, stop_run
 from fuzzy_fl_controller.run_outputs import write_outputs
 from fuzzy_fl_controller.scenario import add_scenario_arguments, configs_from_tree
 from truss_plant.model import decimation
@@ -154,18 +153,13 @@ def run(args) -> int:
             signal.signal(sig, signal.SIG_IGN)
         if args.progress:
             print(file=sys.stderr)
-        # plant, then controller, the recorder last, after the loop is quiet; in lockstep the
-        # recorder before the controller: the run is over, and a controller that exits first
-        # takes its unacknowledged commands with it (1,710 of 2,400 recorded on a loaded
-        # machine), while the recorder's drain waits for the answer to the last request
-        order = list(reversed(processes))              # plant, controller, recorder[, live]
-        if args.mode == 'lockstep':
-            order[1], order[2] = order[2], order[1]
-        for p in order:
-            if p.process is not None:
-                code = p.stop()
-                if code != 0 and not any(f.startswith(p.name) for f in failures):
-                    failures.append(process_failure(p, code))
+        *live, recorder_proc, controller_proc, _ = processes
+        codes = stop_run(plant_process, controller_proc, recorder_proc,
+                         args.mode == 'lockstep', live)
+        by_name = {p.name: p for p in processes}
+        for name, code in codes.items():                # in the order they stopped
+            if code != 0 and not any(f.startswith(name) for f in failures):
+                failures.append(process_failure(by_name[name], code))
 
     if os.path.exists(mcap_path):
         log = read_run(mcap_path)
@@ -173,9 +167,7 @@ def run(args) -> int:
         if len(traj.x):
             metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
             write_outputs(args.out, traj, metrics, scenario.to_parameter_yaml(tree))
-        # one per plant step and control step: a re-sent request is answered again with
-        # the same command, and both copies are in the log
-        n_states, n_commands = len(traj.x), len(np.unique(log.commands['step']))
+        n_states, n_commands = log.steps_recorded()
         print(f'{n_states} states, {n_commands} commands recorded in '
               f'{time.monotonic() - start:.1f} s: {mcap_path}')
         expected_commands = n_steps // decimation(plant.plant_rate_factor,

@@ -5,10 +5,12 @@ by one recorder."""
 import time
 
 import numpy as np
+import pytest
 
 from conftest import PAPER_YAML
 from fuzzy_fl_controller.closed_loop import simulate
 from fuzzy_fl_controller.scenario import load_scenario
+from truss_plant.model import decimation
 
 PERIODS = 2
 RIGS = {'/rig_a': ["fuzzy_fl_controller.mode='fl'"],
@@ -24,21 +26,8 @@ def _ros_overrides(overrides):
     return args
 
 
-def _read_states(path):
-    """{topic: {step: TrussState}} of every TrussState channel of the MCAP file."""
-    from mcap.reader import make_reader
-    from rclpy.serialization import deserialize_message
-    from truss_msgs.msg import TrussState
-    found = {}
-    with open(path, 'rb') as f:
-        for schema, channel, message in make_reader(f).iter_messages():
-            if schema.name == 'truss_msgs/msg/TrussState':
-                msg = deserialize_message(message.data, TrussState)
-                found.setdefault(channel.topic, {})[msg.step] = msg
-    return found
-
-
-def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, tmp_path):
+def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, tmp_path,
+                                                               capsys):
     out = tmp_path / 'rigs.mcap'
     topics = [f'{ns}/truss/{t}' for ns in RIGS
               for t in ('state', 'force_command', 'controller_status')] + ['/clock']
@@ -63,19 +52,33 @@ def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, t
     assert [p.poll() for p in plants] == [0, 0], [p.log_tail() for p in plants]
     assert recorder.stop() == 0, recorder.log_tail()
 
-    recorded = _read_states(out)
-    assert sorted(recorded) == [f'{ns}/truss/state' for ns in RIGS]
+    from fuzzy_fl_controller.log_reader import NamespaceNotFound, read_run
+    from fuzzy_fl_controller.tools import analyze, recheck
+    with pytest.raises(NamespaceNotFound, match="no truss topics in namespace '/'.*"
+                       "namespaces recorded: '/rig_a', '/rig_b'"):
+        read_run(str(out))                      # the default namespace has no pair here
+    x = {}
     for ns, overrides in RIGS.items():
         plant, controller, _ = load_scenario(PAPER_YAML, overrides)
         ref = simulate(plant, controller, PERIODS)
-        states = recorded[f'{ns}/truss/state']
-        assert sorted(states) == list(range(len(ref.x))), f'{ns}: states missing'
-        x = np.array([states[k].x for k in sorted(states)])
-        x_dot = np.array([states[k].x_dot for k in sorted(states)])
-        force = np.array([states[k].force for k in sorted(states)])
-        assert np.max(np.abs(x - ref.x)) <= 1e-9, ns
-        assert np.max(np.abs(x_dot - ref.x_dot)) <= 1e-9, ns
-        assert np.max(np.abs(force - ref.force)) <= 1e-9, ns
-    a, b = (np.array([s.x for _, s in sorted(recorded[f'{ns}/truss/state'].items())])
-            for ns in RIGS)
-    assert np.max(np.abs(a - b)) > 1e-3, 'the two rigs ran the same parameters'
+        log = read_run(str(out), ns)
+        assert log.namespace == ns
+        n_dec = decimation(plant.plant_rate_factor, controller.config.control_rate_factor)
+        assert log.steps_recorded() == (len(ref.x), len(ref.x) // n_dec), f'{ns}: steps missing'
+        traj = log.trajectory()
+        x[ns] = traj.x
+        assert np.max(np.abs(traj.x - ref.x)) <= 1e-9, ns
+        assert np.max(np.abs(traj.x_dot - ref.x_dot)) <= 1e-9, ns
+        assert np.max(np.abs(traj.force - ref.force)) <= 1e-9, ns
+        assert np.array_equal(traj.tau, ref.tau), ns
+        # the tools read the pair too: recheck reproduces its commands, analyze its metrics
+        sets = [arg for item in overrides for arg in ('--set', item)]
+        assert recheck.main([str(out), '--namespace', ns, '--params', PAPER_YAML,
+                             *sets]) == 0, ns
+        report = tmp_path / ns.strip('/')
+        assert analyze.main([str(out), '--namespace', ns, '--params', PAPER_YAML,
+                             '--out', str(report)]) == 0, ns
+    assert np.max(np.abs(x['/rig_a'] - x['/rig_b'])) > 1e-3, 'the two rigs ran the same parameters'
+    capsys.readouterr()
+    assert recheck.main([str(out), '--namespace', '/rig_c', '--params', PAPER_YAML]) == 2
+    assert "namespaces recorded: '/rig_a', '/rig_b'" in capsys.readouterr().err

@@ -66,6 +66,16 @@ def test_steps_recorded_counts_each_plant_and_control_step_once():
     assert copy.steps_recorded().commands == 400
 
 
+def test_a_namespace_not_recorded_is_an_error_listing_those_recorded(capsys):
+    from fuzzy_fl_controller.log_reader import NamespaceNotFound
+    assert read_run(str(RECORDING), '/').steps_recorded() == (2000, 400)
+    with pytest.raises(NamespaceNotFound, match="no truss topics in namespace '/rig_a' "
+                       r"\(no /rig_a/truss/state\); namespaces recorded: '/'$"):
+        read_run(str(RECORDING), 'rig_a')
+    assert recheck.main([str(RECORDING), '--namespace', '/rig_a']) == 2
+    assert "namespaces recorded: '/'" in capsys.readouterr().err
+
+
 def test_the_indexed_mcap_reader_and_rosbags_read_it():
     with open(RECORDING, 'rb') as f:
         reader = make_reader(f)

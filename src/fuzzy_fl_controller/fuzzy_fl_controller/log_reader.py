@@ -1,7 +1,14 @@
-"""Read a recorded run (MCAP, rosbag2 flavour) back into arrays for analysis and checks."""
+"""Read a recorded run (MCAP, rosbag2 flavour) back into arrays for analysis and checks.
 
+A recording may hold several plant-controller pairs, each in a namespace of its own
+(``--ros-args -r __ns:=/rig_a`` moves a pair's topics to ``/rig_a/truss/...``): ``read_run``
+reads one of them, the default namespace (``/truss/...``) unless told otherwise.
+"""
+
+import contextlib
+import contextvars
 from dataclasses import dataclass, field
-from typing import Dict, List, NamedTuple, Optional
+from typing import Dict, Iterator, List, NamedTuple, Optional
 
 import numpy as np
 
@@ -9,6 +16,51 @@ from fuzzy_fl_controller.closed_loop import Trajectory
 from fuzzy_fl_controller.mcap_reader import McapFile
 
 STATE_FIELDS = ('step', 'tau', 'x', 'x_dot', 'force')
+TRUSS_TOPICS = ('truss/state', 'truss/force_command', 'truss/controller_status')  # relative
+DEFAULT_NAMESPACE = '/'
+# the namespace read_run reads when it is not given one (reading_namespace sets it)
+_namespace: contextvars.ContextVar = contextvars.ContextVar('namespace',
+                                                            default=DEFAULT_NAMESPACE)
+
+
+class NamespaceNotFound(ValueError):
+    """The recording has no truss topics in the namespace asked for; the message lists the
+    namespaces it has."""
+
+
+def normalize_namespace(namespace: str) -> str:
+    """``'rig_a'``, ``'/rig_a/'`` -> ``'/rig_a'``; ``''`` and ``'/'`` -> ``'/'``."""
+    parts = [p for p in namespace.split('/') if p]
+    return '/' + '/'.join(parts)
+
+
+def namespaced_topics(namespace: str) -> List[str]:
+    """The state, command and status topics of the pair in ``namespace``."""
+    ns = normalize_namespace(namespace).rstrip('/')
+    return [f'{ns}/{t}' for t in TRUSS_TOPICS]
+
+
+def recorded_namespaces(topics) -> List[str]:
+    """The namespaces of the truss pairs among ``topics`` (a topic ``<ns>/truss/state``,
+    ``.../force_command`` or ``.../controller_status`` names the pair ``<ns>``), sorted."""
+    found = set()
+    for topic in topics:
+        for relative in TRUSS_TOPICS:
+            if topic == '/' + relative or topic.endswith('/' + relative):
+                found.add(normalize_namespace(topic[:-len(relative)]))
+    return sorted(found)
+
+
+@contextlib.contextmanager
+def reading_namespace(namespace: Optional[str]) -> Iterator[None]:
+    """Within the block, :func:`read_run` reads ``namespace`` when it is not given one (None:
+    the default namespace); for tools whose reading is nested deep in library code
+    (``analyze --namespace``)."""
+    token = _namespace.set(normalize_namespace(namespace or DEFAULT_NAMESPACE))
+    try:
+        yield
+    finally:
+        _namespace.reset(token)
 
 
 class StepCounts(NamedTuple):
@@ -30,6 +82,7 @@ class RunLog:
     counts: Dict[str, int] = field(default_factory=dict)
     truncated: bool = False
     warning: Optional[str] = None     # what an unfinished file lacks (None when finished)
+    namespace: str = DEFAULT_NAMESPACE   # of the pair read
 
     def steps_recorded(self) -> StepCounts:
         """How many plant steps and control steps the log holds: distinct ``step`` values
@@ -51,34 +104,45 @@ class RunLog:
                           np.full(len(order), np.nan))
 
 
-def read_run(path: str) -> RunLog:
-    """Decode the state, command and status messages and the metadata of a run file.
+def read_run(path: str, namespace: Optional[str] = None) -> RunLog:
+    """Decode the state, command and status messages and the metadata of a run file: those
+    of the pair in ``namespace`` (``<ns>/truss/...``; None: the default namespace, ``/truss/
+    ...``, or the one :func:`reading_namespace` set).
 
     Reads files whose recorder was killed too (:class:`~fuzzy_fl_controller.mcap_reader.
     McapFile`): every complete record counts, ``RunLog.truncated`` and ``RunLog.warning``
-    tell. McapReadError (a ValueError) for a file that is missing or not MCAP.
+    tell. McapReadError (a ValueError) for a file that is missing or not MCAP;
+    NamespaceNotFound (a ValueError, listing the namespaces recorded) when the file has no
+    truss topic in ``namespace`` but has some elsewhere, or ``namespace`` is not the default.
     """
+    ns = normalize_namespace(namespace) if namespace is not None else _namespace.get()
     mcap_file = McapFile(path)
-    rows: Dict[str, List] = {'/truss/state': [], '/truss/force_command': [],
-                             '/truss/controller_status': []}
+    state_topic, command_topic, status_topic = namespaced_topics(ns)
+    found = recorded_namespaces(c.topic for c in mcap_file.channels.values())
+    if ns not in found and (found or ns != DEFAULT_NAMESPACE):
+        recorded = (', '.join(f"'{n}'" for n in found) if found
+                    else 'none (no truss topic recorded)')
+        raise NamespaceNotFound(f"{path}: no truss topics in namespace '{ns}' (no "
+                                f'{state_topic}); namespaces recorded: {recorded}')
+    rows: Dict[str, List] = {state_topic: [], command_topic: [], status_topic: []}
     counts: Dict[str, int] = {}
     for channel, message, msg in mcap_file.decoded_messages(list(rows)):
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
-        if channel.topic == '/truss/state':
+        if channel.topic == state_topic:
             rows[channel.topic].append((msg.step, msg.tau, msg.x, msg.x_dot, msg.force,
                                         message.log_time, message.publish_time))
-        elif channel.topic == '/truss/force_command':
+        elif channel.topic == command_topic:
             rows[channel.topic].append((msg.step, msg.force, message.log_time))
         else:
             rows[channel.topic].append((msg.step, msg.error, msg.s, msg.disturbance_estimate,
                                         msg.force, float(msg.saturated), msg.mode))
-    states = _columns(rows['/truss/state'], STATE_FIELDS + ('log_time', 'publish_time'))
-    commands = _columns(rows['/truss/force_command'], ('step', 'force', 'log_time'))
-    status = _columns(rows['/truss/controller_status'],
+    states = _columns(rows[state_topic], STATE_FIELDS + ('log_time', 'publish_time'))
+    commands = _columns(rows[command_topic], ('step', 'force', 'log_time'))
+    status = _columns(rows[status_topic],
                       ('step', 'error', 's', 'disturbance_estimate', 'force', 'saturated',
                        'mode'))
     return RunLog(path, states, commands, status, dict(mcap_file.metadata), counts,
-                  not mcap_file.complete, mcap_file.unfinished_warning())
+                  not mcap_file.complete, mcap_file.unfinished_warning(), ns)
 
 
 def _columns(rows: List[tuple], names) -> Dict[str, np.ndarray]:

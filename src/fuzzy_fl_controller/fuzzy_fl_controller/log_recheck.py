@@ -57,16 +57,18 @@ def time_mode(log: RunLog, tree: dict) -> str:
 
 
 def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] = (),
-            tolerance: float = DEFAULT_TOLERANCE) -> Dict:
-    """Recompute the commands of the run at ``path``; the report as a dict.
+            tolerance: float = DEFAULT_TOLERANCE, namespace: Optional[str] = None) -> Dict:
+    """Recompute the commands of the run at ``path`` (of its pair in ``namespace``; None:
+    the default namespace, as :func:`~fuzzy_fl_controller.log_reader.read_run` reads it);
+    the report as a dict.
 
-    Keys: file, warning (None, or what an unfinished file lacks), parameters (their source),
-    time_mode, mode, compared (commands compared), computed (compute() calls), unmatched
-    (commands whose state is not in the log), max_abs_delta, tolerance, within_tolerance,
-    first_divergence (None or step, tau, recorded, recomputed, delta).
+    Keys: file, namespace, warning (None, or what an unfinished file lacks), parameters
+    (their source), time_mode, mode, compared (commands compared), computed (compute()
+    calls), unmatched (commands whose state is not in the log), max_abs_delta, tolerance,
+    within_tolerance, first_divergence (None or step, tau, recorded, recomputed, delta).
     """
     try:
-        log = read_run(path)
+        log = read_run(path, namespace)
     except OSError as exc:
         raise RecheckError(f'cannot read {path}: {exc.strerror}') from None
     tree, source = run_parameter_tree(log, params_file, list(overrides))
@@ -106,7 +108,7 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
         raise RecheckError(f'{path}: no recorded command answers a recorded state '
                            f"({len(log.commands['step'])} commands, "
                            f"{len(states['step'])} states)")
-    return dict(file=path, warning=log.warning, parameters=source,
+    return dict(file=path, namespace=log.namespace, warning=log.warning, parameters=source,
                 time_mode='lockstep' if lockstep else 'realtime',
                 mode=controller.config.mode, compared=compared, computed=calls,
                 unmatched=unmatched, max_abs_delta=max_delta, tolerance=tolerance,
@@ -115,7 +117,8 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
 
 def format_report(report: Dict) -> str:
     """The report as printed."""
-    lines = [f"recheck {report['file']}",
+    lines = [f"recheck {report['file']}"
+             + (f" (namespace {report['namespace']})" if report['namespace'] != '/' else ''),
              f"  parameters: {report['parameters']} (mode {report['mode']}, "
              f"{report['time_mode']})",
              f"  compared: {report['compared']} commands ({report['computed']} control steps"

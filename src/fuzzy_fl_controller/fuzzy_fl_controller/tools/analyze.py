@@ -1,6 +1,6 @@
 """scripts/analyze: metrics, figures and a Markdown index of recorded runs.
 
-    analyze FILE.mcap ... --out DIR [--params FILE]
+    analyze FILE.mcap ... --out DIR [--params FILE] [--namespace NS]
 
 Per run (named by its control mode, or by the file stem when the mode is unknown; ``_hw``
 appended for a driver_node run with simulated hardware imperfections; a repeated name gets a
@@ -29,7 +29,7 @@ import numpy as np
 from fuzzy_fl_controller import scenario
 from fuzzy_fl_controller.closed_loop import Trajectory, theorem_numbers
 from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
-from fuzzy_fl_controller.log_reader import RunLog, read_run
+from fuzzy_fl_controller.log_reader import RunLog, read_run, reading_namespace
 from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
 from truss_plant.adapter import ADAPTER_PARAMS
 from truss_plant.model import PlantConfig, potential, unforced_equilibria
@@ -321,9 +321,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--params', metavar='FILE',
                         help="parameters for logs without 'run_parameters' metadata "
                              '(default: the built-in paper case)')
+    parser.add_argument('--namespace', metavar='NS', help='the plant-controller pair in '
+                        'namespace NS (topics NS/truss/...; default: /truss/...)')
     args = parser.parse_args(argv)
     try:
-        runs = analyze(args.files, args.out, args.params)
+        with reading_namespace(args.namespace):
+            runs = analyze(args.files, args.out, args.params)
     except ValueError as exc:   # unreadable run, bad parameters
         print(f'analyze: error: {exc}', file=sys.stderr)
         return 2

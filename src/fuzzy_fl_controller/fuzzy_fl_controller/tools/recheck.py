@@ -1,7 +1,7 @@
 """scripts/recheck: recompute a recorded run's force commands with the controller core.
 
     recheck FILE.mcap [--params FILE] [--set NODE.PARAM=VALUE ...] [--tolerance TOL]
-                      [--json OUT]
+                      [--json OUT] [--namespace NS]
 
 Feeds every recorded state that a recorded command answers (the command's ``step`` names the
 state), in the order of the commands, through
@@ -40,9 +40,12 @@ def main(argv: Optional[List[str]] = None) -> int:
                         help=f'largest |du| still counted as equal (default '
                              f'{DEFAULT_TOLERANCE:g})')
     parser.add_argument('--json', metavar='OUT', help='also write the report as JSON')
+    parser.add_argument('--namespace', metavar='NS', help='the plant-controller pair in '
+                        'namespace NS (topics NS/truss/...; default: /truss/...)')
     args = parser.parse_args(argv)
     try:
-        report = recheck(args.file, args.params, args.overrides, args.tolerance)
+        report = recheck(args.file, args.params, args.overrides, args.tolerance,
+                         args.namespace)
     except ValueError as exc:   # RecheckError, ParameterError, ParameterFileError
         print(f'recheck: error: {exc}', file=sys.stderr)
         return 2

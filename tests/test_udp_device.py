@@ -1,10 +1,7 @@
 """driver_node over a real transport: UdpTruss to the truss_device emulator (UDP, loopback,
-ephemeral ports), in realtime; faults of the device and of the link (issue 10, section 3).
-
-Today's node (before the lifecycle work) has no fault path: an AdapterError ends its stepping
-thread with a traceback in its log, and it publishes no more states. These tests assert what
-the adapter and the device do, and that the node stops publishing; the node's own reaction
-(/diagnostics ERROR, lifecycle on_error, configure again) belongs to the lifecycle tests.
+ephemeral ports), in realtime; faults of the device and of the link (issue 10, section 3),
+the driver's fault path when its device dies (/diagnostics ERROR, on_error, configure
+again), and run_experiment's report of such a run.
 """
 
 import itertools
@@ -73,6 +70,22 @@ def truss_device(tmp_path):
         expected = getattr(d.proc, 'expected_exit_code', 0)
         assert codes[d.proc.name] == expected, f'{d.proc.name}: {codes[d.proc.name]}\n' \
             + d.proc.log_tail()
+
+
+@pytest.fixture
+def udp_loop(truss_device, node_processes):
+    """The realtime loop at 1 kHz over UDP: ``start(*driver_args, device_name=...)`` starts
+    a truss_device, the controller_node and a driver_node (adapter udp, expected_subscribers
+    2: the controller and the test's probe) connected to it; (device, driver). The device
+    fixture is set up first, so it ends last: the driver stops before its device."""
+    def start(*driver_args, device_name='truss_device'):
+        device = truss_device(device_name, SECONDS_PER_TAU_1KHZ)
+        node_processes('fuzzy_fl_controller', 'controller_node',
+                       *_realtime(SECONDS_PER_TAU_1KHZ))
+        driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
+                               '-p', 'expected_subscribers:=2', *driver_args)
+        return device, driver
+    return start
 
 
 def _realtime(seconds_per_tau):
@@ -203,7 +216,7 @@ def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, n
 
 
 def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
-        ros_node, truss_device, node_processes):
+        ros_node, udp_loop, truss_device):
     """Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
     kill -9 of the device: the driver's read times out (AdapterError naming the device),
     /diagnostics says ERROR within 100 ms, the driver ends unconfigured and publishes no
@@ -219,10 +232,7 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
                                   if st.name == '/truss_plant'
                                   and st.level == DiagnosticStatus.ERROR), 10)
     probe = Probe(ros_node)
-    device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
-    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
-    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                           '-p', 'expected_subscribers:=2')
+    device, driver = udp_loop(device_name='truss_device_1')
     probe.spin_until(lambda: probe.tau_after(0, 50.0), 60.0, 'the driver did not reach tau 50')
     probe.converged(0)
     assert all(s.fault == '' for s in probe.statuses[-100:])
@@ -261,17 +271,14 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
 
 
 def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
-        ros_node, truss_device, node_processes):
+        ros_node, udp_loop, truss_device):
     """device_restart resync (and a read timeout longer than the restart takes): kill -9 of
     truss_device and a new one on its port; the driver holds the last sample meanwhile, then
     reads the new session (x back at its initial 0.3) and the loop converges again, all
     without a fault."""
     probe = Probe(ros_node)
-    device = truss_device('truss_device_1', SECONDS_PER_TAU_1KHZ)
-    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
-    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                           '-p', 'expected_subscribers:=2', '-p', 'device_restart:=resync',
-                           '-p', 'device_read_timeout:=10.0')
+    device, driver = udp_loop('-p', 'device_restart:=resync', '-p', 'device_read_timeout:=10.0',
+                              device_name='truss_device_1')
     probe.spin_until(lambda: probe.tau_after(0, 30.0), 60.0, 'the driver did not reach tau 30')
     probe.converged(0, tolerance=0.05)
     driver_address = device.wait_for_line('truss_device: driver ').split()[0]
@@ -296,16 +303,13 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
 
 
 def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
-        ros_node, truss_device, node_processes):
+        ros_node, udp_loop):
     """SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the
     driver keeps its rate, publishing the held sample (x frozen) during the stall; the
     device, resumed, catches up its steps and zeroes the force of those that its command
     timeout (0.1 s) says are stale; the loop converges again."""
     probe = Probe(ros_node)
-    device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
-    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
-    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                           '-p', 'expected_subscribers:=2', '-p', 'device_read_timeout:=1.0')
+    device, driver = udp_loop('-p', 'device_read_timeout:=1.0')
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
     lapse = 'no command for 0.1 s: zero force until commands return'
     lapses_before = device.log().count(lapse)
@@ -333,16 +337,12 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     probe.converged(since)
 
 
-def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(
-        ros_node, truss_device, node_processes):
+def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, udp_loop):
     """Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
     the device's, a few thousand per second for 2 s while the fuzzy controller holds x_d:
     nothing crashes, no read of the driver fails, the loop stays at x_d, the device counts."""
     probe = Probe(ros_node)
-    device = truss_device('truss_device', SECONDS_PER_TAU_1KHZ)
-    node_processes('fuzzy_fl_controller', 'controller_node', *_realtime(SECONDS_PER_TAU_1KHZ))
-    driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                           '-p', 'expected_subscribers:=2')
+    device, driver = udp_loop()
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
     host, port = re.match(r'(\S+):(\d+) ', device.wait_for_line('truss_device: driver ')).groups()
     driver_port = (host, port)

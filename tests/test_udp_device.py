@@ -411,3 +411,29 @@ def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
         f'AdapterError: no sample from the device at {device.address} for '), failures[0]
     assert f'--- last lines of {out}/truss_plant.log' in stderr
     assert (out / 'run.mcap').exists(), 'no recording of the failed run'
+
+
+def test_run_experiment_fails_naming_the_driver_and_why_without_a_device(tmp_path):
+    """run_experiment --plant driver_node with adapter:=udp and no device at the address:
+    the driver's configure fails (no sample within device_connect_timeout), it exits with
+    code 2, and run_experiment exits 1 naming truss_plant and the reason."""
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # a port nobody answers on
+    silent.bind(('127.0.0.1', 0))
+    address = '127.0.0.1:%d' % silent.getsockname()[1]
+    try:
+        run = subprocess.run(
+            [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+             PAPER_YAML, '--mode', 'realtime', '--periods', '100', '--out',
+             str(tmp_path / 'run'), '--no-progress', '--timeout', '120', '--plant',
+             'driver_node', '--set', "truss_plant.adapter='udp'",
+             '--set', f"truss_plant.device_address='{address}'",
+             '--set', 'truss_plant.device_connect_timeout=0.3'],
+            capture_output=True, text=True, timeout=180)
+    finally:
+        silent.close()
+    assert run.returncode == 1, f'exit {run.returncode}\n{run.stdout}\n{run.stderr}'
+    failures = [line for line in run.stderr.splitlines() if 'FAILED: ' in line]
+    assert failures == [
+        'run_experiment: FAILED: truss_plant exited with code 2: configure: AdapterError: no '
+        f'sample from the device at {address} within 0.3 s (is truss_device running there?)'
+    ], run.stderr

@@ -73,11 +73,13 @@ def _parameter_tree(log: RunLog, params_file: Optional[str]) -> dict:
     return scenario.load_parameter_file(params_file)
 
 
-def load_run(path: str, params_file: Optional[str] = None) -> AnalyzedRun:
-    """Read and evaluate one run file (name not yet made unique)."""
+def load_run(path: str, params_file: Optional[str] = None,
+             namespace: Optional[str] = None) -> AnalyzedRun:
+    """Read and evaluate one run file, the pair in ``namespace`` (default: ``/truss/...``;
+    name not yet made unique)."""
     if not os.path.isfile(path):
         raise ValueError(f'{path}: no such file')
-    log = read_run(path)
+    log = read_run(path, namespace)
     traj = log.trajectory()
     if len(traj.x) == 0:
         raise ValueError(f'{path}: no /truss/state message recorded')
@@ -275,9 +277,11 @@ def write_index(runs: List[AnalyzedRun], overall: Dict[str, str], out_dir: str) 
 # ----------------------------------------------------------------- the whole analysis
 
 
-def load_runs(paths: List[str], params_file: Optional[str] = None) -> List[AnalyzedRun]:
-    """Read and evaluate every run file, names made unique (:func:`unique_names`)."""
-    runs = [load_run(p, params_file) for p in paths]
+def load_runs(paths: List[str], params_file: Optional[str] = None,
+              namespace: Optional[str] = None) -> List[AnalyzedRun]:
+    """Read and evaluate every run file (the pair in ``namespace``), names made unique
+    (:func:`unique_names`)."""
+    runs = [load_run(p, params_file, namespace) for p in paths]
     unique_names(runs)
     return runs
 

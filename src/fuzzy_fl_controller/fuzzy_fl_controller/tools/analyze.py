@@ -1,6 +1,6 @@
 """scripts/analyze: metrics, figures and a Markdown index of recorded runs.
 
-    analyze FILE.mcap ... --out DIR [--params FILE]
+    analyze FILE.mcap ... --out DIR [--params FILE] [--namespace NS]
 
 Writes DIR/<run>/metrics.json and the figures of every run, the paper's Figures 3 and 4 and
 the tracking error across runs, and DIR/index.md (:mod:`fuzzy_fl_controller.analysis`);
@@ -24,9 +24,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     parser.add_argument('--params', metavar='FILE',
                         help="parameters for logs without 'run_parameters' metadata "
                              '(default: the built-in paper case)')
+    parser.add_argument('--namespace', metavar='NS',
+                        help='the plant-controller pair in namespace NS (topics NS/truss/...; '
+                             'default: /truss/...)')
     args = parser.parse_args(argv)
     try:
-        runs = load_runs(args.files, args.params)
+        runs = load_runs(args.files, args.params, args.namespace)
         for run in runs:
             if run.warning:
                 print(f'analyze: warning: {run.warning}', file=sys.stderr)

@@ -300,7 +300,7 @@ class FuzzyFLControllerNode(ManagedNode):
     def release(self) -> None:
         for pub in (self.command_pub, self.status_pub):
             if pub is not None:
-                self.destroy_acknowledged(pub)
+                self.destroy_publisher(pub.publisher)
         if self.state_sub is not None:
             self.destroy_subscription(self.state_sub)
         self.command_pub = self.status_pub = self.state_sub = None

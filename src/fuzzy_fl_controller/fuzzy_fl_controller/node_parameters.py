@@ -2,7 +2,7 @@
 
 from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS
 from fuzzy_fl_controller.safety import SAFETY_PARAMS
-from truss_plant.node_parameters import ACK_TIMEOUT, AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS
+from truss_plant.node_parameters import AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS
 from truss_plant.parameters import INTEGER, ParamSpec
 
 CONTROLLER_NODE_ONLY_PARAMS = [
@@ -11,7 +11,6 @@ CONTROLLER_NODE_ONLY_PARAMS = [
               'so that nobody misses the first commands; the status topic must have one '
               'fewer (everyone but the plant).', minimum=0, maximum=100, read_only=True),
     THREAD_PRIORITY,
-    ACK_TIMEOUT,
     AUTOSTART,
 ]
 

@@ -11,8 +11,7 @@ transitions onto four hooks of the node (plant side and controller):
 * ``activate()``: start stepping / controlling; an exception is a fault;
 * ``deactivate()``: stop the loops and make the output safe (``safe_force`` written, the
   safe command), keeping the connection; never raises;
-* ``release()``: destroy what ``configure`` built, closing the adapter; never raises. The
-  reliable loop publishers go through :meth:`destroy_acknowledged` (``ack_timeout``).
+* ``release()``: destroy what ``configure`` built, closing the adapter; never raises.
 
 ``cleanup`` calls ``release``; ``shutdown`` (from any state) ``deactivate`` and ``release``,
 and the process ends (``finalized``);
@@ -37,7 +36,6 @@ import traceback
 from typing import Callable, Dict, Optional, Sequence
 
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from truss_plant.parameters import ParamSpec
@@ -230,25 +228,6 @@ class ManagedNode(LifecycleNode):
     def loops(self) -> Sequence:
         """The RateLoops of the node that run now (subclass)."""
         return ()
-
-    def destroy_acknowledged(self, publisher) -> None:
-        """Destroy a reliable ``publisher`` (rclpy's, or a wrapper with ``.publisher``) once
-        every matched subscriber has acknowledged what it published, for at most
-        ``ack_timeout`` s: a writer destroyed at once takes the messages a slow reader has
-        not yet taken with it (a starved recorder lost the last 4 states of a run)."""
-        publisher = getattr(publisher, 'publisher', publisher)
-        timeout = self.params['ack_timeout']
-        try:
-            acked = timeout <= 0 or publisher.wait_for_all_acked(Duration(seconds=timeout))
-        except Exception as exc:             # release() never raises
-            acked = f'{type(exc).__name__}: {exc}'
-        if acked is not True:
-            self.get_logger().warn(
-                f'{publisher.topic_name}: not every subscriber acknowledged the last messages '
-                f'within ack_timeout = {timeout:g} s'
-                + (f' ({acked})' if isinstance(acked, str) else '')
-                + '; destroying the publisher anyway')
-        self.destroy_publisher(publisher)
 
     def destroy_node(self) -> None:
         """Shut down (safe output, connection closed) unless finalized, log the counters

@@ -30,12 +30,6 @@ THREAD_PRIORITY = ParamSpec(
     'and runs at normal priority.',
     minimum=0, maximum=99, read_only=True)
 
-ACK_TIMEOUT = ParamSpec(
-    'ack_timeout', DOUBLE, 2.0, 'Before the loop topics are destroyed (cleanup, shutdown, '
-    'the end of a run): wall seconds to wait until every matched subscriber has acknowledged '
-    "what was published (the publishers' wait_for_all_acked), so a slow or late reader such "
-    'as a recorder still gets the last messages; 0: do not wait.', minimum=0.0)
-
 AUTOSTART = ParamSpec(
     'autostart', BOOL, True, 'Lifecycle: configure and activate the node at start (false: '
     'it waits unconfigured for ~/change_state, e.g. ros2 lifecycle set). Parameters marked '
@@ -61,11 +55,15 @@ PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
               'topic to wait for before the first step (controller, recorder, ...).',
               minimum=0, maximum=100, read_only=True),
+    ParamSpec('ack_timeout', DOUBLE, 1.0, 'With shutdown_when_done, before the process exits: '
+              'wall seconds to wait until every subscriber has acknowledged the last states '
+              "(the publisher's wait_for_all_acked; Fast DDS acknowledges with its periodic "
+              'heartbeat, so the wait mostly lasts this long), so that a slow reader such as '
+              'a recorder still gets them; 0: exit at once.', minimum=0.0),
     ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with the state of '
               'every control instant.',
               read_only=True),
     THREAD_PRIORITY,
-    ACK_TIMEOUT,
     AUTOSTART,
 ]
 

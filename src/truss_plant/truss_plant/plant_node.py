@@ -45,6 +45,7 @@ import time
 from typing import Callable, List, Optional
 
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ForceCommand, TrussState
 
@@ -367,7 +368,7 @@ class TrussPlantNode(ManagedNode):
         if self.state_pub is not None:
             self.dropped_before += self.state_pub.dropped
             self.retries_before += self.state_pub.retries
-            self.destroy_acknowledged(self.state_pub)
+            self.destroy_publisher(self.state_pub.publisher)
         if self.clock_pub is not None:
             self.destroy_publisher(self.clock_pub)
         if self.command_sub is not None:
@@ -455,6 +456,16 @@ class TrussPlantNode(ManagedNode):
             f"run complete: {self.step_index} steps, tau = {self.tau:.6g}; "
             + ', '.join(f'{k} {v}' for k, v in c.items()))
         self.done = self.params['shutdown_when_done']
+
+    def drain(self, executor) -> None:
+        """spin_node's last call: after a run this node finished itself, wait (at most
+        ``ack_timeout``) until every subscriber acknowledged the states, before the writer
+        is destroyed and takes what a slow reader has not yet taken with it (a starved
+        recorder lost the last 4 states of a run, published after the last command)."""
+        timeout = self.params['ack_timeout']
+        if self.finished and self.state_pub is not None and timeout > 0:
+            acked = self.state_pub.publisher.wait_for_all_acked(Duration(seconds=timeout))
+            self.get_logger().debug(f'states acknowledged by every subscriber: {acked}')
 
     # --- commands -----------------------------------------------------------------------
     def _on_command(self, msg: ForceCommand) -> None:

@@ -48,11 +48,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.tools.processes import die_with_parent
-from truss_plant.node_parameters import ACK_TIMEOUT
+from truss_plant.node_parameters import PLANT_NODE_PARAMS
 from truss_plant.node_runtime import spin_node
 from truss_plant.topics import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LATEST_QOS, LOOP_QOS,
                                 STATE_TOPIC, STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher)
 
+ACK_TIMEOUT = next(s.default for s in PLANT_NODE_PARAMS if s.name == 'ack_timeout')
 BENCH_STATE_TOPIC = '/bench/state'
 BENCH_COMMAND_TOPIC = '/bench/command'
 
@@ -446,11 +447,12 @@ class ReplicaPlant(Node):
             self._publish_next(request=(i == self.decimation - 1))
 
     def destroy_node(self) -> None:
-        """Report the counters as one JSON line on stdout, then destroy once the readers
-        acknowledged every state (as the plant's ``ack_timeout``)."""
+        """Report the counters as one JSON line on stdout, then destroy; after a finished
+        run once the readers acknowledged every state (as the plant's ``ack_timeout``)."""
         print(json.dumps({**self.counters, 'publish_retries': self.state_pub.retries}),
               flush=True)
-        self.state_pub.publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT.default))
+        if self.done:
+            self.state_pub.publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
         super().destroy_node()
 
 
@@ -518,11 +520,8 @@ class ReplicaController(Node):
         self.counters['commands'] += 1
 
     def destroy_node(self) -> None:
-        """Report the counters as one JSON line on stdout, then destroy once the readers
-        acknowledged every command and status (as the controller's ``ack_timeout``)."""
+        """Report the counters as one JSON line on stdout, then destroy."""
         print(json.dumps(self.counters), flush=True)
-        for pub in (self.command_pub, self.status_pub):
-            pub.publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT.default))
         super().destroy_node()
 
 

@@ -58,6 +58,17 @@ def _errors(received):
     return [(t, s) for t, s in received if s.level == DiagnosticStatus.ERROR]
 
 
+def _fault_reported(ros_node, diagnostics, node: str, process) -> tuple:
+    """Wait for the first ERROR on /diagnostics (``diagnostics``: ``node``'s) and for ``node``
+    to end unconfigured (the ERROR goes out first, then on_error runs); (its time, status)."""
+    assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
+        f'no ERROR on /diagnostics from {node}\n{process.log_tail()}'
+    t_error, status = _errors(diagnostics)[0]
+    assert spin_until(ros_node, lambda: get_state(ros_node, node) == 'unconfigured', 10.0), \
+        f'{node} did not end unconfigured'
+    return t_error, status
+
+
 @pytest.mark.parametrize('mode, fail_in', [('realtime', 'read'), ('realtime', 'write'),
                                            ('lockstep', 'read')])
 def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path, mode,
@@ -79,12 +90,7 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
         assert spin_until(ros_node, lambda: diagnostics, 30.0), 'no /diagnostics from the plant'
         assert change_state(ros_node, 'truss_plant', 'configure')
         assert change_state(ros_node, 'truss_plant', 'activate')
-        assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
-            f'no ERROR on /diagnostics\n{driver.log_tail()}'
-        t_error, status = _errors(diagnostics)[0]
-        # the ERROR goes out first, then on_error runs: its end is the state unconfigured
-        assert spin_until(ros_node, lambda: get_state(ros_node, 'truss_plant') ==
-                          'unconfigured', 10.0), 'the node did not end unconfigured'
+        t_error, status = _fault_reported(ros_node, diagnostics, 'truss_plant', driver)
         io = (tmp_path / 'io.log').read_text().split('\n')
         fail_line = next(i for i, line in enumerate(io) if line.startswith('fail '))
         latency = t_error - float(io[fail_line].split()[1])
@@ -201,11 +207,8 @@ def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_proc
         return max((int({kv.key: kv.value for kv in s.values}.get(key, 0))
                     for _, s in plant_diagnostics), default=0)
     try:
-        assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
-            f'no ERROR on /diagnostics from the controller\n{controller.log_tail()}'
-        t_error, status = _errors(diagnostics)[0]
-        assert spin_until(ros_node, lambda: get_state(ros_node, 'fuzzy_fl_controller') ==
-                          'unconfigured', 10.0), 'the controller did not end unconfigured'
+        t_error, status = _fault_reported(ros_node, diagnostics, 'fuzzy_fl_controller',
+                                          controller)
         law = (tmp_path / 'law.log').read_text().split('\n')
         assert sum(line.startswith('compute ') for line in law) == CONTROL_FAIL_AFTER
         fail_time = float(next(line for line in law if line.startswith('fail ')).split()[1])

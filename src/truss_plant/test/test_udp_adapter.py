@@ -194,6 +194,17 @@ def test_a_read_samples_at_once_and_fails_after_read_timeout_without_news(device
     assert adapter.read().x == 0.001                       # the link itself is fine
 
 
+def test_a_stall_of_the_driver_itself_is_not_a_silent_device(device):
+    """The driver did not read for 4 read timeouts (the machine stalled, and the device with
+    it: nothing was sent meanwhile): the first read after it finds nothing new and does not
+    fail, since the driver was not listening; the device's next sample is taken."""
+    adapter = _connect(device, read_timeout=0.05)
+    time.sleep(0.2)                                        # the stall: no read, no sample
+    assert adapter.read().x == 0.0 and adapter.counters['read_timeouts'] == 0
+    device.send(1)
+    assert adapter.read().x == 0.001 and adapter.counters['read_timeouts'] == 0
+
+
 def test_a_device_restart_faults_until_opened_again(device):
     adapter = _connect(device)
     device.send(1)

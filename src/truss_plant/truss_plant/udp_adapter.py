@@ -8,11 +8,14 @@ The driver's side of the link to ``truss_device`` (or real firmware speaking the
   that the device steps with the driver's h and wall period. Any failure: AdapterError.
 * :meth:`read` samples the device as a sensor read does: it returns the newest sample at
   once, the same one again if none came since the last read (``samples_repeated``), and
-  fails (AdapterError: the node's fault path) once none came for ``device_read_timeout``.
-  It never waits, so the node's schedule and catch-up stay its own and the two clocks never
-  pile up latency. The first read after open counts nothing that queued before it. Samples
-  that a newer one superseded before a read are ``samples_skipped``; on the wire, sequence
-  numbers that never arrived are ``lost``, those arriving after a newer one ``reordered``,
+  fails (AdapterError: the node's fault path) once none came for ``device_read_timeout``
+  while the driver was reading: the reads without news must span half of it, so a pause of
+  the driver's own (the whole machine stalled, say: the device's samples of that time are
+  still on their way) is not taken for a silent device. It never waits, so the node's
+  schedule and catch-up stay its own and the two clocks never pile up latency. The first
+  read after open counts nothing that queued before it. Samples that a newer one superseded
+  before a read are ``samples_skipped``; on the wire, sequence numbers that never arrived are
+  ``lost``, those arriving after a newer one ``reordered``,
   those arriving twice ``duplicates`` (all three ignored), datagrams that do not decode
   ``malformed`` and valid ones from another address ``foreign`` (ignored).
 * :meth:`write` sends one ACTUATOR packet per call (sequence +1, the driver's session).
@@ -60,7 +63,9 @@ UDP_PARAMS = [
               'configuring waits for the first sample of the device.', minimum=0.0,
               exclusive_minimum=True, read_only=True),
     ParamSpec('device_read_timeout', DOUBLE, 0.05, 'UDP adapter: wall seconds without a new '
-              'sample of the device after which a read fails (the fault path).', minimum=0.0,
+              'sample of the device after which a read fails (the fault path), counted while '
+              'the driver reads: its reads without news must span half of it (a stall of the '
+              'driver itself is not a silent device).', minimum=0.0,
               exclusive_minimum=True, read_only=True),
     ParamSpec('device_restart', STRING, 'fault', "UDP adapter: on a device restart (new "
               "session): 'fault' (the read fails; configure again to connect to it) or "
@@ -107,6 +112,8 @@ class UdpTruss(TrussAdapter):
         self._priming = True              # from open to the first read: nothing counted
         self._fault: Optional[str] = None
         self._newest_arrival = 0.0        # monotonic s
+        self._first_repeat: Optional[float] = None    # monotonic s of the first read in a
+        #                                               row that found nothing new
         self._held: Optional[Measurement] = None
         self.counters = dict(received=0, samples_skipped=0, samples_repeated=0, lost=0,
                              duplicates=0, reordered=0, malformed=0, foreign=0, read_timeouts=0,
@@ -302,11 +309,15 @@ class UdpTruss(TrussAdapter):
             raise AdapterError(self._fault)
         if self.newest.sequence > self.returned:
             self.returned = self.newest.sequence
+            self._first_repeat = None
             s = self.newest.payload
             self._held = Measurement(s.x, s.x_dot, s.force)
             return self._held
-        silent = time.monotonic() - self._newest_arrival
-        if silent > self.read_timeout:
+        now = time.monotonic()
+        if self._first_repeat is None:
+            self._first_repeat = now
+        silent = now - self._newest_arrival
+        if silent > self.read_timeout and now - self._first_repeat >= self.read_timeout / 2:
             self.counters['read_timeouts'] += 1
             raise AdapterError(
                 f'no sample from the device at {self.device_address} for {silent:.3g} s '

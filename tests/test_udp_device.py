@@ -24,6 +24,13 @@ SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 H
 X_DESIRED = 0.68
 
 
+DEVICE_PRIORITY = 60
+# the drivers' device_read_timeout in the 1 kHz loop: ERROR well within 100 ms of a kill, and
+# a device of this machine's (Python, two cores shared with the nodes) went silent for 50 ms
+# in 1 full suite of 3 with the default 0.05 s
+READ_TIMEOUT = 0.07
+
+
 class Device:
     """truss_device as a process, its output in a log file; ``address`` once it listens."""
 
@@ -31,9 +38,11 @@ class Device:
         from fuzzy_fl_controller.tools.processes import NodeProcess, find_executable
         self.proc = NodeProcess(name, 'truss_plant', 'truss_device', [],
                                 str(tmp_path / f'{name}.log'))
+        # the emulator stands for firmware on hardware of its own: sharing two cores with
+        # the nodes' SCHED_FIFO 50 loops, it runs one level above them (DEVICE_PRIORITY)
         self.proc.command = [find_executable('truss_plant', 'truss_device'), '--port',
                              str(port), '--params-file', PAPER_YAML, '--seconds-per-tau',
-                             repr(seconds_per_tau), *args]
+                             repr(seconds_per_tau), '--priority', str(DEVICE_PRIORITY), *args]
         self.proc.start()
         self.address = self.wait_for_line('listening on ', 15.0).split(',')[0]
 
@@ -76,14 +85,16 @@ def truss_device(tmp_path):
 def udp_loop(truss_device, node_processes):
     """The realtime loop at 1 kHz over UDP: ``start(*driver_args, device_name=...)`` starts
     a truss_device, the controller_node and a driver_node (adapter udp, expected_subscribers
-    2: the controller and the test's probe) connected to it; (device, driver). The device
+    2: the controller and the test's probe; device_read_timeout READ_TIMEOUT) connected to
+    it; (device, driver). The device
     fixture is set up first, so it ends last: the driver stops before its device."""
     def start(*driver_args, device_name='truss_device'):
         device = truss_device(device_name, SECONDS_PER_TAU_1KHZ)
         node_processes('fuzzy_fl_controller', 'controller_node',
                        *_realtime(SECONDS_PER_TAU_1KHZ))
         driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
-                               '-p', 'expected_subscribers:=2', *driver_args)
+                               '-p', 'expected_subscribers:=2',
+                               '-p', f'device_read_timeout:={READ_TIMEOUT}', *driver_args)
         return device, driver
     return start
 
@@ -241,12 +252,12 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     _kill9(device.proc)
     killed = time.monotonic()
     probe.spin_until(lambda: errors, 10.0, 'the driver sent no ERROR on /diagnostics')
-    # the read timeout (0.05 s) plus the way here; arrival at this probe is later than the
+    # the read timeout plus the way here; arrival at this probe is later than the
     # driver's report, so this bounds the driver's own delay from above
     assert errors[0] - killed < 0.1 + 0.05, f'ERROR {errors[0] - killed:.3f} s after the kill'
     reason = driver.last_line_with('AdapterError: ')
     assert reason.startswith(f'no sample from the device at {device.address} for '), reason
-    assert '(device_read_timeout 0.05 s' in reason
+    assert f'(device_read_timeout {READ_TIMEOUT:g} s' in reason
     assert get_state(ros_node, 'truss_plant') == 'unconfigured'
     probe.spin_until(lambda: len(probe.statuses) > 5 and all(
         s.fault == 'state_stale' and s.force == 0.0 for s in probe.statuses[-5:]), 5.0,
@@ -256,7 +267,7 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     # after the kill the driver held the last sample (the same state) until the read timeout
     held = [(s.x, s.x_dot, s.force) for s in probe.states]
     run = len(list(next(itertools.groupby(reversed(held)))[1]))
-    assert 1 <= run <= 150, f'the last sample was published {run} times (0.05 s: ~50)'
+    assert 1 <= run <= 150, f'the last sample was published {run} times (0.07 s: ~70)'
 
     # the rig comes back: configure and activate the same driver, the same controller
     port = int(device.address.rsplit(':', 1)[1])
@@ -364,7 +375,7 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, 
     _assert_increasing(probe.states[flood_start:])
     assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
     probe.converged(flood_start)
-    # no read of the driver timed out: a new sample came at least every 0.05 s all along
+    # no read of the driver timed out: a new sample came at least every READ_TIMEOUT
     assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
     assert driver.stop() == 0               # the driver first: a device gone is its fault
     assert device.proc.stop() == 0

@@ -86,8 +86,8 @@ def udp_loop(truss_device, node_processes):
     """The realtime loop at 1 kHz over UDP: ``start(*driver_args, device_name=...)`` starts
     a truss_device, the controller_node and a driver_node (adapter udp, expected_subscribers
     2: the controller and the test's probe; device_read_timeout READ_TIMEOUT) connected to
-    it; (device, driver). The device
-    fixture is set up first, so it ends last: the driver stops before its device."""
+    it; (device, driver). The device fixture is set up first, so it ends last: the driver
+    stops before its device."""
     def start(*driver_args, device_name='truss_device'):
         device = truss_device(device_name, SECONDS_PER_TAU_1KHZ)
         node_processes('fuzzy_fl_controller', 'controller_node',

@@ -45,6 +45,8 @@ from truss_plant.node_runtime import StartupError
 from truss_plant.ros_parameters import declare_validated, on_parameter_change, validated_values
 
 HEARTBEAT_PERIOD = 0.02          # s of steady time between the executor's checks of the loops
+SHUTDOWN_GRACE = 0.3             # s the process lives on after a shutdown transition, so the
+#                                  answer to its ~/change_state call goes out first
 START_ONLY_PARAMETERS = ('autostart',)    # read at start only, read-only for ROS
 
 
@@ -169,8 +171,15 @@ class ManagedNode(LifecycleNode):
         self.deactivate()
         self.release()
         self.get_logger().info(f'shut down from {state.label}')
-        self.done = True                  # finalized: the process ends (spin_node)
+        # finalized: the process ends (spin_node) a moment later, so the answer to this
+        # ~/change_state call is taken before the process exits (it took it along once)
+        self._end_timer = self.create_timer(SHUTDOWN_GRACE, self._end,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
         return TransitionCallbackReturn.SUCCESS
+
+    def _end(self) -> None:
+        self.destroy_timer(self._end_timer)
+        self.done = True
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.deactivate()

@@ -42,7 +42,6 @@ import time
 from typing import Optional
 
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
@@ -291,8 +290,7 @@ class FuzzyFLControllerNode(ManagedNode):
                                     self.get_clock().now().to_msg())
                 deadline = time.monotonic() + SAFE_COMMAND_ACK_TIMEOUT
                 for pub in (self.command_pub, self.status_pub):
-                    left = max(0.0, deadline - time.monotonic())
-                    pub.publisher.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+                    pub.wait_for_all_acked(deadline - time.monotonic())
             except Exception as exc:
                 self.get_logger().error(f'the safe command could not be published: '
                                         f'{type(exc).__name__}: {exc}')

@@ -75,6 +75,7 @@ class ManagedNode(LifecycleNode):
         self.diagnostics: Optional[CounterDiagnostics] = None
         self._refusal: Optional[str] = None
         self._live: Callable[[], dict] = dict
+        self._destroying = False
 
     def start_managed(self, counters: Dict[str, int], fault_keys: Sequence[str],
                       hardware_id: str = '', live: Callable[[], dict] = dict) -> None:
@@ -171,6 +172,8 @@ class ManagedNode(LifecycleNode):
         self.deactivate()
         self.release()
         self.get_logger().info(f'shut down from {state.label}')
+        if self._destroying:
+            return TransitionCallbackReturn.SUCCESS     # spin_node is already done with us
         # finalized: the process ends (spin_node) a moment later, so the answer to this
         # ~/change_state call is taken before the process exits (it took it along once)
         self._end_timer = self.create_timer(SHUTDOWN_GRACE, self._end,
@@ -241,6 +244,7 @@ class ManagedNode(LifecycleNode):
     def destroy_node(self) -> None:
         """Shut down (safe output, connection closed) unless finalized, log the counters
         once, then destroy."""
+        self._destroying = True
         if self.lifecycle_state != 'finalized':
             try:
                 self.trigger_shutdown()

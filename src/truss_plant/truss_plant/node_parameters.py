@@ -35,6 +35,8 @@ AUTOSTART = ParamSpec(
     'it waits unconfigured for ~/change_state, e.g. ros2 lifecycle set). Parameters marked '
     'read-only need a reconfiguration: refused while the node is configured.', read_only=True)
 
+ACK_TIMEOUT_DEFAULT = 1.0        # s: the plant's ack_timeout (the bench replica's too)
+
 PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('periods', DOUBLE, 0.0, 'Forcing periods 2 pi/Omega to simulate, then stop '
               'stepping (0: run until shut down).', minimum=0.0, read_only=True),
@@ -55,11 +57,12 @@ PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
               'topic to wait for before the first step (controller, recorder, ...).',
               minimum=0, maximum=100, read_only=True),
-    ParamSpec('ack_timeout', DOUBLE, 1.0, 'With shutdown_when_done, before the process exits: '
-              'wall seconds to wait until every subscriber has acknowledged the last states '
-              "(the publisher's wait_for_all_acked; Fast DDS acknowledges with its periodic "
-              'heartbeat, so the wait mostly lasts this long), so that a slow reader such as '
-              'a recorder still gets them; 0: exit at once.', minimum=0.0),
+    ParamSpec('ack_timeout', DOUBLE, ACK_TIMEOUT_DEFAULT, 'With shutdown_when_done, before '
+              'the process exits: wall seconds to wait until every subscriber has '
+              "acknowledged the last states (the publisher's wait_for_all_acked; Fast DDS "
+              'acknowledges with its periodic heartbeat, so the wait mostly lasts this long), '
+              'so that a slow reader such as a recorder still gets them; 0: exit at once.',
+              minimum=0.0),
     ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with the state of '
               'every control instant.',
               read_only=True),

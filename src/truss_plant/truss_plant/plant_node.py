@@ -45,7 +45,6 @@ import time
 from typing import Callable, List, Optional
 
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ForceCommand, TrussState
 
@@ -462,9 +461,8 @@ class TrussPlantNode(ManagedNode):
         ``ack_timeout``) until every subscriber acknowledged the states, before the writer
         is destroyed and takes what a slow reader has not yet taken with it (a starved
         recorder lost the last 4 states of a run, published after the last command)."""
-        timeout = self.params['ack_timeout']
-        if self.finished and self.state_pub is not None and timeout > 0:
-            acked = self.state_pub.publisher.wait_for_all_acked(Duration(seconds=timeout))
+        if self.finished and self.state_pub is not None and self.params['ack_timeout'] > 0:
+            acked = self.state_pub.wait_for_all_acked(self.params['ack_timeout'])
             self.get_logger().debug(f'states acknowledged by every subscriber: {acked}')
 
     # --- commands -----------------------------------------------------------------------

@@ -21,6 +21,7 @@ import math
 import time
 
 from builtin_interfaces.msg import Time
+from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -78,6 +79,18 @@ class FlowControlledPublisher:
     def get_subscription_count(self) -> int:
         """Matched subscriptions of the underlying publisher."""
         return self.publisher.get_subscription_count()
+
+    def wait_for_all_acked(self, seconds: float) -> bool:
+        """Wait at most ``seconds`` (wall) until every matched reliable subscriber has
+        acknowledged every sample published; True if they all have.
+
+        For a writer about to be destroyed: one destroyed at once takes the samples a slow
+        reader has not yet taken with it. Fast DDS acknowledges with the writer's periodic
+        heartbeat, so with a live reader the wait often lasts the whole ``seconds``.
+        """
+        if seconds <= 0.0:
+            return False
+        return self.publisher.wait_for_all_acked(Duration(nanoseconds=int(seconds * 1e9)))
 
 
 def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:

@@ -38,7 +38,6 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -48,12 +47,11 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.tools.processes import die_with_parent
-from truss_plant.node_parameters import PLANT_NODE_PARAMS
+from truss_plant.node_parameters import ACK_TIMEOUT_DEFAULT
 from truss_plant.node_runtime import spin_node
 from truss_plant.topics import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LATEST_QOS, LOOP_QOS,
                                 STATE_TOPIC, STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher)
 
-ACK_TIMEOUT = next(s.default for s in PLANT_NODE_PARAMS if s.name == 'ack_timeout')
 BENCH_STATE_TOPIC = '/bench/state'
 BENCH_COMMAND_TOPIC = '/bench/command'
 
@@ -452,7 +450,7 @@ class ReplicaPlant(Node):
         print(json.dumps({**self.counters, 'publish_retries': self.state_pub.retries}),
               flush=True)
         if self.done:
-            self.state_pub.publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+            self.state_pub.wait_for_all_acked(ACK_TIMEOUT_DEFAULT)
         super().destroy_node()
 
 

@@ -1,0 +1,40 @@
+"""FlowControlledPublisher (truss_plant.topics) over the real middleware, in one process:
+the acknowledgment wait a writer does before it is destroyed (plant drain, the controller's
+safe command, the bench replica)."""
+
+from truss_msgs.msg import TrussState
+from truss_plant.topics import LOOP_QOS, FlowControlledPublisher
+
+from conftest import spin_until
+
+TOPIC = 'flow_test/state'
+
+
+def _matched_pair(node):
+    """A flow-controlled publisher and a reliable subscription of it, matched."""
+    received = []
+    node.create_subscription(TrussState, TOPIC, received.append, LOOP_QOS)
+    pub = FlowControlledPublisher(node.create_publisher(TrussState, TOPIC, LOOP_QOS),
+                                  wait=True)
+    assert spin_until(node, lambda: pub.get_subscription_count() == 1, 10.0), \
+        'the subscription did not match the publisher within 10 s'
+    return pub, received
+
+
+def test_wait_for_all_acked_returns_once_the_reader_took_every_sample(ros_node):
+    pub, received = _matched_pair(ros_node)
+    for step in range(20):
+        assert pub.publish(TrussState(step=step))
+    assert spin_until(ros_node, lambda: len(received) == 20, 10.0), \
+        f'the subscription got {len(received)} of 20 states within 10 s'
+    assert pub.wait_for_all_acked(10.0), 'the 20 states were not acknowledged within 10 s'
+    assert [m.step for m in received] == list(range(20))
+
+
+def test_wait_for_all_acked_with_no_time_left_answers_false_at_once(ros_node):
+    """0 or a deadline already past (the controller passes what is left of its own) is
+    "not known to be acknowledged", never a wait without end (a hang fails by timeout)."""
+    pub, _ = _matched_pair(ros_node)
+    pub.publish(TrussState(step=0))
+    assert pub.wait_for_all_acked(0.0) is False
+    assert pub.wait_for_all_acked(-1.0) is False

@@ -7,9 +7,9 @@ xi, a Lyapunov map). :func:`montecarlo`: random plants (alpha2, alpha3 and optio
 xi drawn uniformly around the parameter file's values, :func:`draw_scenarios`) under each
 control mode, with the metrics, Theorem 1 and its Corollary over the plants
 (:func:`theorem_summary`) and optionally a check of random rows against the scalar core
-(:func:`check_against_scalar`). Each takes the options of the command line (``argparse``
-names: ``params``, ``overrides``, ``out``, ``workers``, ``scheduler``, ...), writes its CSV,
-figures and DIR/run.json and returns the summary the command prints.
+(:func:`check_against_scalar`). Each takes where it runs and writes (:class:`SweepSetup`)
+and what it computes (:class:`GammaSweep`, :class:`MonteCarloStudy`), writes its CSV, figures
+and DIR/run.json and returns the summary the command prints.
 
 The work goes to Dask in batches (:class:`Cluster`, :func:`run_batches`): each finished batch
 is written to DIR/batches/ as it arrives, and a resumed sweep computes only the batches
@@ -27,6 +27,7 @@ import pickle
 import resource
 import sys
 import time
+from dataclasses import dataclass
 from typing import Callable, Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
@@ -45,6 +46,55 @@ COMPUTE_SECONDS: Dict[str, float] = {}   # first submit to last result, per swee
 
 class SchedulerUnreachable(RuntimeError):
     """The Dask scheduler at the given address did not answer."""
+
+
+@dataclass(frozen=True)
+class SweepSetup:
+    """Where a sweep runs and what it writes (the options every ``scripts/sweep`` command
+    shares; the defaults are the command line's)."""
+
+    out: str                                # output directory DIR
+    params: Optional[str] = None            # parameter YAML (None: the paper case)
+    overrides: Sequence[str] = ()           # NODE.PARAM=VALUE, as --set
+    workers: Optional[int] = None           # LocalCluster processes on 127.0.0.1 (None: CPUs)
+    scheduler: Optional[str] = None         # a Dask scheduler's address instead
+    connect_timeout: float = 10.0           # s the scheduler gets to answer
+    batch_size: Optional[int] = None        # items per task (None: the sweep's default)
+    resume: bool = False                    # compute only the batches missing in DIR/batches
+    quiet: bool = False                     # no progress bar, no cluster line
+
+
+@dataclass(frozen=True)
+class GammaSweep:
+    """The grid and horizon of :func:`bifurcation` and :func:`lyapunov`: ``points`` gamma
+    values in [gamma_min, gamma_max] (times ``xi_points`` xi values in [xi_min, xi_max]: a
+    Lyapunov map), ``transient`` forcing periods discarded, then ``periods`` recorded."""
+
+    gamma_min: float
+    gamma_max: float
+    points: int
+    transient: int
+    periods: int
+    xi_points: int = 0
+    xi_min: float = 0.01
+    xi_max: float = 0.1
+
+
+@dataclass(frozen=True)
+class MonteCarloStudy:
+    """What :func:`montecarlo` draws and runs: ``scenarios`` plants with alpha2, alpha3
+    within +-``spread`` (gamma, xi within their own spreads, 0: fixed) of the parameter
+    file's values, ``periods`` forcing periods under each of ``modes``, random streams from
+    ``seed``; ``check`` random runs recomputed with the scalar core."""
+
+    scenarios: int = 1000
+    periods: float = 40.0
+    spread: float = 0.2
+    gamma_spread: float = 0.0
+    xi_spread: float = 0.0
+    modes: Sequence[str] = ('fl', 'fuzzy', 'adaptive')
+    seed: int = 0
+    check: int = 0
 
 
 # ----------------------------------------------------------------- the cluster
@@ -169,11 +219,11 @@ def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[s
 # ----------------------------------------------------------------- bifurcation, lyapunov
 
 
-def _grid(args) -> Dict[str, np.ndarray]:
+def _grid(sweep: GammaSweep) -> Dict[str, np.ndarray]:
     """The parameter grid: gamma values, or gamma x xi (gamma-major) for a Lyapunov map."""
-    gammas = np.linspace(args.gamma_min, args.gamma_max, args.points)
-    if getattr(args, 'xi_points', 0):
-        xis = np.linspace(args.xi_min, args.xi_max, args.xi_points)
+    gammas = np.linspace(sweep.gamma_min, sweep.gamma_max, sweep.points)
+    if sweep.xi_points:
+        xis = np.linspace(sweep.xi_min, sweep.xi_max, sweep.xi_points)
         return {'gamma': np.repeat(gammas, len(xis)), 'xi': np.tile(xis, len(gammas))}
     return {'gamma': gammas}
 
@@ -192,62 +242,62 @@ def _lyapunov_task(plant: PlantConfig, grid: Dict[str, np.ndarray], periods: int
     return chaos.largest_lyapunov_batch(_plants(plant, grid, part), periods, transient)
 
 
-def _run_over_gamma(args, task, label: str):
+def _run_over_gamma(setup: SweepSetup, sweep: GammaSweep, task, label: str):
     """(grid, wall seconds, per-batch results in grid order) of ``task`` on the cluster."""
-    plant, _, _ = load_scenario(args.params, args.overrides)
-    grid = _grid(args)
+    plant, _, _ = load_scenario(setup.params, setup.overrides)
+    grid = _grid(sweep)
     _plants(plant, grid, slice(None))                          # check them all first
     size = len(grid['gamma'])
     t0 = time.perf_counter()
-    with _cluster(args) as cluster:
-        paths = run_batches(cluster, task, (plant, grid, args.periods, args.transient),
-                            batches(size, args.batch_size or GAMMA_BATCH), args.out,
-                            label, args.resume, not args.quiet, 'point')
+    with _cluster(setup) as cluster:
+        paths = run_batches(cluster, task, (plant, grid, sweep.periods, sweep.transient),
+                            batches(size, setup.batch_size or GAMMA_BATCH), setup.out,
+                            label, setup.resume, not setup.quiet, 'point')
     wall = time.perf_counter() - t0
-    _write_run(args, label, wall, size)
+    _write_run(setup, label, wall, size)
     return grid, wall, [np.load(p) for p in paths]
 
 
-def bifurcation(args) -> str:
+def bifurcation(setup: SweepSetup, sweep: GammaSweep) -> str:
     """The bifurcation diagram: DIR/bifurcation.csv (gamma, period, x, x_dot at every
     stroboscopic time 2 pi n/Omega after the transient) and .png; returns the summary."""
-    grid, wall, results = _run_over_gamma(args, _poincare_task, 'bifurcation')
+    grid, wall, results = _run_over_gamma(setup, sweep, _poincare_task, 'bifurcation')
     gammas = grid['gamma']
     xs = np.concatenate([r[0] for r in results])
     vs = np.concatenate([r[1] for r in results])
-    with open(os.path.join(args.out, 'bifurcation.csv'), 'w', newline='') as f:
+    with open(os.path.join(setup.out, 'bifurcation.csv'), 'w', newline='') as f:
         w = csv.writer(f)
         w.writerow(['gamma', 'period', 'x', 'x_dot'])
         for i, g in enumerate(gammas):
-            for n in range(args.periods):
-                w.writerow([repr(float(g)), args.transient + n + 1, repr(float(xs[i, n])),
+            for n in range(sweep.periods):
+                w.writerow([repr(float(g)), sweep.transient + n + 1, repr(float(xs[i, n])),
                             repr(float(vs[i, n]))])
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(10, 6))
-    ax.plot(np.repeat(gammas, args.periods), xs.ravel(), ',k', alpha=0.5)
+    ax.plot(np.repeat(gammas, sweep.periods), xs.ravel(), ',k', alpha=0.5)
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_ylabel('x at tau = 2 pi n / Omega')
     ax.set_title(f'Bifurcation diagram of the uncontrolled truss ({len(gammas)} gamma values, '
-                 f'{args.periods} periods after {args.transient})')
-    _save(fig, os.path.join(args.out, 'bifurcation.png'))
+                 f'{sweep.periods} periods after {sweep.transient})')
+    _save(fig, os.path.join(setup.out, 'bifurcation.png'))
     # distinct stroboscopic values per gamma: 1 = period-1 orbit, many = chaos/quasi-periodic
     distinct = [len(np.unique(np.round(row, 6))) for row in xs]
     return '\n'.join([
-        f'bifurcation: {len(gammas)} gamma values in [{args.gamma_min:g}, '
-        f'{args.gamma_max:g}], {args.transient} + {args.periods} periods, {wall:.1f} s',
+        f'bifurcation: {len(gammas)} gamma values in [{sweep.gamma_min:g}, '
+        f'{sweep.gamma_max:g}], {sweep.transient} + {sweep.periods} periods, {wall:.1f} s',
         f'  period-1 (one Poincare point): {sum(d == 1 for d in distinct)}; '
-        f'>= {args.periods // 2} distinct points: '
-        f'{sum(d >= args.periods // 2 for d in distinct)}',
-        f'  wrote {args.out}/bifurcation.csv, bifurcation.png'])
+        f'>= {sweep.periods // 2} distinct points: '
+        f'{sum(d >= sweep.periods // 2 for d in distinct)}',
+        f'  wrote {setup.out}/bifurcation.csv, bifurcation.png'])
 
 
-def lyapunov(args) -> str:
+def lyapunov(setup: SweepSetup, sweep: GammaSweep) -> str:
     """The largest Lyapunov exponent over the gamma grid (gamma x xi with ``xi_points``):
     DIR/lyapunov.csv and .png; returns the summary."""
-    grid, wall, results = _run_over_gamma(args, _lyapunov_task, 'lyapunov')
+    grid, wall, results = _run_over_gamma(setup, sweep, _lyapunov_task, 'lyapunov')
     lle = np.concatenate(results)
     names = list(grid)
-    with open(os.path.join(args.out, 'lyapunov.csv'), 'w', newline='') as f:
+    with open(os.path.join(setup.out, 'lyapunov.csv'), 'w', newline='') as f:
         w = csv.writer(f)
         w.writerow(names + ['lle'])
         for i, v in enumerate(lle):
@@ -255,7 +305,7 @@ def lyapunov(args) -> str:
     plt = _pyplot()
     gammas = grid['gamma']
     if 'xi' in grid:                                           # the Lyapunov map
-        shape = (args.points, args.xi_points)
+        shape = (sweep.points, sweep.xi_points)
         fig, ax = plt.subplots(figsize=(10, 6))
         mesh = ax.pcolormesh(gammas.reshape(shape), grid['xi'].reshape(shape),
                              lle.reshape(shape), cmap='RdBu_r', shading='nearest',
@@ -271,17 +321,17 @@ def lyapunov(args) -> str:
         ax.set_ylabel('largest Lyapunov exponent (1/tau)')
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_title(f'Largest Lyapunov exponent, uncontrolled truss ({len(lle)} points, '
-                 f'{args.periods} periods after {args.transient})')
-    _save(fig, os.path.join(args.out, 'lyapunov.png'))
+                 f'{sweep.periods} periods after {sweep.transient})')
+    _save(fig, os.path.join(setup.out, 'lyapunov.png'))
     positive = gammas[lle > 0]
     return '\n'.join([
-        f'lyapunov: {len(lle)} points, gamma in [{args.gamma_min:g}, {args.gamma_max:g}]'
-        + (f' x xi in [{args.xi_min:g}, {args.xi_max:g}]' if 'xi' in grid else '')
-        + f', {args.transient} + {args.periods} periods, {wall:.1f} s',
+        f'lyapunov: {len(lle)} points, gamma in [{sweep.gamma_min:g}, {sweep.gamma_max:g}]'
+        + (f' x xi in [{sweep.xi_min:g}, {sweep.xi_max:g}]' if 'xi' in grid else '')
+        + f', {sweep.transient} + {sweep.periods} periods, {wall:.1f} s',
         f'  LLE > 0 (chaotic) at {len(positive)} of them'
         + (f', gamma {positive.min():.4g} .. {positive.max():.4g}' if len(positive) else '')
         + f'; max LLE {np.max(lle):.4g} at gamma = {gammas[np.argmax(lle)]:.4g}',
-        f'  wrote {args.out}/lyapunov.csv, lyapunov.png'])
+        f'  wrote {setup.out}/lyapunov.csv, lyapunov.png'])
 
 
 # ----------------------------------------------------------------- monte carlo
@@ -335,43 +385,43 @@ def _csv_rows(table: np.ndarray) -> Iterator[list]:
                else repr(float(v)) for k, v in zip(COLUMNS, row)]
 
 
-def montecarlo(args) -> str:
-    """Every random plant under each of ``args.modes``: DIR/montecarlo.csv (COLUMNS, a row per
-    scenario and mode), montecarlo.png, theorem.png and summary.json; returns the summary.
-    A spread outside [0, 1) raises ValueError."""
-    for f, name in ((args.spread, '--spread'), (args.gamma_spread, '--gamma-spread'),
-                    (args.xi_spread, '--xi-spread')):
+def montecarlo(setup: SweepSetup, study: MonteCarloStudy) -> str:
+    """Every random plant under each of ``study.modes``: DIR/montecarlo.csv (COLUMNS, a row
+    per scenario and mode), montecarlo.png, theorem.png and summary.json; returns the
+    summary. A spread outside [0, 1) raises ValueError naming it (as its option)."""
+    for f, name in ((study.spread, '--spread'), (study.gamma_spread, '--gamma-spread'),
+                    (study.xi_spread, '--xi-spread')):
         if not 0.0 <= f < 1.0:
             raise ValueError(f'{name} = {f} must be in [0, 1)')
-    plant, controller, _ = load_scenario(args.params, args.overrides)
-    spreads = {'alpha2': args.spread, 'alpha3': args.spread, 'gamma': args.gamma_spread,
-               'xi': args.xi_spread}
+    plant, controller, _ = load_scenario(setup.params, setup.overrides)
+    spreads = {'alpha2': study.spread, 'alpha3': study.spread, 'gamma': study.gamma_spread,
+               'xi': study.xi_spread}
     for k in DRAWN:                                            # the extremes are valid
         batch.PlantBatch.from_config(plant, **{k: [getattr(plant.truss, k) * (1 + s * spreads[k])
                                                    for s in (-1, 1)]})
-    n = args.scenarios
-    parts = batches(n, args.batch_size or 10 * RANDOM_BLOCK, RANDOM_BLOCK)
+    n = study.scenarios
+    parts = batches(n, setup.batch_size or 10 * RANDOM_BLOCK, RANDOM_BLOCK)
     t0 = time.perf_counter()
-    with _cluster(args) as cluster:
+    with _cluster(setup) as cluster:
         paths = run_batches(cluster, _montecarlo_task,
-                            (plant, controller.config, tuple(args.modes), spreads, args.seed,
-                             n, args.periods),
-                            parts, args.out, 'montecarlo', args.resume, not args.quiet,
+                            (plant, controller.config, tuple(study.modes), spreads, study.seed,
+                             n, study.periods),
+                            parts, setup.out, 'montecarlo', setup.resume, not setup.quiet,
                             'scenario')
     wall = time.perf_counter() - t0
-    runs = n * len(args.modes)
-    summary = {'scenarios': n, 'periods': args.periods, 'modes': list(args.modes),
-               'runs': runs, 'seed': args.seed, 'random_block': RANDOM_BLOCK,
+    runs = n * len(study.modes)
+    summary = {'scenarios': n, 'periods': study.periods, 'modes': list(study.modes),
+               'runs': runs, 'seed': study.seed, 'random_block': RANDOM_BLOCK,
                'spread': spreads, 'per_mode': {}}
-    with open(os.path.join(args.out, 'montecarlo.csv'), 'w', newline='') as f:
+    with open(os.path.join(setup.out, 'montecarlo.csv'), 'w', newline='') as f:
         w = csv.writer(f)
         w.writerow(COLUMNS)
         for path in paths:                                     # streamed, batch by batch
             w.writerows(_csv_rows(np.load(path)))
     # the client holds one or two columns of the results at a time, never the whole table
     modes = column(paths, 'mode')
-    selections = {mode: modes == MODES.index(mode) for mode in args.modes}
-    for mode in args.modes:
+    selections = {mode: modes == MODES.index(mode) for mode in study.modes}
+    for mode in study.modes:
         summary['per_mode'][mode] = {}
     for k in HISTOGRAM_KEYS:
         values = column(paths, k)
@@ -383,37 +433,37 @@ def montecarlo(args) -> str:
     for mode, sel in selections.items():
         summary['per_mode'][mode]['runs_with_snap_through'] = int(np.count_nonzero(snap[sel]))
     del snap
-    summary['theorem'] = theorem_summary(paths, args.modes, n)
-    if args.check:
-        summary['check'] = check_against_scalar(args, plant, controller.config, paths, runs)
-    _histograms(args, paths, modes)
+    summary['theorem'] = theorem_summary(paths, study.modes, n)
+    if study.check:
+        summary['check'] = check_against_scalar(study, plant, controller.config, paths, runs)
+    _histograms(setup.out, study, paths, modes)
     del modes, selections
-    _theorem_plot(args, paths)
-    with open(os.path.join(args.out, 'summary.json'), 'w', encoding='utf-8') as f:
+    _theorem_plot(setup.out, study, paths)
+    with open(os.path.join(setup.out, 'summary.json'), 'w', encoding='utf-8') as f:
         json.dump(summary, f, indent=2)
         f.write('\n')
-    run = _write_run(args, 'montecarlo', wall, runs)
-    return (format_summary(summary, run) + f'\n  wrote {args.out}/montecarlo.csv, '
+    run = _write_run(setup, 'montecarlo', wall, runs)
+    return (format_summary(summary, run) + f'\n  wrote {setup.out}/montecarlo.csv, '
             'montecarlo.png, theorem.png, summary.json, run.json')
 
 
-def _write_run(args, command: str, wall: float, items: int) -> dict:
+def _write_run(setup: SweepSetup, command: str, wall: float, items: int) -> dict:
     """DIR/run.json: how this run went (wall time, cluster, client memory), not results."""
     run = {'command': command, 'wall_seconds': wall, 'items_per_second': items / wall,
            'compute_seconds': COMPUTE_SECONDS.get(command),
-           'workers': args.workers, 'scheduler': args.scheduler, 'batch_size': args.batch_size,
-           'resume': args.resume,
+           'workers': setup.workers, 'scheduler': setup.scheduler,
+           'batch_size': setup.batch_size, 'resume': setup.resume,
            'client_max_rss_mib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, 'run.json'), 'w', encoding='utf-8') as f:
+    os.makedirs(setup.out, exist_ok=True)
+    with open(os.path.join(setup.out, 'run.json'), 'w', encoding='utf-8') as f:
         json.dump(run, f, indent=2)
         f.write('\n')
     return run
 
 
-def _cluster(args) -> Cluster:
-    cluster = Cluster(args.workers, args.scheduler, f'{args.connect_timeout:g}s')
-    if not args.quiet:
+def _cluster(setup: SweepSetup) -> Cluster:
+    cluster = Cluster(setup.workers, setup.scheduler, f'{setup.connect_timeout:g}s')
+    if not setup.quiet:
         print(cluster.describe(), file=sys.stderr, flush=True)
     return cluster
 
@@ -455,9 +505,9 @@ def theorem_summary(paths: Sequence[str], modes: Sequence[str], n: int) -> dict:
     return out
 
 
-def _theorem_plot(args, paths: Sequence[str]) -> None:
+def _theorem_plot(out: str, study: MonteCarloStudy, paths: Sequence[str]) -> None:
     """DIR/theorem.png: measured max |x~| against the bound eps/lambda^2, per mode."""
-    n, k = args.scenarios, len(args.modes)
+    n, k = study.scenarios, len(study.modes)
     stride = max(1, math.ceil(n / THEOREM_PLOT_POINTS))
     drawn = {}
     for name in ('bound_x', 'max_abs_error'):      # the extremes from every run
@@ -471,7 +521,7 @@ def _theorem_plot(args, paths: Sequence[str]) -> None:
         del values
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 6))
-    for j, mode in enumerate(args.modes):
+    for j, mode in enumerate(study.modes):
         ax.loglog(drawn['bound_x'][:, j], drawn['max_abs_error'][:, j], '.', ms=2, alpha=0.5,
                   label=mode, rasterized=True)
     hi = max(hi_bound, lo * 10)
@@ -482,15 +532,16 @@ def _theorem_plot(args, paths: Sequence[str]) -> None:
     ax.set_title(f'Theorem 1 on {n} random plants{shown}: below the line it holds')
     ax.legend(fontsize=8, markerscale=4)
     fig.tight_layout()
-    _save(fig, os.path.join(args.out, 'theorem.png'))
+    _save(fig, os.path.join(out, 'theorem.png'))
 
 
-def check_against_scalar(args, plant: PlantConfig, controller: ControllerConfig,
-                         paths: Sequence[str], runs: int) -> dict:
-    """Rerun ``args.check`` random rows with the scalar core; the largest deviations."""
+def check_against_scalar(study: MonteCarloStudy, plant: PlantConfig,
+                         controller: ControllerConfig, paths: Sequence[str],
+                         runs: int) -> dict:
+    """Rerun ``study.check`` random rows with the scalar core; the largest deviations."""
     from dataclasses import replace
-    rng = np.random.default_rng([args.seed, 1])
-    rows = np.sort(rng.choice(runs, size=min(args.check, runs), replace=False))
+    rng = np.random.default_rng([study.seed, 1])
+    rows = np.sort(rng.choice(runs, size=min(study.check, runs), replace=False))
     picked, offset = [], 0
     for path in paths:
         table = np.load(path, mmap_mode='r')
@@ -504,7 +555,7 @@ def check_against_scalar(args, plant: PlantConfig, controller: ControllerConfig,
         plants = batch.PlantBatch.from_config(PlantConfig(truss, plant.initial_state,
                                                           plant.plant_rate_factor), size=1)
         ctls = batch.ControllerBatch.from_config(controller, mode=[int(values['mode'])])
-        ref = batch.scalar_reference(plants, ctls, 0, args.periods)
+        ref = batch.scalar_reference(plants, ctls, 0, study.periods)
         for k in METRIC_KEYS:
             dev[k] = max(dev[k], abs(float(values[k]) - float(ref[k])))
     return {'rows': [int(i) for i in rows],
@@ -544,7 +595,8 @@ def format_summary(s: dict, run: dict) -> str:
     return '\n'.join(lines)
 
 
-def _histograms(args, paths: Sequence[str], modes: np.ndarray) -> None:
+def _histograms(out: str, study: MonteCarloStudy, paths: Sequence[str],
+                modes: np.ndarray) -> None:
     """DIR/montecarlo.png: per mode, histograms of four metrics of the batch files ``paths``
     (one column read at a time; ``modes``: the MODES index of each run)."""
     plt = _pyplot()
@@ -555,17 +607,17 @@ def _histograms(args, paths: Sequence[str], modes: np.ndarray) -> None:
         lo = positive.min() if len(positive) else 1e-12
         hi = max(values.max(), lo * 10)
         bins = np.geomspace(lo, hi, 50)
-        for mode in args.modes:
+        for mode in study.modes:
             v = values[modes == MODES.index(mode)]
             ax.hist(np.clip(v, lo, hi), bins=bins, histtype='step', lw=1.4, label=mode)
         ax.set_xscale('log')
         ax.set_xlabel(key + (' (last half)' if key != 'x_final' else ''))
         ax.set_ylabel('runs')
         ax.legend(fontsize=8)
-    fig.suptitle(f'Monte Carlo: {args.scenarios} plants, alpha2, alpha3 within '
-                 f'+-{100 * args.spread:g} %, {args.periods:g} periods')
+    fig.suptitle(f'Monte Carlo: {study.scenarios} plants, alpha2, alpha3 within '
+                 f'+-{100 * study.spread:g} %, {study.periods:g} periods')
     fig.tight_layout()
-    _save(fig, os.path.join(args.out, 'montecarlo.png'))
+    _save(fig, os.path.join(out, 'montecarlo.png'))
 
 
 def _pyplot():

@@ -26,14 +26,26 @@ to DIR/run.json (the result files hold results only).
 """
 
 import argparse
+import dataclasses
 import os
 import sys
 from typing import List, Optional
 
 from fuzzy_fl_controller.control_law import MODES
 from fuzzy_fl_controller.scenario import add_scenario_arguments
-from fuzzy_fl_controller.sweeps import (GAMMA_BATCH, RANDOM_BLOCK, SchedulerUnreachable,
+from fuzzy_fl_controller.sweeps import (GAMMA_BATCH, RANDOM_BLOCK, GammaSweep,
+                                        MonteCarloStudy, SchedulerUnreachable, SweepSetup,
                                         bifurcation, lyapunov, montecarlo)
+
+SWEEPS = {'bifurcation': (bifurcation, GammaSweep), 'lyapunov': (lyapunov, GammaSweep),
+          'montecarlo': (montecarlo, MonteCarloStudy)}
+MC = MonteCarloStudy
+
+
+def options(cls, args: argparse.Namespace):
+    """The ``cls`` dataclass of the parsed options (its fields are the options' dests)."""
+    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)
+                  if hasattr(args, f.name)})
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -50,8 +62,9 @@ def main(argv: Optional[List[str]] = None) -> int:
                            help='run on the Dask cluster of this scheduler, e.g. '
                            'tcp://10.0.0.5:8786 (default: $DASK_SCHEDULER_ADDRESS, unless '
                            '--workers is given)')
-        p.add_argument('--connect-timeout', type=float, default=10.0, metavar='S',
-                       help='seconds the --scheduler gets to answer (default: 10)')
+        p.add_argument('--connect-timeout', type=float, default=SweepSetup.connect_timeout,
+                       metavar='S', help='seconds the --scheduler gets to answer '
+                       f'(default: {SweepSetup.connect_timeout:g})')
         p.add_argument('--batch-size', type=int, default=None, metavar='B',
                        help=f'items per task (Monte Carlo: scenarios, rounded up to a multiple '
                        f'of {RANDOM_BLOCK}, default {10 * RANDOM_BLOCK}; gamma sweeps: gamma '
@@ -76,21 +89,24 @@ def main(argv: Optional[List[str]] = None) -> int:
             p.add_argument('--xi-points', type=int, default=0, metavar='Q',
                            help='a Lyapunov map over gamma x Q damping values (default: '
                            '0, gamma only)')
-            p.add_argument('--xi-min', type=float, default=0.01)
-            p.add_argument('--xi-max', type=float, default=0.1)
+            p.add_argument('--xi-min', type=float, default=GammaSweep.xi_min)
+            p.add_argument('--xi-max', type=float, default=GammaSweep.xi_max)
     p = sub.add_parser('montecarlo', help='FL vs fuzzy vs adaptive on random plants')
     common(p)
-    p.add_argument('--scenarios', type=int, default=1000, help='random plants (default: 1000)')
-    p.add_argument('--periods', type=float, default=40.0, help='forcing periods (default: 40)')
-    p.add_argument('--spread', type=float, default=0.2,
-                   help='alpha2, alpha3 uniform within +-spread of their values (default 0.2)')
-    p.add_argument('--gamma-spread', type=float, default=0.0,
+    p.add_argument('--scenarios', type=int, default=MC.scenarios,
+                   help=f'random plants (default: {MC.scenarios})')
+    p.add_argument('--periods', type=float, default=MC.periods,
+                   help=f'forcing periods (default: {MC.periods:g})')
+    p.add_argument('--spread', type=float, default=MC.spread,
+                   help='alpha2, alpha3 uniform within +-spread of their values '
+                   f'(default {MC.spread:g})')
+    p.add_argument('--gamma-spread', type=float, default=MC.gamma_spread,
                    help='gamma uniform within +-this fraction (default: 0, fixed)')
-    p.add_argument('--xi-spread', type=float, default=0.0,
+    p.add_argument('--xi-spread', type=float, default=MC.xi_spread,
                    help='xi uniform within +-this fraction (default: 0, fixed)')
-    p.add_argument('--modes', nargs='+', choices=MODES, default=['fl', 'fuzzy', 'adaptive'])
-    p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--check', type=int, default=0, metavar='N',
+    p.add_argument('--modes', nargs='+', choices=MODES, default=list(MC.modes))
+    p.add_argument('--seed', type=int, default=MC.seed)
+    p.add_argument('--check', type=int, default=MC.check, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')
     args = parser.parse_args(argv)
     if args.scheduler is None and args.workers is None:
@@ -107,9 +123,9 @@ def main(argv: Optional[List[str]] = None) -> int:
             parser.error(f'--{name} must be > 0')
     if getattr(args, 'transient', 0) < 0:
         parser.error('--transient must be >= 0')
+    run, spec = SWEEPS[args.command]
     try:
-        summary = {'bifurcation': bifurcation, 'lyapunov': lyapunov,
-                   'montecarlo': montecarlo}[args.command](args)
+        summary = run(options(SweepSetup, args), options(spec, args))
     except (SchedulerUnreachable, ValueError) as exc:  # ParameterError, ParameterFileError
         print(f'sweep: error: {exc}', file=sys.stderr)
         return 2

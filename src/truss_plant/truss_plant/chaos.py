@@ -1,12 +1,14 @@
 """Chaos indicators of the uncontrolled truss: largest Lyapunov exponent, Poincare section.
 
-Each indicator is written once, over a :class:`PlantBatch` of M parameter sets (arrays of
-shape (M,)); the single-configuration functions run a batch of one. The plant is
-:func:`truss_plant.integrator.rk4_step`, the variational equation uses
-:func:`truss_plant.model.restoring_force_and_stiffness`.
+Each indicator is written once, for floats (one truss) and for arrays of shape (M,) (a
+:class:`PlantBatch` of M parameter sets): :func:`_stroboscopic`, :func:`_benettin`; the
+single-configuration functions run them in floats (a batch of one, in arrays of one, is
+many times slower). The plant is :func:`truss_plant.integrator.rk4_step`, the variational
+equation uses :func:`truss_plant.model.restoring_force_and_stiffness`.
 """
 
-from typing import Callable, List, Optional, Tuple
+import math
+from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
 
@@ -39,6 +41,51 @@ def tangent_rk4_step(tau: float, x, v, dx, dv, h: float, p):
             dv + s * (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3]))
 
 
+def _stroboscopic(p, x, v, spp: int, h: float, periods: int, transient_periods: int,
+                  progress: Optional[Progress] = None) -> Iterator[tuple]:
+    """(x, x') at tau = 2 pi n / Omega for n = transient_periods + 1 .. transient_periods +
+    periods, u = 0: floats (one truss, ``p`` a TrussParams) or arrays of shape (M,) (``p`` a
+    PlantBatch), as :func:`rk4_step` takes them."""
+    k = 0
+    total = transient_periods + periods
+    for n in range(total):
+        for _ in range(spp):
+            x, v = rk4_step(k * h, x, v, 0.0, h, p)
+            k += 1
+        if n >= transient_periods:
+            yield x, v
+        if progress is not None:
+            progress(n + 1, total)
+
+
+def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_periods: int,
+              hypot: Callable, log: Callable, progress: Optional[Progress] = None):
+    """Benettin's method, written once for floats (``math`` hypot and log) and arrays
+    (``numpy``'s): ``transient_periods`` periods of RK4, then the truss with its variational
+    equation (:func:`tangent_rk4_step`), the tangent vector (dx, dv) renormalised once per
+    forcing period; lambda_1 = sum(log |(dx, dv)|) / (periods 2 pi / Omega)."""
+    k = 0
+    total = transient_periods + periods
+    for n in range(transient_periods):
+        for _ in range(spp):
+            x, v = rk4_step(k * h, x, v, 0.0, h, p)
+            k += 1
+        if progress is not None:
+            progress(n + 1, total)
+    log_sum = 0.0 * dx
+    for n in range(periods):
+        for _ in range(spp):
+            x, v, dx, dv = tangent_rk4_step(k * h, x, v, dx, dv, h, p)
+            k += 1
+        norm = hypot(dx, dv)
+        log_sum += log(norm)
+        dx = dx / norm
+        dv = dv / norm
+        if progress is not None:
+            progress(transient_periods + n + 1, total)
+    return log_sum / (periods * spp * h)
+
+
 def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
                    progress: Optional[Progress] = None) -> Tuple[np.ndarray, np.ndarray]:
     """Stroboscopic map of M uncontrolled trusses: (x, x') at tau = 2 pi n / Omega.
@@ -47,71 +94,45 @@ def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
     transient_periods + periods (u = 0). The bifurcation diagram is x against the parameter
     that varies across the batch (gamma).
     """
-    spp, h = plant.steps_per_period, plant.step_size
-    x = plant.initial_state[:, 0].copy()
-    v = plant.initial_state[:, 1].copy()
     xs = np.empty((len(plant), periods))
     vs = np.empty((len(plant), periods))
-    k = 0
-    total = transient_periods + periods
-    for n in range(total):
-        for _ in range(spp):
-            x, v = rk4_step(k * h, x, v, 0.0, h, plant)
-            k += 1
-        if n >= transient_periods:
-            xs[:, n - transient_periods] = x
-            vs[:, n - transient_periods] = v
-        if progress is not None:
-            progress(n + 1, total)
+    for j, (x, v) in enumerate(_stroboscopic(
+            plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
+            plant.steps_per_period, plant.step_size, periods, transient_periods, progress)):
+        xs[:, j] = x
+        vs[:, j] = v
     return xs, vs
 
 
 def largest_lyapunov_batch(plant: PlantBatch, periods: int, transient_periods: int = 10,
                            progress: Optional[Progress] = None) -> np.ndarray:
-    """Largest Lyapunov exponent per unit tau of M uncontrolled trusses, shape (M,).
+    """Largest Lyapunov exponent per unit tau of M uncontrolled trusses, shape (M,)
+    (:func:`_benettin`, the tangent vector starting at (1, 0))."""
+    m = len(plant)
+    return _benettin(plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
+                     np.ones(m), np.zeros(m), plant.steps_per_period, plant.step_size,
+                     periods, transient_periods, np.hypot, np.log, progress)
 
-    Benettin's method: ``transient_periods`` periods of RK4, then the truss with its
-    variational equation (:func:`tangent_rk4_step`), the tangent vector (dx, dv) starting
-    at (1, 0) and renormalised once per forcing period; lambda_1 = sum(log |(dx, dv)|) /
-    (periods 2 pi / Omega).
-    """
-    spp, h = plant.steps_per_period, plant.step_size
-    x = plant.initial_state[:, 0].copy()
-    v = plant.initial_state[:, 1].copy()
-    k = 0
-    total = transient_periods + periods
-    for n in range(transient_periods):
-        for _ in range(spp):
-            x, v = rk4_step(k * h, x, v, 0.0, h, plant)
-            k += 1
-        if progress is not None:
-            progress(n + 1, total)
-    dx = np.ones(len(plant))
-    dv = np.zeros(len(plant))
-    log_sum = np.zeros(len(plant))
-    for n in range(periods):
-        for _ in range(spp):
-            x, v, dx, dv = tangent_rk4_step(k * h, x, v, dx, dv, h, plant)
-            k += 1
-        norm = np.hypot(dx, dv)
-        log_sum += np.log(norm)
-        dx = dx / norm
-        dv = dv / norm
-        if progress is not None:
-            progress(transient_periods + n + 1, total)
-    return log_sum / (periods * spp * h)
+
+def _one(config: PlantConfig) -> tuple:
+    """(truss, x0, x0', steps per period, h) of one configuration, in floats."""
+    one = PlantBatch.from_config(config, size=1)          # one definition of spp and h
+    x, v = config.initial_state
+    return config.truss, float(x), float(v), one.steps_per_period, one.step_size
 
 
 def largest_lyapunov_exponent(config: PlantConfig, periods: int,
                               transient_periods: int = 10) -> float:
-    """Largest Lyapunov exponent per unit tau of one truss (:func:`largest_lyapunov_batch`)."""
-    return float(largest_lyapunov_batch(PlantBatch.from_config(config, size=1), periods,
-                                        transient_periods)[0])
+    """Largest Lyapunov exponent per unit tau of one truss: :func:`_benettin` in floats (the
+    batch's arithmetic, without the cost of arrays of one)."""
+    p, x, v, spp, h = _one(config)
+    return float(_benettin(p, x, v, 1.0, 0.0, spp, h, periods, transient_periods,
+                           math.hypot, math.log))
 
 
 def poincare_section(config: PlantConfig, periods: int,
                      transient_periods: int = 0) -> List[Tuple[float, float]]:
-    """Stroboscopic map of one uncontrolled truss: (x, x') at tau = 2 pi n / Omega."""
-    xs, vs = poincare_batch(PlantBatch.from_config(config, size=1), periods,
-                            transient_periods)
-    return [(float(a), float(b)) for a, b in zip(xs[0], vs[0])]
+    """Stroboscopic map of one uncontrolled truss: (x, x') at tau = 2 pi n / Omega, in
+    floats (bit for bit a row of :func:`poincare_batch`)."""
+    p, x, v, spp, h = _one(config)
+    return list(_stroboscopic(p, x, v, spp, h, periods, transient_periods))

@@ -7,9 +7,11 @@
 #   Jazzy underlay (ros-* PyPI wheels): its prefix goes on AMENT_PREFIX_PATH,
 #   CMAKE_PREFIX_PATH and LD_LIBRARY_PATH;
 # - sources install/setup.bash (the colcon overlay) if it exists;
-# - sets safe ROS defaults (localhost-only discovery, non-zero domain).
+# - sets safe ROS defaults (localhost-only discovery, non-zero domain) and the
+#   project's Fast DDS profile (config/fastdds_profiles.xml: writers' heartbeat
+#   every 50 ms, so acknowledgment waits end in time).
 #   Any of ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_DOMAIN_ID, RMW_IMPLEMENTATION,
-#   ROS_LOG_DIR set before sourcing is kept.
+#   ROS_LOG_DIR, FASTRTPS_DEFAULT_PROFILES_FILE set before sourcing is kept.
 #
 # Safe for callers running with `set -euo pipefail`.  Set
 # TRUSS_ENV_SKIP_OVERLAY=1 to skip install/setup.bash (scripts/setup does).
@@ -90,6 +92,8 @@ _tffl_main() {
     export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
     export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-77}"
     export ROS_LOG_DIR="${ROS_LOG_DIR:-$root/log/ros}"
+    local profiles="$root/config/fastdds_profiles.xml"
+    export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$profiles}"
     unset -f _tffl_prepend
     return 0
 }

@@ -2,7 +2,10 @@
 the acknowledgment wait a writer does before it is destroyed (plant drain, the controller's
 safe command, the bench replica)."""
 
+import os
+
 from truss_msgs.msg import TrussState
+from truss_plant.node_parameters import ACK_TIMEOUT_DEFAULT
 from truss_plant.topics import LOOP_QOS, FlowControlledPublisher
 
 from conftest import spin_until
@@ -29,6 +32,20 @@ def test_wait_for_all_acked_returns_once_the_reader_took_every_sample(ros_node):
         f'the subscription got {len(received)} of 20 states within 10 s'
     assert pub.wait_for_all_acked(10.0), 'the 20 states were not acknowledged within 10 s'
     assert [m.step for m in received] == list(range(20))
+
+
+def test_with_the_project_profile_the_acknowledgment_comes_within_the_plants_ack_timeout(
+        ros_node):
+    """scripts/env.sh points Fast DDS at config/fastdds_profiles.xml (a heartbeat every
+    50 ms): the plant's exit wait is answered, instead of running out after ack_timeout
+    as with the default 3 s heartbeat."""
+    profile = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', '')
+    assert profile.endswith(os.path.join('config', 'fastdds_profiles.xml')), profile
+    pub, _ = _matched_pair(ros_node)
+    for step in range(5):
+        assert pub.publish(TrussState(step=step))
+    assert pub.wait_for_all_acked(ACK_TIMEOUT_DEFAULT), \
+        f'5 states not acknowledged within {ACK_TIMEOUT_DEFAULT} s'
 
 
 def test_wait_for_all_acked_with_no_time_left_answers_false_at_once(ros_node):

@@ -277,8 +277,9 @@ class FuzzyFLControllerNode(ManagedNode):
         Then it waits for the subscribers' acknowledgment of it, at most
         SAFE_COMMAND_ACK_TIMEOUT in all: on_error destroys the publishers next, and a reliable
         writer destroyed at once takes the samples not yet delivered with it (the plant never
-        got the safe command: tests/test_fault_path.py). Fast DDS acknowledges with the
-        writer's next heartbeat, often after the timeout, so the wait mostly runs out.
+        got the safe command: tests/test_fault_path.py). Readers acknowledge on the writer's
+        heartbeat (every 50 ms with config/fastdds_profiles.xml; Fast DDS's default 3 s
+        would make the wait run out).
         """
         if self.mode is None:
             return

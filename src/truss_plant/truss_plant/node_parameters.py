@@ -59,10 +59,10 @@ PLANT_NODE_ONLY_PARAMS = [
               minimum=0, maximum=100, read_only=True),
     ParamSpec('ack_timeout', DOUBLE, ACK_TIMEOUT_DEFAULT, 'With shutdown_when_done, before '
               'the process exits: wall seconds to wait until every subscriber has '
-              "acknowledged the last states (the publisher's wait_for_all_acked; Fast DDS "
-              'acknowledges with its periodic heartbeat, so the wait mostly lasts this long), '
-              'so that a slow reader such as a recorder still gets them; 0: exit at once.',
-              minimum=0.0),
+              "acknowledged the last states (the publisher's wait_for_all_acked; readers "
+              "acknowledge on the writer's heartbeat, every 50 ms with "
+              'config/fastdds_profiles.xml, 3 s without), so that a slow reader such as a '
+              'recorder still gets them; 0: exit at once.', minimum=0.0),
     ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with the state of '
               'every control instant.',
               read_only=True),

@@ -460,10 +460,18 @@ class TrussPlantNode(ManagedNode):
         """spin_node's last call: after a run this node finished itself, wait (at most
         ``ack_timeout``) until every subscriber acknowledged the states, before the writer
         is destroyed and takes what a slow reader has not yet taken with it (a starved
-        recorder lost the last 4 states of a run, published after the last command)."""
-        if self.finished and self.state_pub is not None and self.params['ack_timeout'] > 0:
-            acked = self.state_pub.wait_for_all_acked(self.params['ack_timeout'])
-            self.get_logger().debug(f'states acknowledged by every subscriber: {acked}')
+        recorder lost the last 4 states of a run, published after the last command). Readers
+        acknowledge on the writer's heartbeat: with config/fastdds_profiles.xml (every 50 ms)
+        the wait ends within tens of ms, with Fast DDS's default (3 s) it runs out."""
+        timeout = self.params['ack_timeout']
+        if self.finished and self.state_pub is not None and timeout > 0:
+            start = time.monotonic()
+            if self.state_pub.wait_for_all_acked(timeout):
+                self.get_logger().info(f'last states acknowledged by every subscriber in '
+                                       f'{time.monotonic() - start:.3f} s')
+            else:
+                self.get_logger().info(f'last states not acknowledged by every subscriber '
+                                       f'within ack_timeout {timeout:g} s')
 
     # --- commands -----------------------------------------------------------------------
     def _on_command(self, msg: ForceCommand) -> None:

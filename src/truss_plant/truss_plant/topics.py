@@ -85,8 +85,9 @@ class FlowControlledPublisher:
         acknowledged every sample published; True if they all have.
 
         For a writer about to be destroyed: one destroyed at once takes the samples a slow
-        reader has not yet taken with it. Fast DDS acknowledges with the writer's periodic
-        heartbeat, so with a live reader the wait often lasts the whole ``seconds``.
+        reader has not yet taken with it. Readers acknowledge in answer to the writer's
+        periodic heartbeat: every 50 ms with the project's config/fastdds_profiles.xml, every
+        3 s with Fast DDS's default (then a wait of under 3 s runs out).
         """
         if seconds <= 0.0:
             return False

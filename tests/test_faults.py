@@ -102,7 +102,9 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     summary = plant.last_line_with('run complete:')
     timeouts = int(summary.split('timeouts ')[1].split(',')[0])
     assert timeouts >= 12, summary
-    time.sleep(0.5)                                # the last messages reach the recorder
+    # the plant exits only once the recorder acknowledged every state (ack_timeout)
+    assert plant.last_line_with('last states acknowledged by every subscriber'), \
+        plant.log_tail()
     assert recorder.stop() == 0, recorder.log_tail()
     log = read_run(str(out))
     steps = np.sort(log.states['step'])

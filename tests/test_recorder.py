@@ -237,9 +237,11 @@ def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub
                                  '--ros-args', *args], stderr=subprocess.PIPE, text=True)
     pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
     try:
+        # matched on the writer's side is enough: a reliable KEEP_ALL writer keeps every
+        # sample until this reader acknowledged it, and repairs what a reader that matched
+        # it later did not take, on its next heartbeat (50 ms, config/fastdds_profiles.xml)
         assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20.0), \
             'the recorder did not subscribe /truss/state within 20 s'
-        time.sleep(0.5)                           # discovery settles both ways
         for step in range(BURST):
             msg = TrussState(step=step, tau=step * 0.001, x=0.1)
             while True:

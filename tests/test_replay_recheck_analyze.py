@@ -126,12 +126,11 @@ def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, c
 def test_replay_loop_stops_cleanly_on_sigint(runs, ros_node):
     from truss_msgs.msg import TrussState
     from truss_plant.topics import LOOP_QOS, STATE_TOPIC
-    received = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: received.append(m.step),
-                                 LOOP_QOS)
-    proc = subprocess.Popen(
+    received = []                               # serialized states: counted, not decoded
+    ros_node.create_subscription(TrussState, STATE_TOPIC, received.append, LOOP_QOS, raw=True)
+    proc = subprocess.Popen(                    # a pass (PERIODS periods) in about 0.25 s
         [sys.executable, '-m', 'fuzzy_fl_controller.tools.replay', runs['off'], '--loop',
-         '--rate', '20'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+         '--rate', '100'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         stdin=subprocess.DEVNULL)
     try:
         assert any('[mcap_player]: playing' in line for line in iter(proc.stderr.readline, ''))

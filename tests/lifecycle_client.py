@@ -13,16 +13,37 @@ TRANSITIONS = {'configure': Transition.TRANSITION_CONFIGURE,
                'shutdown': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN}
 
 
-def _call(ros_node, service_type, name: str, request, timeout: float):
+ANSWER_SLICE = 3.0      # s: an idempotent query unanswered this long is sent again
+
+
+def _call(ros_node, service_type, name: str, request, timeout: float,
+          idempotent: bool = False):
+    """One service call; an idempotent one is sent again every ANSWER_SLICE s until answered
+    (each lost answer reported as a RetriedAttempt): a server whose response writer has not
+    matched this client's new reader within 100 ms drops the response (rmw_fastrtps#390,
+    #467; seen beside a CPU hog: get_state unanswered for 30 s)."""
+    import time
+    from conftest import report_failed_attempt
     client = ros_node.create_client(service_type, name)
     try:
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f'service {name} did not appear within {timeout:g} s')
-        future = client.call_async(request)
-        ros_node.executor_for_test.spin_until_future_complete(future, timeout_sec=timeout)
-        if not future.done():
-            raise AssertionError(f'service {name} did not answer within {timeout:g} s')
-        return future.result()
+        deadline = time.monotonic() + timeout
+        attempt = 0
+        while True:
+            attempt += 1
+            future = client.call_async(request)
+            left = deadline - time.monotonic()
+            ros_node.executor_for_test.spin_until_future_complete(
+                future, timeout_sec=max(0.0, min(left, ANSWER_SLICE) if idempotent else left))
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+            if not idempotent or time.monotonic() >= deadline:
+                raise AssertionError(f'service {name} did not answer within {timeout:g} s '
+                                     f'({attempt} requests)')
+            report_failed_attempt(name, attempt, int(timeout // ANSWER_SLICE) + 1,
+                                  f'no answer within {ANSWER_SLICE:g} s')
     finally:
         ros_node.destroy_client(client)
 
@@ -30,7 +51,7 @@ def _call(ros_node, service_type, name: str, request, timeout: float):
 def get_state(ros_node, node_name: str, timeout: float = 10.0) -> str:
     """Label of the lifecycle state of ``node_name`` ('unconfigured', 'active', ...)."""
     return _call(ros_node, GetState, f'/{node_name}/get_state', GetState.Request(),
-                 timeout).current_state.label
+                 timeout, idempotent=True).current_state.label
 
 
 def change_state(ros_node, node_name: str, transition: str, timeout: float = 10.0) -> bool:
@@ -45,7 +66,7 @@ def available_transitions(ros_node, node_name: str, timeout: float = 10.0) -> li
     """Labels of the transitions available from the current state."""
     response = _call(ros_node, GetAvailableTransitions,
                      f'/{node_name}/get_available_transitions',
-                     GetAvailableTransitions.Request(), timeout)
+                     GetAvailableTransitions.Request(), timeout, idempotent=True)
     return [t.transition.label for t in response.available_transitions]
 
 

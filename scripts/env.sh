@@ -9,7 +9,8 @@
 # - sources install/setup.bash (the colcon overlay) if it exists;
 # - sets safe ROS defaults (localhost-only discovery, non-zero domain) and the
 #   project's Fast DDS profile (config/fastdds_profiles.xml: writers' heartbeat
-#   every 50 ms, so acknowledgment waits end in time).
+#   every 50 ms, so acknowledgment waits end in time; participants' lease 4 s, so a
+#   killed process stops holding back its peers after 4 s).
 #   Any of ROS_AUTOMATIC_DISCOVERY_RANGE, ROS_DOMAIN_ID, RMW_IMPLEMENTATION,
 #   ROS_LOG_DIR, FASTRTPS_DEFAULT_PROFILES_FILE set before sourcing is kept.
 #

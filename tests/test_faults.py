@@ -69,29 +69,40 @@ def _plant_tau(proc) -> float:
 def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
         ros_node, node_processes, tmp_path):
     """kill -9 of the controller mid-run (lockstep, recorded): the plant times out at each
-    control instant and goes on with safe_force, the recorder keeps every state, and a
-    restarted controller takes over; the loop converges to x_d again.
+    control instant and goes on with safe_force, the killed controller leaves the graph
+    within the participant lease of config/fastdds_profiles.xml (4 s; until then its reader
+    holds back the plant's states), the recorder keeps every state, and a restarted
+    controller takes over; the loop converges to x_d again.
 
     lockstep_timeout is 0.2 s: ten times a loaded machine's usual hiccup, so that the live
     controller's late answers do not count as timeouts."""
     from fuzzy_fl_controller.log_reader import read_run
+    from truss_plant.topics import STATE_TOPIC
+    periods = 12                                  # of 4 pi each, 2000 plant steps each
     out = tmp_path / 'run.mcap'
-    recorder = node_processes('fuzzy_fl_controller', 'recorder_node', '-p', f'output:={out}')
+    recorder = node_processes('fuzzy_fl_controller', 'recorder_node', '-p', f'output:={out}',
+                              '-p', f'last_step:={periods * 2000 - 1}')   # as the runner does
     controller_args = ('--params-file', PAPER_YAML, '-p', 'expected_subscribers:=2')
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *controller_args,
                                 name='controller_1')
     plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
-                           '-p', 'periods:=16.0', '-p', 'shutdown_when_done:=true',
+                           '-p', f'periods:={periods}.0', '-p', 'shutdown_when_done:=true',
                            '-p', 'expected_subscribers:=2', '-p', 'lockstep_timeout:=0.2')
     plant_counters = _diagnostics(ros_node, 'truss_plant')
     deadline = time.monotonic() + 120
-    while _plant_tau(plant) < 25.0:               # 4 of 16 periods, the error has settled
+    while _plant_tau(plant) < 25.0:               # 4 periods: the error has settled
         assert time.monotonic() < deadline and plant.poll() is None, plant.log_tail()
         ros_node.executor_for_test.spin_once(timeout_sec=0.05)
+    assert ros_node.count_subscribers(STATE_TOPIC) == 2         # controller, recorder
     _kill9(controller)
+    killed = time.monotonic()
     # 12 control instants with safe_force, as the plant reports them on /diagnostics
     assert spin_until(ros_node, lambda: int(plant_counters().get('timeouts', 0)) >= 12, 60.0), \
         f'fewer than 12 timeouts on /diagnostics within 60 s of the kill: {plant_counters()}'
+    # Fast DDS's default lease (20 s) would keep it matched for 20 s
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(STATE_TOPIC) == 1, 12.0), \
+        'the killed controller was still a subscriber of the states 12 s after its kill'
+    assert time.monotonic() - killed < 12.0
     tau_during_outage = _plant_tau(plant)
     node_processes('fuzzy_fl_controller', 'controller_node', *controller_args,
                    name='controller_2')
@@ -108,11 +119,11 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     assert recorder.stop() == 0, recorder.log_tail()
     log = read_run(str(out))
     steps = np.sort(log.states['step'])
-    assert np.array_equal(steps, np.arange(32000)), 'the recorder missed states'
+    assert np.array_equal(steps, np.arange(periods * 2000)), 'the recorder missed states'
     traj = log.trajectory()
     outage = (traj.force == 0.0) & (traj.tau > 25.0)
     assert outage.sum() >= 5 * timeouts - 5       # safe_force held over each timed-out step
-    assert tau_during_outage < 16 * 4 * np.pi - 10
+    assert tau_during_outage < periods * 4 * np.pi - 10
     last_period = traj.tau > traj.tau[-1] - 4 * np.pi
     assert np.max(np.abs(traj.x[last_period] - 0.68)) < 0.01   # converged again
 

@@ -8,12 +8,12 @@ machines without ros2launch: it writes the effective parameter file DIR/paramete
 starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and the
 ``plant_node`` (found through the ament index, as ``ros2 run`` finds them) with
 ``--ros-args --params-file``, lets the plant simulate N forcing periods (it exits when done,
-``shutdown_when_done``; its log shows the tau covered), stops the other processes with
-SIGINT (``processes.stop_run``: in lockstep the recorder, then the controller; in realtime
-the recorder last) and
-exits non-zero, naming the
-process and, for a node that took its fault path (exit code 1), the reason, if any of them
-failed, or, in lockstep, if a message is missing from the recording.
+``shutdown_when_done``, once its subscribers acknowledged its last states; its log shows
+the tau covered), stops the other processes with SIGINT at once (``processes.stop_run``: in
+lockstep the recorder, then the controller; in realtime the recorder last; the recorder
+drains what is still on its way) and exits non-zero, naming the process and, for a node
+that took its fault path (exit code 1), the reason, if any of them failed, or, in lockstep,
+if a message is missing from the recording.
 DIR also gets trajectory.csv and metrics.json computed from the recording (as
 scripts/simulate writes them) and one log file per process. ``--plant driver_node`` runs
 the driver template with its simulated hardware adapter instead of the exact plant (its
@@ -145,7 +145,6 @@ def run(args) -> int:
                 print(f'\r{args.mode}: {shown}', end='', file=sys.stderr, flush=True)
         if plant_process.poll() not in (None, 0):
             failures.append(process_failure(plant_process, plant_process.poll()))
-        time.sleep(0.3)     # let the last messages reach the recorder
     except KeyboardInterrupt:
         failures.append('interrupted')
     finally:

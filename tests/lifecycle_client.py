@@ -3,8 +3,13 @@
 What ``ros2 lifecycle get/set`` does, on the test's own probe node and executor.
 """
 
+import time
+
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from rcl_interfaces.srv import SetParameters
+
+from conftest import report_failed_attempt
 
 TRANSITIONS = {'configure': Transition.TRANSITION_CONFIGURE,
                'cleanup': Transition.TRANSITION_CLEANUP,
@@ -22,8 +27,6 @@ def _call(ros_node, service_type, name: str, request, timeout: float,
     (each lost answer reported as a RetriedAttempt): a server whose response writer has not
     matched this client's new reader within 100 ms drops the response (rmw_fastrtps#390,
     #467; seen beside a CPU hog: get_state unanswered for 30 s)."""
-    import time
-    from conftest import report_failed_attempt
     client = ros_node.create_client(service_type, name)
     try:
         if not client.wait_for_service(timeout_sec=timeout):
@@ -72,7 +75,6 @@ def available_transitions(ros_node, node_name: str, timeout: float = 10.0) -> li
 
 def set_parameters(ros_node, node_name: str, parameters, timeout: float = 10.0) -> list:
     """SetParameters on ``node_name`` (rclpy Parameter objects); the results."""
-    from rcl_interfaces.srv import SetParameters
     request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in parameters])
     return _call(ros_node, SetParameters, f'/{node_name}/set_parameters', request,
                  timeout).results

@@ -141,12 +141,15 @@ def test_remote_cluster_survives_a_killed_worker(reference, tmp_path):
               'the scheduler to drop the killed worker')
         client.close()
     finally:
-        for p in procs:
+        # the workers first, each gone before the next signal, the scheduler last: a worker
+        # told to stop (SIGTERM) while its scheduler closes cancels its own close and hangs
+        # (distributed's Worker.close: CancelledError in rpc.close; the teardown waited 30 s)
+        for p in reversed(procs):
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
             try:
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=30)
         log.close()

@@ -116,9 +116,9 @@ def largest_lyapunov_batch(plant: PlantBatch, periods: int, transient_periods: i
 
 def _one(config: PlantConfig) -> tuple:
     """(truss, x0, x0', steps per period, h) of one configuration, in floats."""
-    one = PlantBatch.from_config(config, size=1)          # one definition of spp and h
     x, v = config.initial_state
-    return config.truss, float(x), float(v), one.steps_per_period, one.step_size
+    return (config.truss, float(x), float(v), config.steps_for_periods(1),
+            config.step_size)
 
 
 def largest_lyapunov_exponent(config: PlantConfig, periods: int,

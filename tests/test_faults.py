@@ -99,10 +99,10 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     # 12 control instants with safe_force, as the plant reports them on /diagnostics
     assert spin_until(ros_node, lambda: int(plant_counters().get('timeouts', 0)) >= 12, 60.0), \
         f'fewer than 12 timeouts on /diagnostics within 60 s of the kill: {plant_counters()}'
-    # Fast DDS's default lease (20 s) would keep it matched for 20 s
-    assert spin_until(ros_node, lambda: ros_node.count_subscribers(STATE_TOPIC) == 1, 12.0), \
+    # gone within 12 s of the kill (Fast DDS's default lease would keep it for 20 s)
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(STATE_TOPIC) == 1,
+                      max(0.0, killed + 12.0 - time.monotonic())), \
         'the killed controller was still a subscriber of the states 12 s after its kill'
-    assert time.monotonic() - killed < 12.0
     tau_during_outage = _plant_tau(plant)
     node_processes('fuzzy_fl_controller', 'controller_node', *controller_args,
                    name='controller_2')

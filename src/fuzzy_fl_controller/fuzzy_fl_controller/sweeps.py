@@ -27,7 +27,7 @@ import pickle
 import resource
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
@@ -539,7 +539,6 @@ def check_against_scalar(study: MonteCarloStudy, plant: PlantConfig,
                          controller: ControllerConfig, paths: Sequence[str],
                          runs: int) -> dict:
     """Rerun ``study.check`` random rows with the scalar core; the largest deviations."""
-    from dataclasses import replace
     rng = np.random.default_rng([study.seed, 1])
     rows = np.sort(rng.choice(runs, size=min(study.check, runs), replace=False))
     picked, offset = [], 0

@@ -72,7 +72,7 @@ def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_perio
             k += 1
         if progress is not None:
             progress(n + 1, total)
-    log_sum = 0.0 * dx
+    log_sum = 0.0 * dx                      # a float or an array, as the tangent vector
     for n in range(periods):
         for _ in range(spp):
             x, v, dx, dv = tangent_rk4_step(k * h, x, v, dx, dv, h, p)

@@ -470,8 +470,10 @@ class TrussPlantNode(ManagedNode):
                 self.get_logger().info(f'last states acknowledged by every subscriber in '
                                        f'{time.monotonic() - start:.3f} s')
             else:
-                self.get_logger().info(f'last states not acknowledged by every subscriber '
-                                       f'within ack_timeout {timeout:g} s')
+                self.get_logger().warn(f'last states not acknowledged by every subscriber '
+                                       f'within ack_timeout {timeout:g} s: a slow or killed '
+                                       'reader may miss them (FASTRTPS_DEFAULT_PROFILES_FILE '
+                                       'not config/fastdds_profiles.xml?)')
 
     # --- commands -----------------------------------------------------------------------
     def _on_command(self, msg: ForceCommand) -> None:

@@ -39,7 +39,6 @@ from fuzzy_fl_controller.sweeps import (GAMMA_BATCH, RANDOM_BLOCK, GammaSweep,
 
 SWEEPS = {'bifurcation': (bifurcation, GammaSweep), 'lyapunov': (lyapunov, GammaSweep),
           'montecarlo': (montecarlo, MonteCarloStudy)}
-MC = MonteCarloStudy
 
 
 def options(cls, args: argparse.Namespace):
@@ -93,20 +92,20 @@ def main(argv: Optional[List[str]] = None) -> int:
             p.add_argument('--xi-max', type=float, default=GammaSweep.xi_max)
     p = sub.add_parser('montecarlo', help='FL vs fuzzy vs adaptive on random plants')
     common(p)
-    p.add_argument('--scenarios', type=int, default=MC.scenarios,
-                   help=f'random plants (default: {MC.scenarios})')
-    p.add_argument('--periods', type=float, default=MC.periods,
-                   help=f'forcing periods (default: {MC.periods:g})')
-    p.add_argument('--spread', type=float, default=MC.spread,
+    p.add_argument('--scenarios', type=int, default=MonteCarloStudy.scenarios,
+                   help=f'random plants (default: {MonteCarloStudy.scenarios})')
+    p.add_argument('--periods', type=float, default=MonteCarloStudy.periods,
+                   help=f'forcing periods (default: {MonteCarloStudy.periods:g})')
+    p.add_argument('--spread', type=float, default=MonteCarloStudy.spread,
                    help='alpha2, alpha3 uniform within +-spread of their values '
-                   f'(default {MC.spread:g})')
-    p.add_argument('--gamma-spread', type=float, default=MC.gamma_spread,
+                   f'(default {MonteCarloStudy.spread:g})')
+    p.add_argument('--gamma-spread', type=float, default=MonteCarloStudy.gamma_spread,
                    help='gamma uniform within +-this fraction (default: 0, fixed)')
-    p.add_argument('--xi-spread', type=float, default=MC.xi_spread,
+    p.add_argument('--xi-spread', type=float, default=MonteCarloStudy.xi_spread,
                    help='xi uniform within +-this fraction (default: 0, fixed)')
-    p.add_argument('--modes', nargs='+', choices=MODES, default=list(MC.modes))
-    p.add_argument('--seed', type=int, default=MC.seed)
-    p.add_argument('--check', type=int, default=MC.check, metavar='N',
+    p.add_argument('--modes', nargs='+', choices=MODES, default=list(MonteCarloStudy.modes))
+    p.add_argument('--seed', type=int, default=MonteCarloStudy.seed)
+    p.add_argument('--check', type=int, default=MonteCarloStudy.check, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')
     args = parser.parse_args(argv)
     if args.scheduler is None and args.workers is None:

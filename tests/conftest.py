@@ -73,7 +73,7 @@ def node_processes(tmp_path):
 
     A test that kills a process on purpose sets its ``expected_exit_code``.
     """
-    from fuzzy_fl_controller.tools.processes import NodeProcess
+    from truss_runtime.processes import NodeProcess
     started = []
 
     def start(package, executable, *ros_args, name=None):

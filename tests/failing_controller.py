@@ -5,7 +5,7 @@
 The node is the project's ``controller_node``
 (:class:`fuzzy_fl_controller.controller_node.FuzzyFLControllerNode`, the same parameters,
 both time modes) around :class:`FailingLaw`: the control law of the parameters
-(:class:`~fuzzy_fl_controller.control_law.FuzzyFeedbackLinearization`) whose ``compute``
+(:class:`~fuzzy_fl_controller.core.control_law.FuzzyFeedbackLinearization`) whose ``compute``
 raises ``ZeroDivisionError`` once it has been called N times, as a bug in a control law
 would. Every force it computed and the failure go to PATH, one line each
 (``compute <force>``, ``fail <wall time>``), so the test knows when the fault happened.
@@ -15,11 +15,11 @@ import argparse
 import sys
 import time
 
-from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
-from fuzzy_fl_controller.safety import SafeController
-from truss_plant.node_runtime import spin_node
-from truss_plant.parameters import pick
+from fuzzy_fl_controller.core.safety import SafeController
+from truss_runtime.spin import spin_node
+from truss_runtime.params import pick
 
 
 class FailingLaw(FuzzyFeedbackLinearization):

@@ -10,8 +10,8 @@ import json
 
 import pytest
 
-from fuzzy_fl_controller.tools import bench
-from fuzzy_fl_controller.tools.bench_ros import (bracket_replica, lockstep_requests,
+from truss_bench import bench
+from truss_bench.ros_loop import (bracket_replica, lockstep_requests,
                                                  shutdown_counters)
 
 EXECUTORS = {'SingleThreadedExecutor', 'EventsExecutor'}
@@ -56,7 +56,7 @@ def smoke_run(tmp_path_factory):
 
 def test_the_floor_is_measured_with_the_nodes_own_executor():
     import inspect
-    from truss_plant.node_runtime import spin_node
+    from truss_runtime.spin import spin_node
     default = inspect.signature(spin_node).parameters['executor_class'].default
     assert bench.NODE_EXECUTOR == default.__name__
 

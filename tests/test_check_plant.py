@@ -22,7 +22,7 @@ SECONDS_PER_TAU_100HZ = 0.01 / (math.pi / 500.0)
 def check_plant(tmp_path, *args, timeout=90):
     """Run the check as a subprocess; (exit code, report dict or None, stdout + stderr)."""
     report = tmp_path / 'report.json'
-    cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.check_plant', '--params',
+    cmd = [sys.executable, '-m', 'truss_plant.tools.check_plant', '--params',
            PAPER_YAML, '--json', str(report), *args]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     data = json.loads(report.read_text()) if report.exists() else None
@@ -127,7 +127,7 @@ def test_bad_usage_exits_2_naming_the_problem(tmp_path, args, message):
 
 
 def test_help_says_no_controller_may_run():
-    result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.check_plant',
+    result = subprocess.run([sys.executable, '-m', 'truss_plant.tools.check_plant',
                              '--help'], capture_output=True, text=True, timeout=30)
     assert result.returncode == 0
     assert 'no controller may run at the same time' in ' '.join(result.stdout.split())
@@ -135,7 +135,7 @@ def test_help_says_no_controller_may_run():
 
 def _realtime_observation(intervals_us):
     """A realtime Observation whose states arrive after the given intervals."""
-    from fuzzy_fl_controller.plant_check import Observation
+    from truss_plant.check_plant import Observation
     from truss_msgs.msg import TrussState
     t = [10**18]
     for dt in intervals_us:
@@ -147,7 +147,7 @@ def _realtime_observation(intervals_us):
 
 
 def test_jitter_default_bound_is_half_a_period():
-    from fuzzy_fl_controller.plant_check import Timing, clause_jitter, clause_rate
+    from truss_plant.check_plant import Timing, clause_jitter, clause_rate
     timing = Timing(h=math.pi / 500, decimation=5, seconds_per_tau=SECONDS_PER_TAU_100HZ,
                     time_mode='realtime', lockstep_timeout=1.0)
     steady = [10000 + (400 if k % 2 else -400) for k in range(500)]
@@ -168,7 +168,7 @@ def test_jitter_default_bound_is_half_a_period():
 
 def test_timing_comes_from_a_driver_parameter_file_too(tmp_path):
     """A driver's own parameters in the file are passed over; the timing is the plant's."""
-    from fuzzy_fl_controller.plant_check import load_timing
+    from truss_plant.check_plant import load_timing
     params = tmp_path / 'driver.yaml'
     params.write_text('/**:\n  ros__parameters:\n    omega: 0.5\n'
                       'truss_plant:\n  ros__parameters:\n    plant_rate_factor: 1000.0\n'

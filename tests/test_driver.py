@@ -7,7 +7,7 @@ import sys
 import numpy as np
 
 from conftest import PAPER_YAML
-from fuzzy_fl_controller.log_reader import read_run
+from truss_studies.run_log import read_run
 from test_check_plant import check_plant, verdicts
 
 NOISY = ['--set', 'truss_plant.sensor_noise=[0.001, 0.002]', '--set', 'truss_plant.noise_seed=3',
@@ -16,7 +16,7 @@ NOISY = ['--set', 'truss_plant.sensor_noise=[0.001, 0.002]', '--set', 'truss_pla
 
 def _run(tmp_path, name, *extra):
     out = tmp_path / name
-    result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+    result = subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment',
                              '--params', PAPER_YAML, '--mode', 'lockstep', '--periods', '6',
                              '--out', str(out), '--no-progress', *extra],
                             capture_output=True, text=True, timeout=300)

@@ -17,7 +17,7 @@ FAIL_AFTER = 300
 
 
 def _start_failing_driver(tmp_path, fail_in, *ros_args, fail_after=FAIL_AFTER):
-    from fuzzy_fl_controller.tools.processes import NodeProcess
+    from truss_runtime.processes import NodeProcess
     proc = NodeProcess('truss_plant', 'truss_plant', 'driver_node', list(ros_args),
                        str(tmp_path / 'truss_plant.log'))
     proc.command = [sys.executable, FAILING_DRIVER, '--fail-after', str(fail_after),
@@ -28,7 +28,7 @@ def _start_failing_driver(tmp_path, fail_in, *ros_args, fail_after=FAIL_AFTER):
 
 
 def _start_failing_controller(tmp_path, fail_after, *ros_args):
-    from fuzzy_fl_controller.tools.processes import NodeProcess
+    from truss_runtime.processes import NodeProcess
     proc = NodeProcess('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node',
                        list(ros_args), str(tmp_path / 'fuzzy_fl_controller.log'))
     proc.command = [sys.executable, FAILING_CONTROLLER, '--fail-after', str(fail_after),
@@ -43,7 +43,7 @@ def _plant_diagnostics(ros_node, node_name='/truss_plant'):
     stamp, not the arrival: the probe's Python executor may be seconds behind a lockstep
     flood of states."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from truss_plant.topics import stamp_to_ns
+    from truss_runtime.contract import stamp_to_ns
     received = []
 
     def on_msg(msg):
@@ -78,7 +78,7 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
     reason within one diagnostics period, no more states, the node unconfigured (on_error,
     adapter closed), the counters and the reason in the log, exit code 1."""
     from truss_msgs.msg import TrussState
-    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     states = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     diagnostics = _plant_diagnostics(ros_node)
@@ -128,7 +128,7 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
 def test_faulted_run_ends_with_its_reason(ros_node, node_processes, tmp_path):
     """With shutdown_when_done (as run_experiment runs the plant) a fault ends the process
     with code 1, and run_experiment's report names the node and the reason."""
-    from fuzzy_fl_controller.tools.run_experiment import process_failure
+    from truss_bringup.run_experiment import process_failure
     args = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
     driver = _start_failing_driver(tmp_path, 'read', *args, '-p', 'periods:=10.0',
@@ -186,7 +186,7 @@ def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_proc
     its safe_force (lockstep: timeouts, realtime: command_lapses); the reason and the
     counters in the log, exit code 1."""
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_plant.topics import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
+    from truss_runtime.contract import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
                                     STATUS_QOS, STATUS_TOPIC)
     states, commands, statuses = [], [], []
     # the newest state only: a probe that keeps all would hold the lockstep loop back

@@ -18,7 +18,7 @@ def test_sigint_while_messages_flood_in_exits_cleanly(ros_node, node_processes):
     """
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
-    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
     for trial in range(8):
         proc = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
@@ -76,11 +76,11 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
 
     lockstep_timeout is 0.2 s: ten times a loaded machine's usual hiccup, so that the live
     controller's late answers do not count as timeouts."""
-    from fuzzy_fl_controller.log_reader import read_run
-    from truss_plant.topics import STATE_TOPIC
+    from truss_studies.run_log import read_run
+    from truss_runtime.contract import STATE_TOPIC
     periods = 12                                  # of 4 pi each, 2000 plant steps each
     out = tmp_path / 'run.mcap'
-    recorder = node_processes('fuzzy_fl_controller', 'recorder_node', '-p', f'output:={out}',
+    recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
                               '-p', f'last_step:={periods * 2000 - 1}')   # as the runner does
     controller_args = ('--params-file', PAPER_YAML, '-p', 'expected_subscribers:=2')
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *controller_args,
@@ -133,7 +133,7 @@ def test_killed_plant_controller_goes_safe_and_recovers_with_a_new_plant(
     """kill -9 of the plant (realtime): the controller publishes the safe command (zero
     force, fault 'state_stale') and controls again when a new plant publishes."""
     from truss_msgs.msg import ControllerStatus
-    from truss_plant.topics import STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import STATUS_QOS, STATUS_TOPIC
     statuses = []
     ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
@@ -163,7 +163,7 @@ def test_bad_states_are_rejected_counted_and_answered_safely(ros_node, node_proc
     controller answers each request with a finite force, the bad ones with the safe
     command and a fault, ignores old steps, and counts everything on /diagnostics."""
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
     commands, statuses = [], []
     ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
     ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
@@ -226,7 +226,7 @@ def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(
     rejected command is counted on /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     states = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     counters = _diagnostics(ros_node, 'truss_plant')
@@ -266,7 +266,7 @@ def test_realtime_plant_applies_safe_force_while_commands_are_stale(ros_node, no
     """kill -9 of the controller in realtime: within command_timeout the plant applies
     safe_force and keeps publishing; commands of a restarted controller apply again."""
     from truss_msgs.msg import TrussState
-    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     states = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')

@@ -1,12 +1,12 @@
-"""FlowControlledPublisher (truss_plant.topics) over the real middleware, in one process:
+"""FlowControlledPublisher (truss_runtime.contract) over the real middleware, in one process:
 the acknowledgment wait a writer does before it is destroyed (plant drain, the controller's
 safe command, the bench replica)."""
 
 import os
 
 from truss_msgs.msg import TrussState
-from truss_plant.node_parameters import ACK_TIMEOUT_DEFAULT
-from truss_plant.topics import LOOP_QOS, FlowControlledPublisher
+from truss_plant.parameters import ACK_TIMEOUT_DEFAULT
+from truss_runtime.contract import LOOP_QOS, FlowControlledPublisher
 
 from conftest import spin_until
 

@@ -15,12 +15,12 @@ import time
 import pytest
 
 from conftest import PAPER_YAML, ROOT, spin_until
-from fuzzy_fl_controller import mcap_format
-from fuzzy_fl_controller.live_bridge import LIVE_TOPIC_TYPES
-from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
-from fuzzy_fl_controller.scenario import load_scenario
-from truss_plant.parameters import ParameterError
-from truss_plant.topics import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
+from truss_recording import mcap_format
+from truss_live.live_bridge import LIVE_TOPIC_TYPES
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from truss_studies.scenario import load_scenario
+from truss_runtime.params import ParameterError
+from truss_runtime.contract import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
 
 CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
 
@@ -66,7 +66,7 @@ def live_loop(node_processes):
     """Realtime plant and controller of the paper case, and a live_bridge on a free port."""
     # parameter_timeout 10 s: on a loaded machine the bridge may discover the controller's
     # parameter services later than 2 s (the default) after the controller offers them
-    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0',
+    bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0',
                             '-p', 'parameter_timeout:=10.0')
     url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME)
@@ -162,7 +162,7 @@ def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
     lockstep run still ends with every state and command recorded."""
     node = shutil.which('node')
     assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
-    run = subprocess.Popen([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+    run = subprocess.Popen([sys.executable, '-m', 'truss_bringup.run_experiment',
                             '--params', PAPER_YAML, '--periods', '10', '--out', str(tmp_path),
                             '--no-progress', '--live', '0', '--timeout', '300'],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -302,7 +302,7 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
 
 
 def test_channels_come_and_go_with_their_publishers(node_processes):
-    bridge = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0')
     url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
     code, alone, stderr = live_client('channels', url, '--until', DIAGNOSTICS)
     assert code == 0, stderr
@@ -320,9 +320,9 @@ def test_channels_come_and_go_with_their_publishers(node_processes):
 
 
 def test_a_port_in_use_stops_the_bridge_with_the_address_named(node_processes):
-    first = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', 'port:=0')
+    first = node_processes('truss_live', 'live_bridge', '-p', 'port:=0')
     port = wait_for_log(first, r'live view on ws://127\.0\.0\.1:(\d+)').group(1)
-    second = node_processes('fuzzy_fl_controller', 'live_bridge', '-p', f'port:={port}',
+    second = node_processes('truss_live', 'live_bridge', '-p', f'port:={port}',
                             name='second_bridge')
     second.expected_exit_code = 2
     deadline = time.monotonic() + 30

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_YAML
-from fuzzy_fl_controller.closed_loop import simulate
-from fuzzy_fl_controller.scenario import load_scenario
-from truss_plant.model import decimation
+from fuzzy_fl_controller.core.closed_loop import simulate
+from truss_studies.scenario import load_scenario
+from truss_plant.core.model import decimation
 
 PERIODS = 2
 RIGS = {'/rig_a': ["fuzzy_fl_controller.mode='fl'"],
@@ -31,7 +31,7 @@ def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, t
     out = tmp_path / 'rigs.mcap'
     topics = [f'{ns}/truss/{t}' for ns in RIGS
               for t in ('state', 'force_command', 'controller_status')] + ['/clock']
-    recorder = node_processes('fuzzy_fl_controller', 'recorder_node', '-p', f'output:={out}',
+    recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
                               '-p', 'topics:=[' + ','.join(f"'{t}'" for t in topics) + ']')
     plants = []
     for ns, overrides in RIGS.items():
@@ -52,8 +52,9 @@ def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, t
     assert [p.poll() for p in plants] == [0, 0], [p.log_tail() for p in plants]
     assert recorder.stop() == 0, recorder.log_tail()
 
-    from fuzzy_fl_controller.log_reader import NamespaceNotFound, read_run
-    from fuzzy_fl_controller.tools import analyze, recheck
+    from truss_studies.run_log import NamespaceNotFound, read_run
+    from truss_studies.tools import analyze
+    from truss_studies.tools import recheck
     with pytest.raises(NamespaceNotFound, match="no truss topics in namespace '/'.*"
                        "namespaces recorded: '/rig_a', '/rig_b'"):
         read_run(str(out))                      # the default namespace has no pair here

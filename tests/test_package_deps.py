@@ -1,4 +1,5 @@
-"""Each package.xml declares what its package imports (issue 12, section 4); no ROS started."""
+"""Each package.xml declares exactly what its package imports, and the packages depend on each
+other one way only (docs/architecture.md); no ROS started."""
 
 import ast
 from pathlib import Path
@@ -15,7 +16,7 @@ ROSDEP_KEYS = {
     'rclpy': 'rclpy', 'rcl_interfaces': 'rcl_interfaces',
     'builtin_interfaces': 'builtin_interfaces', 'diagnostic_msgs': 'diagnostic_msgs',
     'rosgraph_msgs': 'rosgraph_msgs', 'std_msgs': 'std_msgs', 'truss_msgs': 'truss_msgs',
-    'truss_plant': 'truss_plant', 'ament_index_python': 'ament_index_python',
+    'ament_index_python': 'ament_index_python',
     'launch': 'launch', 'launch_ros': 'launch_ros', 'lifecycle_msgs': 'lifecycle_msgs',
     'numpy': 'python3-numpy', 'yaml': 'python3-yaml', 'ruamel': 'python3-ruamel.yaml',
     'matplotlib': 'python3-matplotlib', 'scipy': 'python3-scipy', 'tqdm': 'python3-tqdm',
@@ -25,20 +26,67 @@ ROSDEP_KEYS = {
 }
 PYPI_NAMES = {'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'rosbags',
               'foxglove': 'foxglove-sdk'}
-PACKAGES = ('fuzzy_fl_controller', 'truss_plant')
+# the project's Python packages, floor by floor, and what each may import of the others
+# (every package may import truss_msgs): the arrows of docs/architecture.md
+LAYERS = {
+    'truss_runtime': set(),
+    'truss_plant': {'truss_runtime'},
+    'fuzzy_fl_controller': {'truss_runtime', 'truss_plant'},
+    'truss_recording': {'truss_runtime'},
+    'truss_studies': {'truss_runtime', 'truss_plant', 'fuzzy_fl_controller', 'truss_recording'},
+    'truss_live': {'truss_runtime', 'truss_recording'},
+    'truss_bringup': {'truss_runtime', 'truss_plant', 'fuzzy_fl_controller', 'truss_recording',
+                      'truss_studies', 'truss_live'},
+    'truss_bench': {'truss_runtime', 'truss_plant', 'fuzzy_fl_controller', 'truss_recording',
+                    'truss_studies', 'truss_bringup'},
+}
+PACKAGES = tuple(LAYERS)
+ROSDEP_KEYS.update({name: name for name in PACKAGES})
+# fuzzy_fl_controller may import only the plant's pure core (truss_plant.core) and its
+# parameter lists (truss_plant.parameters)
+PLANT_PARTS_FOR_THE_CONTROLLER = ('truss_plant.core', 'truss_plant.parameters')
 
 
-def imports_of(paths):
-    """Top-level names imported by the Python files under ``paths`` (stdlib excluded)."""
-    names = set()
+def dotted_imports_of(paths):
+    """{dotted module imported: [file, ...]} of the Python files under ``paths``."""
+    found = {}
     for path in paths:
         for file in sorted(Path(path).rglob('*.py')):
             for node in ast.walk(ast.parse(file.read_text(encoding='utf-8'))):
                 if isinstance(node, ast.Import):
-                    names.update(a.name.split('.')[0] for a in node.names)
+                    modules = [a.name for a in node.names]
                 elif isinstance(node, ast.ImportFrom) and node.level == 0:
-                    names.add(node.module.split('.')[0])
+                    modules = [node.module]
+                else:
+                    continue
+                for module in modules:
+                    found.setdefault(module, []).append(str(file.relative_to(ROOT)))
+    return found
+
+
+def imports_of(paths):
+    """Top-level names imported by the Python files under ``paths`` (stdlib excluded)."""
+    names = {m.split('.')[0] for m in dotted_imports_of(paths)}
     return {n for n in names if n not in sys.stdlib_module_names}
+
+
+def test_every_package_under_src_is_listed_in_its_layer():
+    found = {p.name for p in Path(ROOT, 'src').iterdir() if (p / 'setup.py').is_file()}
+    assert found == set(PACKAGES)
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_a_package_imports_only_the_packages_below_it(package):
+    src = Path(ROOT, 'src', package)
+    own = set(PACKAGES) | {'truss_msgs'}
+    for module, files in dotted_imports_of([src / package, src / 'launch', src / 'test']).items():
+        top = module.split('.')[0]
+        if top in own and top != package:
+            assert top in LAYERS[package] | {'truss_msgs'}, \
+                f'{files[0]} imports {module}: {package} may import {sorted(LAYERS[package])}'
+            if package == 'fuzzy_fl_controller' and top == 'truss_plant':
+                assert module.startswith(PLANT_PARTS_FOR_THE_CONTROLLER), \
+                    f'{files[0]} imports {module}: the controller uses only the plant core'
 
 
 def declared(package, tag):

@@ -6,10 +6,10 @@ import os
 import numpy as np
 import pytest
 
-from fuzzy_fl_controller.closed_loop import lumped_disturbance, simulate
-from fuzzy_fl_controller.control_law import gains
-from fuzzy_fl_controller.metrics import compute_metrics, snap_through_count
-from fuzzy_fl_controller.scenario import load_scenario
+from fuzzy_fl_controller.core.closed_loop import lumped_disturbance, simulate
+from fuzzy_fl_controller.core.control_law import gains
+from fuzzy_fl_controller.core.metrics import compute_metrics, snap_through_count
+from truss_studies.scenario import load_scenario
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER_YAML = os.path.join(ROOT, 'config', 'paper.yaml')

@@ -1,4 +1,4 @@
-"""RateLoop (truss_plant.rate_loop): the realtime nodes' timing thread, in-process."""
+"""RateLoop (truss_runtime.rate_loop): the realtime nodes' timing thread, in-process."""
 
 import os
 import threading
@@ -35,7 +35,7 @@ class Ticks:
 
 
 def test_ticks_at_the_period_on_its_own_thread_and_stops():
-    from truss_plant.rate_loop import RateLoop
+    from truss_runtime.rate_loop import RateLoop
     ticks = Ticks()
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
     start = time.monotonic()
@@ -54,7 +54,7 @@ def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
     """A 21 ms stall in the third tick: the next tick is passed the 10 or more periods due,
     and the schedule stays origin + k period: the ticks' lag behind it does not grow (a
     schedule restarted after a late tick would lag by that tick's lateness from then on)."""
-    from truss_plant.rate_loop import RateLoop
+    from truss_runtime.rate_loop import RateLoop
     ticks = Ticks(stall=0.021)
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
     start = time.monotonic()
@@ -70,7 +70,7 @@ def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
 
 
 def test_tick_returning_false_ends_the_loop():
-    from truss_plant.rate_loop import RateLoop
+    from truss_runtime.rate_loop import RateLoop
     ticks = Ticks(stop_after=5)
     loop = RateLoop(_steady(), 1_000_000, ticks, 'test_loop')
     loop.start()
@@ -80,7 +80,7 @@ def test_tick_returning_false_ends_the_loop():
 
 
 def test_refused_priority_is_reported_and_the_loop_runs_anyway(monkeypatch):
-    from truss_plant import rate_loop
+    from truss_runtime import rate_loop
 
     def refuse(pid, policy, param):
         raise PermissionError(1, 'Operation not permitted')
@@ -97,7 +97,7 @@ def test_refused_priority_is_reported_and_the_loop_runs_anyway(monkeypatch):
 
 
 def test_bad_period_is_rejected():
-    from truss_plant.rate_loop import RateLoop
+    from truss_runtime.rate_loop import RateLoop
     with pytest.raises(ValueError, match='period 0 ns'):
         RateLoop(_steady(), 0, Ticks(), 'test_loop')
 
@@ -109,7 +109,7 @@ def test_follows_simulation_time_and_restarts_after_a_backward_jump():
     from rclpy.clock import ROSClock
     from rclpy.time_source import TimeSource
     from rosgraph_msgs.msg import Clock as ClockMsg
-    from truss_plant.rate_loop import RateLoop
+    from truss_runtime.rate_loop import RateLoop
     clock = ROSClock()
     source = TimeSource()
     source.attach_clock(clock)
@@ -142,7 +142,7 @@ def test_follows_simulation_time_and_restarts_after_a_backward_jump():
 
 def test_a_tick_that_raises_ends_the_thread_as_failed_with_the_exception():
     """What the nodes' heartbeat looks for: failed only for a thread that died by itself."""
-    from truss_plant.rate_loop import RateLoop
+    from truss_runtime.rate_loop import RateLoop
 
     def broken(due):
         raise OSError('sensor bus: no answer')

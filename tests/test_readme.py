@@ -3,9 +3,9 @@
 import os
 
 import pytest
-from fuzzy_fl_controller.tools.param_table import BEGIN, END, table
-from fuzzy_fl_controller.control_law import CONTROLLER_PARAMS
-from truss_plant.model import PLANT_PARAMS
+from truss_bringup.param_table import BEGIN, END, table
+from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS
+from truss_plant.core.model import PLANT_PARAMS
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -20,12 +20,12 @@ def test_parameter_table_matches_the_specifications():
     text = _readme()
     block = text[text.index(BEGIN):text.index(END) + len(END)]
     assert block == table(), \
-        'regenerate: python -m fuzzy_fl_controller.tools.param_table README.md'
+        'regenerate: python -m truss_bringup.param_table README.md'
 
 
 def test_regenerating_the_table_replaces_only_the_block_and_a_failure_loses_nothing(
         tmp_path, monkeypatch):
-    from fuzzy_fl_controller.tools import param_table
+    from truss_bringup import param_table
     path = tmp_path / 'README.md'
     original = f'intro\n{BEGIN}\nold table\n{END}\noutro\n'
     path.write_text(original, encoding='utf-8')
@@ -43,10 +43,10 @@ def test_regenerating_the_table_replaces_only_the_block_and_a_failure_loses_noth
 
 
 def test_every_nodes_parameters_are_in_the_table():
-    from fuzzy_fl_controller.live_bridge import LIVE_BRIDGE_PARAMS
-    from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
-    from fuzzy_fl_controller.recorder_node import RECORDER_PARAMS
-    from truss_plant.node_parameters import DRIVER_NODE_PARAMS
+    from truss_live.live_bridge import LIVE_BRIDGE_PARAMS
+    from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+    from truss_recording.recorder_node import RECORDER_PARAMS
+    from truss_plant.parameters import DRIVER_NODE_PARAMS
     block = table()
     for spec in DRIVER_NODE_PARAMS + CONTROLLER_NODE_PARAMS + RECORDER_PARAMS + \
             LIVE_BRIDGE_PARAMS:

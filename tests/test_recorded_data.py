@@ -17,14 +17,18 @@ from rosbags.highlevel import AnyReader
 import yaml
 
 from conftest import ROOT
-from fuzzy_fl_controller.closed_loop import simulate
-from fuzzy_fl_controller.log_reader import read_run
-from fuzzy_fl_controller.mcap_format import truss_typestore
-from fuzzy_fl_controller.mcap_reader import McapFile, McapReadError
-from fuzzy_fl_controller.metrics import METRIC_KEYS, compute_metrics
-from fuzzy_fl_controller.player import Recording
-from fuzzy_fl_controller.scenario import configs_from_tree, parse_parameter_tree, read_yaml
-from fuzzy_fl_controller.tools import analyze, info, recheck, recover
+from fuzzy_fl_controller.core.closed_loop import simulate
+from truss_studies.run_log import read_run
+from truss_recording.mcap_format import truss_typestore
+from truss_recording.reader import McapFile, McapReadError
+from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
+from truss_recording.replay import Recording
+from truss_studies.scenario import configs_from_tree
+from truss_runtime.param_files import parse_parameter_tree, read_yaml
+from truss_studies.tools import analyze
+from truss_recording.tools import info
+from truss_studies.tools import recheck
+from truss_recording.tools import recover
 
 DATA = Path(ROOT, 'tests', 'data')
 RECORDING = DATA / 'paper_1period.mcap'
@@ -56,7 +60,7 @@ def test_the_recording_reads_as_when_it_was_written():
 def test_steps_recorded_counts_each_plant_and_control_step_once():
     """One state per plant step and one command per control step: the copies of a
     re-sent lockstep request (and of its repeated answer) count once."""
-    from fuzzy_fl_controller.log_reader import RunLog
+    from truss_studies.run_log import RunLog
     log = read_run(str(RECORDING))
     assert log.steps_recorded() == (2000, 400)
     resent = {k: np.concatenate([v[:1], v]) for k, v in log.states.items()}
@@ -68,7 +72,7 @@ def test_steps_recorded_counts_each_plant_and_control_step_once():
 
 
 def test_a_namespace_not_recorded_is_an_error_listing_those_recorded(capsys):
-    from fuzzy_fl_controller.log_reader import NamespaceNotFound
+    from truss_studies.run_log import NamespaceNotFound
     assert read_run(str(RECORDING), '/').steps_recorded() == (2000, 400)
     with pytest.raises(NamespaceNotFound, match="no truss topics in namespace '/rig_a' "
                        r"\(no /rig_a/truss/state\); namespaces recorded: '/'$"):
@@ -201,16 +205,16 @@ def test_recover_of_a_finished_file_keeps_it_whole(tmp_path, capsys):
 def test_installed_tools_work_outside_the_checkout(tmp_path):
     """The installed executables (as ros2 run finds them) from another directory: info on the
     recording; the default parameter file comes from the package's share directory."""
-    from fuzzy_fl_controller.scenario import packaged_parameter_file
-    from fuzzy_fl_controller.tools.processes import find_executable
-    shipped = Path(packaged_parameter_file())
+    from truss_runtime.param_files import packaged_parameter_file
+    from truss_runtime.processes import find_executable
+    shipped = Path(packaged_parameter_file('truss_bringup'))
     assert shipped.read_text() == Path(ROOT, 'config', 'paper.yaml').read_text()
     assert shipped.parts[-4:-1] == ('share', 'fuzzy_fl_controller', 'config')
-    result = subprocess.run([find_executable('fuzzy_fl_controller', 'info'), str(RECORDING)],
+    result = subprocess.run([find_executable('truss_recording', 'info'), str(RECORDING)],
                             cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert 'Messages:          3183' in result.stdout
-    result = subprocess.run([find_executable('fuzzy_fl_controller', 'simulate'), '--params',
+    result = subprocess.run([find_executable('truss_studies', 'simulate'), '--params',
                              str(shipped), '--periods', '0.1', '--out', str(tmp_path / 'sim')],
                             cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr

@@ -15,11 +15,11 @@ from rosbags.highlevel import AnyReader
 import yaml
 
 from conftest import PAPER_YAML
-from fuzzy_fl_controller.closed_loop import simulate
-from fuzzy_fl_controller.log_reader import read_run
-from fuzzy_fl_controller.mcap_format import truss_typestore
-from fuzzy_fl_controller.tools.processes import find_executable
-from fuzzy_fl_controller.scenario import load_scenario
+from fuzzy_fl_controller.core.closed_loop import simulate
+from truss_studies.run_log import read_run
+from truss_recording.mcap_format import truss_typestore
+from truss_runtime.processes import find_executable
+from truss_studies.scenario import load_scenario
 
 PERIODS = 40
 
@@ -28,7 +28,7 @@ PERIODS = 40
 def paper_run(tmp_path_factory):
     """One 40-period lockstep run of the paper case (fuzzy), recorded by run_experiment."""
     out = tmp_path_factory.mktemp('paper_run')
-    result = subprocess.run([sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment',
+    result = subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment',
                              '--params', PAPER_YAML, '--periods', str(PERIODS), '--out',
                              str(out), '--no-progress'], capture_output=True, text=True,
                             timeout=900)
@@ -123,11 +123,11 @@ def _kill_recorder_mid_run(ros_node, out):
     probe received (a realtime plant drops what a full history refuses: gaps for everyone)."""
     from truss_msgs.msg import TrussState
     from conftest import spin_until
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     seen = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: seen.append(m.step),
                                  LOOP_QOS)
-    recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
+    recorder = subprocess.Popen([find_executable('truss_recording', 'recorder_node'),
                                  '--ros-args', '-p', f'output:={out}',
                                  '-p', f'flush_period:={FLUSH_PERIOD}'])
     plant = subprocess.Popen([find_executable('truss_plant', 'plant_node'), '--ros-args',
@@ -174,7 +174,7 @@ def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
     then rosbags and the indexed mcap reader, which refuse the killed file, read it."""
     from mcap.stream_reader import StreamReader
     from mcap.records import Message
-    from fuzzy_fl_controller.tools import recover
+    from truss_recording.tools import recover
     killed = tmp_path / 'killed.mcap'
     _kill_recorder_mid_run(ros_node, killed)
     streamed = 0
@@ -213,7 +213,7 @@ def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
 def test_recorder_refuses_to_overwrite(tmp_path):
     out = tmp_path / 'exists.mcap'
     out.write_bytes(b'keep me')
-    result = subprocess.run([find_executable('fuzzy_fl_controller', 'recorder_node'),
+    result = subprocess.run([find_executable('truss_recording', 'recorder_node'),
                              '--ros-args', '-p', f'output:={out}'], capture_output=True,
                             text=True, timeout=30)
     assert result.returncode == 2 and 'the file exists' in result.stderr
@@ -229,11 +229,11 @@ def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
     from conftest import spin_until
-    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     args = ['-p', f'output:={out}']
     for param in recorder_params:
         args += ['-p', param]
-    recorder = subprocess.Popen([find_executable('fuzzy_fl_controller', 'recorder_node'),
+    recorder = subprocess.Popen([find_executable('truss_recording', 'recorder_node'),
                                  '--ros-args', *args], stderr=subprocess.PIPE, text=True)
     pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
     try:

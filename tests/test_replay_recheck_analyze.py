@@ -11,13 +11,16 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_YAML, spin_until
-from fuzzy_fl_controller import mcap_format, player
-from fuzzy_fl_controller.analysis import load_run, poincare_points
-from fuzzy_fl_controller.closed_loop import simulate, theorem_numbers
-from fuzzy_fl_controller.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
-from fuzzy_fl_controller.tools import analyze, recheck, replay
-from fuzzy_fl_controller.scenario import load_scenario
-from truss_plant.chaos import poincare_section
+from truss_recording import mcap_format
+from truss_recording import replay as player
+from truss_studies.analyze import load_run, poincare_points
+from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
+from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
+from truss_studies.tools import analyze
+from truss_studies.tools import recheck
+from truss_recording.tools import replay
+from truss_studies.scenario import load_scenario
+from truss_plant.core.chaos import poincare_section
 
 PERIODS = 2
 MODES = ('fl', 'fuzzy', 'off')
@@ -35,7 +38,7 @@ def runs(tmp_path_factory):
     for mode in MODES:
         out = tmp_path_factory.mktemp(f'run_{mode}')
         result = subprocess.run(
-            [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+            [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
              PAPER_YAML, '--periods', str(PERIODS), '--out', str(out), '--no-progress',
              '--timeout', '60', '--set', _mode_override(mode)],
             capture_output=True, text=True, timeout=120)
@@ -64,7 +67,7 @@ def replay_into(node, path, *args, expect=None):
         node.create_subscription(cls, topic, lambda data, t=topic: got[t].append(data), qos,
                                  raw=True)
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'fuzzy_fl_controller.tools.replay', path, '--rate', '50',
+        [sys.executable, '-m', 'truss_recording.tools.replay', path, '--rate', '50',
          '--wait-for-subscribers', '1', '--wait-for-all-acked', '20000', *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
     try:
@@ -125,11 +128,11 @@ def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, c
 
 def test_replay_loop_stops_cleanly_on_sigint(runs, ros_node):
     from truss_msgs.msg import TrussState
-    from truss_plant.topics import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     received = []                               # serialized states: counted, not decoded
     ros_node.create_subscription(TrussState, STATE_TOPIC, received.append, LOOP_QOS, raw=True)
     proc = subprocess.Popen(                    # a pass (PERIODS periods) in about 0.25 s
-        [sys.executable, '-m', 'fuzzy_fl_controller.tools.replay', runs['off'], '--loop',
+        [sys.executable, '-m', 'truss_recording.tools.replay', runs['off'], '--loop',
          '--rate', '100'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         stdin=subprocess.DEVNULL)
     try:

@@ -11,17 +11,17 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_YAML, report_failed_attempt, spin_until, wait_for
-from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
-from fuzzy_fl_controller.closed_loop import simulate
-from fuzzy_fl_controller.tools.processes import find_executable
-from fuzzy_fl_controller.scenario import load_scenario
+from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.closed_loop import simulate
+from truss_runtime.processes import find_executable
+from truss_studies.scenario import load_scenario
 
 # h = pi / 500 tau per plant step; this scale makes it 1 ms of wall time (plant at 1 kHz)
 SECONDS_PER_TAU_1KHZ = 0.001 / (np.pi / 500.0)
 
 
 def run_experiment(out, *args, timeout=600):
-    cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+    cmd = [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
            PAPER_YAML, '--out', str(out), '--no-progress', *args]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
@@ -88,7 +88,7 @@ def _child_pid(parent, name, timeout):
 @contextlib.contextmanager
 def long_run(tmp_path):
     """A 1000-period lockstep run_experiment in the background; killed if still running."""
-    cmd = [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+    cmd = [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
            PAPER_YAML, '--out', str(tmp_path), '--no-progress', '--periods', '1000']
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               stdin=subprocess.DEVNULL)
@@ -146,7 +146,7 @@ def test_runner_stops_everything_on_sigint_and_sigterm(ros_node, tmp_path, signa
 
 def _sched_fifo_refused():
     """Why this process may not use SCHED_FIFO, or None (then it is back at SCHED_OTHER)."""
-    from truss_plant.rate_loop import set_thread_priority
+    from truss_runtime.rate_loop import set_thread_priority
     refused = set_thread_priority(1)
     if refused is None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -220,7 +220,7 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
     executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
     either way the loop runs."""
     from truss_msgs.msg import ForceCommand
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS
     refused = _sched_fifo_refused()
     allowed = refused is None
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
@@ -264,7 +264,7 @@ class LockstepRequester:
 
     def __init__(self, ros_node):
         from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-        from truss_plant.topics import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
+        from truss_runtime.contract import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
                                         STATUS_TOPIC)
         self.node = ros_node
         self.commands, self.statuses = [], []
@@ -456,7 +456,7 @@ def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_pr
     stamped in simulation time (tau * seconds_per_tau from 0), not wall time (the plant on
     use_sim_time too, so that its states share that time base)."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     states, commands = [], []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from conftest import PAPER_YAML, spin_until, wait_for
-from fuzzy_fl_controller.scenario import load_scenario
+from truss_studies.scenario import load_scenario
 
 
 def _set(ros_node, target, **values):
@@ -27,7 +27,7 @@ def test_lockstep_plant_takes_new_lockstep_timeout_and_safe_force(ros_node, node
     """Started with a 30 s lockstep_timeout and safe_force 0, changed to 0.3 s and 0.0123: the
     next unanswered request times out after 0.3 s and the plant goes on with 0.0123."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     states = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
     command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
@@ -51,7 +51,7 @@ def test_realtime_plant_takes_a_new_command_timeout(ros_node, node_processes):
     """command_timeout raised from 0.2 s to 3 s at run time: after the last command the plant
     holds it at least 3 s before it applies safe_force."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_plant.topics import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     arrivals = []
     ros_node.create_subscription(TrussState, STATE_TOPIC,
                                  lambda m: arrivals.append((time.monotonic(), m.force, m.step)),
@@ -88,7 +88,7 @@ def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processe
     """A realtime controller fed a constant state: after lambda and fuzzy_outputs change, its
     commands are the core's for the new values."""
     from truss_msgs.msg import ControllerStatus, TrussState
-    from truss_plant.topics import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
     statuses = []
     ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
     state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
@@ -125,9 +125,9 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
     """A driver whose adapter is hardware (simulated = False) stops at start-up in lockstep,
     naming the adapter; the same driver starts in realtime."""
     import rclpy
-    from truss_plant.adapter import ADAPTER_PARAMS, Measurement, TrussAdapter
+    from truss_plant.hardware.adapter import ADAPTER_PARAMS, Measurement, TrussAdapter
     from truss_plant.plant_node import RealtimeStepping, TrussPlantNode
-    from truss_plant.node_runtime import StartupError
+    from truss_runtime.spin import StartupError
 
     class BenchRig(TrussAdapter):
         """A hardware adapter as the driver template's step 1 has one write: a rig at rest
@@ -152,7 +152,7 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
                     TrussPlantNode(lambda params: BenchRig(), ADAPTER_PARAMS)
             else:
                 node = TrussPlantNode(lambda params: BenchRig(), ADAPTER_PARAMS)
-                assert isinstance(node.mode, RealtimeStepping) and node.active
+                assert isinstance(node.stepping, RealtimeStepping) and node.active
         finally:
             if node is not None:
                 node.destroy_node()
@@ -165,7 +165,7 @@ def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
     once for that state, exactly as the core does for one control step."""
     import rclpy
     from truss_msgs.msg import TrussState
-    from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization
+    from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
     from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
     params = tmp_path / 'adaptive.yaml'             # after paper.yaml: its values win
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n    mode: adaptive\n'
@@ -178,10 +178,10 @@ def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
         assert node.controller.config.mode == 'adaptive'
         core = FuzzyFeedbackLinearization(node.controller.config)
         x = core.config.x_desired[0] + 0.001    # a small s: one step stays below D_hat_max
-        node.mode.on_state(TrussState(step=5, tau=0.03, x=x, x_dot=0.0))
+        node.timing.on_state(TrussState(step=5, tau=0.03, x=x, x_dot=0.0))
         wait_for(lambda: node.counters['commands'] >= 10, 30.0,
                  'ten control samples of the realtime loop on the one state')
-        node.mode._on_period(5)                   # a late tick: five samples due at once
+        node.timing._on_period(5)                   # a late tick: five samples due at once
         core.compute(x, 0.0)                      # one control step of the core
         assert node.counters['commands'] >= 15
         assert node.controller.adaptive_outputs == core.adaptive_outputs

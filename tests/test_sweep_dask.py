@@ -15,7 +15,7 @@ import time
 
 import pytest
 
-SWEEP = [sys.executable, '-m', 'fuzzy_fl_controller.tools.sweep']
+SWEEP = [sys.executable, '-m', 'truss_studies.tools.sweep']
 MC = ['montecarlo', '--periods', '1', '--seed', '11', '--gamma-spread', '0.1', '--quiet']
 RESULT_FILES = ('montecarlo.csv', 'summary.json')
 

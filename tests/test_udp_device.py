@@ -35,7 +35,7 @@ class Device:
     """truss_device as a process, its output in a log file; ``address`` once it listens."""
 
     def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args):
-        from fuzzy_fl_controller.tools.processes import NodeProcess, find_executable
+        from truss_runtime.processes import NodeProcess, find_executable
         self.proc = NodeProcess(name, 'truss_plant', 'truss_device', [],
                                 str(tmp_path / f'{name}.log'))
         # the emulator stands for firmware on hardware of its own: sharing two cores with
@@ -115,7 +115,7 @@ class Probe:
 
     def __init__(self, ros_node):
         from truss_msgs.msg import ControllerStatus, TrussState
-        from truss_plant.topics import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+        from truss_runtime.contract import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
         self.node = ros_node
         self.states, self.arrivals, self.statuses = [], [], []
         ros_node.create_subscription(TrussState, STATE_TOPIC, self._on_state, LOOP_QOS)
@@ -193,7 +193,7 @@ def _kill9(proc):
      "one of 'fault', 'resync'"),
 ])
 def test_a_udp_driver_that_cannot_start_exits_2_naming_why(params, message):
-    from fuzzy_fl_controller.tools.processes import find_executable
+    from truss_runtime.processes import find_executable
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # a port nobody answers on
     silent.bind(('127.0.0.1', 0))
     port = silent.getsockname()[1]
@@ -395,10 +395,10 @@ def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
     device = truss_device('truss_device', 1.0)
     out = tmp_path / 'run'
     run = subprocess.Popen(
-        [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+        [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
          PAPER_YAML, '--mode', 'realtime', '--periods', '1000', '--out', str(out),
          '--no-progress', '--timeout', '240', '--plant', 'driver_node',
-         '--set', "truss_plant.adapter='udp'",
+         '--set', "truss_plant.hardware.adapter='udp'",
          '--set', f"truss_plant.device_address='{device.address}'"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -433,10 +433,10 @@ def test_run_experiment_fails_naming_the_driver_and_why_without_a_device(tmp_pat
     address = '127.0.0.1:%d' % silent.getsockname()[1]
     try:
         run = subprocess.run(
-            [sys.executable, '-m', 'fuzzy_fl_controller.tools.run_experiment', '--params',
+            [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
              PAPER_YAML, '--mode', 'realtime', '--periods', '100', '--out',
              str(tmp_path / 'run'), '--no-progress', '--timeout', '120', '--plant',
-             'driver_node', '--set', "truss_plant.adapter='udp'",
+             'driver_node', '--set', "truss_plant.hardware.adapter='udp'",
              '--set', f"truss_plant.device_address='{address}'",
              '--set', 'truss_plant.device_connect_timeout=0.3'],
             capture_output=True, text=True, timeout=180)

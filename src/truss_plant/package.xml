@@ -3,23 +3,21 @@
 <package format="3">
   <name>truss_plant</name>
   <version>0.1.0</version>
-  <description>Nondimensional truss plant simulator (pure-Python core plus rclpy node).</description>
+  <description>The truss plant: the nondimensional model and its integrator (pure Python), the hardware adapters and the UDP rig, the plant and driver nodes, and the plant conformance check.</description>
   <maintainer email="dev@truss-fuzzy-fl.invalid">truss-fuzzy-fl developers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_python</buildtool_depend>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>truss_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>truss_msgs</exec_depend>
+  <exec_depend>truss_runtime</exec_depend>
 
-  <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -21,6 +21,7 @@ setup(
     packages=find_packages(exclude=['test']),
     data_files=data_files,
     install_requires=['setuptools'],
+    tests_require=['pytest'],
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
@@ -30,7 +31,7 @@ setup(
         'console_scripts': [
             'plant_node = truss_plant.plant_node:main',
             'driver_node = truss_plant.driver_node:main',
-            'truss_device = truss_plant.device:main',
+            'truss_device = truss_plant.hardware.device:main',
         ],
     },
 )

@@ -16,10 +16,12 @@ import time
 
 import numpy as np
 
-from fuzzy_fl_controller import scenario
-from fuzzy_fl_controller.log_reader import read_run
-from fuzzy_fl_controller.tools.processes import NodeProcess
-from fuzzy_fl_controller.tools.run_experiment import build_parameter_tree, git_revision
+from truss_runtime import param_files
+
+from truss_studies import scenario
+from truss_studies.run_log import read_run
+from truss_runtime.processes import NodeProcess
+from truss_bringup.run_experiment import build_parameter_tree, git_revision
 
 PERIODS = 1.0
 
@@ -46,11 +48,11 @@ def main(out_dir: str) -> int:
     tree = build_parameter_tree('config/paper.yaml', [], 'lockstep', PERIODS)
     params = os.path.join(out_dir, 'parameters.yaml')
     with open(params, 'w', encoding='utf-8') as f:
-        f.write(scenario.to_parameter_yaml(tree))
+        f.write(param_files.to_parameter_yaml(tree))
     plant, _ = scenario.configs_from_tree(tree)
     mcap = os.path.join(out_dir, 'paper_1period.mcap')
     meta = f"['time_mode=lockstep','periods={PERIODS}','git_revision={git_revision()}']"
-    recorder = NodeProcess('mcap_recorder', 'fuzzy_fl_controller', 'recorder_node',
+    recorder = NodeProcess('mcap_recorder', 'truss_recording', 'recorder_node',
                            ['-p', f'output:={mcap}', '-p', f'run_parameters_file:={params}',
                             '-p', f'run_metadata:={meta}', '-p', 'chunk_size:=32768',
                             '-p', f'last_step:={plant.steps_for_periods(PERIODS) - 1}'],

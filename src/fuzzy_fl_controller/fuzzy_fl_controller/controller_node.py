@@ -15,7 +15,7 @@ Subscribes ``/truss/state``, publishes ``/truss/force_command`` and
   again, without a second control (or adaptation) step. The executor thread receives the
   states and serves parameters and diagnostics.
 
-Safety (:mod:`fuzzy_fl_controller.safety`): a non-finite state or one outside
+Safety (:mod:`fuzzy_fl_controller.core.safety`): a non-finite state or one outside
 ``state_bounds`` is rejected; a lockstep request carrying it is answered with the safe command
 (zero force, the reason in the status's ``fault``), and in realtime it does not count as a
 fresh state. In realtime, while no valid state came for ``state_timeout`` wall seconds the
@@ -25,7 +25,7 @@ unless the states had lapsed (a restarted plant starts again at step 0). Every r
 input is counted; the counters go to ``/diagnostics`` every second and to the log at
 shutdown.
 
-A lifecycle node (:mod:`truss_plant.managed_node`): configure builds the control law and
+A lifecycle node (:mod:`truss_runtime.managed_node`): configure builds the control law and
 the topics, activate starts answering (lockstep) or the control loop (realtime), and an
 inactive controller publishes no commands (the plant's watchdog then applies
 ``safe_force``). A fault (an exception in a tick or a callback, a control thread that died)
@@ -44,17 +44,17 @@ from typing import Optional
 from rclpy.clock import Clock, ClockType
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
-from fuzzy_fl_controller.control_law import (CONTROLLER_PARAMS, ControlOutput,
+from fuzzy_fl_controller.core.control_law import (CONTROLLER_PARAMS, ControlOutput,
                                              ControllerConfig, FuzzyFeedbackLinearization)
-from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
-from fuzzy_fl_controller.safety import SafeController
-from truss_plant.managed_node import ManagedNode
-from truss_plant.parameters import pick
-from truss_plant.node_runtime import spin_node
-from truss_plant.rate_loop import RateLoop
-from truss_plant.topics import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.core.safety import SafeController
+from truss_runtime.managed_node import ManagedNode
+from truss_runtime.params import pick
+from truss_runtime.spin import spin_node
+from truss_runtime.rate_loop import RateLoop
+from truss_runtime.contract import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
                                 STATUS_TOPIC, FlowControlledPublisher, stamp_to_ns)
-from truss_plant.watchdog import Watchdog
+from truss_runtime.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
 SAFE_COMMAND_ACK_TIMEOUT = 0.25  # s: the fault path's safe command waits for its readers
@@ -223,7 +223,7 @@ class RealtimeControl:
         return self.latest_state.step if self.latest_state is not None else None
 
 
-TIME_MODES = {'lockstep': LockstepControl, 'realtime': RealtimeControl}
+TIMING = {'lockstep': LockstepControl, 'realtime': RealtimeControl}     # by time_mode
 
 
 class FuzzyFLControllerNode(ManagedNode):
@@ -236,7 +236,7 @@ class FuzzyFLControllerNode(ManagedNode):
         self.lock = threading.Lock()
         self.counters = dict(commands=0, repeated_requests=0, saturated=0,
                              **{k: 0 for k in FAULT_COUNTERS})
-        self.mode = None
+        self.timing = None
         self.command_pub = self.status_pub = self.state_sub = None
         self.controller = self.safe = None
         self.parameter_generation = 0     # counts run-time parameter changes
@@ -256,7 +256,7 @@ class FuzzyFLControllerNode(ManagedNode):
         self.newest_stamp_ns = -1
         self.last_command = None
         lockstep = p['time_mode'] == 'lockstep'
-        self.mode = TIME_MODES[p['time_mode']](self)
+        self.timing = TIMING[p['time_mode']](self)
         self.command_pub = FlowControlledPublisher(
             self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS), wait=lockstep)
         self.status_pub = FlowControlledPublisher(
@@ -269,7 +269,7 @@ class FuzzyFLControllerNode(ManagedNode):
             f'{self.controller.config.control_period:.6g} tau')
 
     def activate(self) -> None:
-        self.mode.start()
+        self.timing.start()
 
     def deactivate(self) -> None:
         """Stop controlling; after a fault, one safe command where it can be published.
@@ -281,10 +281,10 @@ class FuzzyFLControllerNode(ManagedNode):
         heartbeat (every 50 ms with config/fastdds_profiles.xml; Fast DDS's default 3 s
         would make the wait run out).
         """
-        if self.mode is None:
+        if self.timing is None:
             return
-        step = self.mode.fault_step()
-        self.mode.stop()
+        step = self.timing.fault_step()
+        self.timing.stop()
         if self.fault_reason is not None and step is not None and self.command_pub:
             try:
                 self.publish_output(self.safe.safe('controller_fault'), step,
@@ -303,10 +303,10 @@ class FuzzyFLControllerNode(ManagedNode):
         if self.state_sub is not None:
             self.destroy_subscription(self.state_sub)
         self.command_pub = self.status_pub = self.state_sub = None
-        self.mode = None
+        self.timing = None
 
     def loops(self) -> list:
-        return self.mode.loops() if self.mode is not None else []
+        return self.timing.loops() if self.timing is not None else []
 
     def apply_changes(self, changes: dict) -> None:
         with self.lock:
@@ -319,8 +319,8 @@ class FuzzyFLControllerNode(ManagedNode):
 
     # --- states -------------------------------------------------------------------------
     def _on_state(self, msg: TrussState) -> None:
-        if self.active and self.mode is not None:
-            self.mode.on_state(msg)
+        if self.active and self.timing is not None:
+            self.timing.on_state(msg)
 
     def take_state(self, msg: TrussState) -> None:
         """Check a state (bounds, order) and hand it to the time mode."""
@@ -333,7 +333,7 @@ class FuzzyFLControllerNode(ManagedNode):
                 f'rejected the state of step {msg.step} (x = {msg.x}, x_dot = {msg.x_dot}): '
                 f"{fault.replace('_', ' ')}; {self.counters[key]} so far",
                 throttle_duration_sec=1.0)
-            self.mode.on_rejected(msg)
+            self.timing.on_rejected(msg)
             return
         stamp_ns = stamp_to_ns(msg.header.stamp)
         older = msg.step < self.newest_step or stamp_ns < self.newest_stamp_ns
@@ -351,7 +351,7 @@ class FuzzyFLControllerNode(ManagedNode):
             self.get_logger().info('fresh states are back: controlling again')
         self.newest_step = msg.step
         self.newest_stamp_ns = stamp_ns
-        self.mode.on_accepted(msg)
+        self.timing.on_accepted(msg)
 
     # --- commands -----------------------------------------------------------------------
     def control(self, state: TrussState, stamp) -> ControlOutput:

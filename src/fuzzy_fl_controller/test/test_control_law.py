@@ -2,10 +2,10 @@
 
 import pytest
 
-from fuzzy_fl_controller.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
+from fuzzy_fl_controller.core.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
                                              gains)
-from truss_plant.model import restoring_force
-from truss_plant.parameters import ParameterError
+from truss_plant.core.model import restoring_force
+from truss_runtime.params import ParameterError
 
 
 def test_binomial_gains():
@@ -98,8 +98,8 @@ def test_config_round_trips_through_its_parameter_dict():
 
 def test_law_functions_take_floats_and_arrays_alike():
     import numpy as np
-    from fuzzy_fl_controller import fuzzy
-    from fuzzy_fl_controller.control_law import adapt, gains, saturate
+    from fuzzy_fl_controller.core import fuzzy
+    from fuzzy_fl_controller.core.control_law import adapt, gains, saturate
     centers = [-0.1, -0.05, -0.002, 0.002, 0.05, 0.1]
     s = np.array([-0.3, -0.1, -0.07, -0.002, 0.0, 0.001, 0.05, 0.09, 0.1, 0.4])
     r, w = fuzzy.rule_interval(s, centers)

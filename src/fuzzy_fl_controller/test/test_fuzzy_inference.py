@@ -2,8 +2,8 @@
 
 import pytest
 
-from fuzzy_fl_controller.control_law import PAPER_CENTERS
-from fuzzy_fl_controller.fuzzy import activations, check_centers, infer
+from fuzzy_fl_controller.core.control_law import PAPER_CENTERS
+from fuzzy_fl_controller.core.fuzzy import activations, check_centers, infer
 
 
 @pytest.mark.parametrize('s', [-1.0, -0.1, -0.07, -0.002, -0.001, 0.0, 0.0015, 0.05, 0.09,

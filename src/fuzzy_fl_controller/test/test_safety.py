@@ -5,11 +5,11 @@ import math
 from hypothesis import given, settings, strategies as st
 import pytest
 
-from fuzzy_fl_controller.control_law import FuzzyFeedbackLinearization, MODES
-from fuzzy_fl_controller.node_parameters import CONTROLLER_NODE_PARAMS
-from fuzzy_fl_controller.safety import SafeController, state_fault
-from truss_plant.node_parameters import DRIVER_NODE_PARAMS
-from truss_plant.parameters import ParameterError, validate
+from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization, MODES
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.core.safety import SafeController, state_fault
+from truss_plant.parameters import DRIVER_NODE_PARAMS
+from truss_runtime.params import ParameterError, validate
 
 BOUNDS = (-1.5, 1.5, -20.0, 20.0)
 finite_in_bounds = st.tuples(st.floats(BOUNDS[0], BOUNDS[1]), st.floats(BOUNDS[2], BOUNDS[3]))

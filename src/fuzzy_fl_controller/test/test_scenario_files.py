@@ -2,9 +2,9 @@
 
 import pytest
 
-from fuzzy_fl_controller.scenario import (ParameterFileError, apply_overrides,
-                                          load_parameter_file, node_parameters,
-                                          parse_parameter_tree, to_parameter_yaml)
+from truss_runtime.param_files import (ParameterFileError, apply_overrides,
+                                        load_parameter_file, node_parameters,
+                                        parse_parameter_tree, to_parameter_yaml)
 import yaml
 
 

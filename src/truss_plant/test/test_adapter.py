@@ -4,11 +4,11 @@ import math
 
 import pytest
 
-from truss_plant.adapter import (Imperfections, SimulatedTruss, TrussAdapter, quantize)
-from truss_plant.integrator import TrussSimulator
-from truss_plant.model import PlantConfig
-from truss_plant.parameters import ParameterError
-from truss_plant.watchdog import Watchdog
+from truss_plant.hardware.adapter import (Imperfections, SimulatedTruss, TrussAdapter, quantize)
+from truss_plant.core.integrator import TrussSimulator
+from truss_plant.core.model import PlantConfig
+from truss_runtime.params import ParameterError
+from truss_runtime.watchdog import Watchdog
 
 CONFIG = PlantConfig.from_dict({})
 
@@ -98,10 +98,10 @@ def test_the_rig_side_and_the_core_import_no_rclpy():
     """truss_device runs as firmware would, without ROS; the numerical core is rclpy-free."""
     import subprocess
     import sys
-    modules = ('truss_plant.model', 'truss_plant.integrator', 'truss_plant.plant_batch',
-               'truss_plant.chaos', 'truss_plant.adapter', 'truss_plant.watchdog',
-               'truss_plant.protocol', 'truss_plant.udp_adapter', 'truss_plant.scheduling',
-               'truss_plant.device')
+    modules = ('truss_plant.core.model', 'truss_plant.core.integrator', 'truss_plant.core.batch',
+               'truss_plant.core.chaos', 'truss_plant.hardware.adapter', 'truss_runtime.watchdog',
+               'truss_plant.hardware.protocol', 'truss_plant.hardware.udp', 'truss_runtime.scheduling',
+               'truss_plant.hardware.device')
     code = ('import sys\n' + ''.join(f'import {m}\n' for m in modules)
             + "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,

@@ -7,8 +7,8 @@ import zlib
 from hypothesis import given, strategies as st
 import pytest
 
-from truss_plant import protocol
-from truss_plant.protocol import (ACTUATOR, FLAG_COMMAND_STALE, SENSOR, ProtocolError,
+from truss_plant.hardware import protocol
+from truss_plant.hardware.protocol import (ACTUATOR, FLAG_COMMAND_STALE, SENSOR, ProtocolError,
                                   SensorSample, decode, encode_actuator, encode_sensor)
 
 finite = st.floats(allow_nan=False, allow_infinity=False)

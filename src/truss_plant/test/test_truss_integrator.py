@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from truss_plant.chaos import largest_lyapunov_exponent, poincare_section
-from truss_plant.integrator import TrussSimulator, rk4_step
-from truss_plant.model import PlantConfig, TrussParams, unforced_equilibria
+from truss_plant.core.chaos import largest_lyapunov_exponent, poincare_section
+from truss_plant.core.integrator import TrussSimulator, rk4_step
+from truss_plant.core.model import PlantConfig, TrussParams, unforced_equilibria
 
 
 def test_rk4_is_fourth_order():

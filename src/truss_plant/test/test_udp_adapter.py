@@ -13,12 +13,12 @@ import time
 
 import pytest
 
-from truss_plant import protocol
-from truss_plant.adapter import AdapterError
-from truss_plant.integrator import rk4_step
-from truss_plant.model import PlantConfig
-from truss_plant.protocol import SensorSample
-from truss_plant.udp_adapter import UdpTruss
+from truss_plant.hardware import protocol
+from truss_plant.hardware.adapter import AdapterError
+from truss_plant.core.integrator import rk4_step
+from truss_plant.core.model import PlantConfig
+from truss_plant.hardware.protocol import SensorSample
+from truss_plant.hardware.udp import UdpTruss
 
 H = math.pi / 500.0
 PERIOD_NS = 1_000_000
@@ -282,7 +282,7 @@ def truss_device():
 
     def start(*args):
         proc = subprocess.Popen(
-            [sys.executable, '-m', 'truss_plant.device', '--port', '0', '--params-file',
+            [sys.executable, '-m', 'truss_plant.hardware.device', '--port', '0', '--params-file',
              PAPER_YAML, '--seconds-per-tau', repr(SECONDS_PER_TAU_1KHZ), *args],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         procs.append(proc)

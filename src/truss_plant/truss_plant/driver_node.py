@@ -2,11 +2,11 @@
 
 Same topics, messages, QoS, parameters and behaviour as ``plant_node`` (the node is
 :class:`truss_plant.plant_node.TrussPlantNode`, where all the ROS work lives); only the
-adapter differs. Here it is :class:`truss_plant.adapter.SimulatedTruss` with the hardware
+adapter differs. Here it is :class:`truss_plant.hardware.adapter.SimulatedTruss` with the hardware
 imperfections of ``ADAPTER_PARAMS`` (sensor noise, quantization, measurement latency,
 actuator saturation and lag), so the controller can be tried against sensing and actuation
 as real hardware brings them; with ``adapter:=udp`` it is
-:class:`truss_plant.udp_adapter.UdpTruss`, a real transport to the rig emulator
+:class:`truss_plant.hardware.udp.UdpTruss`, a real transport to the rig emulator
 ``truss_device`` (parameters ``UDP_PARAMS``)::
 
     ros2 run truss_plant driver_node --ros-args --params-file config/paper.yaml \\
@@ -14,7 +14,7 @@ as real hardware brings them; with ``adapter:=udp`` it is
 
 To drive a real truss:
 
-1. subclass :class:`truss_plant.adapter.TrussAdapter`: ``read()`` samples the sensors and
+1. subclass :class:`truss_plant.hardware.adapter.TrussAdapter`: ``read()`` samples the sensors and
    returns a ``Measurement`` (x = X/L0, dx/dtau and the actuator force applied, all
    nondimensional), ``write(force)`` commands the actuator, ``open()`` connects (called at
    configure), ``close()`` leaves it at zero force (cleanup, shutdown, on_error),
@@ -29,13 +29,13 @@ To drive a real truss:
    ``scripts/check_plant`` before the controller is connected (docs/interface.md).
 """
 
-from truss_plant.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss, TrussAdapter
-from truss_plant.model import PLANT_PARAMS, PlantConfig
-from truss_plant.node_parameters import DRIVER_ADAPTER_PARAMS
-from truss_plant.parameters import pick
+from truss_plant.hardware.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss, TrussAdapter
+from truss_plant.core.model import PLANT_PARAMS, PlantConfig
+from truss_plant.parameters import DRIVER_ADAPTER_PARAMS
+from truss_runtime.params import pick
 from truss_plant.plant_node import TrussPlantNode
-from truss_plant.node_runtime import spin_node
-from truss_plant.udp_adapter import UdpTruss
+from truss_runtime.spin import spin_node
+from truss_plant.hardware.udp import UdpTruss
 
 
 def make_adapter(params: dict) -> TrussAdapter:

@@ -1,182 +1,60 @@
-"""Declarative parameter specifications shared by the core, the nodes and the docs.
+"""Parameters of the plant-side nodes beyond the physical model: handshake, safety, adapter.
 
-One :class:`ParamSpec` per ROS parameter holds its name, type, default, description and
-accepted range. The core validates values with it, the nodes build their
-``ParameterDescriptor`` from it, and the README parameter table is generated from it, so the
-three can never disagree. Nothing here imports rclpy.
+Pure data (no rclpy): the offline tools validate a parameter file with the same lists the
+nodes declare. The timing parameters both loop nodes share are in :mod:`truss_runtime.timing`.
 """
 
-from dataclasses import dataclass
-import math
-from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+from truss_plant.core.model import PLANT_PARAMS
+from truss_plant.hardware.adapter import ADAPTER_PARAMS
+from truss_plant.hardware.udp import UDP_PARAMS
+from truss_runtime.params import BOOL, DOUBLE, INTEGER, STRING, ParamSpec
+from truss_runtime.timing import AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS
 
-DOUBLE = 'double'
-DOUBLE_ARRAY = 'double[]'
-STRING_ARRAY = 'string[]'
-INTEGER = 'integer'
-STRING = 'string'
-BOOL = 'bool'
+PLANT_NODE = 'truss_plant'             # the node name of plant_node and driver_node
 
+ACK_TIMEOUT_DEFAULT = 1.0        # s: the plant's ack_timeout (the bench replica's too)
 
-class ParameterError(ValueError):
-    """A parameter value that is not accepted; the message names parameter, value and range."""
+PLANT_NODE_ONLY_PARAMS = [
+    ParamSpec('periods', DOUBLE, 0.0, 'Forcing periods 2 pi/Omega to simulate, then stop '
+              'stepping (0: run until shut down).', minimum=0.0, read_only=True),
+    ParamSpec('shutdown_when_done', BOOL, False, 'Exit (code 0) once the configured periods '
+              'are simulated, instead of idling until shut down.', read_only=True),
+    ParamSpec('lockstep_timeout', DOUBLE, 1.0, 'Lockstep: wall seconds to wait for the command '
+              'answering a control instant; then the step counts as timed out and the plant '
+              'goes on with safe_force.', minimum=0.0, exclusive_minimum=True),
+    ParamSpec('command_timeout', DOUBLE, 0.25, 'Realtime: wall seconds without a valid '
+              'command after which the plant applies safe_force, until commands return.',
+              minimum=0.0, exclusive_minimum=True),
+    ParamSpec('safe_force', DOUBLE, 0.0, 'Force applied when no valid command is available '
+              '(lockstep timeout, realtime command_timeout, before the first command).',
+              minimum=-1e3, maximum=1e3),
+    ParamSpec('command_limit', DOUBLE, 100.0, 'Commands with |force| above this are rejected '
+              '(counted as invalid), so a bad message cannot make the state non-finite; keep '
+              "the controller's force_limit below it.", minimum=0.0, exclusive_minimum=True),
+    ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
+              'topic to wait for before the first step (controller, recorder, ...).',
+              minimum=0, maximum=100, read_only=True),
+    ParamSpec('ack_timeout', DOUBLE, ACK_TIMEOUT_DEFAULT, 'With shutdown_when_done, before '
+              'the process exits: wall seconds to wait until every subscriber has '
+              "acknowledged the last states (the publisher's wait_for_all_acked; readers "
+              "acknowledge on the writer's heartbeat, every 50 ms with "
+              'config/fastdds_profiles.xml, 3 s without), so that a slow reader such as a '
+              'recorder still gets them; 0: exit at once.', minimum=0.0),
+    ParamSpec('publish_clock', BOOL, True, 'Publish /clock (simulation time) with the state of '
+              'every control instant.',
+              read_only=True),
+    THREAD_PRIORITY,
+    AUTOSTART,
+]
 
-    def __init__(self, name: str, value: Any, accepted: str):
-        super().__init__(f"parameter '{name}' = {value!r} is invalid: {accepted}")
-        self.name = name
-        self.value = value
-        self.accepted = accepted
+PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS
 
+ADAPTERS = ('simulated', 'udp')
+ADAPTER_CHOICE = ParamSpec('adapter', STRING, 'simulated', "driver_node: 'simulated' (the "
+                           'simulated truss with the hardware imperfections below) or '
+                           "'udp' (a rig such as truss_device on UDP, device_address).",
+                           choices=ADAPTERS, read_only=True)
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """Specification of one parameter.
-
-    ``minimum``/``maximum`` bound a number or every element of an array; ``exclusive_minimum``
-    makes the lower bound strict. ``length`` fixes an array's length. ``choices`` lists the
-    accepted strings. ``check`` is an extra predicate with ``check_text`` describing it.
-    ``read_only`` marks parameters whose change mid-run is unsafe.
-    """
-
-    name: str
-    type: str
-    default: Any
-    description: str
-    minimum: Optional[float] = None
-    maximum: Optional[float] = None
-    exclusive_minimum: bool = False
-    length: Optional[int] = None
-    min_length: Optional[int] = None
-    choices: Optional[Sequence[str]] = None
-    check: Optional[Callable[[Any], bool]] = None
-    check_text: str = ''
-    read_only: bool = False
-    symbol: str = ''
-
-    def accepted(self) -> str:
-        """Human-readable description of the accepted values."""
-        parts = []
-        if self.choices is not None:
-            parts.append('one of ' + ', '.join(repr(c) for c in self.choices))
-        else:
-            parts.append('an array of finite numbers' if self.type == DOUBLE_ARRAY
-                         else 'an array of strings' if self.type == STRING_ARRAY
-                         else f'a finite {self.type}' if self.type in (DOUBLE, INTEGER)
-                         else f'a {self.type}')
-        if self.length is not None:
-            parts.append(f'of length {self.length}')
-        if self.min_length is not None:
-            parts.append(f'of length >= {self.min_length}')
-        lo = hi = None
-        if self.minimum is not None:
-            lo = f"{'>' if self.exclusive_minimum else '>='} {self.minimum:g}"
-        if self.maximum is not None:
-            hi = f'<= {self.maximum:g}'
-        bounds = ' and '.join(b for b in (lo, hi) if b)
-        if bounds:
-            parts.append(('with every element ' if self.type == DOUBLE_ARRAY else '') + bounds)
-        if self.check_text:
-            parts.append(self.check_text)
-        return ', '.join(parts)
-
-    def coerce(self, value: Any) -> Any:
-        """Return ``value`` converted to this parameter's type, or raise ParameterError."""
-        try:
-            result = self._coerce(value)
-        except (TypeError, ValueError):
-            hint = ''
-            if self.type == STRING and isinstance(value, bool):
-                hint = " (YAML reads unquoted off/on/yes/no as booleans: write 'off')"
-            raise ParameterError(self.name, value, self.accepted() + hint) from None
-        self._check_range(result, value)
-        return result
-
-    def _coerce(self, value: Any) -> Any:
-        if self.type == DOUBLE:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError
-            return float(value)
-        if self.type == INTEGER:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise TypeError
-            return int(value)
-        if self.type == STRING:
-            if not isinstance(value, str):
-                raise TypeError
-            return value
-        if self.type == BOOL:
-            if not isinstance(value, bool):
-                raise TypeError
-            return value
-        if self.type == STRING_ARRAY:
-            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
-                raise TypeError
-            items = list(value)
-            if not all(isinstance(v, str) for v in items):
-                raise TypeError
-            return items
-        if self.type == DOUBLE_ARRAY:
-            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
-                raise TypeError
-            items = list(value)
-            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in items):
-                raise TypeError
-            return [float(v) for v in items]
-        raise ValueError(f'unknown parameter type {self.type}')
-
-    def out_of_range(self, value):
-        """True where a number is not finite or outside [minimum, maximum] (the range check).
-
-        Plain comparisons: ``value`` is a float or a numpy array (then an element-wise mask);
-        the single range check of the nodes, the parameter files and the batch engine.
-        """
-        bad = (value != value) | (value == math.inf) | (value == -math.inf)
-        if self.minimum is not None:
-            bad = bad | (value < self.minimum)
-            if self.exclusive_minimum:
-                bad = bad | (value == self.minimum)
-        if self.maximum is not None:
-            bad = bad | (value > self.maximum)
-        return bad
-
-    def _check_range(self, result: Any, original: Any) -> None:
-        def fail():
-            raise ParameterError(self.name, original, self.accepted())
-
-        if self.choices is not None and result not in self.choices:
-            fail()
-        numbers = result if self.type == DOUBLE_ARRAY else (
-            [result] if self.type in (DOUBLE, INTEGER) else [])
-        if any(self.out_of_range(v) for v in numbers):
-            fail()
-        if self.length is not None and len(result) != self.length:
-            fail()
-        if self.min_length is not None and len(result) < self.min_length:
-            fail()
-        if self.check is not None and not self.check(result):
-            fail()
-
-
-def validate(specs: Sequence[ParamSpec], values: Mapping[str, Any],
-             owner: str = 'node') -> dict:
-    """Validate ``values`` against ``specs``; fill defaults, reject unknown names.
-
-    Returns a new dict with every specified parameter, coerced to its type.
-    """
-    by_name = {spec.name: spec for spec in specs}
-    unknown = sorted(set(values) - set(by_name))
-    if unknown:
-        raise ParameterError(unknown[0], values[unknown[0]],
-                             f'not a parameter of {owner}; known: ' + ', '.join(sorted(by_name)))
-    return {spec.name: spec.coerce(values.get(spec.name, spec.default)) for spec in specs}
-
-
-def pick(specs: Sequence[ParamSpec], values: Mapping[str, Any]) -> dict:
-    """The entries of ``values`` that ``specs`` name."""
-    names = {spec.name for spec in specs}
-    return {k: v for k, v in values.items() if k in names}
-
-
-def strictly_increasing(values: Sequence[float]) -> bool:
-    """True if every element is larger than the one before it."""
-    return all(a < b for a, b in zip(values, values[1:]))
+# driver_node (the driver template) declares the adapters' parameters too
+DRIVER_ADAPTER_PARAMS = [ADAPTER_CHOICE] + ADAPTER_PARAMS + UDP_PARAMS
+DRIVER_NODE_PARAMS = PLANT_NODE_PARAMS + DRIVER_ADAPTER_PARAMS

@@ -1,6 +1,6 @@
 """``truss_plant`` node: the plant side of the loop, around a :class:`TrussAdapter`.
 
-All ROS work is here, all I/O behind the adapter (:mod:`truss_plant.adapter`): this node
+All ROS work is here, all I/O behind the adapter (:mod:`truss_plant.hardware.adapter`): this node
 reads the adapter once per plant step (h = pi/(plant_rate_factor Omega)), publishes every
 sample on ``/truss/state`` (and ``/clock``), and writes the latest valid force command to
 the adapter (zero-order hold). ``plant_node`` runs it with the exact simulated truss;
@@ -31,7 +31,7 @@ clock at publication (wall time, or ``/clock`` under ``use_sim_time``: the plant
 simulation time. Each mode is a strategy object (:class:`LockstepStepping`,
 :class:`RealtimeStepping`).
 
-A lifecycle node (:mod:`truss_plant.managed_node`): configure makes and opens the adapter,
+A lifecycle node (:mod:`truss_runtime.managed_node`): configure makes and opens the adapter,
 activate steps, deactivate writes ``safe_force`` and stops (the adapter is kept), cleanup
 closes it; any exception of the adapter or a tick is a fault (``safe_force`` where
 possible, ``/diagnostics`` ERROR, on_error).
@@ -48,16 +48,16 @@ from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ForceCommand, TrussState
 
-from truss_plant.adapter import SimulatedTruss, TrussAdapter
-from truss_plant.managed_node import ManagedNode
-from truss_plant.model import PLANT_PARAMS, PlantConfig, decimation
-from truss_plant.node_parameters import PLANT_NODE_PARAMS
-from truss_plant.parameters import ParamSpec, pick
-from truss_plant.node_runtime import spin_node, StartupError
-from truss_plant.rate_loop import RateLoop
-from truss_plant.topics import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
+from truss_plant.hardware.adapter import SimulatedTruss, TrussAdapter
+from truss_runtime.managed_node import ManagedNode
+from truss_plant.core.model import PLANT_PARAMS, PlantConfig, decimation
+from truss_plant.parameters import PLANT_NODE_PARAMS
+from truss_runtime.params import ParamSpec, pick
+from truss_runtime.spin import spin_node, StartupError
+from truss_runtime.rate_loop import RateLoop
+from truss_runtime.contract import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
                                 finite, FlowControlledPublisher, stamp_from_tau)
-from truss_plant.watchdog import Watchdog
+from truss_runtime.watchdog import Watchdog
 
 
 FAULT_COUNTERS = ('commands_ignored', 'commands_invalid', 'commands_out_of_order', 'timeouts',
@@ -265,7 +265,7 @@ class RealtimeStepping:
         node.counters['commands_applied'] += 1
 
 
-TIME_MODES = {'lockstep': LockstepStepping, 'realtime': RealtimeStepping}
+STEPPING = {'lockstep': LockstepStepping, 'realtime': RealtimeStepping}   # by time_mode
 
 
 class TrussPlantNode(ManagedNode):
@@ -284,7 +284,7 @@ class TrussPlantNode(ManagedNode):
                              resent=0, late_cycles=0, command_lapses=0)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.adapter: Optional[TrussAdapter] = None
-        self.mode = None
+        self.stepping = None
         self.state_pub = self.clock_pub = self.command_sub = None
         self.gate = None
         self.dropped_before = self.retries_before = 0
@@ -325,7 +325,7 @@ class TrussPlantNode(ManagedNode):
         self.next_progress = 0
         self.wall_period = self.h * p['seconds_per_tau']
         adapter.write(p['safe_force'])
-        self.mode = TIME_MODES[p['time_mode']](self)
+        self.stepping = STEPPING[p['time_mode']](self)
         self.state_pub = FlowControlledPublisher(
             self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
             wait=p['time_mode'] == 'lockstep')
@@ -352,8 +352,8 @@ class TrussPlantNode(ManagedNode):
         if self.gate is not None:
             self.destroy_timer(self.gate)
             self.gate = None
-        if self.mode is not None:
-            self.mode.stop()
+        if self.stepping is not None:
+            self.stepping.stop()
         self.started = False
         if self.adapter is not None:
             try:
@@ -373,7 +373,7 @@ class TrussPlantNode(ManagedNode):
         if self.command_sub is not None:
             self.destroy_subscription(self.command_sub)
         self.state_pub = self.clock_pub = self.command_sub = None
-        self.mode = None
+        self.stepping = None
         if self.adapter is not None:
             try:
                 self.adapter.close()
@@ -382,7 +382,7 @@ class TrussPlantNode(ManagedNode):
             self.adapter = None
 
     def loops(self) -> list:
-        return self.mode.loops() if self.mode is not None else []
+        return self.stepping.loops() if self.stepping is not None else []
 
     def apply_changes(self, changes: dict) -> None:
         with self.command_lock:
@@ -407,7 +407,7 @@ class TrussPlantNode(ManagedNode):
         self.gate = None
         self.started = True
         self.get_logger().info('peers matched, stepping')
-        self.mode.start()
+        self.stepping.start()
 
     # --- publishing ---------------------------------------------------------------------
     def read_sample(self) -> None:
@@ -423,7 +423,7 @@ class TrussPlantNode(ManagedNode):
     def state_msg(self, request: bool) -> TrussState:
         """TrussState of the last sample, stamped by the time mode."""
         msg = TrussState()
-        msg.header.stamp = self.mode.stamp()
+        msg.header.stamp = self.stepping.stamp()
         msg.step = self.step_index
         msg.tau = self.tau
         msg.x = self.sample.x
@@ -449,7 +449,7 @@ class TrussPlantNode(ManagedNode):
     def finish(self) -> None:
         """The configured periods are simulated: stop stepping (and exit if asked)."""
         self.finished = True
-        self.mode.finished()
+        self.stepping.finished()
         c = dict(self.counters, **self._publisher_counters())
         self.get_logger().info(
             f"run complete: {self.step_index} steps, tau = {self.tau:.6g}; "
@@ -484,8 +484,8 @@ class TrussPlantNode(ManagedNode):
                 f"{self.params['command_limit']:g} ({msg.force}; "
                 f"{self.counters['commands_invalid']} so far)", throttle_duration_sec=1.0)
             return
-        if self.active and self.mode is not None:
-            self.mode.on_command(msg)
+        if self.active and self.stepping is not None:
+            self.stepping.on_command(msg)
 
 
 def main(args=None) -> int:

@@ -1,0 +1,117 @@
+"""Offline sampled closed loop: RK4 plant at 1000 Omega/pi, controller at 200 Omega/pi.
+
+The timing is the one the ROS lockstep mode reproduces: the plant publishes the state of
+every step k = 0 .. N-1; at every control instant (k a multiple of the decimation
+plant_rate_factor / control_rate_factor) the controller computes u from that state and the
+plant holds it (zero-order hold) over the next decimation steps.
+"""
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from fuzzy_fl_controller.core.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
+                                             error_dynamics, gains, nominal_dynamics)
+from fuzzy_fl_controller.core.metrics import theorem_metrics
+from truss_plant.core.integrator import TrussSimulator
+from truss_plant.core.model import PlantConfig, decimation, equation_of_motion, excitation
+
+
+@dataclass
+class Trajectory:
+    """Samples at every plant step k = 0 .. N-1, as the plant publishes them.
+
+    ``force[k]`` is the force applied up to the sample, over [tau_k-1, tau_k) (0 at k = 0):
+    what a state message reports, since at a control instant the state goes out before the
+    command that answers it. ``disturbance_estimate[k]`` is d_hat held over [tau_k, tau_k+1).
+    """
+
+    tau: np.ndarray
+    x: np.ndarray
+    x_dot: np.ndarray
+    force: np.ndarray
+    disturbance_estimate: np.ndarray
+
+
+def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> int:
+    """Check that plant and controller agree on Omega; return the decimation."""
+    c = controller.config
+    if c.omega != plant.truss.omega:
+        raise ValueError(f'controller omega = {c.omega:g} differs from plant omega = '
+                         f'{plant.truss.omega:g}: the control period is pi/(rate Omega), '
+                         'both nodes must use the same Omega')
+    return decimation(plant.plant_rate_factor, c.control_rate_factor)
+
+
+def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods: float,
+             progress: Optional[Callable[[int, int], None]] = None) -> Trajectory:
+    """Run the sampled closed loop for ``periods`` forcing periods from the initial state."""
+    n_dec = check_compatible(plant, controller)
+    n = plant.steps_for_periods(periods)
+    sim = TrussSimulator(plant)
+    x = np.empty(n)
+    v = np.empty(n)
+    u = np.empty(n)
+    d_hat = np.empty(n)
+    held_d_hat = 0.0
+    for k in range(n):
+        x[k], v[k], u[k] = sim.x, sim.x_dot, sim.last_step_force
+        if k % n_dec == 0:
+            out = controller.compute(sim.x, sim.x_dot)
+            sim.apply_force(out.force)
+            held_d_hat = out.disturbance_estimate
+            if progress is not None and k % (100 * n_dec) == 0:
+                progress(k, n)
+        d_hat[k] = held_d_hat
+        sim.step()
+    if progress is not None:
+        progress(n, n)
+    return Trajectory(np.arange(n) * sim.h, x, v, u, d_hat)
+
+
+def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):
+    """d = x'' - f_hat - u: everything the nominal model misses, excitation included.
+
+    d = [gamma sin(Omega tau) - xi x' - g(x)] - [-xi_hat x' - g_hat(x)] (the plant's
+    equation of motion at u = 0 minus control_law.nominal_dynamics); floats or arrays.
+    """
+    return (equation_of_motion(forcing, x, x_dot, 0.0, p)
+            - nominal_dynamics(x, x_dot, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat))
+
+
+def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
+                       controller: FuzzyFeedbackLinearization) -> np.ndarray:
+    """d(tau_k) of :func:`disturbance` at every sample of a trajectory."""
+    c = controller.config
+    return disturbance(excitation(traj.tau, plant.truss), traj.x, traj.x_dot, plant.truss,
+                       c.xi, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
+
+
+def theorem_numbers(traj: Trajectory, plant: PlantConfig,
+                    config: ControllerConfig) -> dict:
+    """Theorem 1 measured on a closed-loop trajectory (metrics.theorem_metrics).
+
+    The samples must be the steps k = 0 .. N - 1 of a run in the timing of :func:`simulate`
+    (a simulation, or the log of a simulated plant). d_hat is the controller's, replayed on
+    the samples at the control instants (a fresh controller of ``config``: for 'adaptive'
+    the same D_hat as in the run); x~'' is the plant's acceleration with the force applied
+    from the sample on, force[k + 1].
+    """
+    n_dec = decimation(plant.plant_rate_factor, config.control_rate_factor)
+    n = len(traj.x)
+    controller = FuzzyFeedbackLinearization(config)
+    d_hat = np.empty(n)
+    for k in range(0, n, n_dec):
+        d_hat[k:k + n_dec] = controller.compute(float(traj.x[k]),
+                                                float(traj.x_dot[k])).disturbance_estimate
+    forcing = excitation(traj.tau, plant.truss)
+    error = traj.x - config.x_desired[0]
+    error_dot = traj.x_dot - config.x_desired[1]
+    u_next = np.append(traj.force[1:], np.nan)
+    k0, k1 = gains(config.lam)
+    x_ddot = equation_of_motion(forcing, traj.x, traj.x_dot, u_next, plant.truss)
+    d = disturbance(forcing, traj.x, traj.x_dot, plant.truss, config.xi, config.theta,
+                    config.alpha2_hat, config.alpha3_hat, config.b)
+    return theorem_metrics(error, error_dot, d - d_hat,
+                           error_dynamics(x_ddot, error, error_dot, k0, k1), config.lam)

@@ -1,0 +1,60 @@
+"""TSK fuzzy inference on the combined tracking error s (the paper's fuzzy inference system).
+
+Rules: "If s is S_r then d_hat_r = D_hat_r", r = 1..N. The sets S_r are triangles with their
+peak at the centre C_r and feet at the neighbouring centres; the first and last sets are
+trapezoids that stay at 1 beyond the outer centres. Neighbouring sets cross at the centres,
+so the memberships sum to 1 and the normalised activations psi_r = w_r / sum(w) equal w_r.
+"""
+
+import bisect
+from typing import List, Sequence
+
+import numpy as np
+
+from truss_runtime.params import strictly_increasing
+
+
+def rule_interval(s, centers: Sequence[float]):
+    """(r, w): the rules r and r + 1 that fire at s, psi_r = 1 - w and psi_r+1 = w.
+
+    w = (s - C_r)/(C_r+1 - C_r) on [C_r, C_r+1); below C_1: (r, w) = (1, 0) (psi_1 = 1, the
+    left trapezoid), from C_N on: (N - 1, 1) (psi_N = 1), r counted from 0 here. ``s`` is a
+    float (r an int) or an array (r an integer array): the one definition of the activations
+    for the scalar controller and the batch engine.
+    """
+    n = len(centers)
+    if isinstance(s, np.ndarray):
+        c = np.asarray(centers, dtype=float)
+        r = np.searchsorted(c, s, side='right') - 1
+        np.clip(r, 0, n - 2, out=r)
+        w = (s - c[r]) / (c[r + 1] - c[r])
+        return r, np.clip(w, 0.0, 1.0, out=w)
+    if s <= centers[0]:
+        return 0, 0.0
+    if s >= centers[-1]:
+        return n - 2, 1.0
+    r = bisect.bisect_right(centers, s) - 1
+    return r, (s - centers[r]) / (centers[r + 1] - centers[r])
+
+
+def activations(s: float, centers: Sequence[float]) -> List[float]:
+    """Normalised rule activations Psi(s) = [psi_1(s), ..., psi_N(s)] (:func:`rule_interval`).
+
+    At most two neighbouring rules fire; between C_r and C_{r+1} the activations are linear
+    in s and sum to 1.
+    """
+    psi = [0.0] * len(centers)
+    r, w = rule_interval(s, centers)
+    psi[r] = 1.0 - w
+    psi[r + 1] = w
+    return psi
+
+
+def infer(psi: Sequence[float], outputs: Sequence[float]) -> float:
+    """TSK output d_hat(s) = D_hat^T Psi(s) (paper eq. dcvector)."""
+    return sum(p * d for p, d in zip(psi, outputs))
+
+
+def check_centers(centers: Sequence[float]) -> bool:
+    """True if the centres define a valid partition (at least two, strictly increasing)."""
+    return len(centers) >= 2 and strictly_increasing(centers)

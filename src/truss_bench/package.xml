@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>truss_bench</name>
+  <version>0.1.0</version>
+  <description>Benchmarks of the truss stack: middleware, lockstep, realtime, core, sweep and soak.</description>
+  <maintainer email="dev@truss-fuzzy-fl.invalid">truss-fuzzy-fl developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <buildtool_depend>ament_python</buildtool_depend>
+
+  <exec_depend>fuzzy_fl_controller</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>truss_bringup</exec_depend>
+  <exec_depend>truss_msgs</exec_depend>
+  <exec_depend>truss_plant</exec_depend>
+  <exec_depend>truss_runtime</exec_depend>
+  <exec_depend>truss_studies</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,138 @@
+"""Chaos indicators of the uncontrolled truss: largest Lyapunov exponent, Poincare section.
+
+Each indicator is written once, for floats (one truss) and for arrays of shape (M,) (a
+:class:`PlantBatch` of M parameter sets): :func:`_stroboscopic`, :func:`_benettin`; the
+single-configuration functions run them in floats (a batch of one, in arrays of one, is
+many times slower). The plant is :func:`truss_plant.core.integrator.rk4_step`, the variational
+equation uses :func:`truss_plant.core.model.restoring_force_and_stiffness`.
+"""
+
+import math
+from typing import Callable, Iterator, List, Optional, Tuple
+
+import numpy as np
+
+from truss_plant.core.integrator import rk4_step
+from truss_plant.core.model import PlantConfig, excitation, restoring_force_and_stiffness
+from truss_plant.core.batch import PlantBatch
+
+Progress = Callable[[int, int], None]
+
+
+def tangent_rk4_step(tau: float, x, v, dx, dv, h: float, p):
+    """RK4 step of the truss together with its variational equation (floats or arrays).
+
+    x' = v, v' = gamma sin(Omega tau) - xi v - g(x);  dx' = dv,  dv' = -xi dv - g'(x) dx
+    (linearisation of the nondimensional motion, u = 0).
+    """
+    def f(t, x, v, dx, dv):
+        g, k = restoring_force_and_stiffness(x, p.theta, p.alpha2, p.alpha3, p.b)
+        return v, excitation(t, p) - p.xi * v - g, dv, -p.xi * dv - k * dx
+
+    hh = 0.5 * h
+    a = f(tau, x, v, dx, dv)
+    b = f(tau + hh, x + hh * a[0], v + hh * a[1], dx + hh * a[2], dv + hh * a[3])
+    c = f(tau + hh, x + hh * b[0], v + hh * b[1], dx + hh * b[2], dv + hh * b[3])
+    d = f(tau + h, x + h * c[0], v + h * c[1], dx + h * c[2], dv + h * c[3])
+    s = h / 6.0
+    return (x + s * (a[0] + 2.0 * b[0] + 2.0 * c[0] + d[0]),
+            v + s * (a[1] + 2.0 * b[1] + 2.0 * c[1] + d[1]),
+            dx + s * (a[2] + 2.0 * b[2] + 2.0 * c[2] + d[2]),
+            dv + s * (a[3] + 2.0 * b[3] + 2.0 * c[3] + d[3]))
+
+
+def _stroboscopic(p, x, v, spp: int, h: float, periods: int, transient_periods: int,
+                  progress: Optional[Progress] = None) -> Iterator[tuple]:
+    """(x, x') at tau = 2 pi n / Omega for n = transient_periods + 1 .. transient_periods +
+    periods, u = 0: floats (one truss, ``p`` a TrussParams) or arrays of shape (M,) (``p`` a
+    PlantBatch), as :func:`rk4_step` takes them."""
+    k = 0
+    total = transient_periods + periods
+    for n in range(total):
+        for _ in range(spp):
+            x, v = rk4_step(k * h, x, v, 0.0, h, p)
+            k += 1
+        if n >= transient_periods:
+            yield x, v
+        if progress is not None:
+            progress(n + 1, total)
+
+
+def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_periods: int,
+              hypot: Callable, log: Callable, progress: Optional[Progress] = None):
+    """Benettin's method, written once for floats (``math`` hypot and log) and arrays
+    (``numpy``'s): ``transient_periods`` periods of RK4, then the truss with its variational
+    equation (:func:`tangent_rk4_step`), the tangent vector (dx, dv) renormalised once per
+    forcing period; lambda_1 = sum(log |(dx, dv)|) / (periods 2 pi / Omega)."""
+    k = 0
+    total = transient_periods + periods
+    for n in range(transient_periods):
+        for _ in range(spp):
+            x, v = rk4_step(k * h, x, v, 0.0, h, p)
+            k += 1
+        if progress is not None:
+            progress(n + 1, total)
+    log_sum = 0.0 * dx                      # a float or an array, as the tangent vector
+    for n in range(periods):
+        for _ in range(spp):
+            x, v, dx, dv = tangent_rk4_step(k * h, x, v, dx, dv, h, p)
+            k += 1
+        norm = hypot(dx, dv)
+        log_sum += log(norm)
+        dx = dx / norm
+        dv = dv / norm
+        if progress is not None:
+            progress(transient_periods + n + 1, total)
+    return log_sum / (periods * spp * h)
+
+
+def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
+                   progress: Optional[Progress] = None) -> Tuple[np.ndarray, np.ndarray]:
+    """Stroboscopic map of M uncontrolled trusses: (x, x') at tau = 2 pi n / Omega.
+
+    Returns (x, x'), each of shape (M, periods), for n = transient_periods + 1 ..
+    transient_periods + periods (u = 0). The bifurcation diagram is x against the parameter
+    that varies across the batch (gamma).
+    """
+    xs = np.empty((len(plant), periods))
+    vs = np.empty((len(plant), periods))
+    for j, (x, v) in enumerate(_stroboscopic(
+            plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
+            plant.steps_per_period, plant.step_size, periods, transient_periods, progress)):
+        xs[:, j] = x
+        vs[:, j] = v
+    return xs, vs
+
+
+def largest_lyapunov_batch(plant: PlantBatch, periods: int, transient_periods: int = 10,
+                           progress: Optional[Progress] = None) -> np.ndarray:
+    """Largest Lyapunov exponent per unit tau of M uncontrolled trusses, shape (M,)
+    (:func:`_benettin`, the tangent vector starting at (1, 0))."""
+    m = len(plant)
+    return _benettin(plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
+                     np.ones(m), np.zeros(m), plant.steps_per_period, plant.step_size,
+                     periods, transient_periods, np.hypot, np.log, progress)
+
+
+def _one(config: PlantConfig) -> tuple:
+    """(truss, x0, x0', steps per period, h) of one configuration, in floats."""
+    x, v = config.initial_state
+    return (config.truss, float(x), float(v), config.steps_for_periods(1),
+            config.step_size)
+
+
+def largest_lyapunov_exponent(config: PlantConfig, periods: int,
+                              transient_periods: int = 10) -> float:
+    """Largest Lyapunov exponent per unit tau of one truss: :func:`_benettin` in floats (the
+    batch's arithmetic, without the cost of arrays of one)."""
+    p, x, v, spp, h = _one(config)
+    return float(_benettin(p, x, v, 1.0, 0.0, spp, h, periods, transient_periods,
+                           math.hypot, math.log))
+
+
+def poincare_section(config: PlantConfig, periods: int,
+                     transient_periods: int = 0) -> List[Tuple[float, float]]:
+    """Stroboscopic map of one uncontrolled truss: (x, x') at tau = 2 pi n / Omega, in
+    floats (bit for bit a row of :func:`poincare_batch`)."""
+    p, x, v, spp, h = _one(config)
+    return list(_stroboscopic(p, x, v, spp, h, periods, transient_periods))

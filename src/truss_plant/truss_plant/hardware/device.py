@@ -1,0 +1,341 @@
+"""``truss_device``: an emulator of the truss rig's firmware on UDP (plain Python, no rclpy).
+
+It runs the truss in real time with the core model (:class:`TrussSimulator`, RK4 with the
+force held over each step) and speaks :mod:`truss_plant.hardware.protocol`:
+
+* every plant step h (wall period h * seconds_per_tau on its own monotonic clock, an
+  absolute schedule) it sends the SENSOR packet of sample k (sequence k) to its driver;
+* the driver is whoever sent the newest valid ACTUATOR packet (its address; a new session of
+  a driver is taken at once). Before the first one the device runs but sends nothing;
+* it holds the force of the newest ACTUATOR packet (older or repeated sequences are counted
+  and ignored) over each step, but only while that packet is at most ``--command-timeout``
+  wall seconds old, measured from its arrival (the kernel's receive timestamp): when commands
+  stop, the device applies zero force itself, as an amplifier does, flags the samples
+  (``FLAG_COMMAND_STALE``) and says so once per outage;
+* when it falls behind (the process was stopped, the machine busy) it catches up whole steps
+  first, with the command it held, its age judged at each step's own time (so the force of a
+  command from before a stall ends one timeout into it, as an amplifier's watchdog would
+  end it), and only then takes the commands that queued meanwhile; more than
+  ``MAX_CATCH_UP`` behind, it starts its schedule again;
+* a datagram that is not a valid packet, or a command above ``--command-limit``, is counted
+  and ignored.
+
+Each start is a new session (a random 32-bit id), sequence from 0, which a driver recognises
+as a restart. The parameters of the truss come from ``--params-file`` (a ROS parameter file:
+``/**`` then ``truss_plant``, as the plant node reads it) and the options named after them.
+It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with a summary.
+"""
+
+import argparse
+import math
+import secrets
+import select
+import signal
+import socket
+import struct
+import sys
+import time
+from typing import Callable, Optional, Tuple
+
+import yaml
+
+from truss_plant.core.integrator import TrussSimulator
+from truss_plant.core.model import PLANT_PARAMS, PlantConfig
+from truss_runtime.timing import TIMING_PARAMS
+from truss_runtime.params import DOUBLE_ARRAY, ParameterError, validate
+from truss_runtime.scheduling import set_thread_priority
+from truss_plant.hardware import protocol
+
+DEFAULT_PORT = 9870
+SECONDS_PER_TAU = next(s for s in TIMING_PARAMS if s.name == 'seconds_per_tau')
+DEVICE_PARAMS = PLANT_PARAMS + [SECONDS_PER_TAU]
+MAX_CATCH_UP = 1.0          # wall seconds behind after which the schedule starts again
+# Linux: SO_TIMESTAMPNS puts each datagram's receive time (CLOCK_REALTIME) beside it
+SO_TIMESTAMPNS = getattr(socket, 'SO_TIMESTAMPNS', 35)
+TIMESPEC = struct.Struct('@qq')
+
+
+def load_params_file(path: str) -> dict:
+    """The truss_plant parameters of a ROS parameter file (``/**`` under ``truss_plant``)."""
+    try:
+        with open(path, encoding='utf-8') as f:
+            doc = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f'cannot read parameter file {path}: {exc}') from None
+    if not isinstance(doc, dict):
+        raise ValueError(f'parameter file {path}: not a map of node names')
+    values = {}
+    for node in ('/**', 'truss_plant', '/truss_plant'):
+        entry = doc.get(node) or {}
+        params = entry.get('ros__parameters', {}) if isinstance(entry, dict) else None
+        if not isinstance(params, dict):
+            raise ValueError(f"parameter file {path}: '{node}' has no ros__parameters map")
+        values.update(params)
+    return values
+
+
+class TrussDevice:
+    """The emulated rig: the truss model stepped in real time behind a UDP socket.
+
+    ``run()`` loops until ``stop()``; :meth:`tick` is one scheduled instant (the loop's body),
+    so the schedule can also be driven by hand. ``counters`` counts what happened.
+    """
+
+    def __init__(self, config: PlantConfig, seconds_per_tau: float,
+                 address: Tuple[str, int] = ('127.0.0.1', DEFAULT_PORT),
+                 command_timeout: float = 0.1, command_limit: float = 100.0,
+                 log: Callable[[str], None] = print):
+        if not command_timeout > 0:
+            raise ValueError(f'command timeout {command_timeout!r} must be positive')
+        if not command_limit > 0:
+            raise ValueError(f'command limit {command_limit!r} must be positive')
+        self.command_limit = command_limit
+        self.sim = TrussSimulator(config)
+        self.period_ns = protocol.wall_period_ns(self.sim.h, seconds_per_tau)
+        self.command_timeout_ns = int(command_timeout * 1e9)
+        self.log = log
+        self.session = secrets.randbits(32) or 1
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind(address)
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(f'cannot bind {address[0]}:{address[1]}: {exc.strerror}') from None
+        self.sock.setblocking(False)
+        self.timestamps = sys.platform.startswith('linux')
+        if self.timestamps:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+        self.address = self.sock.getsockname()
+        self.peer: Optional[Tuple[str, int]] = None
+        self.driver_session: Optional[int] = None
+        self.command_sequence = -1
+        self.command_force = 0.0
+        self.command_arrival_ns: Optional[int] = None     # monotonic ns
+        self.stale = True
+        self.started_ns = time.monotonic_ns()
+        self.next_ns = self.started_ns
+        self.counters = dict(steps=0, sent=0, send_errors=0, commands=0,
+                             commands_out_of_order=0, commands_invalid=0, malformed=0,
+                             driver_sessions=0,
+                             command_lapses=0, schedule_restarts=0)
+        self._stop = False
+
+    def stop(self) -> None:
+        """End :meth:`run` at its next wake-up (from a signal handler or another thread)."""
+        self._stop = True
+
+    def close(self) -> None:
+        """Release the socket."""
+        self.sock.close()
+
+    # --- receiving ----------------------------------------------------------------------
+    def _arrival_ns(self, ancdata) -> int:
+        """Monotonic ns at which the datagram arrived (kernel timestamp where available)."""
+        now = time.monotonic_ns()
+        for level, kind, data in ancdata:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and \
+                    len(data) >= TIMESPEC.size:
+                sec, nsec = TIMESPEC.unpack_from(data)
+                age = time.time_ns() - (sec * 1_000_000_000 + nsec)
+                return now - max(age, 0)
+        return now
+
+    def receive(self) -> None:
+        """Take the datagrams waiting (at most MAX_DATAGRAMS_PER_RECEIVE, so that a flood at
+        any rate cannot hold the schedule): keep the newest ACTUATOR packet, count the rest."""
+        for _ in range(protocol.MAX_DATAGRAMS_PER_RECEIVE):
+            try:
+                data, ancdata, _, sender = self.sock.recvmsg(
+                    protocol.MAX_PACKET_SIZE + 1, socket.CMSG_SPACE(TIMESPEC.size))
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                continue          # an ICMP error of an earlier send; nothing to read
+            try:
+                packet = protocol.decode(data)
+                if packet.kind != protocol.ACTUATOR:
+                    raise protocol.ProtocolError('a sensor packet sent to the device')
+            except protocol.ProtocolError as exc:
+                self.counters['malformed'] += 1
+                if self.counters['malformed'] == 1:
+                    self.log(f'ignored a malformed packet from {sender[0]}:{sender[1]}: {exc} '
+                             f'(counting the rest)')
+                continue
+            self._take_command(packet, sender, self._arrival_ns(ancdata))
+
+    def _take_command(self, packet: protocol.Packet, sender, arrival_ns: int) -> None:
+        if abs(packet.payload.force) > self.command_limit:
+            self.counters['commands_invalid'] += 1
+            if self.counters['commands_invalid'] == 1:
+                self.log(f'ignored a force of {packet.payload.force:g} from {sender[0]}:'
+                         f'{sender[1]} (|u| > {self.command_limit:g}; counting the rest)')
+            return
+        if packet.session != self.driver_session:
+            self.driver_session = packet.session
+            self.command_sequence = -1
+            self.counters['driver_sessions'] += 1
+            self.log(f'driver {sender[0]}:{sender[1]} (session {packet.session:#010x})')
+        elif packet.sequence <= self.command_sequence:
+            self.counters['commands_out_of_order'] += 1
+            return
+        self.peer = sender
+        self.command_sequence = packet.sequence
+        self.command_force = packet.payload.force
+        self.command_arrival_ns = arrival_ns
+        self.counters['commands'] += 1
+
+    # --- stepping -----------------------------------------------------------------------
+    def _force_at(self, t_ns: int) -> float:
+        """The force to hold over the step starting at ``t_ns``: the newest command while it
+        is at most the command timeout old at ``t_ns``, else zero (each outage said once)."""
+        fresh = (self.command_arrival_ns is not None
+                 and t_ns - self.command_arrival_ns <= self.command_timeout_ns)
+        if fresh and self.stale:
+            self.log('commands arrive: applying them')
+        elif not fresh and not self.stale and self.command_arrival_ns is not None:
+            self.counters['command_lapses'] += 1
+            self.log(f'no command for {self.command_timeout_ns / 1e9:g} s: zero force until '
+                     f"commands return ({self.counters['command_lapses']} outages)")
+        self.stale = not fresh
+        return self.command_force if fresh else 0.0
+
+    def _send_sample(self) -> None:
+        sim = self.sim
+        sample = protocol.SensorSample(sim.x, sim.x_dot, sim.last_step_force, sim.h,
+                                       self.period_ns,
+                                       protocol.FLAG_COMMAND_STALE if self.stale else 0)
+        self.counters['steps'] = sim.step_index + 1
+        if self.peer is None:
+            return
+        data = protocol.encode_sensor(self.session, sim.step_index,
+                                      self.next_ns - self.started_ns, sample)
+        try:
+            self.sock.sendto(data, self.peer)
+            self.counters['sent'] += 1
+        except OSError:
+            self.counters['send_errors'] += 1
+
+    def tick(self) -> None:
+        """The scheduled instant ``next_ns`` = t_k: integrate step k-1 -> k with the force
+        held since t_(k-1) (none before sample 0), send sample k, then choose the force to
+        hold over step k -> k+1 (a command arriving in (t_(k-1), t_k] shows in sample k+1)."""
+        if self.next_ns > self.started_ns:
+            self.sim.step()
+        self._send_sample()
+        self.sim.apply_force(self._force_at(self.next_ns))
+        self.next_ns += self.period_ns
+
+    def run(self) -> None:
+        """Step in real time until :meth:`stop`."""
+        while not self._stop:
+            if time.monotonic_ns() < self.next_ns:
+                try:
+                    select.select([self.sock], [], [],
+                                  (self.next_ns - time.monotonic_ns()) * 1e-9)
+                except (InterruptedError, ValueError):
+                    pass
+            now = time.monotonic_ns()
+            if now - self.next_ns < self.period_ns:
+                self.receive()
+            # else: behind, the steps due are caught up first, with the command the device
+            # held then; those queued meanwhile apply from now on, not to the past steps
+            if now < self.next_ns:
+                continue
+            if now - self.next_ns > MAX_CATCH_UP * 1e9:
+                skipped = (now - self.next_ns) // self.period_ns
+                self.started_ns += skipped * self.period_ns   # device time stays k * period
+                self.next_ns += skipped * self.period_ns
+                self.counters['schedule_restarts'] += 1
+                self.log(f'{skipped} steps behind: schedule started again')
+            self.tick()
+
+    def summary(self) -> str:
+        """The counters as one line."""
+        return ', '.join(f'{k} {v}' for k, v in self.counters.items())
+
+
+def _option(name: str) -> str:
+    return '--' + name.replace('_', '-')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='truss_device', description='Emulated truss rig: the truss model in real time '
+        'behind a UDP socket (protocol: docs/interface.md). The truss parameters come from '
+        '--params-file, then from their options.')
+    parser.add_argument('--port', type=int, default=DEFAULT_PORT,
+                        help=f'UDP port to listen on (default {DEFAULT_PORT}; 0: any free '
+                        'port, printed at start)')
+    parser.add_argument('--bind', default='127.0.0.1',
+                        help='address to bind (default 127.0.0.1, loopback only)')
+    parser.add_argument('--params-file', help='ROS parameter file (e.g. config/paper.yaml): '
+                        'its /** and truss_plant parameters')
+    parser.add_argument('--priority', type=int, default=50, choices=range(0, 100),
+                        metavar='0-99', help='SCHED_FIFO priority of the device (default 50, '
+                        "as the nodes' thread_priority; 0: the normal scheduler); if the OS "
+                        'refuses, it warns and runs at normal priority')
+    parser.add_argument('--command-limit', type=float, default=100.0,
+                        help='commands with |u| above this are ignored (counted), so that no '
+                        'packet can make the state non-finite (default 100, as the plant '
+                        "node's command_limit)")
+    parser.add_argument('--command-timeout', type=float, default=0.1,
+                        help='wall seconds without an actuator packet after which the device '
+                        'applies zero force (default 0.1)')
+    for spec in DEVICE_PARAMS:
+        kwargs = dict(nargs=spec.length, type=float) if spec.type == DOUBLE_ARRAY else dict(
+            type=float)
+        parser.add_argument(_option(spec.name), dest=spec.name, metavar=spec.name.upper(),
+                            help=f'{spec.description} (default {spec.default})', **kwargs)
+    return parser
+
+
+def configure(args) -> Tuple[PlantConfig, float]:
+    """The plant configuration and seconds_per_tau of the options; ValueError if invalid."""
+    values = load_params_file(args.params_file) if args.params_file else {}
+    values = {k: v for k, v in values.items() if k in {s.name for s in DEVICE_PARAMS}}
+    for spec in DEVICE_PARAMS:
+        if getattr(args, spec.name) is not None:
+            values[spec.name] = getattr(args, spec.name)
+    v = validate(DEVICE_PARAMS, values, owner='truss_device')
+    return PlantConfig.from_dict({s.name: v[s.name] for s in PLANT_PARAMS}), \
+        v['seconds_per_tau']
+
+
+def main(argv=None) -> int:
+    """Entry point of ``truss_device``: 0 after SIGINT/SIGTERM, 2 on bad options."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+
+    def log(text: str) -> None:
+        print(f'truss_device: {text}', flush=True)
+
+    try:
+        config, seconds_per_tau = configure(args)
+        for name in ('command_timeout', 'command_limit'):
+            value = getattr(args, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"--{name.replace('_', '-')} {value!r} must be positive")
+        device = TrussDevice(config, seconds_per_tau, (args.bind, args.port),
+                             args.command_timeout, args.command_limit, log)
+    except (ValueError, ParameterError, OSError) as exc:
+        print(f'truss_device: error: {exc}', file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: device.stop())
+    refused = set_thread_priority(args.priority)
+    if refused:
+        log(f'priority {args.priority}: SCHED_FIFO refused ({refused}); running at normal '
+            'priority')
+    log(f'listening on {device.address[0]}:{device.address[1]}, session '
+        f'{device.session:#010x}, h = {device.sim.h:.6g} tau, period '
+        f'{device.period_ns / 1e6:.6g} ms')
+    try:
+        device.run()
+    finally:
+        device.close()
+        log('stopped; ' + device.summary())
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

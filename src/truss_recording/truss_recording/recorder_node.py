@@ -1,0 +1,300 @@
+"""``mcap_recorder`` node: records the truss topics to one MCAP file per run.
+
+    ros2 run fuzzy_fl_controller recorder_node --ros-args -p output:=run.mcap
+
+The file is what ``ros2 bag record -s mcap`` writes (see :mod:`mcap_format`), so
+``ros2 bag play``/``info``, Foxglove and PlotJuggler open it. Messages are stored as the
+serialized bytes received (raw subscriptions, nothing re-encoded); log time = receive time
+of the node's clock, publish time = the message's header stamp (``/clock``: its time).
+
+Durability: chunks of at most ``chunk_size`` bytes, and the open chunk is closed and the
+file flushed every ``flush_period`` seconds, so a recorder killed with SIGKILL loses at
+most the last ``flush_period`` seconds (or one chunk) of messages; everything before reads
+back. On SIGINT/SIGTERM the recorder first takes the messages already on their way
+(:meth:`McapRecorderNode.drain`): it goes on until it knows nothing more is coming on any
+recorded topic, at most ``drain_limit`` seconds, and logs what it still expected when it gave
+up; then the file is finished properly (statistics, summary, ``rosbag2`` record).
+A topic is complete when no publisher of it is left in the graph (one that is gone sends
+nothing more; a killed one stays in the graph until its lease ends) or, with ``last_step``
+(the step of the run's last state), once that state is recorded and, in lockstep, the
+command and status answering the last request recorded. Messages already taken into the
+local queue are written before the file is finished.
+"""
+
+import os
+import struct
+import time
+from typing import Optional
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+from mcap.writer import CompressionType, Writer
+
+from truss_recording import mcap_format
+from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
+from truss_runtime.spin import spin_node, StartupError
+from truss_runtime.ros_params import declare_validated
+from truss_runtime.contract import CLOCK_QOS, LOOP_QOS
+
+MSG_CLASSES = {'truss_msgs/msg/TrussState': TrussState,
+               'truss_msgs/msg/ForceCommand': ForceCommand,
+               'truss_msgs/msg/ControllerStatus': ControllerStatus,
+               'rosgraph_msgs/msg/Clock': ClockMsg}
+
+
+def recorded_type(topic: str) -> Optional[str]:
+    """Message type of a recordable topic: a truss topic (in the default namespace or any
+    other, '/rig_a/truss/state'), or /clock; None for any other name."""
+    if topic in mcap_format.TRUSS_TOPIC_TYPES:
+        return mcap_format.TRUSS_TOPIC_TYPES[topic]
+    for name, msgtype in mcap_format.TRUSS_TOPIC_TYPES.items():
+        if name.startswith('/truss/') and topic.startswith('/') and topic.endswith(name):
+            return msgtype
+    return None
+
+
+RECORDER_PARAMS = [
+    ParamSpec('output', STRING, '', 'MCAP file to write (default: '
+              'truss_<wall time>.mcap in the working directory); must not exist.',
+              read_only=True),
+    ParamSpec('topics', STRING_ARRAY, list(mcap_format.TRUSS_TOPIC_TYPES),
+              'Topics to record; any of ' + ', '.join(mcap_format.TRUSS_TOPIC_TYPES) + ', the '
+              'truss topics also in a namespace (e.g. /rig_a/truss/state).',
+              check=lambda t: len(t) > 0 and all(recorded_type(name) for name in t),
+              check_text='non-empty, each a truss topic', read_only=True),
+    ParamSpec('chunk_size', INTEGER, 1 << 20, 'Largest MCAP chunk, bytes.',
+              minimum=1024, maximum=1 << 30, read_only=True),
+    ParamSpec('compression', STRING, 'zstd', 'Chunk compression.',
+              choices=('zstd', 'lz4', 'none'), read_only=True),
+    ParamSpec('flush_period', DOUBLE, 1.0, 'Close the open chunk and flush the file at least '
+              'this often (wall seconds): the most a SIGKILL can lose.',
+              minimum=0.0, exclusive_minimum=True, read_only=True),
+    ParamSpec('drain_limit', DOUBLE, 5.0, 'On SIGINT/SIGTERM: keep taking messages until '
+              'every recorded topic is complete (no publisher left, or last_step recorded), '
+              'at most this many seconds (0: stop at once, as ros2 bag record).',
+              minimum=0.0, read_only=True),
+    ParamSpec('last_step', INTEGER, -1, "Step of the run's last state (-1: not known); on "
+              'SIGINT/SIGTERM the recording is complete once it and the answer to the last '
+              'lockstep request are recorded.', minimum=-1, read_only=True),
+    ParamSpec('run_parameters_file', STRING, '', 'ROS parameter file of the run, stored '
+              "verbatim as metadata 'run_parameters'.", read_only=True),
+    ParamSpec('run_metadata', STRING_ARRAY, [''], "key=value pairs stored as metadata 'run' "
+              '(e.g. time_mode, git revision).', read_only=True),
+]
+
+_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                'none': CompressionType.NONE}
+_HEADER_STAMP = struct.Struct('<iI')   # builtin_interfaces/Time right after the CDR header
+_UINT32 = struct.Struct('<I')
+_UINT64 = struct.Struct('<Q')
+_CDR_LE = b'\x00\x01'                  # encapsulation: plain CDR, little endian
+_REQUEST_OFFSET = 40                   # TrussState.command_requested after step (5 x 8 bytes)
+_STEP_TOPICS = ('/truss/state', '/truss/force_command', '/truss/controller_status')
+
+
+def stamp_ns(data: bytes) -> int:
+    """Header stamp of a serialized message whose first field is a Time (all recorded types).
+
+    CDR: 4 bytes encapsulation, then int32 sec and uint32 nanosec, little endian.
+    """
+    sec, nanosec = _HEADER_STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def loop_step(data: bytes):
+    """(step, payload offset of step) of a serialized TrussState/ForceCommand/ControllerStatus.
+
+    Each starts with std_msgs/Header (Time, then the frame_id string: uint32 length with the
+    terminating NUL, the bytes) and then uint64 ``step``, aligned to 8 from the payload start
+    (the 4-byte encapsulation header excluded). None for another encapsulation.
+    """
+    if data[:2] != _CDR_LE:
+        return None
+    length = _UINT32.unpack_from(data, 12)[0]
+    offset = 4 + ((12 + length + 7) & ~7)
+    return _UINT64.unpack_from(data, offset)[0], offset
+
+
+class McapRecorderNode(Node):
+    """Raw subscriptions to the truss topics, written into one MCAP file."""
+
+    def __init__(self):
+        super().__init__('mcap_recorder')
+        p = declare_validated(self, RECORDER_PARAMS)
+        self.params = p
+        path = p['output'] or f"truss_{time.strftime('%Y%m%d_%H%M%S')}.mcap"
+        if os.path.exists(path):
+            raise StartupError(f"parameter 'output' = {path!r}: the file exists; "
+                               'the recorder never overwrites a run')
+        self.path = path
+        self.store = mcap_format.truss_typestore()
+        self.stream = open(path, 'xb')
+        self.writer = Writer(self.stream, chunk_size=p['chunk_size'],
+                             compression=_COMPRESSION[p['compression']])
+        self.writer.start(profile='ros2', library='truss-fuzzy-fl mcap_recorder')
+        self._write_run_metadata()
+        self.schemas = {}
+        self.channels = {}
+        self.counts = {}
+        self.sequence = 0
+        self.first_ns = None
+        self.last_ns = 0
+        self.last_steps = {}            # topic -> step of the newest message with one
+        self.last_request = None        # step of the newest lockstep request recorded
+        self.finished = False
+        for topic in p['topics']:
+            msgtype = recorded_type(topic)
+            qos = CLOCK_QOS if topic == '/clock' else LOOP_QOS
+            self.create_subscription(MSG_CLASSES[msgtype], topic,
+                                     lambda data, t=topic: self._on_message(t, data),
+                                     qos, raw=True)
+        self.create_timer(p['flush_period'], self.writer.flush,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"recording {', '.join(p['topics'])} to {path}")
+
+    def _write_run_metadata(self) -> None:
+        p = self.params
+        if p['run_parameters_file']:
+            with open(p['run_parameters_file'], encoding='utf-8') as f:
+                self.writer.add_metadata('run_parameters', {'yaml': f.read()})
+        pairs = dict(item.split('=', 1) for item in p['run_metadata'] if '=' in item)
+        if pairs:
+            self.writer.add_metadata('run', pairs)
+
+    def _channel(self, topic: str) -> int:
+        msgtype = recorded_type(topic)
+        if msgtype not in self.schemas:
+            self.schemas[msgtype] = self.writer.register_schema(
+                msgtype, 'ros2msg', mcap_format.schema_text(self.store, msgtype).encode())
+        offered = [mcap_format.offered_qos(info.qos_profile)
+                   for info in self.get_publishers_info_by_topic(topic)]
+        self.channels[topic] = (self.writer.register_channel(
+            topic, 'cdr', self.schemas[msgtype],
+            {'offered_qos_profiles': mcap_format.offered_qos_yaml(offered)}), offered)
+        self.counts[topic] = 0
+        return self.channels[topic][0]
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if self.finished:
+            return
+        channel = self.channels[topic][0] if topic in self.channels else self._channel(topic)
+        now = self.get_clock().now().nanoseconds
+        self.sequence += 1
+        self.writer.add_message(channel, log_time=now, data=data, publish_time=stamp_ns(data),
+                                sequence=self.sequence)
+        self.counts[topic] += 1
+        if topic in _STEP_TOPICS:
+            parsed = loop_step(data)
+            if parsed is not None:
+                step, offset = parsed
+                self.last_steps[topic] = max(step, self.last_steps.get(topic, -1))
+                if topic == '/truss/state' and data[offset + _REQUEST_OFFSET]:
+                    self.last_request = step
+        if self.first_ns is None:
+            self.first_ns = now
+        self.last_ns = now
+
+    def still_expected(self) -> list:
+        """What the recorded topics may still bring: one line per incomplete topic.
+
+        A topic is complete when no publisher of it is left, or when ``last_step`` is known
+        and its last message is recorded: the state of ``last_step``; for commands and status
+        the answer to the last lockstep request (a realtime run has none: its controller
+        publishes until it is stopped); /clock with the states.
+        """
+        last_step = self.params['last_step']
+        state_done = last_step >= 0 and self.last_steps.get('/truss/state', -1) >= last_step
+        pending = []
+        for topic in self.params['topics']:
+            if topic == '/truss/state':
+                done = state_done
+            elif topic in _STEP_TOPICS:
+                done = (state_done and self.last_request is not None
+                        and self.last_steps.get(topic, -1) >= self.last_request)
+            else:
+                done = state_done          # /clock goes with the states
+            publishers = 0 if done else self.count_publishers(topic)
+            if done or publishers == 0:
+                continue
+            line = (f'{topic}: {publishers} publisher(s) left, '
+                    f'{self.counts.get(topic, 0)} recorded')
+            if topic in self.last_steps:
+                line += f', last step {self.last_steps[topic]}'
+            if topic == '/truss/state' and last_step >= 0:
+                line += f' of {last_step}'
+            elif topic in _STEP_TOPICS and state_done and self.last_request is not None:
+                line += f' (the last request was step {self.last_request})'
+            pending.append(line)
+        return pending
+
+    def drain(self, executor) -> None:
+        """On SIGINT/SIGTERM: take what is on its way until nothing more can come.
+
+        Ends when :meth:`still_expected` is empty, or after ``drain_limit`` seconds (then it
+        warns with what was still expected); then takes what is already queued locally.
+        """
+        limit = self.params['drain_limit']
+        if limit <= 0.0:
+            return
+        start = time.monotonic()
+        before = sum(self.counts.values())
+        pending = self.still_expected()
+        while pending and time.monotonic() - start < limit:
+            executor.spin_once(timeout_sec=0.05)
+            pending = self.still_expected()
+        queued = self._take_queued(executor)
+        if pending:
+            pending = self.still_expected()
+        taken = sum(self.counts.values()) - before
+        elapsed = time.monotonic() - start
+        if pending:
+            self.get_logger().warn(
+                f'drain_limit {limit:g} s reached ({taken} messages taken); still expected: '
+                + '; '.join(pending))
+        else:
+            self.get_logger().info(f'drain complete in {elapsed:.3f} s: {taken} messages '
+                                   f'taken ({queued} from the local queue), every topic '
+                                   'complete')
+
+    def _take_queued(self, executor) -> int:
+        """Write the messages already in the local queue (events the executor holds)."""
+        taken, idle = 0, 0
+        while idle < 2:             # a timer event may come between two messages
+            before = sum(self.counts.values())
+            executor.spin_once(timeout_sec=0.01)
+            new = sum(self.counts.values()) - before
+            taken += new
+            idle = 0 if new else idle + 1
+        return taken
+
+    def finish(self) -> None:
+        """Write the rosbag2 record, statistics and summary; close the file."""
+        if self.finished:
+            return
+        self.finished = True
+        topics = [{'name': t, 'type': recorded_type(t), 'qos': offered,
+                   'type_hash': self.store.hash_rihs01(recorded_type(t)),
+                   'count': self.counts[t]} for t, (_, offered) in self.channels.items()]
+        self.writer.add_metadata('rosbag2', {
+            'serialized_metadata': mcap_format.rosbag2_serialized_metadata(
+                os.path.basename(self.path), self.first_ns or 0, self.last_ns, topics)})
+        self.writer.finish()
+        self.stream.close()
+        self.get_logger().info(f'wrote {self.path}: ' + ', '.join(
+            f'{t} {n}' for t, n in self.counts.items()))
+
+    def destroy_node(self) -> None:
+        """Finish the file, then destroy."""
+        self.finish()
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Entry point of ``ros2 run fuzzy_fl_controller recorder_node``."""
+    return spin_node(McapRecorderNode, 'mcap_recorder', args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,35 @@
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'truss_runtime'
+
+data_files = [
+    ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+    ('share/' + package_name, ['package.xml']),
+]
+# Optional launch/ and config/ directories are installed when present.
+for subdir in ('launch', 'config'):
+    files = sorted(f for f in glob(os.path.join(subdir, '*')) if os.path.isfile(f))
+    if files:
+        data_files.append((os.path.join('share', package_name, subdir), files))
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=data_files,
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='truss-fuzzy-fl developers',
+    maintainer_email='dev@truss-fuzzy-fl.invalid',
+    description='The shared ROS runtime of the truss stack: managed nodes, parameter specs and files, the topic contract, diagnostics, rate loops, process supervision.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+
+        ],
+    },
+)

@@ -1,0 +1,52 @@
+"""A node's counters (and its fault) on ``/diagnostics``."""
+
+from typing import Callable, Optional, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+
+from truss_runtime.contract import DIAGNOSTICS_TOPIC
+
+
+class CounterDiagnostics:
+    """Publishes a node's counters on ``/diagnostics`` once per wall second.
+
+    One DiagnosticStatus named after the node, a KeyValue per counter (and per entry of
+    ``live()``, values read at each publication, e.g. the realtime publishers' drop counts,
+    and the lifecycle state). The level is ERROR while ``fault`` is set (its reason is the
+    message), else WARN while any of ``fault_keys`` is non-zero (bad input was counted), else
+    OK. :meth:`publish` may be called at once when a fault happens.
+    """
+
+    def __init__(self, node: Node, counters: dict, fault_keys: Sequence[str],
+                 hardware_id: str = '', period: float = 1.0,
+                 live: Callable[[], dict] = dict):
+        self.node = node
+        self.counters = counters
+        self.fault_keys = tuple(fault_keys)
+        self.hardware_id = hardware_id
+        self.live = live
+        self.fault: Optional[str] = None
+        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def publish(self) -> None:
+        """Send the counters now."""
+        values = dict(self.counters)
+        values.update(self.live())
+        faults = {k: values.get(k, 0) for k in self.fault_keys if values.get(k, 0)}
+        if self.fault is not None:
+            level, message = DiagnosticStatus.ERROR, self.fault
+        elif faults:
+            level = DiagnosticStatus.WARN
+            message = ', '.join(f'{k} {v}' for k, v in faults.items())
+        else:
+            level, message = DiagnosticStatus.OK, 'ok'
+        status = DiagnosticStatus(
+            level=level, name=self.node.get_fully_qualified_name(),
+            hardware_id=self.hardware_id, message=message,
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        self.publisher.publish(msg)

@@ -1,0 +1,130 @@
+"""ROS 2 parameter files: the one reader of the project, with rcl's rules.
+
+The same YAML the nodes get with ``--ros-args --params-file``::
+
+    /**:
+      ros__parameters: {omega: 0.5}
+    truss_plant:
+      ros__parameters: {gamma: 0.02}
+
+An entry ``/**`` applies to every node; an entry named after a node (``name`` or ``/name``)
+applies to that node and wins over ``/**``. ``--set NODE.PARAM=VALUE`` overrides (VALUE is
+parsed as YAML; NODE may be ``/**``). Numbers follow rcl's parser, so ``1e6`` is a float
+here as in a node (PyYAML alone reads it as a string). No rclpy.
+"""
+
+import argparse
+import os
+from typing import Dict, Iterable, Mapping, Optional
+import re
+
+import yaml
+
+WILDCARD = '/**'
+
+
+class _RosYamlLoader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e6`` and ``.5`` as floats, as rcl's parser does."""
+
+
+_RosYamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)$'
+               r'|^[-+]?(?:[0-9]*\.[0-9]+|[0-9]+\.[0-9]*)$'),
+    list('-+0123456789.'))
+
+
+def read_yaml(text_or_stream):
+    """Parse YAML with the number rules of ROS 2 parameter files."""
+    return yaml.load(text_or_stream, Loader=_RosYamlLoader)
+
+
+class ParameterFileError(ValueError):
+    """A parameter file or override that cannot be used; the message says where and why."""
+
+
+def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
+    """Read a ROS 2 parameter YAML into {node_key: {param: value}} (keys without '/')."""
+    if path is None:
+        return {}
+    try:
+        with open(path, encoding='utf-8') as stream:
+            data = read_yaml(stream)
+    except OSError as exc:
+        raise ParameterFileError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ParameterFileError(f'parameter file {path} is not valid YAML: {exc}') from None
+    return parse_parameter_tree(data, source=path)
+
+
+def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:
+    """Validate the structure ``node: {ros__parameters: {...}}`` and normalise node keys."""
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ParameterFileError(f'{source}: top level must map node names to '
+                                 "'ros__parameters' entries")
+    result: Dict[str, dict] = {}
+    for node, entry in data.items():
+        key = _node_key(str(node))
+        if not isinstance(entry, dict) or 'ros__parameters' not in entry:
+            raise ParameterFileError(f"{source}: entry '{node}' has no 'ros__parameters' map")
+        params = entry['ros__parameters'] or {}
+        if not isinstance(params, dict):
+            raise ParameterFileError(f"{source}: '{node}.ros__parameters' must be a map")
+        result.setdefault(key, {}).update(params)
+    return result
+
+
+def _node_key(name: str) -> str:
+    return WILDCARD if name == WILDCARD else name.strip('/')
+
+
+def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str, dict]:
+    """Return a copy of ``tree`` with ``NODE.PARAM=VALUE`` overrides applied."""
+    result = {node: dict(params) for node, params in tree.items()}
+    for item in overrides:
+        target, sep, text = item.partition('=')
+        node, dot, param = target.rpartition('.')
+        if not sep or not dot or not node or not param:
+            raise ParameterFileError(f"--set '{item}': expected NODE.PARAM=VALUE, e.g. "
+                                     'fuzzy_fl_controller.mode=fl')
+        try:
+            value = read_yaml(text)
+        except yaml.YAMLError as exc:
+            raise ParameterFileError(f"--set '{item}': VALUE is not valid YAML: {exc}") from None
+        result.setdefault(_node_key(node), {})[param] = value
+    return result
+
+
+def node_parameters(tree: Mapping[str, dict], node: str) -> dict:
+    """Parameters that apply to ``node``: ``/**`` first, then the node's own entry."""
+    merged = dict(tree.get(WILDCARD, {}))
+    merged.update(tree.get(node, {}))
+    return merged
+
+
+def to_parameter_yaml(params_by_node: Mapping[str, Mapping]) -> str:
+    """Render {node: params} as a ROS 2 parameter file."""
+    doc = {node: {'ros__parameters': dict(params)} for node, params in params_by_node.items()}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
+
+
+def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """--params FILE and repeated --set NODE.PARAM=VALUE."""
+    parser.add_argument('--params', metavar='FILE',
+                        help='ROS 2 parameter YAML (default: the built-in paper case)')
+    parser.add_argument('--set', metavar='NODE.PARAM=VALUE', action='append', default=[],
+                        dest='overrides', help='override one parameter (repeatable)')
+
+
+
+
+def packaged_parameter_file(package: str, name: str = 'paper.yaml') -> str:
+    """Path of the parameter file ``name`` that ``package`` installs in its ``config/``.
+
+    Found through the ament index (``share/<package>/config``), as ``ros2 launch`` finds it,
+    so the installed tools work outside the checkout. ``paper.yaml`` is the paper's case.
+    """
+    from ament_index_python.packages import get_package_share_directory
+    return os.path.join(get_package_share_directory(package), 'config', name)

@@ -1,0 +1,182 @@
+"""Declarative parameter specifications shared by the core, the nodes and the docs.
+
+One :class:`ParamSpec` per ROS parameter holds its name, type, default, description and
+accepted range. The core validates values with it, the nodes build their
+``ParameterDescriptor`` from it, and the README parameter table is generated from it, so the
+three can never disagree. Nothing here imports rclpy.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
+
+DOUBLE = 'double'
+DOUBLE_ARRAY = 'double[]'
+STRING_ARRAY = 'string[]'
+INTEGER = 'integer'
+STRING = 'string'
+BOOL = 'bool'
+
+
+class ParameterError(ValueError):
+    """A parameter value that is not accepted; the message names parameter, value and range."""
+
+    def __init__(self, name: str, value: Any, accepted: str):
+        super().__init__(f"parameter '{name}' = {value!r} is invalid: {accepted}")
+        self.name = name
+        self.value = value
+        self.accepted = accepted
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Specification of one parameter.
+
+    ``minimum``/``maximum`` bound a number or every element of an array; ``exclusive_minimum``
+    makes the lower bound strict. ``length`` fixes an array's length. ``choices`` lists the
+    accepted strings. ``check`` is an extra predicate with ``check_text`` describing it.
+    ``read_only`` marks parameters whose change mid-run is unsafe.
+    """
+
+    name: str
+    type: str
+    default: Any
+    description: str
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    exclusive_minimum: bool = False
+    length: Optional[int] = None
+    min_length: Optional[int] = None
+    choices: Optional[Sequence[str]] = None
+    check: Optional[Callable[[Any], bool]] = None
+    check_text: str = ''
+    read_only: bool = False
+    symbol: str = ''
+
+    def accepted(self) -> str:
+        """Human-readable description of the accepted values."""
+        parts = []
+        if self.choices is not None:
+            parts.append('one of ' + ', '.join(repr(c) for c in self.choices))
+        else:
+            parts.append('an array of finite numbers' if self.type == DOUBLE_ARRAY
+                         else 'an array of strings' if self.type == STRING_ARRAY
+                         else f'a finite {self.type}' if self.type in (DOUBLE, INTEGER)
+                         else f'a {self.type}')
+        if self.length is not None:
+            parts.append(f'of length {self.length}')
+        if self.min_length is not None:
+            parts.append(f'of length >= {self.min_length}')
+        lo = hi = None
+        if self.minimum is not None:
+            lo = f"{'>' if self.exclusive_minimum else '>='} {self.minimum:g}"
+        if self.maximum is not None:
+            hi = f'<= {self.maximum:g}'
+        bounds = ' and '.join(b for b in (lo, hi) if b)
+        if bounds:
+            parts.append(('with every element ' if self.type == DOUBLE_ARRAY else '') + bounds)
+        if self.check_text:
+            parts.append(self.check_text)
+        return ', '.join(parts)
+
+    def coerce(self, value: Any) -> Any:
+        """Return ``value`` converted to this parameter's type, or raise ParameterError."""
+        try:
+            result = self._coerce(value)
+        except (TypeError, ValueError):
+            hint = ''
+            if self.type == STRING and isinstance(value, bool):
+                hint = " (YAML reads unquoted off/on/yes/no as booleans: write 'off')"
+            raise ParameterError(self.name, value, self.accepted() + hint) from None
+        self._check_range(result, value)
+        return result
+
+    def _coerce(self, value: Any) -> Any:
+        if self.type == DOUBLE:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError
+            return float(value)
+        if self.type == INTEGER:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError
+            return int(value)
+        if self.type == STRING:
+            if not isinstance(value, str):
+                raise TypeError
+            return value
+        if self.type == BOOL:
+            if not isinstance(value, bool):
+                raise TypeError
+            return value
+        if self.type == STRING_ARRAY:
+            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+                raise TypeError
+            items = list(value)
+            if not all(isinstance(v, str) for v in items):
+                raise TypeError
+            return items
+        if self.type == DOUBLE_ARRAY:
+            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+                raise TypeError
+            items = list(value)
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in items):
+                raise TypeError
+            return [float(v) for v in items]
+        raise ValueError(f'unknown parameter type {self.type}')
+
+    def out_of_range(self, value):
+        """True where a number is not finite or outside [minimum, maximum] (the range check).
+
+        Plain comparisons: ``value`` is a float or a numpy array (then an element-wise mask);
+        the single range check of the nodes, the parameter files and the batch engine.
+        """
+        bad = (value != value) | (value == math.inf) | (value == -math.inf)
+        if self.minimum is not None:
+            bad = bad | (value < self.minimum)
+            if self.exclusive_minimum:
+                bad = bad | (value == self.minimum)
+        if self.maximum is not None:
+            bad = bad | (value > self.maximum)
+        return bad
+
+    def _check_range(self, result: Any, original: Any) -> None:
+        def fail():
+            raise ParameterError(self.name, original, self.accepted())
+
+        if self.choices is not None and result not in self.choices:
+            fail()
+        numbers = result if self.type == DOUBLE_ARRAY else (
+            [result] if self.type in (DOUBLE, INTEGER) else [])
+        if any(self.out_of_range(v) for v in numbers):
+            fail()
+        if self.length is not None and len(result) != self.length:
+            fail()
+        if self.min_length is not None and len(result) < self.min_length:
+            fail()
+        if self.check is not None and not self.check(result):
+            fail()
+
+
+def validate(specs: Sequence[ParamSpec], values: Mapping[str, Any],
+             owner: str = 'node') -> dict:
+    """Validate ``values`` against ``specs``; fill defaults, reject unknown names.
+
+    Returns a new dict with every specified parameter, coerced to its type.
+    """
+    by_name = {spec.name: spec for spec in specs}
+    unknown = sorted(set(values) - set(by_name))
+    if unknown:
+        raise ParameterError(unknown[0], values[unknown[0]],
+                             f'not a parameter of {owner}; known: ' + ', '.join(sorted(by_name)))
+    return {spec.name: spec.coerce(values.get(spec.name, spec.default)) for spec in specs}
+
+
+def pick(specs: Sequence[ParamSpec], values: Mapping[str, Any]) -> dict:
+    """The entries of ``values`` that ``specs`` name."""
+    names = {spec.name for spec in specs}
+    return {k: v for k, v in values.items() if k in names}
+
+
+def strictly_increasing(values: Sequence[float]) -> bool:
+    """True if every element is larger than the one before it."""
+    return all(a < b for a, b in zip(values, values[1:]))

@@ -1,0 +1,61 @@
+"""The paper comparison offline: the same case under every control mode, one metrics table.
+
+    compare [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
+            [--out DIR]
+"""
+
+import argparse
+import os
+import sys
+import time
+from typing import Dict, List, Optional
+
+from fuzzy_fl_controller.core.closed_loop import simulate
+from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
+from truss_studies.outputs import write_outputs
+from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.scenario import effective_parameters, load_scenario
+
+
+def format_table(rows: Dict[str, dict]) -> str:
+    """Markdown table: one row per mode, one column per metric."""
+    lines = ['| mode | ' + ' | '.join(METRIC_KEYS) + ' |',
+             '|---|' + '---|' * len(METRIC_KEYS)]
+    for mode, m in rows.items():
+        cells = [str(m[k]) if isinstance(m[k], int) else f'{m[k]:.4g}' for k in METRIC_KEYS]
+        lines.append(f'| {mode} | ' + ' | '.join(cells) + ' |')
+    return '\n'.join(lines)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog='compare', description=__doc__.split('\n')[0])
+    add_parameter_arguments(parser)
+    parser.add_argument('--periods', type=float, default=40.0,
+                        help='forcing periods per run (default: 40, the paper case)')
+    parser.add_argument('--modes', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--out', metavar='DIR',
+                        help='also write each run (simulate outputs) into DIR/<mode>/')
+    args = parser.parse_args(argv)
+    rows = {}
+    for mode in args.modes:
+        overrides = args.overrides + [f"fuzzy_fl_controller.mode='{mode}'"]
+        try:
+            plant, controller, _ = load_scenario(args.params, overrides)
+            start = time.perf_counter()
+            traj = simulate(plant, controller, args.periods)
+        except ValueError as exc:
+            print(f'compare: error: {exc}', file=sys.stderr)
+            return 2
+        rows[mode] = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+        print(f'{mode:>8}: {args.periods:g} periods (tau 0 .. {traj.tau[-1]:.1f}) in '
+              f'{time.perf_counter() - start:.2f} s', file=sys.stderr)
+        if args.out:
+            write_outputs(os.path.join(args.out, mode), traj, rows[mode],
+                          effective_parameters(plant, controller))
+    print(format_table(rows))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

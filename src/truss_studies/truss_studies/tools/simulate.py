@@ -1,0 +1,42 @@
+"""scripts/simulate: the closed loop offline, from the same parameter YAML the nodes read.
+
+    simulate --params FILE [--set NODE.PARAM=VALUE ...] --periods N --out DIR
+
+Writes DIR/trajectory.csv (tau,x,x_dot,force at every plant step), DIR/metrics.json and
+DIR/parameters.yaml (the effective parameters, a valid ROS 2 parameter file).
+"""
+
+import argparse
+import json
+import sys
+from typing import List, Optional
+
+from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
+from fuzzy_fl_controller.core.metrics import compute_metrics
+from truss_studies.outputs import write_outputs
+from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.scenario import effective_parameters, load_scenario
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog='simulate', description=__doc__.split('\n')[0])
+    add_parameter_arguments(parser)
+    parser.add_argument('--periods', type=float, required=True,
+                        help='forcing periods 2 pi/Omega to simulate')
+    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
+    args = parser.parse_args(argv)
+    try:
+        plant, controller, _ = load_scenario(args.params, args.overrides)
+        traj = simulate(plant, controller, args.periods)
+    except ValueError as exc:  # ParameterError and ParameterFileError are ValueErrors
+        print(f'simulate: error: {exc}', file=sys.stderr)
+        return 2
+    metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+    metrics.update(theorem_numbers(traj, plant, controller.config))      # docs/theorem.md
+    write_outputs(args.out, traj, metrics, effective_parameters(plant, controller))
+    print(json.dumps(metrics, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""A process's machine-readable status: what other processes learn from it, never its log.
+
+A node given a path in its ``status_file`` parameter keeps one JSON object there, rewritten
+whole at each event (written to a temporary file beside it, then renamed over it), so a
+reader sees the previous status or the new one, never half of one. Logs are for people and
+may be reworded freely; runners, benchmarks and tests read this file instead.
+
+The fields (each present once the event that sets it happened; ``docs/interface.md``):
+
+``node``, ``pid``
+    the node's fully qualified name and the process id (from the start);
+``lifecycle_state``
+    a managed node's state label after each transition (``unconfigured``, ``active``, ...);
+``fault``
+    the reason of the fault the node took its fault path for (``null`` after a successful
+    configure);
+``progress``
+    the plant's simulated time ``{"tau": ..., "tau_end": ...}`` (nondimensional time τ),
+    at least every 5 % of a run of known length;
+``acknowledged``
+    the plant after a run it ended itself: ``true`` if every subscriber acknowledged its
+    last states within ``ack_timeout``;
+``address``
+    the live view's WebSocket URL once it serves;
+``counters``
+    the node's counters (those of ``/diagnostics``), at each publication and at shutdown;
+``final``
+    ``true`` once the node is destroyed: ``counters`` are then the last ones.
+
+No rclpy: :func:`read_status` serves runners that are not ROS nodes.
+"""
+
+import json
+import os
+import tempfile
+from typing import Any, Optional
+
+from truss_runtime.params import STRING, ParamSpec
+
+STATUS_FILE = ParamSpec(
+    'status_file', STRING, '', "Path of a JSON file the node rewrites at each event (state, "
+    'fault, progress, counters; docs/interface.md) for other processes to read; empty: none.',
+    read_only=True)
+
+
+class StatusFile:
+    """The status of one node at ``path`` (nothing is written when ``path`` is empty)."""
+
+    def __init__(self, path: str, node: str):
+        self.path = path
+        self.fields: dict = {'node': node, 'pid': os.getpid()}
+        self.update()
+
+    def update(self, **fields: Any) -> None:
+        """Merge ``fields`` into the status and rewrite the file (atomically)."""
+        self.fields.update(fields)
+        if not self.path:
+            return
+        directory = os.path.dirname(os.path.abspath(self.path))
+        fd, tmp = tempfile.mkstemp(prefix='.status-', dir=directory)
+        try:
+            with os.fdopen(fd, 'w', encoding='utf-8') as f:
+                json.dump(self.fields, f, default=str)
+            os.replace(tmp, self.path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+
+def read_status(path: Optional[str]) -> dict:
+    """The status a node last wrote at ``path``; ``{}`` before its first write (or no path)."""
+    if not path:
+        return {}
+    try:
+        with open(path, encoding='utf-8') as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return {}

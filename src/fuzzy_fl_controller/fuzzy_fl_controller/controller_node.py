@@ -41,7 +41,6 @@ import threading
 import time
 from typing import Optional
 
-from rclpy.clock import Clock, ClockType
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 
 from fuzzy_fl_controller.core.control_law import (CONTROLLER_PARAMS, ControlOutput,
@@ -52,6 +51,7 @@ from truss_runtime.managed_node import ManagedNode
 from truss_runtime.params import pick
 from truss_runtime.spin import spin_node
 from truss_runtime.rate_loop import RateLoop
+from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
                                 STATUS_TOPIC, FlowControlledPublisher, stamp_to_ns)
 from truss_runtime.watchdog import Watchdog
@@ -80,7 +80,7 @@ class LockstepControl:
 
     def start(self) -> None:
         self.timer = self.node.create_timer(0.01, self.node.guarded(self._answer_pending),
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+                                            clock=steady_clock())
 
     def stop(self) -> None:
         if self.timer is not None:

@@ -2,6 +2,7 @@
 
 from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS
 from fuzzy_fl_controller.core.safety import SAFETY_PARAMS
+from truss_runtime.status import STATUS_FILE
 from truss_runtime.timing import AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS
 from truss_runtime.params import INTEGER, ParamSpec
 
@@ -14,6 +15,7 @@ CONTROLLER_NODE_ONLY_PARAMS = [
               'fewer (everyone but the plant).', minimum=0, maximum=100, read_only=True),
     THREAD_PRIORITY,
     AUTOSTART,
+    STATUS_FILE,
 ]
 
 CONTROLLER_NODE_PARAMS = CONTROLLER_PARAMS + [

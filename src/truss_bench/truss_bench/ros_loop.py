@@ -37,7 +37,6 @@ import time
 from typing import Callable, Dict, List, Optional, Sequence
 
 import rclpy
-from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -49,6 +48,7 @@ from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from truss_runtime.processes import die_with_parent
 from truss_plant.parameters import ACK_TIMEOUT_DEFAULT
 from truss_runtime.spin import spin_node
+from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LATEST_QOS, LOOP_QOS,
                                 STATE_TOPIC, STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher)
 
@@ -353,10 +353,6 @@ def lockstep_requests(states: int, decimation: int) -> int:
     return -(-states // decimation)
 
 
-def _steady_clock() -> Clock:
-    return Clock(clock_type=ClockType.STEADY_TIME)
-
-
 class ReplicaPlant(Node):
     """Plant-shaped: per control step ``decimation`` TrussStates (the last with
     ``command_requested``) and a /clock, then it waits for the ForceCommand of that step.
@@ -390,7 +386,7 @@ class ReplicaPlant(Node):
         self.ready_since: Optional[float] = None
         self.resend_period = resend_period
         self.resend_timer = None
-        self.gate = self.create_timer(0.01, self._wait_for_peers, clock=_steady_clock())
+        self.gate = self.create_timer(0.01, self._wait_for_peers, clock=steady_clock())
 
     def _wait_for_peers(self) -> None:
         ready = (self.state_pub.get_subscription_count() >= self.expected_subscribers
@@ -406,7 +402,7 @@ class ReplicaPlant(Node):
         self.gate.cancel()
         self._publish_next(request=True)
         self.resend_timer = self.create_timer(self.resend_period, self._resend,
-                                              clock=_steady_clock())
+                                              clock=steady_clock())
 
     def _resend(self) -> None:
         self.counters['resent'] += 1
@@ -480,7 +476,7 @@ class ReplicaController(Node):
         self.answered_step: Optional[int] = None
         self.pending: Optional[TrussState] = None
         self.counters = dict(commands=0, repeated_requests=0)
-        self.gate = self.create_timer(0.01, self._answer_pending, clock=_steady_clock())
+        self.gate = self.create_timer(0.01, self._answer_pending, clock=steady_clock())
 
     def _matched(self) -> bool:
         n = self.expected_subscribers

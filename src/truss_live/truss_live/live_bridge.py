@@ -38,7 +38,6 @@ import foxglove
 from foxglove.websocket import Capability
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterEvent, ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
-from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -50,6 +49,8 @@ from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpe
 from truss_runtime.diagnostics import CounterDiagnostics
 from truss_runtime.spin import StartupError, spin_node
 from truss_runtime.ros_params import declare_validated
+from truss_runtime.status import STATUS_FILE, StatusFile
+from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import DIAGNOSTICS_TOPIC
 
 # what the bridge can relay: the recorder's topics and /diagnostics
@@ -88,6 +89,7 @@ LIVE_BRIDGE_PARAMS = [
     ParamSpec('parameter_timeout', DOUBLE, 2.0, "Wall seconds to wait for a node's "
               'parameter service before the request fails.', minimum=0.0,
               exclusive_minimum=True, read_only=True),
+    STATUS_FILE,
 ]
 
 
@@ -220,6 +222,7 @@ class LiveBridgeNode(Node):
         super().__init__('live_bridge')
         p = declare_validated(self, LIVE_BRIDGE_PARAMS)
         self.params = p
+        self.status = StatusFile(p['status_file'], self.get_fully_qualified_name())
         self.lock = threading.Lock()      # counters, subscriptions: executor and server threads
         self.counters = {'clients_subscribed': 0, 'relayed': 0, 'lost_before_bridge': 0,
                          'parameter_sets': 0, 'parameter_sets_refused': 0,
@@ -258,10 +261,12 @@ class LiveBridgeNode(Node):
             raise StartupError(f"cannot serve on {p['address']}:{p['port']}: {exc}") from None
         self._advertise()
         self.create_timer(GRAPH_PERIOD, self._advertise,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.diagnostics = CounterDiagnostics(self, self.counters, ('lost_before_bridge',
-                                                                    'parameter_sets_refused',
-                                                                    'parameter_requests_failed'))
+                          clock=steady_clock())
+        self.diagnostics = CounterDiagnostics(
+            self, self.counters, ('lost_before_bridge', 'parameter_sets_refused',
+                                  'parameter_requests_failed'), status=self.status)
+        self.status.update(address=f"ws://{p['address']}:{self.server.port}",
+                           relaying=list(self.names.values()), parameter_nodes=list(self.targets))
         self.get_logger().info(
             f"live view on ws://{p['address']}:{self.server.port} relaying "
             f"{', '.join(self.names.values())}; parameters of "
@@ -402,6 +407,7 @@ class LiveBridgeNode(Node):
             self.server.stop()
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
+        self.status.update(counters=dict(self.counters), final=True)
         super().destroy_node()
 
 

@@ -8,6 +8,7 @@ from truss_plant.core.model import PLANT_PARAMS
 from truss_plant.hardware.adapter import ADAPTER_PARAMS
 from truss_plant.hardware.udp import UDP_PARAMS
 from truss_runtime.params import BOOL, DOUBLE, INTEGER, STRING, ParamSpec
+from truss_runtime.status import STATUS_FILE
 from truss_runtime.timing import AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS
 
 PLANT_NODE = 'truss_plant'             # the node name of plant_node and driver_node
@@ -45,6 +46,7 @@ PLANT_NODE_ONLY_PARAMS = [
               read_only=True),
     THREAD_PRIORITY,
     AUTOSTART,
+    STATUS_FILE,
 ]
 
 PLANT_NODE_PARAMS = PLANT_PARAMS + TIMING_PARAMS + PLANT_NODE_ONLY_PARAMS

@@ -44,7 +44,6 @@ import threading
 import time
 from typing import Callable, List, Optional
 
-from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ForceCommand, TrussState
 
@@ -55,6 +54,7 @@ from truss_plant.parameters import PLANT_NODE_PARAMS
 from truss_runtime.params import ParamSpec, pick
 from truss_runtime.spin import spin_node, StartupError
 from truss_runtime.rate_loop import RateLoop
+from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
                                 finite, FlowControlledPublisher, stamp_from_tau)
 from truss_runtime.watchdog import Watchdog
@@ -282,7 +282,7 @@ class TrussPlantNode(ManagedNode):
         self.counters = dict(published=0, commands_applied=0, commands_ignored=0,
                              commands_invalid=0, commands_out_of_order=0, timeouts=0,
                              resent=0, late_cycles=0, command_lapses=0)
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.steady = steady_clock()
         self.adapter: Optional[TrussAdapter] = None
         self.stepping = None
         self.state_pub = self.clock_pub = self.command_sub = None
@@ -442,6 +442,7 @@ class TrussPlantNode(ManagedNode):
                 clock=stamp_from_tau(self.tau, self.params['seconds_per_tau'])))
         self.counters['published'] += 1
         if self.total_steps and msg.step >= self.next_progress:
+            self.status.update(progress={'tau': msg.tau, 'tau_end': self.total_steps * self.h})
             self.get_logger().info(f'progress: tau {msg.tau:.1f} of '
                                    f'{self.total_steps * self.h:.1f}')
             self.next_progress += max(self.total_steps // 20, 1)
@@ -451,6 +452,8 @@ class TrussPlantNode(ManagedNode):
         self.finished = True
         self.stepping.finished()
         c = dict(self.counters, **self._publisher_counters())
+        self.status.update(progress={'tau': self.tau, 'tau_end': self.tau},
+                           run_complete={'steps': self.step_index, 'tau': self.tau}, counters=c)
         self.get_logger().info(
             f"run complete: {self.step_index} steps, tau = {self.tau:.6g}; "
             + ', '.join(f'{k} {v}' for k, v in c.items()))
@@ -466,7 +469,9 @@ class TrussPlantNode(ManagedNode):
         timeout = self.params['ack_timeout']
         if self.finished and self.state_pub is not None and timeout > 0:
             start = time.monotonic()
-            if self.state_pub.wait_for_all_acked(timeout):
+            acknowledged = self.state_pub.wait_for_all_acked(timeout)
+            self.status.update(acknowledged=acknowledged)
+            if acknowledged:
                 self.get_logger().info(f'last states acknowledged by every subscriber in '
                                        f'{time.monotonic() - start:.3f} s')
             else:

@@ -26,7 +26,6 @@ import struct
 import time
 from typing import Optional
 
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
@@ -36,7 +35,9 @@ from truss_recording import mcap_format
 from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
 from truss_runtime.spin import spin_node, StartupError
 from truss_runtime.ros_params import declare_validated
+from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import CLOCK_QOS, LOOP_QOS
+from truss_runtime.status import STATUS_FILE, StatusFile
 
 MSG_CLASSES = {'truss_msgs/msg/TrussState': TrussState,
                'truss_msgs/msg/ForceCommand': ForceCommand,
@@ -82,6 +83,7 @@ RECORDER_PARAMS = [
               "verbatim as metadata 'run_parameters'.", read_only=True),
     ParamSpec('run_metadata', STRING_ARRAY, [''], "key=value pairs stored as metadata 'run' "
               '(e.g. time_mode, git revision).', read_only=True),
+    STATUS_FILE,
 ]
 
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
@@ -129,6 +131,8 @@ class McapRecorderNode(Node):
             raise StartupError(f"parameter 'output' = {path!r}: the file exists; "
                                'the recorder never overwrites a run')
         self.path = path
+        self.status = StatusFile(p['status_file'], self.get_fully_qualified_name())
+        self.status.update(output=os.path.abspath(path))
         self.store = mcap_format.truss_typestore()
         self.stream = open(path, 'xb')
         self.writer = Writer(self.stream, chunk_size=p['chunk_size'],
@@ -150,8 +154,7 @@ class McapRecorderNode(Node):
             self.create_subscription(MSG_CLASSES[msgtype], topic,
                                      lambda data, t=topic: self._on_message(t, data),
                                      qos, raw=True)
-        self.create_timer(p['flush_period'], self.writer.flush,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(p['flush_period'], self.writer.flush, clock=steady_clock())
         self.get_logger().info(f"recording {', '.join(p['topics'])} to {path}")
 
     def _write_run_metadata(self) -> None:
@@ -249,6 +252,8 @@ class McapRecorderNode(Node):
             pending = self.still_expected()
         taken = sum(self.counts.values()) - before
         elapsed = time.monotonic() - start
+        self.status.update(drain={'complete': not pending, 'seconds': elapsed, 'taken': taken,
+                                  'from_local_queue': queued, 'still_expected': pending})
         if pending:
             self.get_logger().warn(
                 f'drain_limit {limit:g} s reached ({taken} messages taken); still expected: '
@@ -282,6 +287,7 @@ class McapRecorderNode(Node):
                 os.path.basename(self.path), self.first_ns or 0, self.last_ns, topics)})
         self.writer.finish()
         self.stream.close()
+        self.status.update(counters=dict(self.counts), final=True)
         self.get_logger().info(f'wrote {self.path}: ' + ', '.join(
             f'{t} {n}' for t, n in self.counts.items()))
 

@@ -3,10 +3,11 @@
 from typing import Callable, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
+from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import DIAGNOSTICS_TOPIC
+from truss_runtime.status import StatusFile
 
 
 class CounterDiagnostics:
@@ -16,20 +17,22 @@ class CounterDiagnostics:
     ``live()``, values read at each publication, e.g. the realtime publishers' drop counts,
     and the lifecycle state). The level is ERROR while ``fault`` is set (its reason is the
     message), else WARN while any of ``fault_keys`` is non-zero (bad input was counted), else
-    OK. :meth:`publish` may be called at once when a fault happens.
+    OK. :meth:`publish` may be called at once when a fault happens. With ``status``, each
+    publication also writes the values as the status file's ``counters``.
     """
 
     def __init__(self, node: Node, counters: dict, fault_keys: Sequence[str],
                  hardware_id: str = '', period: float = 1.0,
-                 live: Callable[[], dict] = dict):
+                 live: Callable[[], dict] = dict, status: Optional[StatusFile] = None):
         self.node = node
         self.counters = counters
         self.fault_keys = tuple(fault_keys)
         self.hardware_id = hardware_id
         self.live = live
+        self.status = status
         self.fault: Optional[str] = None
         self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        node.create_timer(period, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        node.create_timer(period, self.publish, clock=steady_clock())
 
     def publish(self) -> None:
         """Send the counters now."""
@@ -50,3 +53,5 @@ class CounterDiagnostics:
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(msg)
+        if self.status is not None:
+            self.status.update(counters=values)

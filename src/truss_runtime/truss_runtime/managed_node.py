@@ -35,14 +35,15 @@ autostart ends the process as a bad parameter does (:class:`StartupError`, exit 
 import traceback
 from typing import Callable, Dict, Optional, Sequence
 
-from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from truss_runtime.params import ParamSpec
+from truss_runtime.clocks import steady_clock
 from truss_runtime.diagnostics import CounterDiagnostics
 from truss_runtime.errors import HardwareError
 from truss_runtime.spin import StartupError
 from truss_runtime.ros_params import declare_validated, on_parameter_change, validated_values
+from truss_runtime.status import StatusFile
 
 HEARTBEAT_PERIOD = 0.02          # s of steady time between the executor's checks of the loops
 SHUTDOWN_GRACE = 0.3             # s the process lives on after a shutdown transition, so the
@@ -77,6 +78,9 @@ class ManagedNode(LifecycleNode):
         self._refusal: Optional[str] = None
         self._live: Callable[[], dict] = dict
         self._destroying = False
+        self.status = StatusFile(self.params.get('status_file', ''),
+                                 self.get_fully_qualified_name())
+        self.status.update(lifecycle_state='unconfigured', fault=None)
 
     def start_managed(self, counters: Dict[str, int], fault_keys: Sequence[str],
                       hardware_id: str = '', live: Callable[[], dict] = dict) -> None:
@@ -85,9 +89,8 @@ class ManagedNode(LifecycleNode):
         self._live = live
         self.diagnostics = CounterDiagnostics(
             self, counters, fault_keys, hardware_id,
-            live=lambda: dict(live(), lifecycle_state=self.lifecycle_state))
-        self.create_timer(HEARTBEAT_PERIOD, self._heartbeat,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+            live=lambda: dict(live(), lifecycle_state=self.lifecycle_state), status=self.status)
+        self.create_timer(HEARTBEAT_PERIOD, self._heartbeat, clock=steady_clock())
         if not self.params['autostart']:
             self.get_logger().info('autostart false: unconfigured, waiting for configure')
             return
@@ -137,6 +140,7 @@ class ManagedNode(LifecycleNode):
             self.configure(self.params)
         except (ValueError, StartupError) as exc:
             self._refusal = str(exc)
+            self.status.update(refusal=self._refusal)
             self.get_logger().error(f'configure refused: {exc}')
             self.release()
             return TransitionCallbackReturn.FAILURE
@@ -145,6 +149,7 @@ class ManagedNode(LifecycleNode):
             return TransitionCallbackReturn.ERROR
         self.fault_reason = None
         self.diagnostics.fault = None
+        self.status.update(lifecycle_state='inactive', fault=None)
         self.get_logger().info('configured')
         return TransitionCallbackReturn.SUCCESS
 
@@ -154,6 +159,7 @@ class ManagedNode(LifecycleNode):
         except Exception as exc:
             self._record_fault(f'activate: {type(exc).__name__}: {exc}', exc)
             return TransitionCallbackReturn.ERROR
+        self.status.update(lifecycle_state='active')
         self.get_logger().info('activated')
         return TransitionCallbackReturn.SUCCESS
 
@@ -161,24 +167,26 @@ class ManagedNode(LifecycleNode):
         self.deactivate()
         if self.fault_reason is not None:
             return TransitionCallbackReturn.ERROR      # the fault path: on to on_error
+        self.status.update(lifecycle_state='inactive')
         self.get_logger().info('deactivated: output safe, stepping stopped')
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.release()
+        self.status.update(lifecycle_state='unconfigured')
         self.get_logger().info('cleaned up')
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.deactivate()
         self.release()
+        self.status.update(lifecycle_state='finalized')
         self.get_logger().info(f'shut down from {state.label}')
         if self._destroying:
             return TransitionCallbackReturn.SUCCESS     # spin_node is already done with us
         # finalized: the process ends (spin_node) a moment later, so the answer to this
         # ~/change_state call is taken before the process exits (it took it along once)
-        self._end_timer = self.create_timer(SHUTDOWN_GRACE, self._end,
-                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._end_timer = self.create_timer(SHUTDOWN_GRACE, self._end, clock=steady_clock())
         return TransitionCallbackReturn.SUCCESS
 
     def _end(self) -> None:
@@ -190,6 +198,7 @@ class ManagedNode(LifecycleNode):
         self.release()
         self.get_logger().error(f'on_error: {self.fault_reason}; output made safe, '
                                 'connection closed, unconfigured')
+        self.status.update(lifecycle_state='unconfigured')
         self.diagnostics.publish()
         if self.shutdown_on_fault:
             self.done = True
@@ -209,6 +218,7 @@ class ManagedNode(LifecycleNode):
         self.get_logger().error(f'FAULT: {reason}; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()) + detail)
         self.diagnostics.fault = self.fault_reason
+        self.status.update(fault=self.fault_reason)
         self.diagnostics.publish()
 
     def fault(self, reason: str, exc: Optional[BaseException] = None) -> None:
@@ -257,4 +267,6 @@ class ManagedNode(LifecycleNode):
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in counters.items())
             + (f'; FAULTED: {self.fault_reason}' if self.fault_reason else ''))
+        self.status.update(counters=counters, fault=self.fault_reason,
+                           exit_code=self.exit_code, final=True)
         super().destroy_node()

@@ -209,7 +209,7 @@ def test_installed_tools_work_outside_the_checkout(tmp_path):
     from truss_runtime.processes import find_executable
     shipped = Path(packaged_parameter_file('truss_bringup'))
     assert shipped.read_text() == Path(ROOT, 'config', 'paper.yaml').read_text()
-    assert shipped.parts[-4:-1] == ('share', 'fuzzy_fl_controller', 'config')
+    assert shipped.parts[-4:-1] == ('share', 'truss_bringup', 'config')
     result = subprocess.run([find_executable('truss_recording', 'info'), str(RECORDING)],
                             cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr

@@ -398,7 +398,7 @@ def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
         [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
          PAPER_YAML, '--mode', 'realtime', '--periods', '1000', '--out', str(out),
          '--no-progress', '--timeout', '240', '--plant', 'driver_node',
-         '--set', "truss_plant.hardware.adapter='udp'",
+         '--set', "truss_plant.adapter='udp'",
          '--set', f"truss_plant.device_address='{device.address}'"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
@@ -436,7 +436,7 @@ def test_run_experiment_fails_naming_the_driver_and_why_without_a_device(tmp_pat
             [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
              PAPER_YAML, '--mode', 'realtime', '--periods', '100', '--out',
              str(tmp_path / 'run'), '--no-progress', '--timeout', '120', '--plant',
-             'driver_node', '--set', "truss_plant.hardware.adapter='udp'",
+             'driver_node', '--set', "truss_plant.adapter='udp'",
              '--set', f"truss_plant.device_address='{address}'",
              '--set', 'truss_plant.device_connect_timeout=0.3'],
             capture_output=True, text=True, timeout=180)

@@ -13,7 +13,6 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>truss_msgs</exec_depend>
   <exec_depend>truss_plant</exec_depend>
   <exec_depend>truss_runtime</exec_depend>

@@ -92,8 +92,8 @@ def test_any_invalid_parameter_raises_an_error_that_names_it(data):
         if spec.length is not None:
             candidates.append(st.lists(st.floats(-1.0, 1.0), min_size=spec.length + 1,
                                        max_size=spec.length + 3))
-    if spec.type == 'string':
-        candidates.append(st.text(min_size=1).filter(lambda t: t not in (spec.choices or ())))
+    if spec.type == 'string' and spec.choices is not None:
+        candidates.append(st.text(min_size=1).filter(lambda t: t not in spec.choices))
     value = data.draw(st.one_of(*candidates))
     values = {spec.name: value}
     with pytest.raises(ParameterError) as info:

@@ -1,0 +1,157 @@
+"""Batches of M controllers and the per-scenario results of the batch engine.
+
+:class:`ControllerBatch` holds M controllers as arrays, checked against the controller's
+parameter specifications as the node checks them; :class:`BatchResult` holds what
+:func:`fuzzy_fl_controller.core.batch.simulate_batch` returns. The plants' counterpart is
+:class:`truss_plant.core.batch.PlantBatch`. Nothing here imports rclpy.
+"""
+
+from dataclasses import dataclass, replace
+import math
+from typing import Dict, Optional, Tuple
+
+import numpy as np
+
+from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, MODES, ControllerConfig
+from truss_plant.core.batch import batch_size, broadcast_column, check_values
+from truss_runtime.params import ParameterError
+
+_CONTROLLER_SPECS = {s.name: s for s in CONTROLLER_PARAMS}
+_CONTROLLER_SPECS['lam'] = _CONTROLLER_SPECS['lambda']
+
+
+@dataclass(frozen=True)
+class ControllerBatch:
+    """M controllers (field names as :class:`control_law.ControllerConfig`).
+
+    mode: shape (M,) integer index into ``control_law.MODES``; lam (lambda), alpha2_hat,
+    alpha3_hat, theta, b, xi (the estimates used in f_hat), adaptation_rate (vartheta),
+    output_bound (D_max), force_limit (u_max): shape (M,); x_desired: (M, 2) = [x_d, x_d'];
+    fuzzy_outputs: (M, N) rule outputs D_hat of mode 'fuzzy'. Shared: omega,
+    control_rate_factor and fuzzy_centers (C, N values).
+    """
+
+    mode: np.ndarray
+    lam: np.ndarray
+    alpha2_hat: np.ndarray
+    alpha3_hat: np.ndarray
+    theta: np.ndarray
+    b: np.ndarray
+    xi: np.ndarray
+    x_desired: np.ndarray
+    adaptation_rate: np.ndarray
+    output_bound: np.ndarray
+    force_limit: np.ndarray
+    fuzzy_outputs: np.ndarray
+    omega: float
+    control_rate_factor: float
+    fuzzy_centers: Tuple[float, ...]
+
+    _PER_SCENARIO = ('lam', 'alpha2_hat', 'alpha3_hat', 'theta', 'b', 'xi', 'adaptation_rate',
+                     'output_bound', 'force_limit')
+    _ROWS = ('x_desired', 'fuzzy_outputs')
+
+    @classmethod
+    def from_config(cls, controller: ControllerConfig, size: Optional[int] = None,
+                    **overrides) -> 'ControllerBatch':
+        """``size`` copies of ``controller`` with per-scenario ``overrides``.
+
+        ``mode`` may be one name of ``MODES`` or a sequence of names (or of their indices).
+        Values are checked against the controller's parameter specifications.
+        """
+        allowed = set(cls._PER_SCENARIO) | set(cls._ROWS) | {'mode'}
+        unknown = set(overrides) - allowed
+        if unknown:
+            raise ValueError(f'ControllerBatch: unknown or shared parameter(s) '
+                             f'{sorted(unknown)}; per scenario: {sorted(allowed)}')
+        m = batch_size(overrides, size, cls._ROWS)
+        n_rules = len(controller.fuzzy_centers)
+        cols = {k: broadcast_column(overrides.get(k, getattr(controller, k)), m, k)
+                for k in cls._PER_SCENARIO}
+        cols['x_desired'] = broadcast_column(overrides.get('x_desired', controller.x_desired),
+                                             m, 'x_desired', 2)
+        cols['fuzzy_outputs'] = broadcast_column(
+            overrides.get('fuzzy_outputs', controller.fuzzy_outputs), m, 'fuzzy_outputs', n_rules)
+        batch = cls(mode=mode_codes(overrides.get('mode', controller.mode), m),
+                    omega=controller.omega, control_rate_factor=controller.control_rate_factor,
+                    fuzzy_centers=tuple(controller.fuzzy_centers), **cols)
+        batch.validate()
+        return batch
+
+    def validate(self) -> None:
+        """Raise ParameterError/ValueError on out-of-range values or inconsistent shapes."""
+        m = len(self)
+        for k in self._PER_SCENARIO + self._ROWS:
+            check_values(_CONTROLLER_SPECS[k], getattr(self, k), 'fuzzy_fl_controller')
+            if len(getattr(self, k)) != m:
+                raise ValueError(f'ControllerBatch.{k} has {len(getattr(self, k))} rows, '
+                                 f'mode has {m}')
+        if self.fuzzy_outputs.shape != (m, len(self.fuzzy_centers)):
+            raise ParameterError('fuzzy_outputs', self.fuzzy_outputs.shape,
+                                 f'one output per centre ({len(self.fuzzy_centers)} values)')
+        if not np.all(np.diff(self.fuzzy_centers) > 0) or len(self.fuzzy_centers) < 2:
+            raise ParameterError('fuzzy_centers', list(self.fuzzy_centers),
+                                 _CONTROLLER_SPECS['fuzzy_centers'].accepted())
+        if self.mode.shape != (m,) or np.any((self.mode < 0) | (self.mode >= len(MODES))):
+            raise ValueError(f'ControllerBatch.mode must be {m} indices into {MODES}')
+
+    def __len__(self) -> int:
+        return len(self.mode)
+
+    @property
+    def control_period(self) -> float:
+        """T_c = pi / (control_rate_factor Omega), as ControllerConfig.control_period."""
+        return math.pi / (self.control_rate_factor * self.omega)
+
+    def take(self, index) -> 'ControllerBatch':
+        """Return the scenarios ``index`` (slice, integer or boolean array) as a new batch."""
+        per = {k: np.atleast_1d(getattr(self, k)[index])
+               for k in self._PER_SCENARIO + ('mode',)}
+        per.update({k: np.atleast_2d(getattr(self, k)[index]) for k in self._ROWS})
+        return replace(self, **per)
+
+    def config(self, i: int) -> ControllerConfig:
+        """Scenario ``i`` as a scalar-core ControllerConfig."""
+        return ControllerConfig(
+            mode=MODES[int(self.mode[i])], omega=self.omega,
+            control_rate_factor=self.control_rate_factor, fuzzy_centers=self.fuzzy_centers,
+            x_desired=tuple(float(v) for v in self.x_desired[i]),
+            fuzzy_outputs=tuple(float(v) for v in self.fuzzy_outputs[i]),
+            **{k: float(getattr(self, k)[i]) for k in self._PER_SCENARIO})
+
+
+def mode_codes(mode, size: int) -> np.ndarray:
+    """Mode name(s) or index(es) as an int8 array of shape (size,) indexing ``MODES``."""
+    values = [mode] if isinstance(mode, (str, int, np.integer)) else list(mode)
+    codes = []
+    for v in values:
+        if isinstance(v, str):
+            if v not in MODES:
+                raise ParameterError('mode', v, 'one of ' + ', '.join(repr(m) for m in MODES))
+            codes.append(MODES.index(v))
+        else:
+            codes.append(int(v))
+    return np.array(np.broadcast_to(np.array(codes, dtype=np.int8), (size,)))
+
+
+@dataclass
+class BatchResult:
+    """Per-scenario results of :func:`simulate_batch`.
+
+    ``metrics``: the keys of ``metrics.METRIC_KEYS``, each an array of shape (M,)
+    (snap_through_count as integers), and with ``theorem=True`` those of
+    ``metrics.THEOREM_KEYS`` (theorem_holds as booleans). ``final_state``: (M, 2) state
+    [x, x'] at the last sample N - 1. ``rule_outputs``: (M, N_rules) D_hat in use after the
+    run (the adapted ones in mode 'adaptive', the configured ones in 'fuzzy', zeros in 'off'
+    and 'fl').
+    """
+
+    metrics: Dict[str, np.ndarray]
+    final_state: np.ndarray
+    rule_outputs: np.ndarray
+
+    def row(self, i: int) -> Dict[str, float]:
+        """Metrics of scenario ``i`` as a dict like ``metrics.compute_metrics`` returns."""
+        return {k: (int(v[i]) if k == 'snap_through_count' else
+                    bool(v[i]) if k == 'theorem_holds' else float(v[i]))
+                for k, v in self.metrics.items()}

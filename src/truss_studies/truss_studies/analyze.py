@@ -23,16 +23,16 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from truss_runtime import param_files
-
-from truss_studies import scenario
 from fuzzy_fl_controller.core.closed_loop import Trajectory, theorem_numbers
 from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
-from truss_studies.run_log import RunLog, read_run
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
-from truss_plant.hardware.adapter import ADAPTER_PARAMS
 from truss_plant.core.model import PlantConfig, potential, unforced_equilibria
+from truss_plant.hardware.adapter import ADAPTER_PARAMS
 from truss_plant.parameters import DRIVER_NODE_PARAMS
+from truss_runtime import param_files
+from truss_studies import scenario
+from truss_studies.figures import pyplot, save_figure
+from truss_studies.run_log import RunLog, read_run
 
 FIGURE_DPI = 110
 
@@ -123,22 +123,15 @@ def unique_names(runs: List[AnalyzedRun]) -> None:
 # ----------------------------------------------------------------- figures
 
 
-def _pyplot():
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    return plt
-
-
 def _save(fig, out_dir: str, rel: str) -> str:
-    fig.savefig(os.path.join(out_dir, rel), dpi=FIGURE_DPI)
-    _pyplot().close(fig)
+    """Write ``fig`` to ``out_dir``/``rel``; returns ``rel``."""
+    save_figure(fig, os.path.join(out_dir, rel), FIGURE_DPI)
     return rel
 
 
 def plot_x_u(run: AnalyzedRun, out_dir: str) -> str:
     """x(τ) with x_d, and u(τ), one above the other."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_x, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
     ax_x.plot(run.traj.tau, run.traj.x, lw=0.8, label='x')
     ax_x.axhline(run.x_desired, color='k', ls='--', lw=0.8, label=f'x_d = {run.x_desired:g}')
@@ -155,7 +148,7 @@ def plot_x_u(run: AnalyzedRun, out_dir: str) -> str:
 def plot_paper_figure(run: AnalyzedRun, number: int, title: str,
                       uncontrolled: Optional[AnalyzedRun], out_dir: str) -> str:
     """The paper's Figure 3/4: (a) stabilization of x, (b) control action u."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, (ax_x, ax_u) = plt.subplots(1, 2, figsize=(11, 4))
     if uncontrolled is not None:
         ax_x.plot(uncontrolled.traj.tau, uncontrolled.traj.x, color='0.7', lw=0.7,
@@ -173,7 +166,7 @@ def plot_paper_figure(run: AnalyzedRun, number: int, title: str,
 
 def plot_tracking_error(runs: List[AnalyzedRun], out_dir: str) -> str:
     """|x - x_d| of every controlled run on one logarithmic axis."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for run in runs:
         error = np.abs(run.traj.x - run.x_desired)
@@ -198,7 +191,7 @@ def poincare_points(run: AnalyzedRun) -> np.ndarray:
 
 def plot_uncontrolled(run: AnalyzedRun, out_dir: str) -> Dict[str, str]:
     """Phase portrait, Poincaré section and potential of an uncontrolled run."""
-    plt = _pyplot()
+    plt = pyplot()
     figures = {}
     fig, ax = plt.subplots(figsize=(6, 5))
     ax.plot(run.traj.x, run.traj.x_dot, lw=0.5)

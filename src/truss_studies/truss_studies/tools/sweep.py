@@ -26,25 +26,21 @@ to DIR/run.json (the result files hold results only).
 """
 
 import argparse
-import dataclasses
 import os
 import sys
 from typing import List, Optional
 
 from fuzzy_fl_controller.core.control_law import MODES
 from truss_runtime.param_files import add_parameter_arguments
-from truss_studies.sweep import (GAMMA_BATCH, RANDOM_BLOCK, GammaSweep,
-                                        MonteCarloStudy, SchedulerUnreachable, SweepSetup,
-                                        bifurcation, lyapunov, montecarlo)
-
-SWEEPS = {'bifurcation': (bifurcation, GammaSweep), 'lyapunov': (lyapunov, GammaSweep),
-          'montecarlo': (montecarlo, MonteCarloStudy)}
-
-
-def options(cls, args: argparse.Namespace):
-    """The ``cls`` dataclass of the parsed options (its fields are the options' dests)."""
-    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)
-                  if hasattr(args, f.name)})
+from truss_studies.sweep import (
+    GAMMA_BATCH,
+    RANDOM_BLOCK,
+    GammaSweep,
+    MonteCarloStudy,
+    SchedulerUnreachable,
+    SweepSetup,
+    run_sweep,
+)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -122,9 +118,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             parser.error(f'--{name} must be > 0')
     if getattr(args, 'transient', 0) < 0:
         parser.error('--transient must be >= 0')
-    run, spec = SWEEPS[args.command]
     try:
-        summary = run(options(SweepSetup, args), options(spec, args))
+        summary = run_sweep(args.command, vars(args))
     except (SchedulerUnreachable, ValueError) as exc:  # ParameterError, ParameterFileError
         print(f'sweep: error: {exc}', file=sys.stderr)
         return 2

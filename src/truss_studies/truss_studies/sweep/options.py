@@ -1,0 +1,85 @@
+"""What a sweep is told.
+
+Where it runs and what it writes (:class:`SweepSetup`, the options every ``scripts/sweep``
+command shares) and what it computes (:class:`GammaSweep` for bifurcation and lyapunov,
+:class:`MonteCarloStudy` for montecarlo). The defaults are the command line's.
+"""
+
+from dataclasses import dataclass, fields
+from typing import Mapping, Optional, Sequence
+
+
+@dataclass(frozen=True)
+class SweepSetup:
+    """Where a sweep runs and what it writes.
+
+    Attributes
+    ----------
+    out : output directory DIR.
+    params : parameter YAML file (None: the paper case).
+    overrides : ``NODE.PARAM=VALUE`` assignments, as ``--set``.
+    workers : LocalCluster processes on 127.0.0.1 (None: one per CPU).
+    scheduler : the address of a Dask scheduler to run on instead of a LocalCluster.
+    connect_timeout : seconds the scheduler gets to answer.
+    batch_size : items per task (None: the sweep's default).
+    resume : compute only the batches missing in DIR/batches.
+    quiet : no progress bar, no cluster line.
+    """
+
+    out: str
+    params: Optional[str] = None
+    overrides: Sequence[str] = ()
+    workers: Optional[int] = None
+    scheduler: Optional[str] = None
+    connect_timeout: float = 10.0
+    batch_size: Optional[int] = None
+    resume: bool = False
+    quiet: bool = False
+
+
+@dataclass(frozen=True)
+class GammaSweep:
+    """The grid and horizon of a sweep of the uncontrolled truss over the forcing amplitude.
+
+    ``points`` values of gamma in [gamma_min, gamma_max] (times ``xi_points`` values of the
+    damping xi in [xi_min, xi_max]: a Lyapunov map); ``transient`` forcing periods 2 pi/Omega
+    discarded, then ``periods`` recorded.
+    """
+
+    gamma_min: float
+    gamma_max: float
+    points: int
+    transient: int
+    periods: int
+    xi_points: int = 0
+    xi_min: float = 0.01
+    xi_max: float = 0.1
+
+
+@dataclass(frozen=True)
+class MonteCarloStudy:
+    """Random plants under each control mode.
+
+    ``scenarios`` plants with alpha2, alpha3 drawn uniformly within +-``spread`` (a fraction)
+    of the parameter file's values, gamma and xi within +-``gamma_spread`` and
+    +-``xi_spread`` (0: fixed); each run for ``periods`` forcing periods under each of
+    ``modes``; the random streams from ``seed``; ``check`` random runs recomputed with the
+    scalar core.
+    """
+
+    scenarios: int = 1000
+    periods: float = 40.0
+    spread: float = 0.2
+    gamma_spread: float = 0.0
+    xi_spread: float = 0.0
+    modes: Sequence[str] = ('fl', 'fuzzy', 'adaptive')
+    seed: int = 0
+    check: int = 0
+
+
+def from_options(cls, values: Mapping[str, object]):
+    """Build the dataclass ``cls`` from the entries of ``values`` named as its fields.
+
+    Fields missing in ``values`` keep their defaults; other entries are ignored.
+    """
+    return cls(**{f.name: values[f.name] for f in fields(cls) if f.name in values})

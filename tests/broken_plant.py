@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 from truss_msgs.msg import ForceCommand, TrussState
 
 H = math.pi / (1000.0 * 0.5)        # config/paper.yaml: pi / (plant_rate_factor omega)

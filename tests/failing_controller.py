@@ -15,11 +15,11 @@ import argparse
 import sys
 import time
 
-from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
+from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.core.safety import SafeController
-from truss_runtime.spin import spin_node
 from truss_runtime.params import pick
+from truss_runtime.spin import spin_node
 
 
 class FailingLaw(FuzzyFeedbackLinearization):

@@ -16,10 +16,10 @@ import argparse
 import sys
 import time
 
-from truss_plant.hardware.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
-from truss_runtime.params import pick
+from truss_plant.hardware.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss
 from truss_plant.plant_node import TrussPlantNode
+from truss_runtime.params import pick
 from truss_runtime.spin import spin_node
 
 

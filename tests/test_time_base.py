@@ -18,7 +18,13 @@ def _seconds(stamp) -> float:
 
 def _record_loop(ros_node):
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import (
+        COMMAND_TOPIC,
+        LOOP_QOS,
+        STATE_TOPIC,
+        STATUS_QOS,
+        STATUS_TOPIC,
+    )
     seen = {'state': [], 'command': [], 'status': []}
     for key, msg_type, topic, qos in (('state', TrussState, STATE_TOPIC, LOOP_QOS),
                                       ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),
@@ -88,9 +94,8 @@ def test_lockstep_stamps_every_message_in_simulation_time(ros_node, node_process
 def test_check_plant_stamp_clause_follows_the_time_base():
     """Realtime wall-time stamps pass when they match the source timestamps and fail when
     a stamp is off; simulation-time stamps are held to tau seconds_per_tau."""
-    from truss_plant.check_plant import (Observation, Timing, clause_monotonic,
-                                                 stamp_basis)
     from truss_msgs.msg import TrussState
+    from truss_plant.check_plant import Observation, Timing, clause_monotonic, stamp_basis
     timing = Timing(h=H, decimation=5, seconds_per_tau=1.0, time_mode='realtime',
                     lockstep_timeout=1.0)
 

@@ -9,9 +9,9 @@ Usage: python check_ros_pins.py CONSTRAINTS_FILE
 Exit status 0 if all match, 1 otherwise (each offender is named on stderr).
 """
 
+from importlib import metadata
 import re
 import sys
-from importlib import metadata
 
 
 def canon(name: str) -> str:

@@ -9,9 +9,9 @@ distributions and are skipped.
 Usage: .venv/bin/python scripts/lib/freeze_constraints.py > constraints.txt
 """
 
+from importlib import metadata
 import re
 import sys
-from importlib import metadata
 
 HEADER = """\
 # Full pin of every Python distribution in the workspace venv (ROS 2 Jazzy from PyPI wheels).

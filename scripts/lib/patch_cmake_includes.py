@@ -17,10 +17,10 @@ Usage: python patch_cmake_includes.py [PREFIX]   (default: sys.prefix)
 """
 
 import os
+from pathlib import Path
 import re
 import sys
 import sysconfig
-from pathlib import Path
 
 import numpy
 

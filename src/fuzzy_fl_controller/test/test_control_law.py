@@ -2,8 +2,11 @@
 
 import pytest
 
-from fuzzy_fl_controller.core.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
-                                             gains)
+from fuzzy_fl_controller.core.control_law import (
+    ControllerConfig,
+    FuzzyFeedbackLinearization,
+    gains,
+)
 from truss_plant.core.model import restoring_force
 from truss_runtime.params import ParameterError
 
@@ -98,6 +101,7 @@ def test_config_round_trips_through_its_parameter_dict():
 
 def test_law_functions_take_floats_and_arrays_alike():
     import numpy as np
+
     from fuzzy_fl_controller.core import fuzzy
     from fuzzy_fl_controller.core.control_law import adapt, gains, saturate
     centers = [-0.1, -0.05, -0.002, 0.002, 0.05, 0.1]

@@ -2,12 +2,13 @@
 
 import math
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import pytest
 
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization, MODES
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.core.control_law import MODES, FuzzyFeedbackLinearization
 from fuzzy_fl_controller.core.safety import SafeController, state_fault
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
 from truss_plant.parameters import DRIVER_NODE_PARAMS
 from truss_runtime.params import ParameterError, validate
 

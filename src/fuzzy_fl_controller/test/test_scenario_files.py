@@ -1,11 +1,16 @@
 """ROS 2 parameter files and --set overrides as the offline tools read them."""
 
 import pytest
-
-from truss_runtime.param_files import (ParameterFileError, apply_overrides,
-                                        load_parameter_file, node_parameters,
-                                        parse_parameter_tree, to_parameter_yaml)
 import yaml
+
+from truss_runtime.param_files import (
+    ParameterFileError,
+    apply_overrides,
+    load_parameter_file,
+    node_parameters,
+    parse_parameter_tree,
+    to_parameter_yaml,
+)
 
 
 def test_wildcard_applies_to_every_node_and_node_entry_wins(tmp_path):

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from truss_plant.hardware.adapter import (Imperfections, SimulatedTruss, TrussAdapter, quantize)
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PlantConfig
+from truss_plant.hardware.adapter import Imperfections, SimulatedTruss, TrussAdapter, quantize
 from truss_runtime.params import ParameterError
 from truss_runtime.watchdog import Watchdog
 

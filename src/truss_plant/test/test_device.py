@@ -7,9 +7,9 @@ import socket
 
 import pytest
 
+from truss_plant.core.model import PlantConfig
 from truss_plant.hardware import protocol
 from truss_plant.hardware.device import TrussDevice, build_parser, configure, main
-from truss_plant.core.model import PlantConfig
 
 PAPER_YAML = os.path.join(os.path.dirname(__file__), '..', '..', '..', 'config', 'paper.yaml')
 

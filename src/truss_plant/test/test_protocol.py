@@ -4,12 +4,21 @@ import math
 import struct
 import zlib
 
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 import pytest
 
 from truss_plant.hardware import protocol
-from truss_plant.hardware.protocol import (ACTUATOR, FLAG_COMMAND_STALE, SENSOR, ProtocolError,
-                                  SensorSample, decode, encode_actuator, encode_sensor)
+from truss_plant.hardware.protocol import (
+    ACTUATOR,
+    FLAG_COMMAND_STALE,
+    SENSOR,
+    ProtocolError,
+    SensorSample,
+    decode,
+    encode_actuator,
+    encode_sensor,
+)
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 sessions = st.integers(0, protocol.MAX_SESSION)

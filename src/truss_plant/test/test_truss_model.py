@@ -4,9 +4,19 @@ import math
 
 import pytest
 
-from truss_plant.core.model import (MaterialParams, PlantConfig, TrussParams, acceleration,
-                               dimensional_restoring_force, potential, restoring_force,
-                               restoring_force_stiffness, strain, stress, unforced_equilibria)
+from truss_plant.core.model import (
+    MaterialParams,
+    PlantConfig,
+    TrussParams,
+    acceleration,
+    dimensional_restoring_force,
+    potential,
+    restoring_force,
+    restoring_force_stiffness,
+    strain,
+    stress,
+    unforced_equilibria,
+)
 from truss_runtime.params import ParameterError
 
 PAPER = dict(theta=0.69, alpha2=1.240e2, alpha3=1.450e4, b=0.866)
@@ -133,8 +143,9 @@ def test_plant_config_step_and_validation():
 
 def test_one_definition_for_floats_and_arrays_agrees_to_the_last_bit():
     import numpy as np
-    from truss_plant.core.model import restoring_force, restoring_force_and_stiffness
+
     from truss_plant.core.batch import PlantBatch
+    from truss_plant.core.model import restoring_force, restoring_force_and_stiffness
     xs = np.linspace(-1.2, 1.2, 101)
     g = restoring_force(xs, **PAPER)
     gk = restoring_force_and_stiffness(xs, **PAPER)
@@ -150,6 +161,7 @@ def test_one_definition_for_floats_and_arrays_agrees_to_the_last_bit():
 
 def test_range_check_is_one_for_floats_and_arrays():
     import numpy as np
+
     from truss_plant.core.model import PLANT_PARAMS
     spec = {s.name: s for s in PLANT_PARAMS}['b']      # 0 < b <= 1
     values = np.array([0.5, 0.0, 1.0, 1.5, np.nan, np.inf])

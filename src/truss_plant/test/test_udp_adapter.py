@@ -13,10 +13,10 @@ import time
 
 import pytest
 
-from truss_plant.hardware import protocol
-from truss_plant.hardware.adapter import AdapterError
 from truss_plant.core.integrator import rk4_step
 from truss_plant.core.model import PlantConfig
+from truss_plant.hardware import protocol
+from truss_plant.hardware.adapter import AdapterError
 from truss_plant.hardware.protocol import SensorSample
 from truss_plant.hardware.udp import UdpTruss
 

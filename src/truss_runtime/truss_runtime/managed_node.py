@@ -37,12 +37,12 @@ from typing import Callable, Dict, Optional, Sequence
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from truss_runtime.params import ParamSpec
 from truss_runtime.clocks import steady_clock
 from truss_runtime.diagnostics import CounterDiagnostics
 from truss_runtime.errors import HardwareError
-from truss_runtime.spin import StartupError
+from truss_runtime.params import ParamSpec
 from truss_runtime.ros_params import declare_validated, on_parameter_change, validated_values
+from truss_runtime.spin import StartupError
 from truss_runtime.status import StatusFile
 
 HEARTBEAT_PERIOD = 0.02          # s of steady time between the executor's checks of the loops

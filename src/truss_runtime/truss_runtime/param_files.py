@@ -15,8 +15,8 @@ here as in a node (PyYAML alone reads it as a string). No rclpy.
 
 import argparse
 import os
-from typing import Dict, Iterable, Mapping, Optional
 import re
+from typing import Dict, Iterable, Mapping, Optional
 
 import yaml
 

@@ -12,7 +12,6 @@ from rclpy.duration import Duration
 
 from truss_runtime.scheduling import set_thread_priority
 
-
 # GIL hand-over bound while a RateLoop runs: the loop thread waits at most this long for the
 # executor thread to release the interpreter (Python's default is 5 ms, five plant periods)
 RATE_LOOP_SWITCH_INTERVAL = 0.0002

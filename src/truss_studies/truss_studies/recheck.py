@@ -18,11 +18,10 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from truss_plant.parameters import DRIVER_NODE_PARAMS
 from truss_runtime import param_files
-
 from truss_studies import scenario
 from truss_studies.run_log import RunLog, read_run
-from truss_plant.parameters import DRIVER_NODE_PARAMS
 
 DEFAULT_TOLERANCE = 1e-12
 

@@ -12,9 +12,14 @@ from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, FuzzyFeedbac
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE, CONTROLLER_NODE_PARAMS
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
 from truss_plant.parameters import PLANT_NODE, PLANT_NODE_PARAMS
-from truss_runtime.param_files import (WILDCARD, ParameterFileError, apply_overrides,
-                                        load_parameter_file, node_parameters,
-                                        to_parameter_yaml)
+from truss_runtime.param_files import (
+    WILDCARD,
+    ParameterFileError,
+    apply_overrides,
+    load_parameter_file,
+    node_parameters,
+    to_parameter_yaml,
+)
 from truss_runtime.params import pick, validate
 
 __all__ = ['CONTROLLER_NODE', 'PLANT_NODE', 'configs_from_tree', 'effective_parameters',

@@ -11,8 +11,13 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from fuzzy_fl_controller.core.control_law import (ControllerConfig, FuzzyFeedbackLinearization,
-                                             error_dynamics, gains, nominal_dynamics)
+from fuzzy_fl_controller.core.control_law import (
+    ControllerConfig,
+    FuzzyFeedbackLinearization,
+    error_dynamics,
+    gains,
+    nominal_dynamics,
+)
 from fuzzy_fl_controller.core.metrics import theorem_metrics
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PlantConfig, decimation, equation_of_motion, excitation

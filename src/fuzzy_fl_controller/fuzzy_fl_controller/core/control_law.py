@@ -27,9 +27,8 @@ import numpy as np
 
 from fuzzy_fl_controller.core import fuzzy
 from truss_plant.core.model import restoring_force
+from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, STRING, ParameterError, ParamSpec, validate
 from truss_runtime.timing import CONTROL_RATE_FACTOR
-from truss_runtime.params import (DOUBLE, DOUBLE_ARRAY, STRING, ParamSpec, ParameterError,
-                                    validate)
 
 MODES = ('off', 'fl', 'fuzzy', 'adaptive')
 

@@ -12,9 +12,9 @@ from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
 
+from truss_plant.core.batch import PlantBatch
 from truss_plant.core.integrator import rk4_step
 from truss_plant.core.model import PlantConfig, excitation, restoring_force_and_stiffness
-from truss_plant.core.batch import PlantBatch
 
 Progress = Callable[[int, int], None]
 

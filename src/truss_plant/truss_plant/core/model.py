@@ -30,7 +30,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from truss_runtime.params import ParamSpec, DOUBLE, DOUBLE_ARRAY, validate
+from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, ParamSpec, validate
 
 
 def sqrt(value):

@@ -13,8 +13,8 @@ from typing import Dict, List, Optional
 from fuzzy_fl_controller.core.closed_loop import simulate
 from fuzzy_fl_controller.core.control_law import MODES
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
-from truss_studies.outputs import write_outputs
 from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.outputs import write_outputs
 from truss_studies.scenario import effective_parameters, load_scenario
 
 

@@ -13,8 +13,8 @@ from typing import List, Optional
 
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.core.metrics import compute_metrics
-from truss_studies.outputs import write_outputs
 from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.outputs import write_outputs
 from truss_studies.scenario import effective_parameters, load_scenario
 
 

@@ -1,5 +1,6 @@
-"""The suite's isolation (issue 13, section 2), for every test under the root (``tests/``
-and ``src/*/test/``); the helpers of the ROS tests are in tests/conftest.py.
+"""The suite's isolation, for every test under the root (``tests/`` and ``src/*/test/``).
+
+The helpers of the ROS tests are in tests/conftest.py.
 
 * a ROS domain of its own: ``ROS_DOMAIN_ID`` is leased for the test from 101..200 by an
   exclusive ``flock`` on ``/tmp/truss-test-domains/<id>.lock``, so that suites running at
@@ -22,7 +23,7 @@ import warnings
 
 import pytest
 
-LEASED_DOMAINS = range(101, 201)   # not 0, 77 (env.sh), 1..100 (old scripts/test), 201..232
+LEASED_DOMAINS = range(101, 201)   # not 0 (ROS's default) nor 77 (env.sh's)
 DOMAIN_LOCK_DIR = '/tmp/truss-test-domains'
 STRAY_GRACE_SECONDS = 10.0              # a node stopping on SIGTERM needs well under this
 PR_SET_CHILD_SUBREAPER = 36
@@ -30,7 +31,7 @@ PR_SET_CHILD_SUBREAPER = 36
 
 # ---------------------------------------------------------------- ROS domains
 def _fixed_domain():
-    """The domain TRUSS_TEST_DOMAIN_ID forces, or None."""
+    """Return the domain TRUSS_TEST_DOMAIN_ID forces, or None."""
     value = os.environ.get('TRUSS_TEST_DOMAIN_ID', '').strip()
     if not value:
         return None
@@ -52,7 +53,7 @@ class DomainLeases:
         self.next_index = random.randrange(len(LEASED_DOMAINS))
 
     def lease(self):
-        """(domain id, open lock file); raises if all of LEASED_DOMAINS are taken."""
+        """Return (domain id, open lock file); raise RuntimeError if all are taken."""
         for k in range(len(LEASED_DOMAINS)):
             index = (self.next_index + k) % len(LEASED_DOMAINS)
             domain = LEASED_DOMAINS[index]
@@ -75,13 +76,13 @@ _leases = None
 
 @pytest.fixture(scope='module', autouse=True)
 def _module_ros_domain():
-    """A domain of its own for the module-scoped fixtures (they start before any test)."""
+    """Give the module-scoped fixtures a domain of their own (they start before any test)."""
     yield from _ros_domain()
 
 
 @pytest.fixture(autouse=True)
 def _test_ros_domain(_module_ros_domain):
-    """A domain of its own for each test (ROS_DOMAIN_ID of the test and of its children)."""
+    """Give each test a domain of its own (ROS_DOMAIN_ID of the test and of its children)."""
     yield from _ros_domain()
 
 
@@ -121,7 +122,7 @@ def pytest_configure(config):
 
 
 def _process_table():
-    """{pid: (ppid, state, command line)} of every process readable in /proc."""
+    """Return {pid: (ppid, state, command line)} of every process readable in /proc."""
     table = {}
     for entry in os.listdir('/proc'):
         if not entry.isdigit():
@@ -138,7 +139,7 @@ def _process_table():
 
 
 def descendants(root: int = None):
-    """{pid: (state, command line)} of all descendants of ``root`` (default: this process)."""
+    """Return {pid: (state, command line)} of all descendants of ``root`` (default: this pid)."""
     root = os.getpid() if root is None else root
     table = _process_table()
     children = {}
@@ -199,7 +200,7 @@ INTERPRETER_HELPERS = ('from multiprocessing.resource_tracker import main',
 
 
 def _interpreter_helpers():
-    """Pids of this process's own multiprocessing helpers (INTERPRETER_HELPERS)."""
+    """Return the pids of this process's own multiprocessing helpers (INTERPRETER_HELPERS)."""
     table = _process_table()
     return {pid for pid, (ppid, _, cmd) in table.items()
             if ppid == os.getpid() and any(h in cmd for h in INTERPRETER_HELPERS)}
@@ -207,7 +208,7 @@ def _interpreter_helpers():
 
 @pytest.fixture(autouse=True)
 def _no_stray_processes(_test_ros_domain):
-    """Every process the test started is gone before the next test starts.
+    """Make sure every process the test started is gone before the next test starts.
 
     Processes already running before it (of a module-scoped fixture) are left alone.
     """

@@ -23,10 +23,12 @@ ANSWER_SLICE = 3.0      # s: an idempotent query unanswered this long is sent ag
 
 def _call(ros_node, service_type, name: str, request, timeout: float,
           idempotent: bool = False):
-    """One service call; an idempotent one is sent again every ANSWER_SLICE s until answered
-    (each lost answer reported as a RetriedAttempt): a server whose response writer has not
-    matched this client's new reader within 100 ms drops the response (rmw_fastrtps#390,
-    #467; seen beside a CPU hog: get_state unanswered for 30 s)."""
+    """Call a service once; send an idempotent request again every ANSWER_SLICE s.
+
+    Each lost answer is reported as a RetriedAttempt. A server whose response writer has not
+    matched this client's new reader within 100 ms drops the response (ros2/rmw_fastrtps#390),
+    which a loaded machine makes likely; only a request that is safe to repeat is repeated.
+    """
     client = ros_node.create_client(service_type, name)
     try:
         if not client.wait_for_service(timeout_sec=timeout):
@@ -52,13 +54,13 @@ def _call(ros_node, service_type, name: str, request, timeout: float,
 
 
 def get_state(ros_node, node_name: str, timeout: float = 10.0) -> str:
-    """Label of the lifecycle state of ``node_name`` ('unconfigured', 'active', ...)."""
+    """Return the label of the lifecycle state of ``node_name`` ('unconfigured', ...)."""
     return _call(ros_node, GetState, f'/{node_name}/get_state', GetState.Request(),
                  timeout, idempotent=True).current_state.label
 
 
 def change_state(ros_node, node_name: str, transition: str, timeout: float = 10.0) -> bool:
-    """Trigger ``transition`` (a label, as ros2 lifecycle set takes); True on success."""
+    """Trigger ``transition`` (a label, as ros2 lifecycle set takes); return True on success."""
     request = ChangeState.Request()
     request.transition.label = transition
     return _call(ros_node, ChangeState, f'/{node_name}/change_state', request,
@@ -66,7 +68,7 @@ def change_state(ros_node, node_name: str, transition: str, timeout: float = 10.
 
 
 def available_transitions(ros_node, node_name: str, timeout: float = 10.0) -> list:
-    """Labels of the transitions available from the current state."""
+    """Return the labels of the transitions available from the current state."""
     response = _call(ros_node, GetAvailableTransitions,
                      f'/{node_name}/get_available_transitions',
                      GetAvailableTransitions.Request(), timeout, idempotent=True)

@@ -1,5 +1,8 @@
-"""The pure layers import no rclpy: the numerical cores, the hardware side and the offline
-library run without a ROS graph (docs/architecture.md)."""
+"""The pure layers import no rclpy.
+
+The numerical cores, the hardware side and the offline library run without a ROS graph
+(docs/architecture.md).
+"""
 
 import subprocess
 import sys

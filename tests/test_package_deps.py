@@ -1,5 +1,7 @@
-"""Each package.xml declares exactly what its package imports, and the packages depend on each
-other one way only (docs/architecture.md); no ROS started."""
+"""Each package.xml declares exactly what its package imports; dependencies run one way.
+
+The packages depend on each other one way only (docs/architecture.md); no ROS is started.
+"""
 
 import ast
 from pathlib import Path

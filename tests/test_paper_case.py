@@ -54,7 +54,7 @@ def test_controlled_metrics_match_the_reference(runs, mode):
 
 
 def test_fuzzy_beats_fl_and_adaptive_beats_fuzzy(runs):
-    """Each mode's rms and max error is below the previous one's (by 10x and 3x here)."""
+    """Each mode's rms and max error is below the previous one's (by 10x, then 3x)."""
     for key in ('rms_error', 'max_abs_error'):
         fl, fuzzy, adaptive = (runs[m][3][key] for m in ('fl', 'fuzzy', 'adaptive'))
         assert fl > 10 * fuzzy, key

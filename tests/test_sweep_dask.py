@@ -143,7 +143,7 @@ def test_remote_cluster_survives_a_killed_worker(reference, tmp_path):
     finally:
         # the workers first, each gone before the next signal, the scheduler last: a worker
         # told to stop (SIGTERM) while its scheduler closes cancels its own close and hangs
-        # (distributed's Worker.close: CancelledError in rpc.close; the teardown waited 30 s)
+        # (a CancelledError in distributed's Worker.close, from rpc.close)
         for p in reversed(procs):
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGTERM)

@@ -1,5 +1,8 @@
-"""One time base (issue 10, section 4): realtime stamps from the node clock (wall, or /clock
-under use_sim_time), lockstep simulation time for all; check_plant's stamp clause."""
+"""One time base for the stamps of every message; check_plant's stamp clause.
+
+Realtime: stamps from the node clock (wall time, or /clock under use_sim_time); lockstep:
+simulation time for all.
+"""
 
 import math
 import time
@@ -35,8 +38,11 @@ def _record_loop(ros_node):
 
 
 def test_realtime_stamps_every_message_in_wall_time(ros_node, node_processes):
-    """No use_sim_time: states, commands and statuses all carry the node clock (wall time)
-    at publication, within a second of their arrival; tau stays simulation time."""
+    """Realtime without use_sim_time stamps every message in wall time.
+
+    States, commands and statuses all carry the node clock (wall time) at publication,
+    within a second of their arrival; tau stays simulation time.
+    """
     seen = _record_loop(ros_node)
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     node_processes('fuzzy_fl_controller', 'controller_node', *realtime)
@@ -53,8 +59,11 @@ def test_realtime_stamps_every_message_in_wall_time(ros_node, node_processes):
 
 
 def test_realtime_under_use_sim_time_stamps_in_simulation_time(ros_node, node_processes):
-    """use_sim_time on both: the plant is the /clock source and stamps tau seconds_per_tau;
-    the controller follows /clock; one time base, simulation time."""
+    """Realtime with use_sim_time on both nodes stamps in simulation time.
+
+    The plant is the /clock source and stamps tau seconds_per_tau; the controller follows
+    /clock: one time base, simulation time.
+    """
     seen = _record_loop(ros_node)
     args = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime', '-p',
             'use_sim_time:=true')
@@ -72,8 +81,10 @@ def test_realtime_under_use_sim_time_stamps_in_simulation_time(ros_node, node_pr
 
 
 def test_lockstep_stamps_every_message_in_simulation_time(ros_node, node_processes):
-    """Lockstep: a state's stamp is tau seconds_per_tau; a command and its status carry the
-    stamp of the request they answer."""
+    """Lockstep: a state's stamp is tau seconds_per_tau.
+
+    A command and its status carry the stamp of the request they answer.
+    """
     seen = _record_loop(ros_node)
     args = ('--params-file', PAPER_YAML, '-p', 'seconds_per_tau:=2.0')
     node_processes('fuzzy_fl_controller', 'controller_node', *args,
@@ -92,8 +103,11 @@ def test_lockstep_stamps_every_message_in_simulation_time(ros_node, node_process
 
 
 def test_check_plant_stamp_clause_follows_the_time_base():
-    """Realtime wall-time stamps pass when they match the source timestamps and fail when
-    a stamp is off; simulation-time stamps are held to tau seconds_per_tau."""
+    """The stamp clause of check_plant follows the time base of the stamps.
+
+    Realtime wall-time stamps pass when they match the source timestamps and fail when a
+    stamp is off; simulation-time stamps are held to tau seconds_per_tau.
+    """
     from truss_msgs.msg import TrussState
     from truss_plant.check_plant import Observation, Timing, clause_monotonic, stamp_basis
     timing = Timing(h=H, decimation=5, seconds_per_tau=1.0, time_mode='realtime',

@@ -24,7 +24,8 @@ setup(
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
-    description='Offline studies and analysis of the truss loop: simulate, compare, sweeps on Dask, analysis and recheck of recorded runs.',
+    description=('Offline studies and analysis of the truss loop: simulate, compare, sweeps '
+                 'on Dask, analysis and recheck of recorded runs.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

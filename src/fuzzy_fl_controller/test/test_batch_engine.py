@@ -20,7 +20,7 @@ CONTROLLER = ControllerConfig.from_dict({})
 
 
 def _heterogeneous(m: int = 12):
-    """m scenarios differing in every per-scenario parameter; modes cycle through all four."""
+    """Return ``m`` scenarios differing in every per-scenario parameter; all four modes."""
     rng = np.random.default_rng(7)
     modes = ['off', 'fl', 'fuzzy', 'adaptive'] * (m // 4)
     x0 = rng.uniform(-0.8, 0.8, m)

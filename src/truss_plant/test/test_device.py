@@ -1,5 +1,7 @@
-"""truss_device: its options and parameter file, and its command timeout at each step's time
-(the schedule driven by hand: no waiting, no timing)."""
+"""truss_device: its options and parameter file, and its command timeout at each step's time.
+
+The schedule is driven by hand: no waiting, no timing.
+"""
 
 import math
 import os
@@ -49,8 +51,10 @@ def test_a_port_in_use_exits_2_naming_it(capsys):
 
 
 def test_a_command_is_held_only_while_fresh_at_each_steps_own_time():
-    """A command older than the timeout at a step's scheduled time is not applied, also
-    when the device catches up steps after a stall: zero force, flagged, said once."""
+    """A command older than the timeout at a step's scheduled time is not applied.
+
+    Also when the device catches up steps after a stall: zero force, flagged, said once.
+    """
     log = []
     device = TrussDevice(PlantConfig.from_dict({}), 0.01 / (math.pi / 500),    # 10 ms steps
                          ('127.0.0.1', 0), command_timeout=0.1, log=log.append)

@@ -60,7 +60,7 @@ def test_the_wire_format_is_the_documented_one():
 
 
 def _refit(body: bytes) -> bytes:
-    """``body`` (header and payload) with a correct CRC: malformed inside, not on the wire."""
+    """Return ``body`` (header and payload) with a correct CRC: malformed inside only."""
     return body + struct.pack('!I', zlib.crc32(body))
 
 

@@ -1,5 +1,8 @@
-"""UdpTruss over real loopback sockets (ephemeral ports): against a scripted device that
-sends exactly the packets a case needs, and against the truss_device emulator itself."""
+"""UdpTruss over real loopback sockets (ephemeral ports).
+
+Against a scripted device that sends exactly the packets a case needs, and against the
+truss_device emulator itself.
+"""
 
 import math
 import os
@@ -48,7 +51,7 @@ class ScriptedDevice:
             self.sock.sendto(self.packet(k, **fields), self.driver)
 
     def commands(self):
-        """(address, packet) of the next ACTUATOR packet the driver sends."""
+        """Return (address, packet) of the next ACTUATOR packet the driver sends."""
         data, sender = self.sock.recvfrom(2048)
         return sender, protocol.decode(data)
 
@@ -76,7 +79,7 @@ def _adapter(device, **kwargs):
 
 
 def _connect(device, first=0, **kwargs):
-    """An open adapter that has read sample ``first`` (its first read)."""
+    """Return an open adapter that has read sample ``first`` (its first read)."""
     adapter = _adapter(device, **kwargs)
     t = threading.Thread(target=device.answer_hello, args=(first,))
     t.start()
@@ -195,9 +198,12 @@ def test_a_read_samples_at_once_and_fails_after_read_timeout_without_news(device
 
 
 def test_a_stall_of_the_driver_itself_is_not_a_silent_device(device):
-    """The driver did not read for 4 read timeouts (the machine stalled, and the device with
+    """A stall of the driver itself does not fail the next read.
+
+    The driver did not read for 4 read timeouts (the machine stalled, and the device with
     it: nothing was sent meanwhile): the first read after it finds nothing new and does not
-    fail, since the driver was not listening; the device's next sample is taken."""
+    fail, since the driver was not listening; the device's next sample is taken.
+    """
     adapter = _connect(device, read_timeout=0.05)
     time.sleep(0.2)                                        # the stall: no read, no sample
     assert adapter.read().x == 0.0 and adapter.counters['read_timeouts'] == 0
@@ -277,7 +283,10 @@ def test_a_device_command_lapse_is_counted_from_the_flags(device):
 
 @pytest.fixture
 def truss_device():
-    """Start ``truss_device`` (1 kHz, any free port); (process, address, log lines)."""
+    """Yield ``start(*args)``, which runs ``truss_device`` (1 kHz, any free port).
+
+    ``start`` returns (process, address); the devices are stopped at the end.
+    """
     procs = []
 
     def start(*args):
@@ -299,9 +308,11 @@ def truss_device():
 
 
 def test_the_emulator_runs_the_core_model_and_applies_the_newest_command(truss_device):
-    """Each sample the device sends is the core's RK4 step from the one before under the
-    force that sample reports, and that force is one the driver commanded (here the test
-    is the driver, on a plain socket, answering every sample)."""
+    """Each sample the device sends is the core's RK4 step from the one before.
+
+    Under the force that sample reports, and that force is one the driver commanded (here
+    the test is the driver, on a plain socket, answering every sample).
+    """
     proc, address = truss_device()
     host, port = address.split(':')
     driver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -8,5 +8,5 @@ from rclpy.clock import Clock, ClockType
 
 
 def steady_clock() -> Clock:
-    """A new rclpy clock on steady (monotonic) time, for ``create_timer(..., clock=...)``."""
+    """Return a new rclpy clock on steady (monotonic) time, for ``create_timer(clock=...)``."""
     return Clock(clock_type=ClockType.STEADY_TIME)

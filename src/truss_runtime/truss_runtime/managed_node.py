@@ -51,7 +51,6 @@ SHUTDOWN_GRACE = 0.3             # s the process lives on after a shutdown trans
 START_ONLY_PARAMETERS = ('autostart',)    # read at start only, read-only for ROS
 
 
-
 class ManagedNode(LifecycleNode):
     """Lifecycle node base of the plant and the controller; see the module docstring.
 
@@ -59,6 +58,21 @@ class ManagedNode(LifecycleNode):
     at the end of its constructor; it implements ``configure``, ``activate``,
     ``deactivate``, ``release`` and ``loops()`` (the RateLoops running now, for the
     heartbeat), and ``apply_changes(changes)`` for parameters changed at run time.
+
+    Parameters
+    ----------
+    name : str
+        The node's name.
+    specs : sequence of ParamSpec
+        The node's parameters, declared at once from its overrides.
+    check : callable
+        ``check(values)`` raises ValueError for values that are valid one by one but not
+        together; called at start, at each configure and for each run-time change.
+
+    Raises
+    ------
+    StartupError
+        For an unknown parameter or an invalid value given at start.
     """
 
     def __init__(self, name: str, specs: Sequence[ParamSpec], check: Callable[[dict], None]):
@@ -84,7 +98,24 @@ class ManagedNode(LifecycleNode):
 
     def start_managed(self, counters: Dict[str, int], fault_keys: Sequence[str],
                       hardware_id: str = '', live: Callable[[], dict] = dict) -> None:
-        """Diagnostics, the heartbeat and, with ``autostart``, configure and activate."""
+        """Start diagnostics and the heartbeat and, with ``autostart``, configure and activate.
+
+        Parameters
+        ----------
+        counters : dict
+            The node's counters, by name; published on ``/diagnostics`` and in the status.
+        fault_keys : sequence of str
+            Counters that put the diagnostics at WARN while non-zero.
+        hardware_id : str
+            The DiagnosticStatus's hardware_id.
+        live : callable
+            Returns more values to publish with the counters, read at each publication.
+
+        Raises
+        ------
+        StartupError
+            If ``autostart`` is true and the configure or the activate fails.
+        """
         self.counters = counters
         self._live = live
         self.diagnostics = CounterDiagnostics(
@@ -107,12 +138,12 @@ class ManagedNode(LifecycleNode):
 
     @property
     def active(self) -> bool:
-        """True in the active state."""
+        """Whether the node is in the active state."""
         return self.lifecycle_state == 'active'
 
     @property
     def exit_code(self) -> int:
-        """1 after a fault not followed by a successful configure, else 0 (spin_node)."""
+        """Exit code for spin_node: 1 after a fault not followed by a successful configure."""
         return 1 if self.fault_reason is not None else 0
 
     # --- parameters ---------------------------------------------------------------------
@@ -129,7 +160,7 @@ class ManagedNode(LifecycleNode):
         self.apply_changes(changes)
 
     def apply_changes(self, changes: dict) -> None:
-        """Take parameters changed at run time (subclass; the default stores them)."""
+        """Take parameters changed at run time (a subclass's hook; the default stores them)."""
         self.params.update(changes)
 
     # --- transitions --------------------------------------------------------------------
@@ -184,8 +215,8 @@ class ManagedNode(LifecycleNode):
         self.get_logger().info(f'shut down from {state.label}')
         if self._destroying:
             return TransitionCallbackReturn.SUCCESS     # spin_node is already done with us
-        # finalized: the process ends (spin_node) a moment later, so the answer to this
-        # ~/change_state call is taken before the process exits (it took it along once)
+        # finalized: the process ends (spin_node) SHUTDOWN_GRACE later, so that the answer to
+        # this ~/change_state call is taken before the process exits
         self._end_timer = self.create_timer(SHUTDOWN_GRACE, self._end, clock=steady_clock())
         return TransitionCallbackReturn.SUCCESS
 
@@ -222,7 +253,18 @@ class ManagedNode(LifecycleNode):
         self.diagnostics.publish()
 
     def fault(self, reason: str, exc: Optional[BaseException] = None) -> None:
-        """The fault path (executor thread): report, then deactivate -> on_error."""
+        """Take the fault path: report ``reason``, then deactivate -> on_error.
+
+        Call it on the executor thread. Does nothing if the node has a fault already and is
+        not active (that fault was handled).
+
+        Parameters
+        ----------
+        reason : str
+            Why; it becomes the node's fault (logged, on ``/diagnostics``, in the status).
+        exc : BaseException, optional
+            The exception, if any; logged with its traceback unless a HardwareError.
+        """
         if self.fault_reason is not None and not self.active:
             return                                    # already handled
         self._record_fault(reason, exc)
@@ -230,7 +272,18 @@ class ManagedNode(LifecycleNode):
             self.trigger_deactivate()
 
     def guarded(self, callback: Callable) -> Callable:
-        """``callback`` with any exception turned into :meth:`fault` (executor callbacks)."""
+        """Wrap an executor callback so that any exception it raises becomes a :meth:`fault`.
+
+        Parameters
+        ----------
+        callback : callable
+            The callback.
+
+        Returns
+        -------
+        callable
+            The wrapper, taking the callback's arguments.
+        """
         def run(*args):
             try:
                 return callback(*args)
@@ -249,12 +302,15 @@ class ManagedNode(LifecycleNode):
                 return
 
     def loops(self) -> Sequence:
-        """The RateLoops of the node that run now (subclass)."""
+        """Return the RateLoops of the node that run now (a subclass's hook)."""
         return ()
 
     def destroy_node(self) -> None:
-        """Shut down (safe output, connection closed) unless finalized, log the counters
-        once, then destroy."""
+        """Shut down unless finalized, record the counters once, then destroy the node.
+
+        The shutdown transition makes the output safe and closes the connection; the final
+        counters are logged and written to the status file with ``final`` true.
+        """
         self._destroying = True
         if self.lifecycle_state != 'finalized':
             try:

@@ -35,7 +35,7 @@ _RosYamlLoader.add_implicit_resolver(
 
 
 def read_yaml(text_or_stream):
-    """Parse YAML with the number rules of ROS 2 parameter files."""
+    """Parse YAML with the number rules of ROS 2 parameter files (``1e6`` is a float)."""
     return yaml.load(text_or_stream, Loader=_RosYamlLoader)
 
 
@@ -44,7 +44,23 @@ class ParameterFileError(ValueError):
 
 
 def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
-    """Read a ROS 2 parameter YAML into {node_key: {param: value}} (keys without '/')."""
+    """Read a ROS 2 parameter file.
+
+    Parameters
+    ----------
+    path : str or None
+        The YAML file; None reads as an empty file.
+
+    Returns
+    -------
+    dict
+        {node_key: {param: value}}, node keys without a leading '/' (``/**`` kept).
+
+    Raises
+    ------
+    ParameterFileError
+        If the file cannot be read, is not YAML, or is not a parameter file.
+    """
     if path is None:
         return {}
     try:
@@ -58,7 +74,25 @@ def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
 
 
 def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:
-    """Validate the structure ``node: {ros__parameters: {...}}`` and normalise node keys."""
+    """Validate the structure ``node: {ros__parameters: {...}}`` and normalise node keys.
+
+    Parameters
+    ----------
+    data : Any
+        The parsed YAML document (None for an empty one).
+    source : str
+        Where it came from, for the error messages.
+
+    Returns
+    -------
+    dict
+        {node_key: {param: value}}; entries of ``name`` and ``/name`` merged.
+
+    Raises
+    ------
+    ParameterFileError
+        If the structure is not that of a parameter file.
+    """
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -81,7 +115,26 @@ def _node_key(name: str) -> str:
 
 
 def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str, dict]:
-    """Return a copy of ``tree`` with ``NODE.PARAM=VALUE`` overrides applied."""
+    """Return a copy of ``tree`` with ``NODE.PARAM=VALUE`` overrides applied.
+
+    Parameters
+    ----------
+    tree : dict
+        {node_key: {param: value}}, as :func:`load_parameter_file` returns.
+    overrides : iterable of str
+        ``NODE.PARAM=VALUE`` items, in order (a later one wins); VALUE is parsed as YAML
+        with :func:`read_yaml`, NODE may be ``/**``.
+
+    Returns
+    -------
+    dict
+        The new tree; ``tree`` is not changed.
+
+    Raises
+    ------
+    ParameterFileError
+        For an item not of the form NODE.PARAM=VALUE or a VALUE that is not YAML.
+    """
     result = {node: dict(params) for node, params in tree.items()}
     for item in overrides:
         target, sep, text = item.partition('=')
@@ -98,33 +151,56 @@ def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str
 
 
 def node_parameters(tree: Mapping[str, dict], node: str) -> dict:
-    """Parameters that apply to ``node``: ``/**`` first, then the node's own entry."""
+    """Return the parameters that apply to ``node``: ``/**``, overridden by the node's entry.
+
+    Parameters
+    ----------
+    tree : mapping
+        {node_key: {param: value}}.
+    node : str
+        The node key (without a leading '/').
+
+    Returns
+    -------
+    dict
+        A new dict of the node's parameters.
+    """
     merged = dict(tree.get(WILDCARD, {}))
     merged.update(tree.get(node, {}))
     return merged
 
 
 def to_parameter_yaml(params_by_node: Mapping[str, Mapping]) -> str:
-    """Render {node: params} as a ROS 2 parameter file."""
+    """Render {node: params} as the text of a ROS 2 parameter file."""
     doc = {node: {'ros__parameters': dict(params)} for node, params in params_by_node.items()}
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
 
 
 def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
-    """--params FILE and repeated --set NODE.PARAM=VALUE."""
+    """Add the options ``--params FILE`` and repeated ``--set NODE.PARAM=VALUE`` to ``parser``."""
     parser.add_argument('--params', metavar='FILE',
                         help='ROS 2 parameter YAML (default: the built-in paper case)')
     parser.add_argument('--set', metavar='NODE.PARAM=VALUE', action='append', default=[],
                         dest='overrides', help='override one parameter (repeatable)')
 
 
-
-
 def packaged_parameter_file(package: str, name: str = 'paper.yaml') -> str:
-    """Path of the parameter file ``name`` that ``package`` installs in its ``config/``.
+    """Return the path of the parameter file ``name`` that ``package`` installs.
 
     Found through the ament index (``share/<package>/config``), as ``ros2 launch`` finds it,
-    so the installed tools work outside the checkout. ``paper.yaml`` is the paper's case.
+    so the installed tools work outside the checkout.
+
+    Parameters
+    ----------
+    package : str
+        The ROS package.
+    name : str
+        File name in the package's ``config/``; ``paper.yaml`` is the paper's case.
+
+    Returns
+    -------
+    str
+        The path (which need not exist).
     """
     from ament_index_python.packages import get_package_share_directory
     return os.path.join(get_package_share_directory(package), 'config', name)

@@ -54,7 +54,7 @@ class ParamSpec:
     symbol: str = ''
 
     def accepted(self) -> str:
-        """Human-readable description of the accepted values."""
+        """Return a human-readable description of the accepted values."""
         parts = []
         if self.choices is not None:
             parts.append('one of ' + ', '.join(repr(c) for c in self.choices))
@@ -80,7 +80,24 @@ class ParamSpec:
         return ', '.join(parts)
 
     def coerce(self, value: Any) -> Any:
-        """Return ``value`` converted to this parameter's type, or raise ParameterError."""
+        """Return ``value`` converted to this parameter's type and checked.
+
+        Parameters
+        ----------
+        value : Any
+            The value as given (a parameter file, a ROS parameter, a dict). Integers are
+            accepted for a double; booleans are never numbers.
+
+        Returns
+        -------
+        Any
+            A float, int, str, bool or list of them, per ``type``.
+
+        Raises
+        ------
+        ParameterError
+            If the value is of the wrong type or not accepted (:meth:`accepted`).
+        """
         try:
             result = self._coerce(value)
         except (TypeError, ValueError):
@@ -125,10 +142,20 @@ class ParamSpec:
         raise ValueError(f'unknown parameter type {self.type}')
 
     def out_of_range(self, value):
-        """True where a number is not finite or outside [minimum, maximum] (the range check).
+        """Return whether a number is not finite or outside [minimum, maximum].
 
-        Plain comparisons: ``value`` is a float or a numpy array (then an element-wise mask);
-        the single range check of the nodes, the parameter files and the batch engine.
+        Plain comparisons, so that one definition serves floats and numpy arrays: the single
+        range check of the nodes, the parameter files and the batch engine.
+
+        Parameters
+        ----------
+        value : float or ndarray
+            The number(s) to check.
+
+        Returns
+        -------
+        bool or ndarray of bool
+            True where out of range (an element-wise mask for an array).
         """
         bad = (value != value) | (value == math.inf) | (value == -math.inf)
         if self.minimum is not None:
@@ -159,9 +186,26 @@ class ParamSpec:
 
 def validate(specs: Sequence[ParamSpec], values: Mapping[str, Any],
              owner: str = 'node') -> dict:
-    """Validate ``values`` against ``specs``; fill defaults, reject unknown names.
+    """Validate ``values`` against ``specs``, filling defaults and rejecting unknown names.
 
-    Returns a new dict with every specified parameter, coerced to its type.
+    Parameters
+    ----------
+    specs : sequence of ParamSpec
+        The parameters of the owner.
+    values : mapping
+        Values by parameter name; a subset of ``specs``.
+    owner : str
+        Node or component named in the error.
+
+    Returns
+    -------
+    dict
+        A new dict with every specified parameter, coerced to its type (:meth:`ParamSpec.coerce`).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name, or a value of the wrong type or out of range.
     """
     by_name = {spec.name: spec for spec in specs}
     unknown = sorted(set(values) - set(by_name))
@@ -172,11 +216,11 @@ def validate(specs: Sequence[ParamSpec], values: Mapping[str, Any],
 
 
 def pick(specs: Sequence[ParamSpec], values: Mapping[str, Any]) -> dict:
-    """The entries of ``values`` that ``specs`` name."""
+    """Return the entries of ``values`` that ``specs`` name."""
     names = {spec.name for spec in specs}
     return {k: v for k, v in values.items() if k in names}
 
 
 def strictly_increasing(values: Sequence[float]) -> bool:
-    """True if every element is larger than the one before it."""
+    """Return whether every element is larger than the one before it."""
     return all(a < b for a, b in zip(values, values[1:]))

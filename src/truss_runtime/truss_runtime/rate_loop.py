@@ -1,6 +1,8 @@
-"""``RateLoop``: a node's own timing thread (plant stepping, control loop), as ros2_control's
-control loop, under SCHED_FIFO where allowed (:func:`truss_runtime.scheduling.
-set_thread_priority`)."""
+"""``RateLoop``: a node's own timing thread (plant stepping, control loop).
+
+As ros2_control's control loop, under SCHED_FIFO where allowed
+(:func:`truss_runtime.scheduling.set_thread_priority`).
+"""
 
 import sys
 import threading
@@ -18,7 +20,7 @@ RATE_LOOP_SWITCH_INTERVAL = 0.0002
 
 
 class RateLoop:
-    """Calls ``tick(due)`` once per ``period_ns`` of ``clock``, on a thread of its own.
+    """A thread of its own that calls ``tick(due)`` once per ``period_ns`` of ``clock``.
 
     The schedule is absolute (start + k period), so the average rate never drifts; a tick that
     comes late is passed the number of periods due by then (``due`` > 1: a late cycle), and
@@ -34,6 +36,22 @@ class RateLoop:
 
     ``clock`` may be steady, system or ROS time; under ROS (simulation) time the loop wakes on
     every ``/clock`` update and starts its schedule again after a backward jump.
+
+    Parameters
+    ----------
+    clock : rclpy.clock.Clock
+        The clock of the schedule.
+    period_ns : int
+        Period in nanoseconds of ``clock``; positive.
+    tick : callable
+        Called as ``tick(due)`` on the loop's thread, ``due`` >= 1 the number of periods due;
+        returning False ends the loop.
+    name : str
+        The thread's name.
+    priority : int
+        SCHED_FIFO priority of the loop's thread (1-99); 0: the normal scheduler.
+    on_priority_refused : callable
+        Called with the reason, on the loop's thread, if the OS refuses ``priority``.
     """
 
     def __init__(self, clock: Clock, period_ns: int, tick: Callable[[int], Any],
@@ -55,15 +73,20 @@ class RateLoop:
 
     @property
     def failed(self) -> bool:
-        """True once the thread has stopped neither by :meth:`stop` nor by its tick's False:
-        an exception (in ``error``) or anything else that killed it (the heartbeat's test)."""
+        """Whether the thread has stopped neither by :meth:`stop` nor by its tick's False.
+
+        True after an exception (in ``error``) or anything else that killed the thread: what
+        the node's heartbeat tests.
+        """
         return (self._thread.ident is not None and not self._thread.is_alive()
                 and not self.ended and not self._stop.is_set())
 
     def start(self) -> None:
-        """Start the thread (the first tick comes one period from now); call it from the
-        executor's thread, which gets SCHED_FIFO at ``priority`` - 1 (if refused, the loop
-        thread reports it)."""
+        """Start the thread; the first tick comes one period from now.
+
+        Call it from the executor's thread, which gets SCHED_FIFO at ``priority`` - 1 (if
+        refused, the loop thread reports it).
+        """
         sys.setswitchinterval(min(sys.getswitchinterval(), RATE_LOOP_SWITCH_INTERVAL))
         if self.priority > 1:
             set_thread_priority(self.priority - 1)
@@ -78,7 +101,7 @@ class RateLoop:
 
     @property
     def running(self) -> bool:
-        """True while the thread runs."""
+        """Whether the thread runs."""
         return self._thread.is_alive()
 
     def _now(self) -> int:

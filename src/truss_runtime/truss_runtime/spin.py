@@ -1,6 +1,6 @@
-"""The node runtime: ``spin_node`` (init, spin, signals, drain, exit code), ``StopRequest``,
-``StartupError``.
+"""The node runtime: ``spin_node``, ``StopRequest`` and ``StartupError``.
 
+:func:`spin_node` is the ``main()`` of every node: init, spin, signals, drain, exit code.
 The optional protocol of a node that ``spin_node`` runs, explicit in :class:`SpunNode`:
 ``done`` (True ends the spin), ``drain(executor)`` (spins the executor once more before the
 node is destroyed, e.g. a recorder taking what is on its way) and ``exit_code`` (the
@@ -64,24 +64,38 @@ class StopRequest:
 
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
               executor_class: Callable = EventsExecutor) -> int:
-    """``main()`` body of every node: init, spin, clean exit on SIGINT/SIGTERM.
+    """Run a node as the ``main()`` body of every node: init, spin, clean exit on a signal.
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
     with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
-    within 0.1 s; the node is destroyed while its context is still valid, so its last log lines
-    reach /rosout, and the exit code is the node's ``exit_code`` (0 if it has none; a lifecycle
-    node of this project: 1 after a fault it did not recover from). The optional protocol of a
-    node: ``done`` True ends the spin; ``drain(executor)`` spins it once more before the node
-    is destroyed. A node that cannot start (a parameter file rcl
-    cannot read, bad parameters) exits with code 2.
+    within 0.1 s: the loop is ``spin_once`` with a timeout, which sees the request. The node is
+    destroyed while its context is still valid, so its last log lines reach /rosout. The
+    optional protocol of a node (:class:`SpunNode`): ``done`` True ends the spin;
+    ``drain(executor)`` spins it once more before the node is destroyed.
 
-    The executor is rclpy's EventsExecutor (C++; experimental in Jazzy): against the
-    SingleThreadedExecutor it took the lockstep loop from 7.8 to 5.5 s per 10 periods and,
-    with the nodes' RateLoop threads, the realtime p99 period jitter under two CPU hogs from
-    968/1943 to 194/506 us (state/command; scripts/bench). Its timers do not follow
-    simulation time (ros2/rclcpp#2457), so no node here times anything on an executor timer
-    in ROS time: the realtime loops are RateLoops, the other timers steady. Its ``spin()``
-    was seen to ignore signals; the ``spin_once`` loop here does not.
+    The default executor is rclpy's EventsExecutor (C++; experimental in Jazzy); scripts/bench
+    compares it with the SingleThreadedExecutor. Its timers do not follow simulation time
+    (ros2/rclcpp#2457), so no node here times anything on an executor timer in ROS time: the
+    realtime loops are RateLoops, the other timers steady.
+
+    Parameters
+    ----------
+    node_class : callable
+        Builds the node (called after ``rclpy.init``); raises :class:`StartupError` if the
+        node cannot start.
+    name : str
+        The node's name, for the messages of a failed start.
+    args : list, optional
+        Command-line arguments for ``rclpy.init`` (default: ``sys.argv``).
+    executor_class : callable
+        Builds the executor.
+
+    Returns
+    -------
+    int
+        The process's exit code: the node's ``exit_code`` (0 if it has none; a lifecycle node
+        of this project: 1 after a fault it did not recover from), or 2 if the node cannot
+        start (a parameter file rcl cannot read, bad parameters).
     """
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)

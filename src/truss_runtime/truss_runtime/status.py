@@ -52,7 +52,13 @@ class StatusFile:
         self.update()
 
     def update(self, **fields: Any) -> None:
-        """Merge ``fields`` into the status and rewrite the file (atomically)."""
+        """Merge ``fields`` into the status and rewrite the file atomically.
+
+        Parameters
+        ----------
+        **fields
+            Status fields (JSON-serializable; anything else is written as its ``str``).
+        """
         self.fields.update(fields)
         if not self.path:
             return
@@ -69,7 +75,18 @@ class StatusFile:
 
 
 def read_status(path: Optional[str]) -> dict:
-    """The status a node last wrote at ``path``; ``{}`` before its first write (or no path)."""
+    """Return the status a node last wrote at ``path``.
+
+    Parameters
+    ----------
+    path : str or None
+        The node's ``status_file``.
+
+    Returns
+    -------
+    dict
+        The status fields; ``{}`` before the first write, or for an empty path.
+    """
     if not path:
         return {}
     try:

@@ -25,7 +25,18 @@ class Watchdog:
         self.recoveries = 0
 
     def feed(self, now: float) -> bool:
-        """Note an input at ``now``; True if it ends an outage (a recovery, not the first)."""
+        """Note an input at ``now`` and return whether it ends an outage.
+
+        Parameters
+        ----------
+        now : float
+            Seconds of the caller's monotonic clock.
+
+        Returns
+        -------
+        bool
+            True for a recovery (an input after a lapse; not the first input).
+        """
         recovered = self.stale and self.last_input is not None
         self.last_input = now
         self.stale = False
@@ -34,7 +45,18 @@ class Watchdog:
         return recovered
 
     def expired(self, now: float) -> bool:
-        """True while no input came within ``timeout`` (or none yet); counts new lapses."""
+        """Return whether the input is stale at ``now``, counting a new lapse.
+
+        Parameters
+        ----------
+        now : float
+            Seconds of the caller's monotonic clock.
+
+        Returns
+        -------
+        bool
+            True while no input came within ``timeout`` seconds before ``now`` (or none yet).
+        """
         if self.last_input is None:
             return True
         if not self.stale and now - self.last_input > self.timeout:

@@ -60,7 +60,7 @@ class AnalyzedRun:
 
     @property
     def controlled(self) -> bool:
-        """True unless the run is uncontrolled (mode 'off')."""
+        """Whether the run is controlled (mode not 'off')."""
         return self.mode != 'off'
 
 
@@ -77,8 +77,23 @@ def _parameter_tree(log: RunLog, params_file: Optional[str]) -> dict:
 
 def load_run(path: str, params_file: Optional[str] = None,
              namespace: Optional[str] = None) -> AnalyzedRun:
-    """Read and evaluate one run file, the pair in ``namespace`` (default: ``/truss/...``;
-    name not yet made unique)."""
+    """Read and evaluate one run file.
+
+    Parameters
+    ----------
+    path : str
+        The MCAP file.
+    params_file : str, optional
+        Parameter file for a log without 'run_parameters' metadata (default: the paper case).
+    namespace : str, optional
+        The pair to read; default: ``/truss/...``.
+
+    Returns
+    -------
+    AnalyzedRun
+        With its metrics (and Theorem 1's numbers for a complete lockstep run without
+        hardware imperfections); its name is not yet made unique (:func:`unique_names`).
+    """
     if not os.path.isfile(path):
         raise ValueError(f'{path}: no such file')
     log = read_run(path, namespace)
@@ -124,13 +139,13 @@ def unique_names(runs: List[AnalyzedRun]) -> None:
 
 
 def _save(fig, out_dir: str, rel: str) -> str:
-    """Write ``fig`` to ``out_dir``/``rel``; returns ``rel``."""
+    """Write ``fig`` to ``out_dir``/``rel`` and return ``rel``."""
     save_figure(fig, os.path.join(out_dir, rel), FIGURE_DPI)
     return rel
 
 
 def plot_x_u(run: AnalyzedRun, out_dir: str) -> str:
-    """x(τ) with x_d, and u(τ), one above the other."""
+    """Plot x(τ) with x_d, and u(τ), one above the other; return the figure's path."""
     plt = pyplot()
     fig, (ax_x, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(8, 5.5))
     ax_x.plot(run.traj.tau, run.traj.x, lw=0.8, label='x')
@@ -147,7 +162,7 @@ def plot_x_u(run: AnalyzedRun, out_dir: str) -> str:
 
 def plot_paper_figure(run: AnalyzedRun, number: int, title: str,
                       uncontrolled: Optional[AnalyzedRun], out_dir: str) -> str:
-    """The paper's Figure 3/4: (a) stabilization of x, (b) control action u."""
+    """Plot the paper's Figure 3 or 4: (a) stabilization of x, (b) control action u."""
     plt = pyplot()
     fig, (ax_x, ax_u) = plt.subplots(1, 2, figsize=(11, 4))
     if uncontrolled is not None:
@@ -165,7 +180,7 @@ def plot_paper_figure(run: AnalyzedRun, number: int, title: str,
 
 
 def plot_tracking_error(runs: List[AnalyzedRun], out_dir: str) -> str:
-    """|x - x_d| of every controlled run on one logarithmic axis."""
+    """Plot |x - x_d| of every controlled run on one logarithmic axis."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for run in runs:
@@ -179,7 +194,7 @@ def plot_tracking_error(runs: List[AnalyzedRun], out_dir: str) -> str:
 
 
 def poincare_points(run: AnalyzedRun) -> np.ndarray:
-    """(x, x') at τ = 2πn/Ω: every 2 plant_rate_factor steps (h = π/(rate Ω))."""
+    """Return (x, x') at τ = 2πn/Ω: every 2 plant_rate_factor steps (h = π/(rate Ω))."""
     per_period = 2.0 * run.plant.plant_rate_factor
     period_steps = int(round(per_period))
     if abs(per_period - period_steps) > 1e-9 * per_period:
@@ -190,7 +205,7 @@ def poincare_points(run: AnalyzedRun) -> np.ndarray:
 
 
 def plot_uncontrolled(run: AnalyzedRun, out_dir: str) -> Dict[str, str]:
-    """Phase portrait, Poincaré section and potential of an uncontrolled run."""
+    """Plot the phase portrait, Poincaré section and potential of an uncontrolled run."""
     plt = pyplot()
     figures = {}
     fig, ax = plt.subplots(figsize=(6, 5))
@@ -236,7 +251,7 @@ def _cell(value) -> str:
 
 
 def metrics_table(runs: List[AnalyzedRun]) -> str:
-    """Markdown table: one row per run, the metric columns of scripts/simulate."""
+    """Return a Markdown table: one row per run, the metric columns of scripts/simulate."""
     lines = ['| run | mode | time mode | samples | ' + ' | '.join(METRIC_KEYS) + ' |',
              '|---|---|---|---|' + '---|' * len(METRIC_KEYS)]
     for run in runs:
@@ -246,7 +261,7 @@ def metrics_table(runs: List[AnalyzedRun]) -> str:
 
 
 def write_index(runs: List[AnalyzedRun], overall: Dict[str, str], out_dir: str) -> str:
-    """DIR/index.md: the metrics table, then every figure."""
+    """Write DIR/index.md (the metrics table, then every figure) and return its path."""
     lines = ['# Recorded runs', '', metrics_table(runs), '',
              'Metrics over the last half of the samples (error = x − x_d), '
              'snap_through_count over the whole run, as scripts/simulate computes them.', '',
@@ -274,16 +289,17 @@ def write_index(runs: List[AnalyzedRun], overall: Dict[str, str], out_dir: str) 
 
 def load_runs(paths: List[str], params_file: Optional[str] = None,
               namespace: Optional[str] = None) -> List[AnalyzedRun]:
-    """Read and evaluate every run file (the pair in ``namespace``), names made unique
-    (:func:`unique_names`)."""
+    """Read and evaluate every run file (:func:`load_run`), names made unique."""
     runs = [load_run(p, params_file, namespace) for p in paths]
     unique_names(runs)
     return runs
 
 
 def write_analysis(runs: List[AnalyzedRun], out_dir: str) -> str:
-    """Write every run's metrics and figures, the figures across runs and DIR/index.md;
-    returns the path of the index."""
+    """Write every run's metrics and figures, the figures across runs and DIR/index.md.
+
+    Returns the path of the index.
+    """
     os.makedirs(out_dir, exist_ok=True)
     for run in runs:
         run_dir = os.path.join(out_dir, run.name)

@@ -5,7 +5,7 @@ The one pyplot set-up of :mod:`truss_studies.analyze` and :mod:`truss_studies.sw
 
 
 def pyplot():
-    """``matplotlib.pyplot``, with the Agg backend selected (files only, no display).
+    """Return ``matplotlib.pyplot`` with the Agg backend selected (files only, no display).
 
     matplotlib is imported on first use, so a module that draws figures costs nothing to
     import where none is drawn.

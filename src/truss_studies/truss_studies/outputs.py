@@ -9,7 +9,7 @@ from fuzzy_fl_controller.core.closed_loop import Trajectory
 
 
 def write_outputs(out_dir: str, traj: Trajectory, metrics: dict, params_yaml: str) -> None:
-    """trajectory.csv, metrics.json and parameters.yaml into ``out_dir``."""
+    """Write trajectory.csv, metrics.json and parameters.yaml into ``out_dir``."""
     os.makedirs(out_dir, exist_ok=True)
     np.savetxt(os.path.join(out_dir, 'trajectory.csv'),
                np.column_stack([traj.tau, traj.x, traj.x_dot, traj.force]),

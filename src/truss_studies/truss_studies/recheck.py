@@ -32,7 +32,7 @@ class RecheckError(ValueError):
 
 def run_parameter_tree(log: RunLog, params_file: Optional[str],
                        overrides: List[str]) -> (dict, str):
-    """(parameter tree, where it came from): ``--params`` if given, else the run's own."""
+    """Return (parameter tree, where it came from): ``--params`` if given, else the run's own."""
     if params_file is not None:
         tree, source = param_files.load_parameter_file(params_file), params_file
     else:
@@ -49,7 +49,7 @@ def run_parameter_tree(log: RunLog, params_file: Optional[str],
 
 
 def time_mode(log: RunLog, tree: dict) -> str:
-    """The run's time mode: metadata 'run', else the parameters (default lockstep)."""
+    """Return the run's time mode: metadata 'run', else the parameters (default lockstep)."""
     mode = log.metadata.get('run', {}).get('time_mode')
     if mode is None:
         params = param_files.node_parameters(tree, scenario.CONTROLLER_NODE)
@@ -59,14 +59,36 @@ def time_mode(log: RunLog, tree: dict) -> str:
 
 def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] = (),
             tolerance: float = DEFAULT_TOLERANCE, namespace: Optional[str] = None) -> Dict:
-    """Recompute the commands of the run at ``path`` (of its pair in ``namespace``; None:
-    the default namespace, as :func:`~truss_studies.run_log.read_run` reads it);
-    the report as a dict.
+    """Recompute the commands of a recorded run and compare them with the recorded ones.
 
-    Keys: file, namespace, warning (None, or what an unfinished file lacks), parameters
-    (their source), time_mode, mode, compared (commands compared), computed (compute()
-    calls), unmatched (commands whose state is not in the log), max_abs_delta, tolerance,
-    within_tolerance, first_divergence (None or step, tau, recorded, recomputed, delta).
+    Parameters
+    ----------
+    path : str
+        The MCAP file.
+    params_file : str, optional
+        Parameter file of the controller; None: the run's own (metadata ``run_parameters``).
+    overrides : sequence of str
+        ``NODE.PARAM=VALUE`` items applied to those parameters.
+    tolerance : float
+        Largest accepted |recomputed - recorded| force.
+    namespace : str, optional
+        The pair to recheck; None: the default namespace, as
+        :func:`~truss_studies.run_log.read_run` reads it.
+
+    Returns
+    -------
+    dict
+        The report. Keys: file, namespace, warning (None, or what an unfinished file lacks),
+        parameters (their source), time_mode, mode, compared (commands compared), computed
+        (compute() calls), unmatched (commands whose state is not in the log),
+        max_abs_delta, tolerance, within_tolerance, first_divergence (None or step, tau,
+        recorded, recomputed, delta).
+
+    Raises
+    ------
+    RecheckError
+        If the file cannot be read, has no parameters and none are given, or no recorded
+        command answers a recorded state.
     """
     try:
         log = read_run(path, namespace)
@@ -117,7 +139,7 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
 
 
 def format_report(report: Dict) -> str:
-    """The report as printed."""
+    """Return the report of :func:`recheck` as ``scripts/recheck`` prints it."""
     lines = [f"recheck {report['file']}"
              + (f" (namespace {report['namespace']})" if report['namespace'] != '/' else ''),
              f"  parameters: {report['parameters']} (mode {report['mode']}, "

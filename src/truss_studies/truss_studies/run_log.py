@@ -19,25 +19,33 @@ DEFAULT_NAMESPACE = '/'
 
 
 class NamespaceNotFound(ValueError):
-    """The recording has no truss topics in the namespace asked for; the message lists the
-    namespaces it has."""
+    """The recording has no truss topics in the namespace asked for.
+
+    The message lists the namespaces it has.
+    """
 
 
 def normalize_namespace(namespace: str) -> str:
-    """``'rig_a'``, ``'/rig_a/'`` -> ``'/rig_a'``; ``''`` and ``'/'`` -> ``'/'``."""
+    """Return ``namespace`` absolute, without a trailing '/'.
+
+    ``'rig_a'``, ``'/rig_a/'`` -> ``'/rig_a'``; ``''`` and ``'/'`` -> ``'/'``.
+    """
     parts = [p for p in namespace.split('/') if p]
     return '/' + '/'.join(parts)
 
 
 def namespaced_topics(namespace: str) -> List[str]:
-    """The state, command and status topics of the pair in ``namespace``."""
+    """Return the state, command and status topics of the pair in ``namespace``."""
     ns = normalize_namespace(namespace).rstrip('/')
     return [f'{ns}/{t}' for t in TRUSS_TOPICS]
 
 
 def recorded_namespaces(topics) -> List[str]:
-    """The namespaces of the truss pairs among ``topics`` (a topic ``<ns>/truss/state``,
-    ``.../force_command`` or ``.../controller_status`` names the pair ``<ns>``), sorted."""
+    """Return the namespaces of the truss pairs among ``topics``, sorted.
+
+    A topic ``<ns>/truss/state``, ``.../force_command`` or ``.../controller_status`` names
+    the pair ``<ns>``.
+    """
     found = set()
     for topic in topics:
         for relative in TRUSS_TOPICS:
@@ -68,17 +76,22 @@ class RunLog:
     namespace: str = DEFAULT_NAMESPACE   # of the pair read
 
     def steps_recorded(self) -> StepCounts:
-        """How many plant steps and control steps the log holds: distinct ``step`` values
-        of the states and of the commands. A lockstep plant re-sends its first request until
-        the controller answers, and a repeated request is answered again with the same
-        command: each copy is in the log and counts once."""
+        """Count the plant steps and control steps the log holds.
+
+        The distinct ``step`` values of the states and of the commands. A lockstep plant
+        re-sends its first request until the controller answers, and a repeated request is
+        answered again with the same command: each copy is in the log and counts once.
+        """
         return StepCounts(int(len(np.unique(self.states['step']))),
                           int(len(np.unique(self.commands['step']))))
 
     def trajectory(self) -> Trajectory:
-        """The state samples in step order, one per plant step, as scripts/simulate writes
-        them (a lockstep plant re-sends its first request until the controller answers: the
-        same sample again, recorded each time; the first is kept)."""
+        """Return the state samples in step order, one per plant step.
+
+        As scripts/simulate writes them. A lockstep plant re-sends its first request until
+        the controller answers: the same sample again, recorded each time; the first is kept.
+        ``disturbance_estimate`` is NaN (not in the states).
+        """
         order = np.argsort(self.states['step'], kind='stable')
         _, first = np.unique(self.states['step'][order], return_index=True)
         order = order[first]
@@ -88,15 +101,30 @@ class RunLog:
 
 
 def read_run(path: str, namespace: Optional[str] = None) -> RunLog:
-    """Decode the state, command and status messages and the metadata of a run file: those
-    of the pair in ``namespace`` (``<ns>/truss/...``; None: the default namespace,
-    ``/truss/...``).
+    """Decode the state, command and status messages and the metadata of a run file.
 
-    Reads files whose recorder was killed too (:class:`~truss_recording.reader.
-    McapFile`): every complete record counts, ``RunLog.truncated`` and ``RunLog.warning``
-    tell. McapReadError (a ValueError) for a file that is missing or not MCAP;
-    NamespaceNotFound (a ValueError, listing the namespaces recorded) when the file has no
-    truss topic in ``namespace`` but has some elsewhere, or ``namespace`` is not the default.
+    Reads files whose recorder was killed too (:class:`~truss_recording.reader.McapFile`):
+    every complete record counts, ``RunLog.truncated`` and ``RunLog.warning`` tell.
+
+    Parameters
+    ----------
+    path : str
+        The MCAP file.
+    namespace : str, optional
+        The pair to read (``<ns>/truss/...``); None: the default namespace, ``/truss/...``.
+
+    Returns
+    -------
+    RunLog
+        The pair's topics, one array per field, in recorded order.
+
+    Raises
+    ------
+    McapReadError
+        A ValueError, for a file that is missing or not MCAP.
+    NamespaceNotFound
+        A ValueError listing the namespaces recorded, when the file has no truss topic in
+        ``namespace`` but has some elsewhere, or ``namespace`` is not the default.
     """
     ns = normalize_namespace(namespace or DEFAULT_NAMESPACE)
     mcap_file = McapFile(path)

@@ -27,16 +27,48 @@ __all__ = ['CONTROLLER_NODE', 'PLANT_NODE', 'configs_from_tree', 'effective_para
 
 
 def load_scenario(params_file: Optional[str], overrides: List[str]):
-    """(plant config, controller, parameter tree) from a YAML file plus overrides."""
+    """Return (plant config, controller, parameter tree) of a parameter file plus overrides.
+
+    Parameters
+    ----------
+    params_file : str or None
+        A ROS 2 parameter file; None: the defaults (the paper's case).
+    overrides : list of str
+        ``NODE.PARAM=VALUE`` items (:func:`truss_runtime.param_files.apply_overrides`).
+
+    Returns
+    -------
+    tuple
+        (PlantConfig, FuzzyFeedbackLinearization, dict), as :func:`configs_from_tree` plus
+        the tree.
+    """
     tree = apply_overrides(load_parameter_file(params_file), overrides)
     return configs_from_tree(tree) + (tree,)
 
 
 def configs_from_tree(tree: dict, plant_specs=None):
-    """(plant config, controller) from a parameter tree; every node parameter validated.
+    """Return (plant config, controller) of a parameter tree, every node parameter validated.
 
-    ``plant_specs``: the parameters the plant-side node declares (default ``plant_node``'s;
-    ``driver_node`` adds the adapter's).
+    Parameters
+    ----------
+    tree : dict
+        {node_key: {param: value}} for the plant node, the controller node and ``/**``.
+    plant_specs : sequence of ParamSpec, optional
+        The parameters the plant-side node declares (default ``plant_node``'s;
+        ``driver_node`` adds the adapter's).
+
+    Returns
+    -------
+    tuple
+        (PlantConfig, FuzzyFeedbackLinearization).
+
+    Raises
+    ------
+    ParameterFileError
+        For an entry of an unknown node.
+    ValueError
+        For an invalid value (ParameterError), or timing parameters on which the two nodes
+        disagree, or a plant and controller that do not fit together.
     """
     if plant_specs is None:
         plant_specs = PLANT_NODE_PARAMS
@@ -59,6 +91,6 @@ def configs_from_tree(tree: dict, plant_specs=None):
 
 
 def effective_parameters(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> str:
-    """The full parameter set of a run as a ROS 2 parameter file."""
+    """Return the full parameter set of a run as the text of a ROS 2 parameter file."""
     return to_parameter_yaml({PLANT_NODE: plant.as_dict(),
                               CONTROLLER_NODE: controller.config.as_dict()})

@@ -231,7 +231,7 @@ def load_kernel() -> None:
 
 
 def _cache_dir(modules) -> str:
-    """Where numba caches the compiled kernel: a directory named by a hash of the sources.
+    """Return where numba caches the compiled kernel: a directory named by a hash of sources.
 
     numba checks only the kernel's own file for changes; the kernel inlines functions of
     other modules, so the cache is keyed by all of them: a change to any (say the restoring
@@ -258,10 +258,24 @@ class _ScenarioTruss(NamedTuple):
 
 
 def excitation_table(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
-    """sin(Omega tau) at tau = k h, k h + h/2, k h + h for k < n: rk4_step's stage times.
+    """Return sin(Omega tau) at rk4_step's stage times tau = k h, k h + h/2, k h + h.
 
     Computed with ``math.sin`` and the expressions of rk4_step (tau = k h; tau + 0.5 h;
     tau + h), shared by all scenarios of a batch.
+
+    Parameters
+    ----------
+    omega : float
+        Forcing frequency Omega.
+    h : float
+        Plant step in units of tau.
+    n : int
+        Number of steps k = 0 .. n - 1.
+
+    Returns
+    -------
+    tuple of ndarray
+        Three arrays of shape (n,): at the start, the middle and the end of each step.
     """
     taus = [k * h for k in range(n)]
     hh = 0.5 * h
@@ -278,8 +292,33 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
     round(2 periods plant_rate_factor)), the controller at every k multiple of the decimation,
     its force held over the next decimation steps; force[k] is the force applied up to sample
     k. Runs the compiled kernel (:func:`_compiled_kernel`; the first call in a process
-    compiles it, a few seconds) over ``chunk`` scenarios at a time; ``progress(done, M)``
-    is called after each chunk.
+    compiles it or loads it from the cache) over ``chunk`` scenarios at a time.
+
+    Parameters
+    ----------
+    plant : PlantBatch
+        The M plants.
+    controller : ControllerBatch
+        The M controllers; same Omega as the plants.
+    periods : float
+        Forcing periods 2 pi / Omega to run.
+    progress : callable, optional
+        Called as ``progress(done, M)`` after each chunk.
+    chunk : int
+        Scenarios per kernel call.
+    theorem : bool
+        Also stream the :data:`metrics.THEOREM_KEYS` (Theorem 1 measured on each run).
+
+    Returns
+    -------
+    BatchResult
+        Metrics, final states and rule outputs of every scenario.
+
+    Raises
+    ------
+    ValueError
+        If the batches are empty or differ in size or Omega, or the rates are not an integer
+        multiple.
     """
     if len(plant) != len(controller):
         raise ValueError(f'{len(plant)} plants but {len(controller)} controllers')
@@ -332,7 +371,27 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
 
 def scalar_reference(plant: PlantBatch, controller: ControllerBatch, i: int,
                      periods: float) -> Dict[str, float]:
-    """Scenario ``i`` run by the scalar core: compute_metrics(closed_loop.simulate(...))."""
+    """Return the metrics of scenario ``i`` run by the scalar core.
+
+    compute_metrics(closed_loop.simulate(...)): the reference :func:`simulate_batch` must
+    reproduce.
+
+    Parameters
+    ----------
+    plant : PlantBatch
+        The plants.
+    controller : ControllerBatch
+        The controllers.
+    i : int
+        Index of the scenario.
+    periods : float
+        Forcing periods 2 pi / Omega to run.
+
+    Returns
+    -------
+    dict
+        The :data:`metrics.METRIC_KEYS`.
+    """
     cfg = controller.config(i)
     traj = simulate(plant.config(i), FuzzyFeedbackLinearization(cfg), periods)
     return compute_metrics(traj.x, traj.force, cfg.x_desired[0])

@@ -1,9 +1,11 @@
-"""Offline sampled closed loop: RK4 plant at 1000 Omega/pi, controller at 200 Omega/pi.
+"""Offline sampled closed loop: the RK4 plant and the controller in the lockstep timing.
 
-The timing is the one the ROS lockstep mode reproduces: the plant publishes the state of
-every step k = 0 .. N-1; at every control instant (k a multiple of the decimation
-plant_rate_factor / control_rate_factor) the controller computes u from that state and the
-plant holds it (zero-order hold) over the next decimation steps.
+The plant steps at plant_rate_factor Omega/pi samples per unit tau, the controller samples
+at control_rate_factor Omega/pi (1000 and 200 by default). The timing is the one the ROS
+lockstep mode reproduces: the plant publishes the state of every step k = 0 .. N-1; at every
+control instant (k a multiple of the decimation plant_rate_factor / control_rate_factor) the
+controller computes u from that state and the plant holds it (zero-order hold) over the next
+decimation steps.
 """
 
 from dataclasses import dataclass
@@ -40,7 +42,25 @@ class Trajectory:
 
 
 def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> int:
-    """Check that plant and controller agree on Omega; return the decimation."""
+    """Check that plant and controller agree on Omega and return the decimation.
+
+    Parameters
+    ----------
+    plant : PlantConfig
+        The plant.
+    controller : FuzzyFeedbackLinearization
+        The controller.
+
+    Returns
+    -------
+    int
+        Plant steps per control sample (:func:`truss_plant.core.model.decimation`).
+
+    Raises
+    ------
+    ValueError
+        If the two Omega differ or the rates are not an integer multiple.
+    """
     c = controller.config
     if c.omega != plant.truss.omega:
         raise ValueError(f'controller omega = {c.omega:g} differs from plant omega = '
@@ -51,7 +71,24 @@ def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization)
 
 def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods: float,
              progress: Optional[Callable[[int, int], None]] = None) -> Trajectory:
-    """Run the sampled closed loop for ``periods`` forcing periods from the initial state."""
+    """Run the sampled closed loop for ``periods`` forcing periods from the initial state.
+
+    Parameters
+    ----------
+    plant : PlantConfig
+        The plant, its initial state and its step.
+    controller : FuzzyFeedbackLinearization
+        The controller; its adaptive state advances with the run.
+    periods : float
+        Forcing periods 2 pi / Omega to run.
+    progress : callable, optional
+        Called as ``progress(step, steps)`` every 100 control samples and at the end.
+
+    Returns
+    -------
+    Trajectory
+        The samples of every plant step k = 0 .. N-1.
+    """
     n_dec = check_compatible(plant, controller)
     n = plant.steps_for_periods(periods)
     sim = TrussSimulator(plant)
@@ -76,10 +113,26 @@ def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods
 
 
 def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):
-    """d = x'' - f_hat - u: everything the nominal model misses, excitation included.
+    """Return the lumped disturbance d = x'' - f_hat - u, excitation included.
 
-    d = [gamma sin(Omega tau) - xi x' - g(x)] - [-xi_hat x' - g_hat(x)] (the plant's
-    equation of motion at u = 0 minus control_law.nominal_dynamics); floats or arrays.
+    d = [gamma sin(Omega tau) - xi x' - g(x)] - [-xi_hat x' - g_hat(x)]: the plant's
+    equation of motion at u = 0 minus :func:`control_law.nominal_dynamics`.
+
+    Parameters
+    ----------
+    forcing : float or ndarray
+        gamma sin(Omega tau) at the samples.
+    x, x_dot : float or ndarray
+        State (x = X/L0, dx/dtau).
+    p : TrussParams or PlantBatch
+        The plant's true parameters.
+    xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat : float or ndarray
+        The controller's estimates.
+
+    Returns
+    -------
+    float or ndarray
+        d, everything the nominal model misses.
     """
     return (equation_of_motion(forcing, x, x_dot, 0.0, p)
             - nominal_dynamics(x, x_dot, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat))
@@ -87,7 +140,7 @@ def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat,
 
 def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
                        controller: FuzzyFeedbackLinearization) -> np.ndarray:
-    """d(tau_k) of :func:`disturbance` at every sample of a trajectory."""
+    """Return d(tau_k) of :func:`disturbance` at every sample of a trajectory."""
     c = controller.config
     return disturbance(excitation(traj.tau, plant.truss), traj.x, traj.x_dot, plant.truss,
                        c.xi, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
@@ -95,13 +148,26 @@ def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
 
 def theorem_numbers(traj: Trajectory, plant: PlantConfig,
                     config: ControllerConfig) -> dict:
-    """Theorem 1 measured on a closed-loop trajectory (metrics.theorem_metrics).
+    """Measure Theorem 1 on a closed-loop trajectory (:func:`metrics.theorem_metrics`).
 
-    The samples must be the steps k = 0 .. N - 1 of a run in the timing of :func:`simulate`
-    (a simulation, or the log of a simulated plant). d_hat is the controller's, replayed on
-    the samples at the control instants (a fresh controller of ``config``: for 'adaptive'
-    the same D_hat as in the run); x~'' is the plant's acceleration with the force applied
-    from the sample on, force[k + 1].
+    d_hat is the controller's, replayed on the samples at the control instants (a fresh
+    controller of ``config``: for 'adaptive' the same D_hat as in the run); x~'' is the
+    plant's acceleration with the force applied from the sample on, force[k + 1].
+
+    Parameters
+    ----------
+    traj : Trajectory
+        The steps k = 0 .. N - 1 of a run in the timing of :func:`simulate` (a simulation,
+        or the log of a simulated plant).
+    plant : PlantConfig
+        The plant of the run.
+    config : ControllerConfig
+        The controller of the run.
+
+    Returns
+    -------
+    dict
+        The :data:`metrics.THEOREM_KEYS`.
     """
     n_dec = decimation(plant.plant_rate_factor, config.control_rate_factor)
     n = len(traj.x)

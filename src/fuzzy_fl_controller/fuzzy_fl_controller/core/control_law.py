@@ -74,41 +74,130 @@ CONTROLLER_PARAMS = [
 
 
 def gains(lam):
-    """k = [k0, k1] = [lambda^2, 2 lambda]: binomial coefficients c_i lambda^(n-i) for n = 2."""
+    """Return the gains k = [k0, k1] = [lambda^2, 2 lambda] (eq. binom, n = 2).
+
+    The binomial coefficients c_i lambda^(n-i): both poles of the error dynamics at -lambda.
+
+    Parameters
+    ----------
+    lam : float or ndarray
+        Bandwidth lambda > 0.
+
+    Returns
+    -------
+    tuple
+        (k0, k1).
+    """
     return lam * lam, 2.0 * lam
 
 
 def nominal_dynamics(x, x_dot, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):
-    """f_hat(x, x') = -xi_hat x' - g_hat(x), g_hat the restoring force with the estimates."""
+    """Return the nominal model f_hat(x, x') = -xi_hat x' - g_hat(x).
+
+    g_hat is :func:`truss_plant.core.model.restoring_force` with the estimates; the
+    excitation is not in f_hat (it is part of the disturbance d).
+
+    Parameters
+    ----------
+    x, x_dot : float or ndarray
+        Sampled state (x = X/L0, dx/dtau).
+    xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat : float or ndarray
+        Estimates of the truss parameters.
+
+    Returns
+    -------
+    float or ndarray
+        f_hat.
+    """
     return -xi_hat * x_dot - restoring_force(x, theta_hat, alpha2_hat, alpha3_hat, b_hat)
 
 
 def feedback_force(f_hat, error, error_dot, k0, k1, d_hat):
-    """u = -f_hat + x_d'' - k0 e - k1 e' - d_hat (eq. lawfuzzy; eq. lawfl with d_hat = 0).
+    """Return the feedback-linearising force u = -f_hat + x_d'' - k0 e - k1 e' - d_hat.
 
-    x_d'' = 0 (a constant set point).
+    Eq. lawfuzzy; eq. lawfl with d_hat = 0. x_d'' = 0 (a constant set point).
+
+    Parameters
+    ----------
+    f_hat : float or ndarray
+        Nominal model f_hat(x, x') (:func:`nominal_dynamics`).
+    error, error_dot : float or ndarray
+        Tracking error e = x - x_d and its derivative e'.
+    k0, k1 : float or ndarray
+        Gains (:func:`gains`).
+    d_hat : float or ndarray
+        Fuzzy disturbance estimate (0 for conventional FL).
+
+    Returns
+    -------
+    float or ndarray
+        The nondimensional control force u, before saturation.
     """
     return -f_hat - k0 * error - k1 * error_dot - d_hat
 
 
 def error_dynamics(error_ddot, error, error_dot, k0, k1):
-    """x~'' + k1 x~' + k0 x~: zero under the FL law with a perfect model (eq. cl), d - d_hat
-    with the fuzzy compensation in the continuous loop (eq. clwd)."""
+    """Return the error dynamics x~'' + k1 x~' + k0 x~ of the closed loop.
+
+    Zero under the FL law with a perfect model (eq. cl); d - d_hat with the fuzzy
+    compensation in the continuous loop (eq. clwd).
+
+    Parameters
+    ----------
+    error_ddot, error, error_dot : float or ndarray
+        Tracking error x~ = x - x_d and its first two derivatives in tau.
+    k0, k1 : float or ndarray
+        Gains (:func:`gains`).
+
+    Returns
+    -------
+    float or ndarray
+        x~'' + k1 x~' + k0 x~.
+    """
     return error_ddot + k1 * error_dot + k0 * error
 
 
 def saturate(value, limit):
-    """min(max(value, -limit), limit): the force saturation and the projection of D_hat."""
+    """Return min(max(value, -limit), limit): the force saturation and the projection of D_hat.
+
+    Parameters
+    ----------
+    value, limit : float or ndarray
+        The value and its bound (limit > 0).
+
+    Returns
+    -------
+    float or ndarray
+        ``value`` clipped to [-limit, limit].
+    """
     if isinstance(value, np.ndarray) or isinstance(limit, np.ndarray):
         return np.minimum(np.maximum(value, -limit), limit)
     return min(max(value, -limit), limit)
 
 
 def adapt(outputs, rate, s, psi, bound):
-    """One adaptation step D_hat_r <- proj(D_hat_r + T_c vartheta s psi_r), |D_hat_r| <= D_max.
+    """Return the rule outputs after one adaptation step.
 
-    ``rate`` = T_c vartheta (explicit Euler of dD_hat_r/dtau = vartheta s psi_r over one
-    control period).
+    D_hat_r <- proj(D_hat_r + T_c vartheta s psi_r), the projection onto |D_hat_r| <= D_max:
+    explicit Euler of dD_hat_r/dtau = vartheta s psi_r over one control period T_c.
+
+    Parameters
+    ----------
+    outputs : float or ndarray
+        Rule outputs D_hat_r.
+    rate : float or ndarray
+        T_c vartheta.
+    s : float or ndarray
+        Combined tracking error s = k1 e' + k0 e.
+    psi : float or ndarray
+        Normalised activations psi_r(s), like ``outputs``.
+    bound : float or ndarray
+        D_max.
+
+    Returns
+    -------
+    float or ndarray
+        The new D_hat_r.
     """
     return saturate(outputs + rate * s * psi, bound)
 
@@ -140,7 +229,22 @@ class ControllerConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> 'ControllerConfig':
-        """Build from a ``fuzzy_fl_controller`` parameter dict; raise ParameterError."""
+        """Build a configuration from a ``fuzzy_fl_controller`` parameter dict.
+
+        Parameters
+        ----------
+        values : dict
+            Parameters named in :data:`CONTROLLER_PARAMS`; missing ones take their defaults.
+
+        Returns
+        -------
+        ControllerConfig
+
+        Raises
+        ------
+        ParameterError
+            For a value of the wrong type or out of range, or not one fuzzy output per centre.
+        """
         v = validate(CONTROLLER_PARAMS, values, owner='fuzzy_fl_controller')
         if len(v['fuzzy_outputs']) != len(v['fuzzy_centers']):
             raise ParameterError('fuzzy_outputs', v['fuzzy_outputs'],
@@ -153,7 +257,7 @@ class ControllerConfig:
         return cls(**args)
 
     def as_dict(self) -> dict:
-        """The ROS parameter dict this config was built from."""
+        """Return the ROS parameter dict this configuration was built from."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != 'lam'}
         d['lambda'] = self.lam
         for k in ('x_desired', 'fuzzy_centers', 'fuzzy_outputs'):
@@ -190,22 +294,44 @@ class FuzzyFeedbackLinearization:
 
     @classmethod
     def from_dict(cls, values: Optional[dict] = None) -> 'FuzzyFeedbackLinearization':
-        """Controller from a parameter dict (defaults are the paper's case)."""
+        """Build a controller from a parameter dict (defaults are the paper's case).
+
+        Parameters
+        ----------
+        values : dict, optional
+            As for :meth:`ControllerConfig.from_dict`.
+
+        Returns
+        -------
+        FuzzyFeedbackLinearization
+            With D_hat(0) = 0.
+        """
         return cls(ControllerConfig.from_dict(values or {}))
 
     def reconfigure(self, **changes) -> None:
-        """Apply validated changes (keys as the ROS parameter names); state is kept."""
+        """Apply validated changes; the adaptive rule outputs are kept.
+
+        Parameters
+        ----------
+        **changes
+            New values, keyed by ROS parameter name.
+
+        Raises
+        ------
+        ParameterError
+            If the changed configuration is invalid; the configuration is then unchanged.
+        """
         merged = self.config.as_dict()
         merged.update(changes)
         self.config = ControllerConfig.from_dict(merged)
 
     def nominal_dynamics(self, x: float, x_dot: float) -> float:
-        """f_hat(x, x') = -xi_hat x' - g_hat(x) with alpha2_hat, alpha3_hat."""
+        """Return f_hat(x, x') of :func:`nominal_dynamics` with this controller's estimates."""
         c = self.config
         return nominal_dynamics(x, x_dot, c.xi, c.theta, c.alpha2_hat, c.alpha3_hat, c.b)
 
     def rule_outputs(self) -> Sequence[float]:
-        """The D_hat in use for the current mode."""
+        """Return the rule outputs D_hat in use for the current mode (zeros for off and fl)."""
         if self.config.mode == 'adaptive':
             return self.adaptive_outputs
         if self.config.mode == 'fuzzy':
@@ -213,7 +339,19 @@ class FuzzyFeedbackLinearization:
         return [0.0] * len(self.config.fuzzy_centers)
 
     def compute(self, x: float, x_dot: float) -> ControlOutput:
-        """Control force for the sampled state (x, x'), then one adaptation step if adaptive."""
+        """Compute the control force for a sampled state, then adapt D_hat if adaptive.
+
+        Parameters
+        ----------
+        x, x_dot : float
+            Sampled state (x = X/L0, dx/dtau).
+
+        Returns
+        -------
+        ControlOutput
+            The saturated force u (|u| <= force_limit) and the terms it came from; the
+            rule outputs are those used for this sample, before adaptation.
+        """
         c = self.config
         k0, k1 = gains(c.lam)
         error = x - c.x_desired[0]

@@ -54,10 +54,31 @@ class ControllerBatch:
     @classmethod
     def from_config(cls, controller: ControllerConfig, size: Optional[int] = None,
                     **overrides) -> 'ControllerBatch':
-        """``size`` copies of ``controller`` with per-scenario ``overrides``.
+        """Build a batch of copies of ``controller`` with per-scenario overrides.
 
-        ``mode`` may be one name of ``MODES`` or a sequence of names (or of their indices).
-        Values are checked against the controller's parameter specifications.
+        Parameters
+        ----------
+        controller : ControllerConfig
+            The values every scenario takes where no override is given.
+        size : int, optional
+            Batch size M; by default the length of the array overrides (1 if none).
+        **overrides
+            mode (one name of ``MODES`` or a sequence of names or of their indices), lam,
+            alpha2_hat, alpha3_hat, theta, b, xi, adaptation_rate, output_bound, force_limit
+            (scalars or arrays of shape (M,)), x_desired ((2,) or (M, 2)) and fuzzy_outputs
+            ((N,) or (M, N)). omega, control_rate_factor and fuzzy_centers are shared.
+
+        Returns
+        -------
+        ControllerBatch
+            Checked against the controller's parameter specifications, as the node checks.
+
+        Raises
+        ------
+        ParameterError
+            For a value out of range or an unknown mode.
+        ValueError
+            For an unknown or shared parameter, or arrays that do not broadcast to M.
         """
         allowed = set(cls._PER_SCENARIO) | set(cls._ROWS) | {'mode'}
         unknown = set(overrides) - allowed
@@ -111,7 +132,7 @@ class ControllerBatch:
         return replace(self, **per)
 
     def config(self, i: int) -> ControllerConfig:
-        """Scenario ``i`` as a scalar-core ControllerConfig."""
+        """Return scenario ``i`` as a scalar-core ControllerConfig."""
         return ControllerConfig(
             mode=MODES[int(self.mode[i])], omega=self.omega,
             control_rate_factor=self.control_rate_factor, fuzzy_centers=self.fuzzy_centers,
@@ -121,7 +142,7 @@ class ControllerBatch:
 
 
 def mode_codes(mode, size: int) -> np.ndarray:
-    """Mode name(s) or index(es) as an int8 array of shape (size,) indexing ``MODES``."""
+    """Return mode name(s) or index(es) as an int8 array of shape (size,) indexing ``MODES``."""
     values = [mode] if isinstance(mode, (str, int, np.integer)) else list(mode)
     codes = []
     for v in values:
@@ -151,7 +172,7 @@ class BatchResult:
     rule_outputs: np.ndarray
 
     def row(self, i: int) -> Dict[str, float]:
-        """Metrics of scenario ``i`` as a dict like ``metrics.compute_metrics`` returns."""
+        """Return the metrics of scenario ``i`` as ``metrics.compute_metrics`` returns them."""
         return {k: (int(v[i]) if k == 'snap_through_count' else
                     bool(v[i]) if k == 'theorem_holds' else float(v[i]))
                 for k, v in self.metrics.items()}

@@ -15,12 +15,25 @@ from truss_runtime.params import strictly_increasing
 
 
 def rule_interval(s, centers: Sequence[float]):
-    """(r, w): the rules r and r + 1 that fire at s, psi_r = 1 - w and psi_r+1 = w.
+    """Return (r, w): the pair of rules that fire at s, with activations 1 - w and w.
 
-    w = (s - C_r)/(C_r+1 - C_r) on [C_r, C_r+1); below C_1: (r, w) = (1, 0) (psi_1 = 1, the
-    left trapezoid), from C_N on: (N - 1, 1) (psi_N = 1), r counted from 0 here. ``s`` is a
-    float (r an int) or an array (r an integer array): the one definition of the activations
-    for the scalar controller and the batch engine.
+    w = (s - C_r)/(C_r+1 - C_r) on [C_r, C_r+1); below C_1 only rule 1 fires (psi_1 = 1, the
+    left trapezoid), from C_N on only rule N (psi_N = 1). The one definition of the
+    activations for the scalar controller and the batch engine.
+
+    Parameters
+    ----------
+    s : float or ndarray
+        Combined tracking error s = k1 e' + k0 e.
+    centers : sequence of float
+        Centres C_1 < ... < C_N of the fuzzy sets, N >= 2.
+
+    Returns
+    -------
+    r : int or ndarray of int
+        Index, counted from 0, of the left rule of the pair (an array like ``s``).
+    w : float or ndarray
+        Activation of rule r + 1, in [0, 1].
     """
     n = len(centers)
     if isinstance(s, np.ndarray):
@@ -38,10 +51,22 @@ def rule_interval(s, centers: Sequence[float]):
 
 
 def activations(s: float, centers: Sequence[float]) -> List[float]:
-    """Normalised rule activations Psi(s) = [psi_1(s), ..., psi_N(s)] (:func:`rule_interval`).
+    """Return the normalised rule activations Psi(s) = [psi_1(s), ..., psi_N(s)].
 
-    At most two neighbouring rules fire; between C_r and C_{r+1} the activations are linear
-    in s and sum to 1.
+    At most two neighbouring rules fire (:func:`rule_interval`); between C_r and C_{r+1} the
+    activations are linear in s and sum to 1.
+
+    Parameters
+    ----------
+    s : float
+        Combined tracking error.
+    centers : sequence of float
+        Centres C_r of the fuzzy sets.
+
+    Returns
+    -------
+    list of float
+        psi_r for r = 1..N.
     """
     psi = [0.0] * len(centers)
     r, w = rule_interval(s, centers)
@@ -51,10 +76,23 @@ def activations(s: float, centers: Sequence[float]) -> List[float]:
 
 
 def infer(psi: Sequence[float], outputs: Sequence[float]) -> float:
-    """TSK output d_hat(s) = D_hat^T Psi(s) (paper eq. dcvector)."""
+    """Return the TSK output d_hat(s) = D_hat^T Psi(s) (eq. dcvector).
+
+    Parameters
+    ----------
+    psi : sequence of float
+        Normalised activations Psi(s) (:func:`activations`).
+    outputs : sequence of float
+        Rule outputs D_hat_r, one per rule.
+
+    Returns
+    -------
+    float
+        The disturbance estimate d_hat.
+    """
     return sum(p * d for p, d in zip(psi, outputs))
 
 
 def check_centers(centers: Sequence[float]) -> bool:
-    """True if the centres define a valid partition (at least two, strictly increasing)."""
+    """Return whether the centres define a valid partition (at least two, strictly increasing)."""
     return len(centers) >= 2 and strictly_increasing(centers)

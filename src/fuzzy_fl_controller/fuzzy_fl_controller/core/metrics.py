@@ -13,7 +13,18 @@ THEOREM_KEYS = ('epsilon', 'bound_x', 'bound_x_dot', 'max_abs_error_dot',
 
 
 def snap_through_count(x: Sequence[float]) -> int:
-    """Number of sign changes of x (each is a crossing between the two stable wells)."""
+    """Count the sign changes of x (each a crossing between the two stable wells).
+
+    Parameters
+    ----------
+    x : sequence of float
+        Displacement samples x = X/L0; zeros are skipped.
+
+    Returns
+    -------
+    int
+        The number of snap-throughs.
+    """
     signs = np.sign(np.asarray(x, dtype=float))
     signs = signs[signs != 0.0]
     return int(np.count_nonzero(signs[1:] != signs[:-1]))
@@ -21,11 +32,28 @@ def snap_through_count(x: Sequence[float]) -> int:
 
 def compute_metrics(x: Sequence[float], force: Sequence[float],
                     x_desired: float) -> Dict[str, float]:
-    """Metrics of a run sampled at every plant step.
+    """Compute the metrics of a run sampled at every plant step.
 
     Over the last half of the samples (index >= N // 2), with error e = x - x_d:
     max_abs_error, rms_error, mean_error, rms_force, max_abs_force. Over the whole run:
     snap_through_count. And x_final, the last sample of x.
+
+    Parameters
+    ----------
+    x, force : sequence of float
+        Displacement x = X/L0 and nondimensional force u at each sample, equally long.
+    x_desired : float
+        Set point x_d.
+
+    Returns
+    -------
+    dict
+        The :data:`METRIC_KEYS`.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` is empty or ``x`` and ``force`` differ in length.
     """
     x = np.asarray(x, dtype=float)
     force = np.asarray(force, dtype=float)
@@ -47,9 +75,21 @@ def compute_metrics(x: Sequence[float], force: Sequence[float],
 
 
 def theorem_bounds(epsilon, lam):
-    """Theorem 1 for n = 2 (zeta_0 = 1, zeta_1 = 2): |x~| <= eps/lambda^2, |x~'| <= 2 eps/lambda.
+    """Return the bounds of Theorem 1 for n = 2: |x~| <= eps/lambda^2, |x~'| <= 2 eps/lambda.
 
-    Floats or arrays (the batch engine streams epsilon per scenario).
+    zeta_0 = 1, zeta_1 = 2.
+
+    Parameters
+    ----------
+    epsilon : float or ndarray
+        Bound eps on |d - d_hat| (the batch engine streams one per scenario).
+    lam : float or ndarray
+        Bandwidth lambda.
+
+    Returns
+    -------
+    tuple
+        (bound on |x~|, bound on |x~'|).
     """
     return epsilon / (lam * lam), 2.0 * epsilon / lam
 
@@ -57,16 +97,30 @@ def theorem_bounds(epsilon, lam):
 def theorem_metrics(error: Sequence[float], error_dot: Sequence[float],
                     disturbance_error: Sequence[float], error_dynamics: Sequence[float],
                     lam: float) -> Dict[str, float]:
-    """Theorem 1 measured over the last half of a run (samples k >= N // 2).
+    """Measure Theorem 1 over the last half of a run (samples k >= N // 2).
 
-    ``disturbance_error`` = d - d_hat at every sample (d the lumped disturbance, d_hat the
-    estimate held from that sample on; FL: d_hat = 0, so epsilon is the Corollary's delta);
-    ``error_dynamics`` = x~'' + k1 x~' + k0 x~ with x~'' the plant's acceleration from that
-    sample on (NaN where unknown, e.g. the last sample). epsilon = max |d - d_hat|; bound_x,
-    bound_x_dot = eps/lambda^2, 2 eps/lambda; max_abs_error_dot = max |x~'|;
-    sampled_loop_residual = max |x~'' + k1 x~' + k0 x~ - (d - d_hat)| (zero in the
-    continuous loop of the theorem; here the zero-order hold and the saturation);
-    theorem_holds = max |x~| <= bound_x and max |x~'| <= bound_x_dot.
+    epsilon = max |d - d_hat|; bound_x, bound_x_dot = eps/lambda^2, 2 eps/lambda;
+    max_abs_error_dot = max |x~'|; sampled_loop_residual = max |x~'' + k1 x~' + k0 x~ -
+    (d - d_hat)| (zero in the continuous loop of the theorem; here the zero-order hold and
+    the saturation); theorem_holds = max |x~| <= bound_x and max |x~'| <= bound_x_dot.
+
+    Parameters
+    ----------
+    error, error_dot : sequence of float
+        Tracking error x~ = x - x_d and x~' at every sample.
+    disturbance_error : sequence of float
+        d - d_hat at every sample: d the lumped disturbance, d_hat the estimate held from
+        that sample on (FL: d_hat = 0, so epsilon is the Corollary's delta).
+    error_dynamics : sequence of float
+        x~'' + k1 x~' + k0 x~ with x~'' the plant's acceleration from that sample on (NaN
+        where unknown, e.g. the last sample).
+    lam : float
+        Bandwidth lambda.
+
+    Returns
+    -------
+    dict
+        The :data:`THEOREM_KEYS`.
     """
     e = np.asarray(error, dtype=float)
     half = e.size // 2

@@ -37,7 +37,20 @@ SAFETY_PARAMS = [
 
 
 def state_fault(x: float, x_dot: float, bounds: Sequence[float]) -> Optional[str]:
-    """Why the state (x, x') must be rejected, or None if it is finite and within bounds."""
+    """Return why the state (x, x') must be rejected, or None if it is acceptable.
+
+    Parameters
+    ----------
+    x, x_dot : float
+        Sampled state (x = X/L0, dx/dtau).
+    bounds : sequence of float
+        [x_min, x_max, x_dot_min, x_dot_max], inclusive.
+
+    Returns
+    -------
+    str or None
+        'state_non_finite', 'state_out_of_bounds', or None for a finite state within bounds.
+    """
     if not (math.isfinite(x) and math.isfinite(x_dot)):
         return 'state_non_finite'
     if not (bounds[0] <= x <= bounds[1] and bounds[2] <= x_dot <= bounds[3]):
@@ -46,7 +59,20 @@ def state_fault(x: float, x_dot: float, bounds: Sequence[float]) -> Optional[str
 
 
 def safe_output(law: FuzzyFeedbackLinearization, fault: str) -> ControlOutput:
-    """The safe command (zero force) with ``fault`` as the reason; no error terms."""
+    """Return the safe command (zero force) with ``fault`` as the reason; no error terms.
+
+    Parameters
+    ----------
+    law : FuzzyFeedbackLinearization
+        The law whose rule outputs D_hat the output reports.
+    fault : str
+        The reason, one of :data:`FAULTS`.
+
+    Returns
+    -------
+    ControlOutput
+        Force 0, not saturated, zero activations.
+    """
     n = len(law.config.fuzzy_centers)
     return ControlOutput(SAFE_FORCE, SAFE_FORCE, False, 0.0, 0.0, 0.0, 0.0, [0.0] * n,
                          list(law.rule_outputs()), fault)
@@ -60,11 +86,23 @@ class SafeController:
         self.state_bounds = tuple(state_bounds)
 
     def state_fault(self, x: float, x_dot: float) -> Optional[str]:
-        """Why the state must be rejected under ``state_bounds``, or None."""
+        """Return why the state must be rejected under ``state_bounds``, or None."""
         return state_fault(x, x_dot, self.state_bounds)
 
     def compute(self, x: float, x_dot: float) -> ControlOutput:
-        """The law's output for an accepted state, else the safe command with the reason."""
+        """Return the law's output for an accepted state, else the safe command.
+
+        Parameters
+        ----------
+        x, x_dot : float
+            Sampled state (x = X/L0, dx/dtau).
+
+        Returns
+        -------
+        ControlOutput
+            With a finite force: for a rejected state (the law not called) or a non-finite
+            force, the safe command with the reason in ``fault``.
+        """
         fault = self.state_fault(x, x_dot)
         if fault is not None:
             return safe_output(self.law, fault)
@@ -74,5 +112,5 @@ class SafeController:
         return out
 
     def safe(self, fault: str) -> ControlOutput:
-        """The safe command for a fault found outside the state check (a stale state)."""
+        """Return the safe command for a fault found outside the state check (a stale state)."""
         return safe_output(self.law, fault)

@@ -19,9 +19,23 @@ _PLANT_SPECS = {s.name: s for s in PLANT_PARAMS}
 
 
 def check_values(spec: ParamSpec, values, owner: str) -> None:
-    """Range check of every element against ``spec`` (ParamSpec.out_of_range, vectorized).
+    """Check the range of every element of ``values`` against ``spec``.
 
-    Raises ParameterError naming the parameter, the first bad scenario and its value.
+    Vectorized :meth:`ParamSpec.out_of_range`.
+
+    Parameters
+    ----------
+    spec : ParamSpec
+        The parameter's specification.
+    values : array_like
+        One value per scenario, shape (M,) or (M, n).
+    owner : str
+        Node or component named in the error.
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter, the first bad scenario and its value.
     """
     v = np.asarray(values, dtype=float)
     bad = spec.out_of_range(v)
@@ -32,7 +46,7 @@ def check_values(spec: ParamSpec, values, owner: str) -> None:
 
 
 def broadcast_column(value, size: int, name: str, width: Optional[int] = None) -> np.ndarray:
-    """``value`` broadcast to a fresh float array of shape (size,) or (size, width)."""
+    """Return ``value`` broadcast to a fresh float array of shape (size,) or (size, width)."""
     shape = (size,) if width is None else (size, width)
     try:
         return np.array(np.broadcast_to(np.asarray(value, dtype=float), shape))
@@ -42,7 +56,7 @@ def broadcast_column(value, size: int, name: str, width: Optional[int] = None) -
 
 
 def batch_size(overrides: dict, size: Optional[int], per_row: Sequence[str]) -> int:
-    """Batch size M from ``size`` or from the first array-valued override."""
+    """Return the batch size M: ``size``, else the length of the first array override."""
     if size is not None:
         return int(size)
     for name, value in overrides.items():
@@ -78,10 +92,29 @@ class PlantBatch:
     @classmethod
     def from_config(cls, plant: PlantConfig, size: Optional[int] = None,
                     **overrides) -> 'PlantBatch':
-        """``size`` copies of ``plant`` with per-scenario ``overrides`` (scalars or arrays).
+        """Build a batch of copies of ``plant`` with per-scenario overrides.
 
-        The batch size is ``size`` or the length of the array overrides. Values are checked
-        against the plant's parameter specifications (ParameterError names the scenario).
+        Parameters
+        ----------
+        plant : PlantConfig
+            The values every scenario takes where no override is given.
+        size : int, optional
+            Batch size M; by default the length of the array overrides (1 if none).
+        **overrides
+            theta, gamma, xi, b, alpha2, alpha3 (scalars or arrays of shape (M,)) and
+            initial_state (shape (2,) or (M, 2)). omega and plant_rate_factor are shared.
+
+        Returns
+        -------
+        PlantBatch
+            Checked against the plant's parameter specifications.
+
+        Raises
+        ------
+        ParameterError
+            For a value out of range (naming the scenario).
+        ValueError
+            For an unknown or shared parameter, or arrays that do not broadcast to M.
         """
         unknown = set(overrides) - set(cls._PER_SCENARIO) - {'initial_state'}
         if unknown:
@@ -121,13 +154,13 @@ class PlantBatch:
         return int(round(2.0 * self.plant_rate_factor))
 
     def take(self, index) -> 'PlantBatch':
-        """The scenarios ``index`` (slice, integer or boolean array) as a new batch."""
+        """Return the scenarios ``index`` (slice, integer or boolean array) as a new batch."""
         per = {k: np.atleast_1d(getattr(self, k)[index]) for k in self._PER_SCENARIO}
         per['initial_state'] = np.atleast_2d(self.initial_state[index])
         return replace(self, **per)
 
     def config(self, i: int) -> PlantConfig:
-        """Scenario ``i`` as a scalar-core PlantConfig."""
+        """Return scenario ``i`` as a scalar-core PlantConfig."""
         values = {k: float(getattr(self, k)[i]) for k in self._PER_SCENARIO}
         truss = TrussParams(omega=self.omega, **values)
         return PlantConfig(truss, tuple(float(v) for v in self.initial_state[i]),

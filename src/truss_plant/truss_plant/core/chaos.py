@@ -2,9 +2,9 @@
 
 Each indicator is written once, for floats (one truss) and for arrays of shape (M,) (a
 :class:`PlantBatch` of M parameter sets): :func:`_stroboscopic`, :func:`_benettin`; the
-single-configuration functions run them in floats (a batch of one, in arrays of one, is
-many times slower). The plant is :func:`truss_plant.core.integrator.rk4_step`, the variational
-equation uses :func:`truss_plant.core.model.restoring_force_and_stiffness`.
+single-configuration functions run them in floats (the batch's arithmetic, without numpy's
+cost per call on arrays of one). The plant is :func:`truss_plant.core.integrator.rk4_step`,
+the variational equation uses :func:`truss_plant.core.model.restoring_force_and_stiffness`.
 """
 
 import math
@@ -20,10 +20,26 @@ Progress = Callable[[int, int], None]
 
 
 def tangent_rk4_step(tau: float, x, v, dx, dv, h: float, p):
-    """RK4 step of the truss together with its variational equation (floats or arrays).
+    """Advance the truss and its variational equation by one RK4 step (floats or arrays).
 
     x' = v, v' = gamma sin(Omega tau) - xi v - g(x);  dx' = dv,  dv' = -xi dv - g'(x) dx
     (linearisation of the nondimensional motion, u = 0).
+
+    Parameters
+    ----------
+    tau, h : float
+        Time of the state and step size, in units of tau.
+    x, v : float or ndarray
+        State (x = X/L0, dx/dtau).
+    dx, dv : float or ndarray
+        Tangent vector.
+    p : TrussParams or PlantBatch
+        Truss parameters.
+
+    Returns
+    -------
+    tuple
+        (x, v, dx, dv) at tau + h.
     """
     def f(t, x, v, dx, dv):
         g, k = restoring_force_and_stiffness(x, p.theta, p.alpha2, p.alpha3, p.b)
@@ -43,9 +59,12 @@ def tangent_rk4_step(tau: float, x, v, dx, dv, h: float, p):
 
 def _stroboscopic(p, x, v, spp: int, h: float, periods: int, transient_periods: int,
                   progress: Optional[Progress] = None) -> Iterator[tuple]:
-    """(x, x') at tau = 2 pi n / Omega for n = transient_periods + 1 .. transient_periods +
-    periods, u = 0: floats (one truss, ``p`` a TrussParams) or arrays of shape (M,) (``p`` a
-    PlantBatch), as :func:`rk4_step` takes them."""
+    """Yield (x, x') of the uncontrolled truss once per forcing period.
+
+    At tau = 2 pi n / Omega for n = transient_periods + 1 .. transient_periods + periods,
+    u = 0: floats (one truss, ``p`` a TrussParams) or arrays of shape (M,) (``p`` a
+    PlantBatch), as :func:`rk4_step` takes them.
+    """
     k = 0
     total = transient_periods + periods
     for n in range(total):
@@ -60,10 +79,13 @@ def _stroboscopic(p, x, v, spp: int, h: float, periods: int, transient_periods: 
 
 def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_periods: int,
               hypot: Callable, log: Callable, progress: Optional[Progress] = None):
-    """Benettin's method, written once for floats (``math`` hypot and log) and arrays
-    (``numpy``'s): ``transient_periods`` periods of RK4, then the truss with its variational
-    equation (:func:`tangent_rk4_step`), the tangent vector (dx, dv) renormalised once per
-    forcing period; lambda_1 = sum(log |(dx, dv)|) / (periods 2 pi / Omega)."""
+    """Return the largest Lyapunov exponent lambda_1 by Benettin's method.
+
+    Written once for floats (``math`` hypot and log) and arrays (``numpy``'s):
+    ``transient_periods`` periods of RK4, then the truss with its variational equation
+    (:func:`tangent_rk4_step`), the tangent vector (dx, dv) renormalised once per forcing
+    period; lambda_1 = sum(log |(dx, dv)|) / (periods 2 pi / Omega).
+    """
     k = 0
     total = transient_periods + periods
     for n in range(transient_periods):
@@ -88,11 +110,26 @@ def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_perio
 
 def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
                    progress: Optional[Progress] = None) -> Tuple[np.ndarray, np.ndarray]:
-    """Stroboscopic map of M uncontrolled trusses: (x, x') at tau = 2 pi n / Omega.
+    """Return the stroboscopic map of M uncontrolled trusses: (x, x') at tau = 2 pi n / Omega.
 
-    Returns (x, x'), each of shape (M, periods), for n = transient_periods + 1 ..
-    transient_periods + periods (u = 0). The bifurcation diagram is x against the parameter
-    that varies across the batch (gamma).
+    The bifurcation diagram is x against the parameter that varies across the batch (gamma).
+
+    Parameters
+    ----------
+    plant : PlantBatch
+        The M trusses (u = 0).
+    periods : int
+        Forcing periods 2 pi / Omega sampled, after the transient.
+    transient_periods : int
+        Forcing periods integrated first and not sampled.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each period.
+
+    Returns
+    -------
+    tuple of ndarray
+        (x, x'), each of shape (M, periods), for n = transient_periods + 1 ..
+        transient_periods + periods.
     """
     xs = np.empty((len(plant), periods))
     vs = np.empty((len(plant), periods))
@@ -106,8 +143,26 @@ def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
 
 def largest_lyapunov_batch(plant: PlantBatch, periods: int, transient_periods: int = 10,
                            progress: Optional[Progress] = None) -> np.ndarray:
-    """Largest Lyapunov exponent per unit tau of M uncontrolled trusses, shape (M,)
-    (:func:`_benettin`, the tangent vector starting at (1, 0))."""
+    """Return the largest Lyapunov exponent lambda_1 of each of M uncontrolled trusses.
+
+    :func:`_benettin` in arrays, the tangent vector starting at (1, 0).
+
+    Parameters
+    ----------
+    plant : PlantBatch
+        The M trusses (u = 0).
+    periods : int
+        Forcing periods 2 pi / Omega over which the tangent vector grows.
+    transient_periods : int
+        Forcing periods integrated first, without the tangent vector.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each period.
+
+    Returns
+    -------
+    ndarray
+        lambda_1 per unit tau, shape (M,).
+    """
     m = len(plant)
     return _benettin(plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
                      np.ones(m), np.zeros(m), plant.steps_per_period, plant.step_size,
@@ -115,7 +170,7 @@ def largest_lyapunov_batch(plant: PlantBatch, periods: int, transient_periods: i
 
 
 def _one(config: PlantConfig) -> tuple:
-    """(truss, x0, x0', steps per period, h) of one configuration, in floats."""
+    """Return (truss, x0, x0', steps per period, h) of one configuration, in floats."""
     x, v = config.initial_state
     return (config.truss, float(x), float(v), config.steps_for_periods(1),
             config.step_size)
@@ -123,8 +178,22 @@ def _one(config: PlantConfig) -> tuple:
 
 def largest_lyapunov_exponent(config: PlantConfig, periods: int,
                               transient_periods: int = 10) -> float:
-    """Largest Lyapunov exponent per unit tau of one truss: :func:`_benettin` in floats (the
-    batch's arithmetic, without the cost of arrays of one)."""
+    """Return the largest Lyapunov exponent lambda_1 of one uncontrolled truss.
+
+    :func:`_benettin` in floats: the arithmetic of :func:`largest_lyapunov_batch`.
+
+    Parameters
+    ----------
+    config : PlantConfig
+        The truss (u = 0).
+    periods, transient_periods : int
+        As for :func:`largest_lyapunov_batch`.
+
+    Returns
+    -------
+    float
+        lambda_1 per unit tau.
+    """
     p, x, v, spp, h = _one(config)
     return float(_benettin(p, x, v, 1.0, 0.0, spp, h, periods, transient_periods,
                            math.hypot, math.log))
@@ -132,7 +201,21 @@ def largest_lyapunov_exponent(config: PlantConfig, periods: int,
 
 def poincare_section(config: PlantConfig, periods: int,
                      transient_periods: int = 0) -> List[Tuple[float, float]]:
-    """Stroboscopic map of one uncontrolled truss: (x, x') at tau = 2 pi n / Omega, in
-    floats (bit for bit a row of :func:`poincare_batch`)."""
+    """Return the stroboscopic map of one uncontrolled truss: (x, x') at tau = 2 pi n / Omega.
+
+    In floats, bit for bit a row of :func:`poincare_batch`.
+
+    Parameters
+    ----------
+    config : PlantConfig
+        The truss (u = 0).
+    periods, transient_periods : int
+        As for :func:`poincare_batch`.
+
+    Returns
+    -------
+    list of (float, float)
+        (x, x') for n = transient_periods + 1 .. transient_periods + periods.
+    """
     p, x, v, spp, h = _one(config)
     return list(_stroboscopic(p, x, v, spp, h, periods, transient_periods))

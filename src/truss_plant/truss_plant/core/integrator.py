@@ -4,25 +4,56 @@ from truss_plant.core.model import PlantConfig, equation_of_motion, excitation
 
 
 def rk4_step(tau: float, x, x_dot, u, h: float, p):
-    """One classical RK4 step of x' = y, y' = gamma sin(Omega tau) - xi y - g(x) + u.
+    """Advance the truss by one classical RK4 step of size h.
 
-    The excitation gamma sin(Omega tau) is evaluated at each stage time (tau, tau + h/2,
-    tau + h); the control force ``u`` is held constant over the step (zero-order hold).
-    ``x``, ``x_dot``, ``u`` and the fields of ``p`` (TrussParams or PlantBatch) are floats or
-    arrays of shape (M,); tau and h are shared.
+    The system is x' = y, y' = gamma sin(Omega tau) - xi y - g(x) + u. The excitation is
+    evaluated at each stage time (tau, tau + h/2, tau + h); the control force ``u`` is held
+    constant over the step (zero-order hold).
+
+    Parameters
+    ----------
+    tau : float
+        Nondimensional time of the state (shared by a batch).
+    x, x_dot, u : float or ndarray
+        State (x = X/L0, dx/dtau) and control force: floats or arrays of shape (M,).
+    h : float
+        Step size in units of tau (shared by a batch).
+    p : TrussParams or PlantBatch
+        Truss parameters (floats, or arrays of shape (M,)).
+
+    Returns
+    -------
+    tuple
+        (x, dx/dtau) at tau + h.
     """
     return rk4_step_forced(x, x_dot, u, h, p, excitation(tau, p),
                            excitation(tau + 0.5 * h, p), excitation(tau + h, p))
 
 
 def rk4_step_forced(x, x_dot, u, h: float, p, forcing_start, forcing_mid, forcing_end):
-    """The RK4 step of :func:`rk4_step` given the excitation at tau, tau + h/2 and tau + h.
+    """Advance the truss by the RK4 step of :func:`rk4_step`, the excitation given.
 
     k1 = f(tau, y), k2 = f(tau + h/2, y + h/2 k1), k3 = f(tau + h/2, y + h/2 k2),
     k4 = f(tau + h, y + h k3), y <- y + h/6 (k1 + 2 k2 + 2 k3 + k4), y = (x, x'), with
     f = (x', :func:`truss_plant.core.model.equation_of_motion`). The single RK4 of the project:
     the plant, the batch engine (compiled, with a table of sin(Omega tau) shared by its
     scenarios) and the chaos indicators step with it.
+
+    Parameters
+    ----------
+    x, x_dot, u : float or ndarray
+        State (x = X/L0, dx/dtau) and control force, as for :func:`rk4_step`.
+    h : float
+        Step size in units of tau.
+    p : TrussParams or PlantBatch
+        Truss parameters.
+    forcing_start, forcing_mid, forcing_end : float or ndarray
+        gamma sin(Omega tau) at tau, tau + h/2 and tau + h.
+
+    Returns
+    -------
+    tuple
+        (x, dx/dtau) at tau + h.
     """
     hh = 0.5 * h
     k1x = x_dot
@@ -64,7 +95,7 @@ class TrussSimulator:
         return self.step_index * self.h
 
     def apply_force(self, force: float) -> None:
-        """Set the force held (zero-order hold) from the next step on."""
+        """Hold ``force`` (nondimensional u, zero-order hold) from the next step on."""
         self.force = float(force)
 
     def step(self) -> None:

@@ -34,7 +34,7 @@ from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, ParamSpec, validate
 
 
 def sqrt(value):
-    """Square root of a float (math.sqrt) or element-wise of an array (numpy.sqrt).
+    """Return the square root of a float (math.sqrt) or of an array element-wise (numpy.sqrt).
 
     Both are IEEE correctly rounded, so they agree bit for bit; math.sqrt is the fast path of
     the scalar core.
@@ -61,39 +61,93 @@ class TrussParams:
 
 
 def stress(eps, theta, alpha2, alpha3):
-    """Nondimensional stress sigma/(a1 T_M) = (theta-1) eps - alpha2 eps^3 + alpha3 eps^5."""
+    """Return the nondimensional stress sigma_bar(eps) = sigma / (a1 T_M) (eq. stress).
+
+    Parameters
+    ----------
+    eps, theta, alpha2, alpha3 : float or ndarray
+        Bar strain and the truss parameters of :class:`TrussParams`.
+
+    Returns
+    -------
+    float or ndarray
+        sigma_bar = (theta - 1) eps - alpha2 eps^3 + alpha3 eps^5.
+    """
     e2 = eps * eps
     return eps * ((theta - 1.0) + e2 * (-alpha2 + alpha3 * e2))
 
 
 def free_energy_density(eps, theta, alpha2, alpha3):
-    """Nondimensional free energy psi(eps) with d psi/d eps = stress (sixth-degree polynomial)."""
+    """Return the nondimensional free energy psi(eps), with d psi / d eps = sigma_bar(eps).
+
+    Parameters
+    ----------
+    eps, theta, alpha2, alpha3 : float or ndarray
+        Bar strain and the truss parameters, as for :func:`stress`.
+
+    Returns
+    -------
+    float or ndarray
+        psi = (theta - 1) eps^2 / 2 - alpha2 eps^4 / 4 + alpha3 eps^6 / 6.
+    """
     e2 = eps * eps
     return e2 * (0.5 * (theta - 1.0) + e2 * (-0.25 * alpha2 + alpha3 * e2 / 6.0))
 
 
 def strain(x, b):
-    """Bar strain eps = L/L0 - 1 = sqrt(x^2 + b^2) - 1 (eq. strain with cos(phi) = b/r)."""
+    """Return the bar strain eps = L/L0 - 1 = sqrt(x^2 + b^2) - 1 (eq. strain).
+
+    Parameters
+    ----------
+    x, b : float or ndarray
+        Displacement X/L0 and horizontal bar projection B/L0 = cos(phi0).
+
+    Returns
+    -------
+    float or ndarray
+        eps, with cos(phi) = b/r and r = sqrt(x^2 + b^2).
+    """
     return sqrt(x * x + b * b) - 1.0
 
 
 def restoring_force(x, theta, alpha2, alpha3, b):
-    """Nondimensional restoring force g(x) = x sigma_bar(eps)/r (both bars, vertical part).
+    """Return the nondimensional restoring force g(x) of both bars (vertical part).
 
-    r = sqrt(x^2 + b^2), eps = r - 1 (eq. strain), sigma_bar of :func:`stress`; floats or
-    arrays. The single definition of g: the plant, the controller's g_hat, the batch engine,
-    the chaos indicators and the bench's solve_ivp right-hand side all call it.
+    g(x) = x sigma_bar(eps) / r with r = sqrt(x^2 + b^2), eps = r - 1 (eq. strain) and
+    sigma_bar of :func:`stress`. The single definition of g: the plant, the controller's
+    g_hat, the batch engine, the chaos indicators and the bench's solve_ivp right-hand side
+    all call it.
+
+    Parameters
+    ----------
+    x, theta, alpha2, alpha3, b : float or ndarray
+        Displacement X/L0 and the truss parameters of :class:`TrussParams`.
+
+    Returns
+    -------
+    float or ndarray
+        g(x), in units of m L0 omega0^2.
     """
     r = sqrt(x * x + b * b)
     return x * stress(r - 1.0, theta, alpha2, alpha3) / r
 
 
 def restoring_force_and_stiffness(x, theta, alpha2, alpha3, b):
-    """(g(x), dg/dx): the restoring force and the tangent stiffness of the truss.
+    """Return the restoring force g(x) and the tangent stiffness dg/dx of the truss.
 
     dg/dx = sigma_bar/r + x (sigma_bar' x/r)/r - x sigma_bar x/r^3 (dr/dx = x/r), with
     sigma_bar' = (theta - 1) - 3 alpha2 eps^2 + 5 alpha3 eps^4. Powers are written as
     products so that floats and arrays agree to the last bit.
+
+    Parameters
+    ----------
+    x, theta, alpha2, alpha3, b : float or ndarray
+        Displacement X/L0 and the truss parameters of :class:`TrussParams`.
+
+    Returns
+    -------
+    tuple
+        (g(x), dg/dx), each a float or an array like ``x``.
     """
     r = sqrt(x * x + b * b)
     eps = r - 1.0
@@ -104,34 +158,81 @@ def restoring_force_and_stiffness(x, theta, alpha2, alpha3, b):
 
 
 def restoring_force_stiffness(x, theta, alpha2, alpha3, b):
-    """Derivative dg/dx of the restoring force (:func:`restoring_force_and_stiffness`)."""
+    """Return the tangent stiffness dg/dx (:func:`restoring_force_and_stiffness`)."""
     return restoring_force_and_stiffness(x, theta, alpha2, alpha3, b)[1]
 
 
 def potential(x, theta, alpha2, alpha3, b):
-    """Potential V(x) = psi(eps(x)); dV/dx = g(x)."""
+    """Return the potential V(x) = psi(eps(x)) of the truss, with dV/dx = g(x).
+
+    Parameters
+    ----------
+    x, theta, alpha2, alpha3, b : float or ndarray
+        Displacement X/L0 and the truss parameters of :class:`TrussParams`.
+
+    Returns
+    -------
+    float or ndarray
+        V(x) (:func:`free_energy_density` of :func:`strain`).
+    """
     return free_energy_density(strain(x, b), theta, alpha2, alpha3)
 
 
 def equation_of_motion(forcing, x, x_dot, u, p):
-    """x'' = forcing - xi x' - g(x) + u, with forcing = gamma sin(Omega tau) already evaluated.
+    """Return the acceleration x'' = forcing - xi x' - g(x) + u of the truss.
 
-    ``p`` holds xi, theta, alpha2, alpha3, b: a TrussParams, or arrays of them (PlantBatch).
-    The one right-hand side of the nondimensional equation of motion.
+    The one right-hand side of the nondimensional equation of motion, with the excitation
+    gamma sin(Omega tau) already evaluated (:func:`excitation`).
+
+    Parameters
+    ----------
+    forcing, x, x_dot, u : float or ndarray
+        gamma sin(Omega tau) at the time of the state, the state (displacement x = X/L0 and
+        velocity dx/dtau) and the nondimensional control force.
+    p : TrussParams or PlantBatch
+        Holds xi, theta, alpha2, alpha3 and b (floats, or arrays of shape (M,)).
+
+    Returns
+    -------
+    float or ndarray
+        x'' = d^2 x / dtau^2.
     """
     return forcing - p.xi * x_dot - restoring_force(x, p.theta, p.alpha2, p.alpha3, p.b) + u
 
 
 def acceleration(tau, x, x_dot, u, p):
-    """Nondimensional equation of motion x'' = gamma sin(Omega tau) - xi x' - g(x) + u."""
+    """Return x'' = gamma sin(Omega tau) - xi x' - g(x) + u at time ``tau``.
+
+    Parameters
+    ----------
+    tau, x, x_dot, u : float or ndarray
+        Time omega0 t, state (x, dx/dtau) and control force, as for :func:`equation_of_motion`.
+    p : TrussParams or PlantBatch
+        Truss parameters, gamma and Omega included.
+
+    Returns
+    -------
+    float or ndarray
+        x'' = d^2 x / dtau^2.
+    """
     return equation_of_motion(excitation(tau, p), x, x_dot, u, p)
 
 
 def excitation(tau, p):
-    """The excitation gamma sin(Omega tau), with libm's sin (``math.sin``).
+    """Return the excitation gamma sin(Omega tau), with libm's sin (``math.sin``).
 
-    ``tau`` is one time (shared by a batch: p.gamma may be an array) or an array of times
-    (then one math.sin each, so that a trajectory's excitation is the plant's, bit for bit).
+    Parameters
+    ----------
+    tau : float or ndarray
+        One time (shared by a batch: ``p.gamma`` may be an array) or an array of times (then
+        one ``math.sin`` each, so that a trajectory's excitation is the plant's, bit for bit).
+    p : TrussParams or PlantBatch
+        Holds gamma and omega (Omega).
+
+    Returns
+    -------
+    float or ndarray
+        gamma sin(Omega tau).
     """
     if isinstance(tau, np.ndarray):
         return p.gamma * np.array([math.sin(p.omega * t) for t in tau.tolist()])
@@ -140,11 +241,21 @@ def excitation(tau, p):
 
 def unforced_equilibria(theta: float, alpha2: float, alpha3: float,
                         b: float) -> List[Tuple[float, bool]]:
-    """Equilibria of the unforced, uncontrolled truss as (x, stable), ascending in x.
+    """Return the equilibria of the unforced, uncontrolled truss, ascending in x.
 
     g(x) = 0 at x = 0 and where sigma_bar(eps) = 0: eps = 0 (x^2 = 1 - b^2) and
     eps^2 = [alpha2 +- sqrt(alpha2^2 - 4 alpha3 (theta - 1))] / (2 alpha3), with
     x^2 = (1 + eps)^2 - b^2. An equilibrium is stable where dg/dx > 0.
+
+    Parameters
+    ----------
+    theta, alpha2, alpha3, b : float
+        Truss parameters (:class:`TrussParams`).
+
+    Returns
+    -------
+    list of (float, bool)
+        (x, stable) for each equilibrium.
     """
     eps_values = [0.0]
     disc = alpha2 * alpha2 - 4.0 * alpha3 * (theta - 1.0)
@@ -175,7 +286,24 @@ class MaterialParams:
 
 def dimensional_restoring_force(big_x: float, temperature: float, area: float, l0: float,
                                 big_b: float, mat: MaterialParams) -> float:
-    """Restoring term of eq. motion2: (2A/L0) X {...} with the six bracketed terms as printed."""
+    """Return the dimensional restoring term of eq. motion2, with its six bracketed terms.
+
+    (2 A / L0) X {...}, the bracket written term by term as the paper prints it; divided by
+    m L0 omega0^2 it is :func:`restoring_force`.
+
+    Parameters
+    ----------
+    big_x, temperature, area, l0, big_b : float
+        Displacement X, temperature T (K), bar cross-section A, bar length L0 and horizontal
+        bar projection B (X, L0 and B in one unit of length).
+    mat : MaterialParams
+        SMA constants a1, a2, a3, T_M.
+
+    Returns
+    -------
+    float
+        R(X) of m X'' + c X' + R(X) = P0 sin(w t): the unit of A times that of a2.
+    """
     a1t = mat.a1 * (temperature - mat.t_m)
     a2, a3 = mat.a2, mat.a3
     q = big_x * big_x + big_b * big_b
@@ -213,7 +341,6 @@ PLANT_PARAMS = [
 ]
 
 
-
 @dataclass(frozen=True)
 class PlantConfig:
     """Everything the simulated plant needs: the truss, its initial state and its step."""
@@ -228,13 +355,29 @@ class PlantConfig:
         return math.pi / (self.plant_rate_factor * self.truss.omega)
 
     def steps_for_periods(self, periods: float) -> int:
-        """Number of plant steps covering ``periods`` forcing periods 2 pi / Omega."""
+        """Return the number of plant steps covering ``periods`` forcing periods 2 pi / Omega.
+
+        Parameters
+        ----------
+        periods : float
+            Number of forcing periods; positive and finite.
+
+        Returns
+        -------
+        int
+            round(2 periods plant_rate_factor).
+
+        Raises
+        ------
+        ValueError
+            If ``periods`` is not positive and finite.
+        """
         if not (periods > 0 and math.isfinite(periods)):
             raise ValueError(f'periods = {periods!r} must be a positive finite number')
         return int(round(periods * 2.0 * self.plant_rate_factor))
 
     def as_dict(self) -> dict:
-        """The ``truss_plant`` parameter dict of this configuration."""
+        """Return the ``truss_plant`` parameter dict of this configuration."""
         d = {k: getattr(self.truss, k) for k in self.truss.__dataclass_fields__}
         d.update(initial_state=list(self.initial_state),
                  plant_rate_factor=self.plant_rate_factor)
@@ -242,7 +385,19 @@ class PlantConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> 'PlantConfig':
-        """Build from a ``truss_plant`` parameter dict (validated; defaults fill gaps)."""
+        """Build a configuration from a ``truss_plant`` parameter dict.
+
+        Parameters
+        ----------
+        values : dict
+            Parameters named in :data:`PLANT_PARAMS`; missing ones take their defaults.
+
+        Returns
+        -------
+        PlantConfig
+            The configuration; :func:`validate` raises ParameterError for a value of the
+            wrong type or out of range.
+        """
         v = validate(PLANT_PARAMS, values, owner='truss_plant')
         truss = TrussParams(**{k: v[k] for k in
                                ('theta', 'gamma', 'omega', 'xi', 'b', 'alpha2', 'alpha3')})
@@ -250,7 +405,23 @@ class PlantConfig:
 
 
 def decimation(plant_rate_factor: float, control_rate_factor: float) -> int:
-    """Plant steps per control sample; the two rates must be an integer multiple."""
+    """Return the number of plant steps per control sample.
+
+    Parameters
+    ----------
+    plant_rate_factor, control_rate_factor : float
+        Samples per half forcing period pi/Omega of the plant and of the controller.
+
+    Returns
+    -------
+    int
+        plant_rate_factor / control_rate_factor, a whole number >= 1.
+
+    Raises
+    ------
+    ValueError
+        If the ratio is not a whole number >= 1.
+    """
     ratio = plant_rate_factor / control_rate_factor
     n = int(round(ratio))
     if n < 1 or abs(ratio - n) > 1e-9 * ratio:

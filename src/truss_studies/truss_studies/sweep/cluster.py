@@ -64,7 +64,7 @@ class Cluster:
             return None
 
     def describe(self) -> str:
-        """One line: the scheduler, the number of workers and the dashboard."""
+        """Return one line: the scheduler, the number of workers and the dashboard."""
         workers = self.client.scheduler_info().get('workers', {})
         where = self.address or f'LocalCluster {self.client.scheduler.address}'
         return (f'dask: {where}, {len(workers)} workers'
@@ -92,7 +92,7 @@ def open_cluster(setup: SweepSetup) -> Cluster:
 
 
 def batches(total: int, size: int, unit: int = 1) -> List[slice]:
-    """Index slices covering range(total), ``size`` each (rounded up to a multiple of unit)."""
+    """Return slices covering range(total), ``size`` each (rounded up to a multiple of unit)."""
     size = max(unit, unit * math.ceil(size / unit))
     return [slice(a, min(a + size, total)) for a in range(0, total, size)]
 
@@ -124,7 +124,9 @@ class BatchRun(NamedTuple):
 
 def run_batches(cluster: Cluster, func: Callable, args: tuple, parts: Sequence[slice],
                 out: str, name: str, resume: bool, show: bool, unit: str) -> BatchRun:
-    """``func(*args, part) -> array`` for every part on the cluster, each saved as it arrives.
+    """Run ``func(*args, part) -> array`` for every part on the cluster, saving each result.
+
+    Each result is saved to DIR/batches/ as it arrives.
 
     With ``resume``, parts whose file exists are not computed again (DIR/batches/NAME.sweep,
     a hash of ``func``'s name and ``args``, must match: batches of a sweep with other

@@ -65,7 +65,7 @@ def bifurcation(setup: SweepSetup, sweep: GammaSweep) -> str:
 
     Writes DIR/bifurcation.csv (gamma, period, x, x_dot at every stroboscopic time
     tau = 2 pi n/Omega after the transient), bifurcation.png and run.json; returns the
-    printed summary (how many gamma values show a period-1 orbit, how many many points).
+    printed summary (how many gamma values show a period-1 orbit, how many show many points).
     """
     grid, wall, results = _run_over_gamma(setup, sweep, _poincare_task, 'bifurcation')
     gammas = grid['gamma']

@@ -1,10 +1,9 @@
 """Monte Carlo over random plants under each control mode.
 
 alpha2, alpha3 (and optionally gamma, xi) are drawn uniformly around the parameter file's
-values (:func:`draw_scenarios`), every plant run under each
-control mode on the batch engine, with the metrics, Theorem 1 and its Corollary over the
-plants and optionally a check of random runs against the scalar core
-(:func:`check_against_scalar`).
+values (:func:`draw_scenarios`), every plant run under each control mode on the batch
+engine, with the metrics, Theorem 1 and its Corollary over the plants and optionally a check
+of random runs against the scalar core (:func:`check_against_scalar`).
 
 The random parameters of block j (RANDOM_BLOCK scenarios) come from the j-th child of
 SeedSequence(seed).spawn, so the results are bit-identical for any number of workers, batch
@@ -58,7 +57,7 @@ def draw_scenarios(plant: PlantConfig, spreads: Dict[str, float], seed: int, tot
 def _montecarlo_task(plant: PlantConfig, controller: ControllerConfig, modes: Sequence[str],
                      spreads: Dict[str, float], seed: int, total: int, periods: float,
                      part: slice) -> np.ndarray:
-    """Rows (COLUMNS, floats) of scenarios ``part`` x ``modes``, scenario-major."""
+    """Return the rows (COLUMNS, floats) of scenarios ``part`` x ``modes``, scenario-major."""
     drawn = draw_scenarios(plant, spreads, seed, total, part)
     k = len(modes)
     plants = batch.PlantBatch.from_config(plant, **{p: np.repeat(v, k) for p, v in
@@ -73,7 +72,7 @@ def _montecarlo_task(plant: PlantConfig, controller: ControllerConfig, modes: Se
 
 
 def _check_spread_ranges(study: MonteCarloStudy) -> None:
-    """ValueError naming the option of a spread outside [0, 1)."""
+    """Raise ValueError naming the option of a spread outside [0, 1)."""
     for f, name in ((study.spread, '--spread'), (study.gamma_spread, '--gamma-spread'),
                     (study.xi_spread, '--xi-spread')):
         if not 0.0 <= f < 1.0:

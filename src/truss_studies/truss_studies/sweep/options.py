@@ -15,15 +15,24 @@ class SweepSetup:
 
     Attributes
     ----------
-    out : output directory DIR.
-    params : parameter YAML file (None: the paper case).
-    overrides : ``NODE.PARAM=VALUE`` assignments, as ``--set``.
-    workers : LocalCluster processes on 127.0.0.1 (None: one per CPU).
-    scheduler : the address of a Dask scheduler to run on instead of a LocalCluster.
-    connect_timeout : seconds the scheduler gets to answer.
-    batch_size : items per task (None: the sweep's default).
-    resume : compute only the batches missing in DIR/batches.
-    quiet : no progress bar, no cluster line.
+    out : str
+        Output directory DIR.
+    params : str or None
+        Parameter YAML file (None: the paper case).
+    overrides : sequence of str
+        ``NODE.PARAM=VALUE`` assignments, as ``--set``.
+    workers : int or None
+        LocalCluster processes on 127.0.0.1 (None: one per CPU).
+    scheduler : str or None
+        The address of a Dask scheduler to run on instead of a LocalCluster.
+    connect_timeout : float
+        Seconds the scheduler gets to answer.
+    batch_size : int or None
+        Items per task (None: the sweep's default).
+    resume : bool
+        Compute only the batches missing in DIR/batches.
+    quiet : bool
+        No progress bar, no cluster line.
     """
 
     out: str

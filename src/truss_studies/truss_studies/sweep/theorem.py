@@ -15,9 +15,12 @@ def theorem_summary(paths: Sequence[str], modes: Sequence[str], n: int) -> dict:
 
     Parameters
     ----------
-    paths : the batch files, ``n`` scenarios x ``modes``, scenario-major.
-    modes : the control modes of each scenario, in the order of the rows.
-    n : the number of scenarios.
+    paths : sequence of str
+        The batch files, ``n`` scenarios x ``modes``, scenario-major.
+    modes : sequence of str
+        The control modes of each scenario, in the order of the rows.
+    n : int
+        The number of scenarios.
 
     Returns
     -------

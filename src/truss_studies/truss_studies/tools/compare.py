@@ -2,6 +2,10 @@
 
     compare [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
             [--out DIR]
+
+Runs the closed loop offline once per mode (the parameters plus ``fuzzy_fl_controller.mode``)
+and prints the Markdown table of their metrics; with ``--out``, also writes each run into
+DIR/<mode>/ as scripts/simulate does. Exit 0, or 2 when the parameters cannot be used.
 """
 
 import argparse
@@ -19,7 +23,7 @@ from truss_studies.scenario import effective_parameters, load_scenario
 
 
 def format_table(rows: Dict[str, dict]) -> str:
-    """Markdown table: one row per mode, one column per metric."""
+    """Return a Markdown table: one row per mode, one column per metric."""
     lines = ['| mode | ' + ' | '.join(METRIC_KEYS) + ' |',
              '|---|' + '---|' * len(METRIC_KEYS)]
     for mode, m in rows.items():

@@ -2,6 +2,10 @@
 
     compare [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
             [--out DIR]
+
+Runs the closed loop offline once per mode (the parameters plus ``fuzzy_fl_controller.mode``)
+and prints the Markdown table of their metrics; with ``--out``, also writes each run into
+DIR/<mode>/ as scripts/simulate does. Exit 0, or 2 when the parameters cannot be used.
 """
 
 import argparse
@@ -13,13 +17,13 @@ from typing import Dict, List, Optional
 from fuzzy_fl_controller.core.closed_loop import simulate
 from fuzzy_fl_controller.core.control_law import MODES
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
-from truss_studies.outputs import write_outputs
 from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.outputs import write_outputs
 from truss_studies.scenario import effective_parameters, load_scenario
 
 
 def format_table(rows: Dict[str, dict]) -> str:
-    """Markdown table: one row per mode, one column per metric."""
+    """Return a Markdown table: one row per mode, one column per metric."""
     lines = ['| mode | ' + ' | '.join(METRIC_KEYS) + ' |',
              '|---|' + '---|' * len(METRIC_KEYS)]
     for mode, m in rows.items():

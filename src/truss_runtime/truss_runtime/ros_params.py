@@ -1,15 +1,30 @@
 """Parameter glue between the ``ParamSpec`` lists and rclpy: descriptors, declaration with
 validation, run-time changes (the specs are the single source of every parameter)."""
 
-from typing import Any, Callable, Optional, Sequence
+import sys
+from typing import Any, Callable, List, Mapping, NamedTuple, Optional, Sequence, Union
 
-from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import (
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.node import Node
+import yaml
 
+from truss_runtime.param_files import WILDCARD, ParameterFileError, load_parameter_file, read_yaml
+from truss_runtime.params import (
+    BOOL,
+    DOUBLE,
+    DOUBLE_ARRAY,
+    INTEGER,
+    STRING,
+    STRING_ARRAY,
+    ParamSpec,
+    validate,
+)
 from truss_runtime.spin import StartupError
-from truss_runtime.params import (BOOL, DOUBLE, DOUBLE_ARRAY, INTEGER, STRING, STRING_ARRAY,
-                                    ParamSpec, validate)
 
 _ROS_TYPES = {DOUBLE: ParameterType.PARAMETER_DOUBLE,
               DOUBLE_ARRAY: ParameterType.PARAMETER_DOUBLE_ARRAY,
@@ -48,7 +63,9 @@ def declare_validated(node: Node, specs: Sequence[ParamSpec],
 
     Unknown parameters in the node's parameter file or ``-p`` overrides, invalid values, and
     a failing ``check(values)`` raise :class:`StartupError` naming parameter, value and the
-    accepted range: the node stops before it publishes anything. With ``start_only`` (a
+    accepted range: the node stops before it publishes anything. A ``-p`` value of the
+    process's command line that a parameter file overrules is logged as a warning
+    (:func:`shadowed_parameters`). With ``start_only`` (a
     lifecycle node) only those names are declared read-only; the spec's other read-only
     parameters are declared writable, for the node to refuse while configured.
     """
@@ -59,6 +76,9 @@ def declare_validated(node: Node, specs: Sequence[ParamSpec],
     if unknown:
         raise StartupError(f"unknown parameter '{unknown[0]}' for node {node.get_name()}; "
                            'known: ' + ', '.join(sorted(known)))
+    overrides = {name: p.value for name, p in node._parameter_overrides.items()}
+    for warning in shadowed_parameters(sys.argv, node.get_fully_qualified_name(), overrides):
+        node.get_logger().warning(warning)
     for spec in specs:
         node.declare_parameter(spec.name, spec.default, descriptor(
             spec, None if start_only is None else spec.name in start_only))
@@ -109,3 +129,126 @@ def on_parameter_change(node: Node, specs: Sequence[ParamSpec], current: Callabl
 
     node.add_on_set_parameters_callback(validate_change)
     node.add_post_set_parameters_callback(apply_change)
+
+
+# ROS arguments (rcl) that take a value, other than -p and --params-file
+_ROS_OPTIONS_WITH_VALUE = ('-r', '--remap', '-e', '--enclave', '--log-level',
+                           '--log-config-file', '--log-file-name')
+
+
+class ParamRule(NamedTuple):
+    """One ``-p [NODE:]NAME:=VALUE`` of a command line (``node`` None: every node)."""
+
+    node: Optional[str]
+    name: str
+    text: str
+
+
+def ros_parameter_arguments(argv: Sequence[str]) -> List[Union[ParamRule, str]]:
+    """List the ``-p`` rules and ``--params-file`` paths of ``argv``, in command-line order.
+
+    Only the ROS argument sections count (from ``--ros-args`` to ``--`` or the end), as rcl
+    reads them. A rule is a :class:`ParamRule`, a parameter file its path (a ``str``).
+    """
+    found: List[Union[ParamRule, str]] = []
+    inside = False
+    tokens = iter(argv)
+    for token in tokens:
+        if token == '--ros-args':
+            inside = True
+        elif not inside:
+            continue
+        elif token == '--':
+            inside = False
+        elif token in ('-p', '--param'):
+            target, sep, text = next(tokens, '').partition(':=')
+            node, colon, name = target.rpartition(':')
+            if sep and name:
+                found.append(ParamRule(node if colon else None, name, text))
+        elif token == '--params-file':
+            found.append(next(tokens, ''))
+        elif token in _ROS_OPTIONS_WITH_VALUE:
+            next(tokens, None)
+    return found
+
+
+def node_key_matches(key: str, fully_qualified_name: str) -> bool:
+    """Tell whether the node key ``key`` of a parameter file (or ``-p NODE:``) names a node.
+
+    rcl's rules: ``/**`` every node, ``*`` one name token, ``**`` any number of them; a key
+    without wildcards names the node in the root namespace (``truss_plant`` is
+    ``/truss_plant``, not ``/rig_a/truss_plant``).
+    """
+    pattern = ['**'] if key == WILDCARD else key.strip('/').split('/')
+    name = fully_qualified_name.strip('/').split('/')
+
+    def match(p: int, n: int) -> bool:
+        if p == len(pattern):
+            return n == len(name)
+        if pattern[p] == '**':
+            return any(match(p + 1, k) for k in range(n, len(name) + 1))
+        return n < len(name) and pattern[p] in ('*', name[n]) and match(p + 1, n + 1)
+    return match(0, 0)
+
+
+def _comparable(value: Any) -> Any:
+    return value if isinstance(value, (str, bytes)) or not hasattr(value, '__iter__') \
+        else list(value)
+
+
+def shadowed_parameters(argv: Sequence[str], fully_qualified_name: str,
+                        overrides: Mapping[str, Any]) -> List[str]:
+    """One warning per ``-p`` value of ``argv`` that the node does not get.
+
+    By ROS 2's precedence a node's own entry in a parameter file (``truss_plant:``) wins
+    over ``-p`` (a ``/**`` value), and a parameter file given after ``-p`` wins over it too:
+    ``--params-file config/paper.yaml -p mode:=off`` still runs ``mode: fuzzy``. A warning
+    names the ``-p`` value, the file that overrules it and the value the node uses.
+
+    Parameters
+    ----------
+    argv
+        The process's command line (``sys.argv``, which ``rclpy.init`` reads when given no
+        arguments, as the nodes' ``main`` does).
+    fully_qualified_name
+        The node's name with its namespace, e.g. ``/rig_a/truss_plant``.
+    overrides
+        The values rcl resolved for the node, ``{name: value}``.
+
+    Returns
+    -------
+    list of str
+        The warnings, empty when every ``-p`` value applies.
+    """
+    arguments = ros_parameter_arguments(argv)
+    wanted = {}                 # name -> the rule the user meant: a node's own over /**
+    for item in arguments:
+        if isinstance(item, ParamRule) and (
+                item.node is None or node_key_matches(item.node, fully_qualified_name)):
+            if item.node is not None or wanted.get(item.name, item).node is None:
+                wanted[item.name] = item
+    warnings = []
+    for name, rule in wanted.items():
+        try:
+            given = read_yaml(rule.text)
+        except yaml.YAMLError:
+            continue
+        if name not in overrides or _comparable(overrides[name]) == _comparable(given):
+            continue
+        setters = []
+        for path in (item for item in arguments if isinstance(item, str)):
+            try:
+                tree = load_parameter_file(path)
+            except ParameterFileError:
+                continue
+            setters += [(path, key) for key, params in tree.items()
+                        if name in params and node_key_matches(key, fully_qualified_name)]
+        if not setters:
+            continue
+        path, key = setters[-1]
+        node = fully_qualified_name.rsplit('/', 1)[-1]
+        warnings.append(
+            f"-p {name}:={rule.text} is ignored: {path} sets {name} for '{key}', which wins "
+            f'over -p; the node uses {name} = {overrides[name]!r}. To override it, give a '
+            f'second --params-file after {path} (or, to the scripts, --set {node}.{name}=...)')
+    return warnings

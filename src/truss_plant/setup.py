@@ -32,6 +32,7 @@ setup(
             'plant_node = truss_plant.plant_node:main',
             'driver_node = truss_plant.driver_node:main',
             'truss_device = truss_plant.hardware.device:main',
+            'check_plant = truss_plant.tools.check_plant:main',
         ],
     },
 )

@@ -32,8 +32,10 @@ PLANT_NODE_ONLY_PARAMS = [
     ParamSpec('command_limit', DOUBLE, 100.0, 'Commands with |force| above this are rejected '
               '(counted as invalid), so a bad message cannot make the state non-finite; keep '
               "the controller's force_limit below it.", minimum=0.0, exclusive_minimum=True),
-    ParamSpec('expected_subscribers', INTEGER, 1, 'Lockstep: matched subscribers of the state '
-              'topic to wait for before the first step (controller, recorder, ...).',
+    ParamSpec('expected_subscribers', INTEGER, 1, 'Both time modes: at activation the plant '
+              'waits until this many subscribers of the state topic (controller, recorder, '
+              '...) and, if it is above 0, a publisher of the command topic are matched, then '
+              '0.2 s more, before its first step; 0: it steps at once.',
               minimum=0, maximum=100, read_only=True),
     ParamSpec('ack_timeout', DOUBLE, ACK_TIMEOUT_DEFAULT, 'With shutdown_when_done, before '
               'the process exits: wall seconds to wait until every subscriber has '

@@ -67,11 +67,14 @@ class ParamSpec:
             parts.append(f'of length {self.length}')
         if self.min_length is not None:
             parts.append(f'of length >= {self.min_length}')
+        def number(bound: float) -> str:
+            return str(int(bound)) if self.type == INTEGER else f'{bound:g}'
+
         lo = hi = None
         if self.minimum is not None:
-            lo = f"{'>' if self.exclusive_minimum else '>='} {self.minimum:g}"
+            lo = f"{'>' if self.exclusive_minimum else '>='} {number(self.minimum)}"
         if self.maximum is not None:
-            hi = f'<= {self.maximum:g}'
+            hi = f'<= {number(self.maximum)}'
         bounds = ' and '.join(b for b in (lo, hi) if b)
         if bounds:
             parts.append(('with every element ' if self.type == DOUBLE_ARRAY else '') + bounds)

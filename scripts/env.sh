@@ -42,14 +42,22 @@ _tffl_main() {
     }
 
     # --- venv (python, colcon, ros wheels) -------------------------------
-    # bin/activate is not guaranteed `set -u` clean; do it by hand.
+    # bin/activate is not guaranteed `set -u` clean; do it by hand. $venv/bin goes to the
+    # front of PATH even when it is there already, so `python` is the project's whatever
+    # other environment put itself before it.
     if [ "${VIRTUAL_ENV-}" != "$venv" ]; then
         if declare -F deactivate >/dev/null 2>&1; then deactivate nondestructive || true; fi
         export VIRTUAL_ENV="$venv"
-        _tffl_prepend PATH "$venv/bin"
         unset PYTHONHOME
-        hash -r 2>/dev/null || true
     fi
+    local rest=":${PATH-}:"
+    while case "$rest" in *":$venv/bin:"*) true ;; *) false ;; esac; do
+        rest="${rest/":$venv/bin:"/:}"
+    done
+    rest="${rest#:}"
+    rest="${rest%:}"
+    export PATH="$venv/bin${rest:+:$rest}"
+    hash -r 2>/dev/null || true
 
     # --- ROS underlay = venv prefix ------------------------------------
     _tffl_prepend AMENT_PREFIX_PATH "$venv"

@@ -1,21 +1,28 @@
-"""Workspace/environment checks: run via scripts/test (after scripts/setup).
+"""The workspace's plumbing: what scripts/setup builds and what scripts/env.sh sets up.
 
-These verify the plumbing rather than the numerics: generated truss_msgs
-types, ament index registration of the three packages, safe ROS discovery
-settings, Jazzy pins of the ros-* wheels, and an in-process rclpy round trip.
+Generated truss_msgs types, every package in the ament index, ``scripts/env.sh`` in a clean
+shell (``env -i``) and beside another Python environment, ``scripts/setup`` a no-op when
+nothing changed whatever ``python3`` is first on ``PATH``, the scripts on the project's own
+interpreter, Jazzy pins of the ros-* wheels, and an in-process rclpy round trip.
 """
 
+from importlib import metadata
+import json
 import os
+from pathlib import Path
 import re
+import shlex
+import shutil
+import subprocess
+import sys
 import time
 import uuid
-from importlib import metadata
-from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ('truss_msgs', 'truss_plant', 'fuzzy_fl_controller')
+VENV = ROOT / '.venv'
+PACKAGES = sorted(p.parent.name for p in (ROOT / 'src').glob('*/package.xml'))
 
 EXPECTED_FIELDS = {
     'TrussState': {
@@ -87,20 +94,115 @@ def test_packages_in_ament_index(pkg):
     assert (Path(get_package_share_directory(pkg)) / 'package.xml').is_file()
 
 
-def test_underlay_on_prefix_paths():
-    venv = (ROOT / '.venv').resolve()
-    for var in ('AMENT_PREFIX_PATH', 'CMAKE_PREFIX_PATH'):
-        entries = [Path(p).resolve() for p in os.environ.get(var, '').split(':') if p]
-        assert venv in entries, f'{var} does not contain {venv}'
-    assert os.environ.get('TRUSS_FUZZY_FL_ROOT') == str(ROOT)
+# ---------------------------------------------------------------- scripts/env.sh
+REPORT = """
+import json, os, sys
+from ament_index_python.packages import get_package_prefix
+import truss_msgs.msg
+print(json.dumps({'prefix': sys.prefix, 'env': dict(os.environ),
+                  'plant_prefix': get_package_prefix('truss_plant')}))
+"""
 
 
-def test_ros_discovery_is_local_and_private():
-    assert os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == 'LOCALHOST'
-    domain = os.environ.get('ROS_DOMAIN_ID', '')
-    assert domain.isdigit(), f'ROS_DOMAIN_ID={domain!r}'
-    assert 0 < int(domain) <= 232
-    assert os.environ.get('RMW_IMPLEMENTATION') == 'rmw_fastrtps_cpp'
+def source_env(env, *then):
+    """Source scripts/env.sh in bash with exactly ``env``, then run the commands ``then``.
+
+    Under ``set -euo pipefail``; returns their output.
+    """
+    script = 'set -euo pipefail; source scripts/env.sh; ' + '; '.join(then)
+    out = subprocess.run([shutil.which('bash'), '-c', script], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def clean_env(**extra):
+    """Make the environment of a fresh login: HOME and a system PATH, nothing of ROS."""
+    return {'HOME': os.environ.get('HOME', '/root'), 'PATH': '/usr/bin:/bin', **extra}
+
+
+def report(env):
+    """Report what python (as PATH finds it) sees after sourcing env.sh in ``env``."""
+    return json.loads(source_env(env, f"python -c {shlex.quote(REPORT)}").splitlines()[-1])
+
+
+def test_env_sh_in_a_clean_shell_sets_up_the_workspace():
+    seen = report(clean_env())
+    env = seen['env']
+    assert Path(seen['prefix']).resolve() == VENV.resolve()          # the project's python
+    assert Path(seen['plant_prefix']).resolve() == (ROOT / 'install' / 'truss_plant').resolve()
+    ament = [Path(p).resolve() for p in env['AMENT_PREFIX_PATH'].split(':')]
+    assert VENV.resolve() in ament
+    assert {(ROOT / 'install' / p).resolve() for p in PACKAGES} <= set(ament)
+    assert VENV.resolve() in [Path(p).resolve() for p in env['CMAKE_PREFIX_PATH'].split(':')]
+    assert env['TRUSS_FUZZY_FL_ROOT'] == str(ROOT)
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert env['ROS_DOMAIN_ID'] == '77'
+    assert env['RMW_IMPLEMENTATION'] == 'rmw_fastrtps_cpp'
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(ROOT / 'config' / 'fastdds_profiles.xml')
+    assert Path(env['FASTRTPS_DEFAULT_PROFILES_FILE']).is_file()
+    assert env['ROS_LOG_DIR'] == str(ROOT / 'log' / 'ros')
+
+
+def test_env_sh_keeps_what_the_user_set():
+    env = report(clean_env(ROS_DOMAIN_ID='5', ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
+                           FASTRTPS_DEFAULT_PROFILES_FILE='/etc/mine.xml'))['env']
+    assert (env['ROS_DOMAIN_ID'], env['ROS_AUTOMATIC_DISCOVERY_RANGE'],
+            env['FASTRTPS_DEFAULT_PROFILES_FILE']) == ('5', 'SUBNET', '/etc/mine.xml')
+
+
+def other_python(tmp_path):
+    """Make a directory with the ``python`` and ``python3`` of another environment.
+
+    They are the base interpreter of .venv under another path, as another venv's would be.
+    """
+    bin_dir = tmp_path / 'other' / 'bin'
+    bin_dir.mkdir(parents=True)
+    for name in ('python', 'python3'):
+        (bin_dir / name).symlink_to(sys._base_executable)
+    return bin_dir
+
+
+def test_env_sh_puts_the_project_python_before_another_active_environment(tmp_path):
+    other = other_python(tmp_path)
+    env = clean_env(PATH=f'{other}:{VENV}/bin:/usr/bin:/bin', VIRTUAL_ENV=str(VENV))
+    out = source_env(env, 'command -v python', 'source scripts/env.sh', 'echo "$PATH"')
+    python, path = out.split()
+    assert python == f'{VENV}/bin/python'
+    assert path.split(':') == [f'{VENV}/bin', str(other), '/usr/bin', '/bin']
+
+
+# ---------------------------------------------------------------- scripts/setup
+def setup(env):
+    out = subprocess.run([str(ROOT / 'scripts' / 'setup')], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=1200)
+    assert out.returncode == 0, out.stdout + out.stderr
+    return out.stdout
+
+
+def test_a_second_setup_is_a_no_op_whatever_python3_is_first_on_path(tmp_path):
+    setup(dict(os.environ))                      # builds if anything changed, else a no-op
+    assert setup(dict(os.environ)).splitlines()[-1].startswith('setup: up to date')
+    other = other_python(tmp_path)
+    env = dict(os.environ, PATH=f"{other}:{os.environ['PATH']}", VIRTUAL_ENV=str(other.parent))
+    started = time.monotonic()
+    assert setup(env).splitlines()[-1].startswith('setup: up to date')
+    assert time.monotonic() - started < 30
+
+
+def test_the_scripts_run_the_project_python_whatever_is_first_on_path(tmp_path):
+    broken = tmp_path / 'broken'
+    broken.mkdir()
+    for name in ('python', 'python3'):
+        (broken / name).write_text('#!/bin/sh\necho "the wrong python" >&2\nexit 97\n')
+        (broken / name).chmod(0o755)
+    env = dict(os.environ, PATH=f"{broken}:{os.environ['PATH']}")
+    info = subprocess.run([str(ROOT / 'scripts' / 'info'), '--help'], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert info.returncode == 0 and 'usage: info' in info.stdout, info.stderr
+    test = subprocess.run([str(ROOT / 'scripts' / 'test'), '--version'], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert test.returncode == 0 and 'pytest' in test.stdout + test.stderr, test.stderr
 
 
 def _canon(name):
@@ -142,6 +244,7 @@ def test_rclpy_pubsub_roundtrip():
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+
     from truss_msgs.msg import TrussState
 
     context = Context()

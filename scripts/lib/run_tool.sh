@@ -7,4 +7,4 @@ _root="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd -P)"
 source "$_root/scripts/env.sh"
 _module="$1"
 shift
-exec python -m "$_module" "$@"
+exec "$_root/.venv/bin/python" -m "$_module" "$@"

@@ -10,18 +10,12 @@ import json
 
 import pytest
 
-from truss_bench import bench
-from truss_bench.ros_loop import (bracket_replica, lockstep_requests,
-                                                 shutdown_counters)
+from truss_bench.common import NODE_EXECUTOR
+from truss_bench.role_processes import bracket_replica
+from truss_bench.roles import lockstep_requests
+from truss_bench.tools import bench
 
 EXECUTORS = {'SingleThreadedExecutor', 'EventsExecutor'}
-
-
-def test_shutdown_counters_are_read_from_the_log_line():
-    line = 'commands 40, repeated_requests 0, states_invalid 0, late_cycles 3'
-    assert shutdown_counters(line) == {'commands': 40, 'repeated_requests': 0,
-                                       'states_invalid': 0, 'late_cycles': 3}
-    assert shutdown_counters('') == {}
 
 
 def test_replica_floor_is_the_mean_of_its_runs_and_none_if_one_failed():
@@ -56,9 +50,10 @@ def smoke_run(tmp_path_factory):
 
 def test_the_floor_is_measured_with_the_nodes_own_executor():
     import inspect
+
     from truss_runtime.spin import spin_node
     default = inspect.signature(spin_node).parameters['executor_class'].default
-    assert bench.NODE_EXECUTOR == default.__name__
+    assert NODE_EXECUTOR == default.__name__
 
 
 def test_results_are_merged_with_the_machine_state(smoke_run):
@@ -77,7 +72,7 @@ def test_middleware_round_trips_and_throughput(smoke_run):
     for pair in r['pairs']:
         assert pair['count'] == 60, pair
         assert 0 < pair['min_us'] <= pair['p50_us'] <= pair['p99_us'] <= pair['max_us']
-    assert r['floor_median_us'] > 0 and r['floor_executor'] == bench.NODE_EXECUTOR
+    assert r['floor_median_us'] > 0 and r['floor_executor'] == NODE_EXECUTOR
     assert r['single_threaded_median_us'] > 0
     assert {t['executor'] for t in r['throughput']} == EXECUTORS
     for t in r['throughput']:
@@ -123,8 +118,11 @@ def test_lockstep_replica_runs_in_the_same_section(smoke_run):
 
 
 def test_realtime_section_ran_and_reported_its_figures(smoke_run):
-    """The section ran and filled in every figure; how good they are is scripts/bench's to
-    print (the rates themselves are tested in test_ros_loop.py)."""
+    """The section ran and filled in every figure.
+
+    How good they are is scripts/bench's to print (the rates themselves are tested in
+    test_ros_loop.py).
+    """
     r = smoke_run[0]['sections']['realtime']
     assert r['exit_codes'] == {'plant': 0, 'controller': 0}
     for key, nominal in (('state', 1000.0), ('command', 200.0)):

@@ -1,5 +1,5 @@
-import os
 from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
@@ -24,12 +24,13 @@ setup(
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
-    description='Benchmarks of the truss stack: middleware, lockstep, realtime, core, sweep, soak.',
+    description=('Benchmarks of the truss stack: middleware, lockstep, realtime, core, sweep, '
+                 'soak.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'bench = truss_bench.bench:main',
+            'bench = truss_bench.tools.bench:main',
         ],
     },
 )

@@ -15,7 +15,7 @@ CONTROLLER = ControllerConfig.from_dict({})
 
 def test_solve_ivp_peer_holds_the_force_per_interval_like_the_core():
     pytest.importorskip('scipy')
-    from truss_bench.bench import ivp_closed_loop
+    from truss_bench.core import ivp_closed_loop
     ref = simulate(PLANT, FuzzyFeedbackLinearization(CONTROLLER), 1)
     x, v, force, nfev = ivp_closed_loop(PLANT, FuzzyFeedbackLinearization(CONTROLLER), 1,
                                         'DOP853', 1e-12, 1e-14)
@@ -28,7 +28,7 @@ def test_solve_ivp_peer_holds_the_force_per_interval_like_the_core():
 
 
 def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
-    from truss_bench import bench
+    from truss_bench.tools import bench
     out = tmp_path / 'bench' / 'results.json'
     out.parent.mkdir()
     out.write_text(json.dumps({'sections': {'lockstep': {'kept': True}}}))
@@ -47,3 +47,30 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     assert sweep_section['ratio_dask_to_best_in_process'] > 0
     assert sweep_section['seconds_10k_40'] > 0 and sweep_section['scenarios'] == 20
     assert set(doc['sections']) == {'lockstep', 'core', 'sweep'}    # only what was asked
+
+
+def test_lockstep_takes_the_floor_of_this_run_else_of_the_results_file(tmp_path):
+    from truss_bench.common import NODE_EXECUTOR
+    from truss_bench.lockstep import Floor, find_floor
+    results = tmp_path / 'results.json'
+    assert find_floor(None, str(results)) == Floor()                 # nothing measured
+    earlier = {'floor_executor': NODE_EXECUTOR, 'floor_median_us': 300.0,
+               'single_threaded_median_us': 500.0, 'timestamp': 'then'}
+    results.write_text(json.dumps({'sections': {'middleware': earlier}}))
+    assert find_floor(None, str(results)) == Floor(300.0, 500.0,
+                                                   'section 1 of an earlier run (then)')
+    assert find_floor({'floor_median_us': 200.0}, str(results)) == Floor(
+        200.0, None, 'section 1 of this run')
+    results.write_text(json.dumps({'sections': {'middleware': dict(
+        earlier, floor_executor='SingleThreadedExecutor')}}))
+    assert find_floor(None, str(results)) == Floor()       # another executor: not the floor
+
+
+def test_quick_options_shrink_every_section_and_keep_the_rest():
+    from truss_bench.sections import BenchOptions
+    from truss_bench.tools.bench import parse_options
+    quick = parse_options(['--quick', '--sections', 'core', '--sizes', '1', '1000'])
+    assert quick == BenchOptions(sections=('core',), sizes=(1,), periods=2.0, repeat=1,
+                                 round_trips=300, messages=3000, duration=3.0,
+                                 soak_states=20000, sweep_scenarios=200)
+    assert parse_options(['--methods']).methods == ()

@@ -1,14 +1,14 @@
-"""The compiled reference of the bench: the fuzzy FL closed loop as a C loop (a peer, not
-part of the engine).
+"""The compiled reference of the bench: the fuzzy FL closed loop as a C loop.
 
-A structure-of-arrays C program of the same closed loop as the batch engine (RK4 plant with
-the excitation from a table of sin(Omega tau), controller every ``decimation`` steps:
-s = k1 e' + k0 e, branch-free rule interpolation r = sum_j [s >= C_j], w = clamp((s - C_r) /
-(C_r+1 - C_r), 0, 1), d_hat = (1 - w) D_r + w D_r+1, u = sat(-f_hat - k0 e - k1 e' - d_hat),
-max |e| streamed over the last half), built at bench time with the system ``cc -O3
--march=native`` into a temporary directory and run on one core. It prints the nanoseconds
-per scenario-step of the loop and x_final of every scenario (to compare with the engine:
--O3 may contract a*b + c into fused multiply-adds, so the last bits may differ).
+A peer, not part of the engine: a structure-of-arrays C program of the same closed loop as
+the batch engine (RK4 plant with the excitation from a table of sin(Omega tau), controller
+every ``decimation`` steps: s = k1 e' + k0 e, branch-free rule interpolation
+r = sum_j [s >= C_j], w = clamp((s - C_r) / (C_r+1 - C_r), 0, 1),
+d_hat = (1 - w) D_r + w D_r+1, u = sat(-f_hat - k0 e - k1 e' - d_hat), max |e| streamed over
+the last half), built at bench time with the system ``cc -O3 -march=native`` into a
+temporary directory and run on one core. It prints the nanoseconds per scenario-step of the
+loop and x_final of every scenario (to compare with the engine: -O3 may contract a*b + c
+into fused multiply-adds, so the last bits may differ).
 """
 
 import os
@@ -99,7 +99,7 @@ int main(int argc, char **argv) {
 
 
 def compiler() -> Optional[str]:
-    """The system C compiler (``cc``, else ``gcc``/``clang``), or None."""
+    """Return the system C compiler (``cc``, else ``gcc``/``clang``), or None."""
     for name in ('cc', 'gcc', 'clang'):
         path = shutil.which(name)
         if path:

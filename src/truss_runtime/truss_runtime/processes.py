@@ -1,5 +1,7 @@
-"""Start installed ROS 2 executables as ``ros2 run`` does, and stop them as ``ros2 launch`` does.
+"""The one process supervisor of runner, bench and tests.
 
+It starts processes as ``ros2 run`` does, stops them as ``ros2 launch`` does, and reads what
+they report in their status files (:mod:`truss_runtime.status`), never their logs.
 ``ros2 run PKG EXE`` resolves ``<prefix of PKG>/lib/PKG/EXE`` through the ament index;
 ``ros2 launch`` stops its processes with SIGINT, then escalates to SIGTERM and SIGKILL.
 """
@@ -11,6 +13,8 @@ import sys
 from typing import Dict, List, Optional, Sequence
 
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+from truss_runtime.status import read_status
 
 
 def find_executable(package: str, executable: str) -> str:
@@ -38,17 +42,61 @@ def die_with_parent() -> None:
 
 
 class NodeProcess:
-    """One node as its own process, its output in a log file."""
+    """One supervised process (a node, or any command), its output in a log file.
 
-    def __init__(self, name: str, package: str, executable: str, ros_args: List[str],
-                 log_path: str):
+    ``NodeProcess(name, package, executable, ros_args, log_path)`` runs an installed
+    executable as ``ros2 run PACKAGE EXECUTABLE --ros-args ROS_ARGS`` does;
+    :meth:`from_command` runs any command line. The child gets SIGTERM when its supervisor
+    dies (:func:`die_with_parent`); :meth:`stop` ends it as ``ros2 launch`` does. With
+    ``status_path``, the process is given ``-p status_file:=STATUS_PATH`` (after its other
+    ROS arguments) and :meth:`status` reads what it writes there
+    (:mod:`truss_runtime.status`): what the supervisor learns from the process, never from
+    its log. A context manager: leaving the ``with`` block stops the process.
+    """
+
+    def __init__(self, name: str, package: str, executable: str, ros_args: Sequence[str],
+                 log_path: str, status_path: Optional[str] = None):
+        self._setup(name, [find_executable(package, executable), '--ros-args', *ros_args],
+                    log_path, status_path)
+
+    @classmethod
+    def from_command(cls, name: str, command: Sequence[str], log_path: str,
+                     status_path: Optional[str] = None) -> 'NodeProcess':
+        """Supervise ``command`` (its first item the program); not started yet.
+
+        With ``status_path``, ``command`` must take ROS arguments after ``--ros-args`` (added
+        when ``command`` has none).
+        """
+        proc = cls.__new__(cls)
+        proc._setup(name, list(command), log_path, status_path)
+        return proc
+
+    def _setup(self, name: str, command: List[str], log_path: str,
+               status_path: Optional[str]) -> None:
         self.name = name
-        self.command = [find_executable(package, executable), '--ros-args', *ros_args]
         self.log_path = log_path
+        self.status_path = status_path
+        if status_path:
+            if '--ros-args' not in command:
+                command.append('--ros-args')
+            command += ['-p', f'status_file:={status_path}']
+        self.command = command
         self.process: Optional[subprocess.Popen] = None
 
+    def __enter__(self) -> 'NodeProcess':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.process is not None:
+            self.stop()
+
     def start(self) -> None:
-        """Start the process (stdout and stderr to the log file)."""
+        """Start the process, stdout and stderr to the log file.
+
+        A status file left at ``status_path`` by an earlier process is removed first.
+        """
+        if self.status_path and os.path.exists(self.status_path):
+            os.unlink(self.status_path)
         log = open(self.log_path, 'wb')
         self.process = subprocess.Popen(self.command, stdout=log, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL,
@@ -58,6 +106,14 @@ class NodeProcess:
     def poll(self) -> Optional[int]:
         """Exit code if the process has ended, else None."""
         return self.process.poll()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait at most ``timeout`` seconds for the process to end by itself; True if it did."""
+        try:
+            self.process.wait(timeout)
+            return True
+        except subprocess.TimeoutExpired:
+            return False
 
     def stop(self, timeout: float = 10.0) -> int:
         """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout`` seconds; the exit code."""
@@ -71,8 +127,16 @@ class NodeProcess:
                 continue
         return self.process.wait()
 
+    def status(self) -> dict:
+        """Return what the process last wrote to its status file.
+
+        ``{}`` before its first write, or without ``status_path``
+        (:func:`truss_runtime.status.read_status`).
+        """
+        return read_status(self.status_path)
+
     def last_line_with(self, marker: str) -> str:
-        """The text after ``marker`` on the last log line that has it ('' if none yet)."""
+        """Return the text after ``marker`` on the last log line with it ('' if none yet)."""
         found = ''
         try:
             with open(self.log_path, encoding='utf-8', errors='replace') as f:
@@ -84,7 +148,7 @@ class NodeProcess:
         return found
 
     def log_tail(self, lines: int = 15) -> str:
-        """The last lines of the process output."""
+        """Return the last lines of the process output (for people, in reports)."""
         try:
             with open(self.log_path, encoding='utf-8', errors='replace') as f:
                 return ''.join(f.readlines()[-lines:])
@@ -92,17 +156,20 @@ class NodeProcess:
             return ''
 
 
+def status_path_for(log_path: str) -> str:
+    """Return the status file beside a process's log ``DIR/NAME.log``: ``DIR/NAME.status.json``."""
+    return os.path.splitext(log_path)[0] + '.status.json'
+
+
 def stop_run(plant: NodeProcess, controller: NodeProcess, recorder: NodeProcess,
              lockstep: bool, others: Sequence[NodeProcess] = ()) -> Dict[str, int]:
-    """Stop the processes of a run (those started) in the order that loses nothing; the exit
-    code of each by name.
+    """Stop the processes of a run (those started) in the order that loses nothing.
 
-    The plant first (the loop ends). Lockstep: the recorder next, while the controller is
-    still there: a writer that exits first takes its unacknowledged samples with it (a
-    controller stopped before the recorder left 1,710 of 2,400 commands recorded on a loaded
-    machine), and the recorder's drain waits for the state and the answer of its
-    ``last_step``; the controller last. Realtime: the controller, then the recorder, after
-    the loop is quiet. ``others`` (a live bridge, say) after them.
+    Returns the exit code of each by name. The plant first (the loop ends). Lockstep: the
+    recorder next, while the controller is still there (a writer that exits first takes its
+    unacknowledged samples with it, and the recorder's drain waits for the state and the
+    answer of its ``last_step``); the controller last. Realtime: the controller, then the
+    recorder, after the loop is quiet. ``others`` (a live bridge, say) after them.
     """
     middle = (recorder, controller) if lockstep else (controller, recorder)
     return {p.name: p.stop() for p in (plant, *middle, *others) if p.process is not None}

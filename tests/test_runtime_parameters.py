@@ -126,7 +126,8 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
     naming the adapter; the same driver starts in realtime."""
     import rclpy
     from truss_plant.hardware.adapter import ADAPTER_PARAMS, Measurement, TrussAdapter
-    from truss_plant.plant_node import RealtimeStepping, TrussPlantNode
+    from truss_plant.plant_node import TrussPlantNode
+    from truss_plant.stepping import RealtimeStepping
     from truss_runtime.spin import StartupError
 
     class BenchRig(TrussAdapter):

@@ -71,14 +71,17 @@ def wait_for(predicate, timeout: float, what: str, interval: float = 0.02):
 def node_processes(tmp_path):
     """Start installed node executables; on teardown stop them and check a clean exit.
 
-    A test that kills a process on purpose sets its ``expected_exit_code``.
+    Each gets a status file beside its log (``proc.status()``), which is where a test reads
+    what the node did; the log is for people. A test that kills a process on purpose sets its
+    ``expected_exit_code``.
     """
-    from truss_runtime.processes import NodeProcess
+    from truss_runtime.processes import NodeProcess, status_path_for
     started = []
 
     def start(package, executable, *ros_args, name=None):
-        proc = NodeProcess(name or executable, package, executable, list(ros_args),
-                           str(tmp_path / f'{name or executable}.log'))
+        log = str(tmp_path / f'{name or executable}.log')
+        proc = NodeProcess(name or executable, package, executable, list(ros_args), log,
+                           status_path_for(log))
         proc.start()
         started.append(proc)
         return proc

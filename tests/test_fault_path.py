@@ -16,25 +16,25 @@ DIAGNOSTICS_PERIOD = 1.0          # s, CounterDiagnostics
 FAIL_AFTER = 300
 
 
-def _start_failing_driver(tmp_path, fail_in, *ros_args, fail_after=FAIL_AFTER):
-    from truss_runtime.processes import NodeProcess
-    proc = NodeProcess('truss_plant', 'truss_plant', 'driver_node', list(ros_args),
-                       str(tmp_path / 'truss_plant.log'))
-    proc.command = [sys.executable, FAILING_DRIVER, '--fail-after', str(fail_after),
-                    '--fail-in', fail_in, '--io-log', str(tmp_path / 'io.log'),
-                    *proc.command[1:]]
+def _start(tmp_path, name, command):
+    """Start ``command`` as the node ``name``, its log and status file in ``tmp_path``."""
+    from truss_runtime.processes import NodeProcess, status_path_for
+    log = str(tmp_path / f'{name}.log')
+    proc = NodeProcess.from_command(name, command, log, status_path_for(log))
     proc.start()
     return proc
+
+
+def _start_failing_driver(tmp_path, fail_in, *ros_args, fail_after=FAIL_AFTER):
+    return _start(tmp_path, 'truss_plant', [
+        sys.executable, FAILING_DRIVER, '--fail-after', str(fail_after), '--fail-in', fail_in,
+        '--io-log', str(tmp_path / 'io.log'), '--ros-args', *ros_args])
 
 
 def _start_failing_controller(tmp_path, fail_after, *ros_args):
-    from truss_runtime.processes import NodeProcess
-    proc = NodeProcess('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node',
-                       list(ros_args), str(tmp_path / 'fuzzy_fl_controller.log'))
-    proc.command = [sys.executable, FAILING_CONTROLLER, '--fail-after', str(fail_after),
-                    '--io-log', str(tmp_path / 'law.log'), *proc.command[1:]]
-    proc.start()
-    return proc
+    return _start(tmp_path, 'fuzzy_fl_controller', [
+        sys.executable, FAILING_CONTROLLER, '--fail-after', str(fail_after),
+        '--io-log', str(tmp_path / 'law.log'), '--ros-args', *ros_args])
 
 
 def _plant_diagnostics(ros_node, node_name='/truss_plant'):
@@ -76,7 +76,7 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
     """driver_node (controller running) whose adapter raises OSError after 300 calls:
     safe_force written where the actuator still takes it, /diagnostics ERROR with the
     reason within one diagnostics period, no more states, the node unconfigured (on_error,
-    adapter closed), the counters and the reason in the log, exit code 1."""
+    adapter closed), the counters and the reason in its status file, exit code 1."""
     from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     states = []
@@ -118,8 +118,9 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
         assert spin_until(ros_node, lambda: len(_errors(diagnostics)) >= 2,
                           3 * DIAGNOSTICS_PERIOD), 'the ERROR was not repeated'
         assert len(states) == n_states, 'states after the fault'
-        fault_line = driver.last_line_with('FAULT: ')
-        assert 'OSError' in fault_line and 'published' in fault_line, fault_line
+        status = driver.status()
+        assert 'OSError' in status['fault'] and 'sensor bus' in status['fault'], status
+        assert status['counters']['published'] >= FAIL_AFTER - 1, status
     finally:
         code = driver.stop()
     assert code == 1, f'exit {code} after an unrecovered fault\n{driver.log_tail()}'
@@ -169,6 +170,7 @@ def test_adapter_that_cannot_open_fails_configure_safely(ros_node, tmp_path):
     while driver.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert driver.poll() == 2, driver.log_tail()
+    assert driver.status()['fault'].startswith('configure: OSError'), driver.status()
     assert 'cannot start: configure: OSError' in driver.log_tail(), driver.log_tail()
 
 
@@ -184,7 +186,7 @@ def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_proc
     diagnostics period, the controller unconfigured (on_error), one safe command (force 0,
     fault controller_fault) and then no command at all, so the plant's own watchdog applies
     its safe_force (lockstep: timeouts, realtime: command_lapses); the reason and the
-    counters in the log, exit code 1."""
+    counters in its status file, exit code 1."""
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
     from truss_runtime.contract import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
                                     STATUS_QOS, STATUS_TOPIC)
@@ -238,9 +240,10 @@ def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_proc
         assert [(s.fault, s.force) for s in faulted] == [('controller_fault', 0.0)], faulted
         assert statuses[-1] is faulted[0], 'a status after the safe command'
         assert commands[-1].force == 0.0 and commands[-1].step == faulted[0].step
-        fault_line = controller.last_line_with('FAULT: ')
-        assert 'ZeroDivisionError' in fault_line and 'commands ' in fault_line, fault_line
-        assert 'Traceback' in controller.log_tail(200)
+        status = controller.status()
+        assert 'ZeroDivisionError' in status['fault'], status
+        assert status['counters']['commands'] > 0, status
+        assert 'Traceback' in controller.log_tail(200)       # for people: where it failed
     finally:
         code = controller.stop()
     assert code == 1, f'exit {code} after an unrecovered fault\n{controller.log_tail()}'

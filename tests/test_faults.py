@@ -62,8 +62,8 @@ def _kill9(proc):
 
 
 def _plant_tau(proc) -> float:
-    text = proc.last_line_with('progress: tau ')      # "X of Y"
-    return float(text.split()[0]) if text else 0.0
+    """Return the plant's tau as its status file last reported it (0 before)."""
+    return (proc.status().get('progress') or {}).get('tau', 0.0)
 
 
 def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
@@ -110,12 +110,12 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
         assert time.monotonic() < deadline, plant.log_tail()
         time.sleep(0.1)
     assert plant.poll() == 0, plant.log_tail()
-    summary = plant.last_line_with('run complete:')
-    timeouts = int(summary.split('timeouts ')[1].split(',')[0])
-    assert timeouts >= 12, summary
+    status = plant.status()
+    assert status['run_complete']['steps'] == periods * 2000 - 1, status
+    timeouts = status['counters']['timeouts']
+    assert timeouts >= 12, status
     # the plant exits only once the recorder acknowledged every state (ack_timeout)
-    assert plant.last_line_with('last states acknowledged by every subscriber'), \
-        plant.log_tail()
+    assert status['acknowledged'] is True, plant.log_tail()
     assert recorder.stop() == 0, recorder.log_tail()
     log = read_run(str(out))
     steps = np.sort(log.states['step'])

@@ -7,6 +7,8 @@ import sys
 import numpy as np
 
 from conftest import PAPER_YAML
+from truss_runtime.processes import status_path_for
+from truss_runtime.status import read_status
 from truss_studies.run_log import read_run
 from test_check_plant import check_plant, verdicts
 
@@ -34,8 +36,8 @@ def test_controller_runs_unchanged_against_the_driver_with_noisy_sensing(tmp_pat
     assert np.allclose(noisy.x / 1e-4, np.round(noisy.x / 1e-4), atol=1e-6)   # quantized
     metrics = json.loads((out / 'metrics.json').read_text())
     assert metrics['max_abs_error'] < 0.02 and metrics['snap_through_count'] == 0
-    log = (out / 'truss_plant.log').read_text()
-    assert 'SimulatedTruss' in log and 'timeouts 0' in log
+    plant = read_status(status_path_for(str(out / 'truss_plant.log')))
+    assert plant['final'] and plant['counters']['timeouts'] == 0, plant
 
 
 def test_driver_with_sensor_imperfections_passes_the_conformance_check(

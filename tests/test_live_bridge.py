@@ -14,12 +14,14 @@ import time
 
 import pytest
 
-from conftest import PAPER_YAML, ROOT, spin_until
+from conftest import PAPER_YAML, ROOT, spin_until, wait_for
 from truss_recording import mcap_format
 from truss_live.live_bridge import LIVE_TOPIC_TYPES
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
 from truss_studies.scenario import load_scenario
 from truss_runtime.params import ParameterError
+from truss_runtime.processes import status_path_for
+from truss_runtime.status import read_status
 from truss_runtime.contract import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
 
 CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
@@ -47,8 +49,29 @@ def live_client(*args, timeout=60):
     return result.returncode, (json.loads(lines[-1]) if lines else None), result.stderr
 
 
+def wait_for_status(proc, value_of, what: str, timeout: float = 30.0):
+    """Return the first true ``value_of(status)`` of the process's status file, waiting."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = value_of(proc.status())
+        if value:
+            return value
+        assert proc.poll() is None, f'{proc.name} exited:\n{proc.log_tail()}'
+        assert time.monotonic() < deadline, \
+            f'{proc.name} never {what}: {proc.status()}\n{proc.log_tail()}'
+        time.sleep(0.05)
+
+
+def live_address(bridge) -> str:
+    """Return the bridge's WebSocket URL, once it serves (its status file's address)."""
+    return wait_for_status(bridge, lambda status: status.get('address'), 'served')
+
+
 def wait_for_log(proc, pattern: str, timeout: float = 30.0) -> re.Match:
-    """The first match of ``pattern`` in the process's log, waiting for it."""
+    """Return the first match of ``pattern`` in the process's log, waiting for it.
+
+    Only for what a process tells people (a warning); what it did is in its status file.
+    """
     deadline = time.monotonic() + timeout
     while True:
         with open(proc.log_path, encoding='utf-8', errors='replace') as f:
@@ -68,10 +91,11 @@ def live_loop(node_processes):
     # parameter services later than 2 s (the default) after the controller offers them
     bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0',
                             '-p', 'parameter_timeout:=10.0')
-    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    url = live_address(bridge)
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME)
     node_processes('truss_plant', 'plant_node', *REALTIME)
-    wait_for_log(controller, 'control period')         # its parameter services are up
+    wait_for_status(controller, lambda status: status.get('lifecycle_state') == 'active',
+                    'became active')                   # its parameter services are up
     return url, bridge, controller
 
 
@@ -104,7 +128,8 @@ def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(l
     assert last['tau'] == pytest.approx(last['step'] * plant.step_size, rel=1e-12)
     assert result['received'] == pytest.approx(5 * nominal, rel=0.05)
     assert result['after_unsubscribe'] == 0          # the unsubscribe was honoured
-    wait_for_log(bridge, r'client \d+ unsubscribed ' + re.escape(STATE))
+    wait_for_status(bridge, lambda status: status.get('unsubscriptions', {}).get(STATE),
+                    f'saw the client unsubscribe {STATE}')
 
 
 def _refusal(name: str, value) -> str:
@@ -167,12 +192,11 @@ def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
                             '--no-progress', '--live', '0', '--timeout', '300'],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stalled = None
+    bridge_status = status_path_for(str(tmp_path / 'live_bridge.log'))    # the run's
     try:
-        line = run.stderr.readline()
-        while line and 'live view: ' not in line:
-            line = run.stderr.readline()
-        assert line, 'run_experiment ended without printing the live view address'
-        url = re.search(r'live view: (ws://\S+)', line).group(1)
+        url = wait_for(lambda: run.poll() is not None or read_status(bridge_status).get(
+            'address'), 60.0, "the live bridge of run_experiment served")
+        assert run.poll() is None, run.communicate()
         stalled = subprocess.Popen([node, os.path.join(CLIENT_DIR, 'live_client.mjs'), 'stall',
                                     url], stdout=subprocess.PIPE, text=True, cwd=CLIENT_DIR)
         started = stalled.stdout.readline()
@@ -186,9 +210,8 @@ def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
                 proc.kill()
                 proc.wait()
     assert '20000 states, 4000 commands recorded' in output
-    bridge_log = (tmp_path / 'live_bridge.log').read_text()
-    relayed = int(re.search(r'relayed (\d+)', bridge_log).group(1))
-    assert relayed > 0, bridge_log
+    final = read_status(bridge_status)
+    assert final['final'] and final['counters']['relayed'] > 0, final
 
 
 LAYOUT = os.path.join(ROOT, 'config', 'foxglove_layout.json')
@@ -277,7 +300,8 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                cwd=CLIENT_DIR)
     try:
-        wait_for_log(bridge, r'clients watch /fuzzy_fl_controller\.lambda')
+        wait_for_status(bridge, lambda status: '/fuzzy_fl_controller.lambda' in status.get(
+            'watched', ()), 'had a client watch /fuzzy_fl_controller.lambda')
         client = ros_node.create_client(SetParameters, '/fuzzy_fl_controller/set_parameters')
         assert client.wait_for_service(timeout_sec=10.0)
         request = SetParameters.Request(parameters=[Parameter(
@@ -303,7 +327,7 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
 
 def test_channels_come_and_go_with_their_publishers(node_processes):
     bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0')
-    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    url = live_address(bridge)
     code, alone, stderr = live_client('channels', url, '--until', DIAGNOSTICS)
     assert code == 0, stderr
     assert alone['channels'] == [DIAGNOSTICS]           # its own counters, nothing else
@@ -321,7 +345,7 @@ def test_channels_come_and_go_with_their_publishers(node_processes):
 
 def test_a_port_in_use_stops_the_bridge_with_the_address_named(node_processes):
     first = node_processes('truss_live', 'live_bridge', '-p', 'port:=0')
-    port = wait_for_log(first, r'live view on ws://127\.0\.0\.1:(\d+)').group(1)
+    port = live_address(first).rsplit(':', 1)[1]
     second = node_processes('truss_live', 'live_bridge', '-p', f'port:={port}',
                             name='second_bridge')
     second.expected_exit_code = 2

@@ -13,7 +13,8 @@ import pytest
 from conftest import PAPER_YAML, report_failed_attempt, spin_until, wait_for
 from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
 from fuzzy_fl_controller.core.closed_loop import simulate
-from truss_runtime.processes import find_executable
+from truss_runtime.processes import find_executable, status_path_for
+from truss_runtime.status import read_status
 from truss_studies.scenario import load_scenario
 
 # h = pi / 500 tau per plant step; this scale makes it 1 ms of wall time (plant at 1 kHz)
@@ -51,8 +52,8 @@ def test_lockstep_over_ros_reproduces_simulate(tmp_path, mode):
     assert np.max(np.abs(ros[:, 1] - ref.x)) <= 1e-9
     assert np.max(np.abs(ros[:, 2] - ref.x_dot)) <= 1e-9
     assert np.max(np.abs(ros[:, 3] - ref.force)) <= 1e-9
-    plant_log = (tmp_path / 'truss_plant.log').read_text()
-    assert 'commands_applied 4000' in plant_log and 'timeouts 0' in plant_log
+    counters = read_status(status_path_for(str(tmp_path / 'truss_plant.log')))['counters']
+    assert counters['commands_applied'] == 4000 and counters['timeouts'] == 0, counters
 
 
 def test_runner_rejects_an_inconsistent_parameter_set_before_starting(tmp_path):
@@ -139,7 +140,7 @@ def test_runner_stops_everything_on_sigint_and_sigterm(ros_node, tmp_path, signa
         _, err = runner.communicate(timeout=60)
     assert 'FAILED: interrupted' in err and runner.returncode == 1, err
     assert _gone(plant)
-    assert 'shutting down' in (tmp_path / 'truss_plant.log').read_text()
+    assert read_status(status_path_for(str(tmp_path / 'truss_plant.log'))).get('final')
     recorded = np.loadtxt(tmp_path / 'trajectory.csv', delimiter=',', skiprows=1, ndmin=2)
     assert len(recorded) >= 1, 'no state recorded before the signal'
 

@@ -7,7 +7,6 @@ again), and run_experiment's report of such a run.
 import itertools
 import math
 import os
-import re
 import signal
 import socket
 import subprocess
@@ -32,28 +31,45 @@ READ_TIMEOUT = 0.07
 
 
 class Device:
-    """truss_device as a process, its output in a log file; ``address`` once it listens."""
+    """truss_device as a process: its output in a log file, its events in a status file.
+
+    The status file is given with ``--status-file``; ``address`` once the device listens.
+    """
 
     def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args):
         from truss_runtime.processes import NodeProcess, find_executable
-        self.proc = NodeProcess(name, 'truss_plant', 'truss_device', [],
-                                str(tmp_path / f'{name}.log'))
+        self.status_path = str(tmp_path / f'{name}.status.json')
         # the emulator stands for firmware on hardware of its own: sharing two cores with
         # the nodes' SCHED_FIFO 50 loops, it runs one level above them (DEVICE_PRIORITY)
-        self.proc.command = [find_executable('truss_plant', 'truss_device'), '--port',
-                             str(port), '--params-file', PAPER_YAML, '--seconds-per-tau',
-                             repr(seconds_per_tau), '--priority', str(DEVICE_PRIORITY), *args]
+        self.proc = NodeProcess.from_command(
+            name, [find_executable('truss_plant', 'truss_device'), '--port', str(port),
+                   '--params-file', PAPER_YAML, '--seconds-per-tau', repr(seconds_per_tau),
+                   '--priority', str(DEVICE_PRIORITY), '--status-file', self.status_path,
+                   *args], str(tmp_path / f'{name}.log'))
         self.proc.start()
-        self.address = self.wait_for_line('listening on ', 15.0).split(',')[0]
+        self.address = self.wait_for(lambda status: status.get('address'), 'listened', 15.0)
 
-    def wait_for_line(self, marker, timeout=10.0):
-        """The text after ``marker`` on the newest log line with it, once there is one."""
+    def status(self) -> dict:
+        """Return what the device last wrote to its status file."""
+        from truss_runtime.status import read_status
+        return read_status(self.status_path)
+
+    def counter(self, key) -> int:
+        """Return one of the device's counters, as its status file last reported them."""
+        return self.status().get('counters', {}).get(key, 0)
+
+    def wait_for(self, value_of, what, timeout=10.0):
+        """Wait for the device's status to make ``value_of(status)`` true; that value."""
         deadline = time.monotonic() + timeout
-        while not self.proc.last_line_with(marker):
+        while not value_of(self.status()):
             assert time.monotonic() < deadline and self.proc.poll() is None, \
-                f'truss_device never said {marker!r}:\n{self.proc.log_tail()}'
+                f'truss_device never {what}:\n{self.proc.log_tail()}'
             time.sleep(0.02)
-        return self.proc.last_line_with(marker)
+        return value_of(self.status())
+
+    def driver(self, timeout=10.0) -> str:
+        """Return the address of the device's driver ('host:port'), once it has one."""
+        return self.wait_for(lambda status: status.get('driver'), 'took a driver', timeout)
 
     def log(self):
         with open(self.proc.log_path, encoding='utf-8', errors='replace') as f:
@@ -169,12 +185,13 @@ def _assert_increasing(states):
     assert np.all(np.diff(steps) > 0), 'steps repeated or went back'
 
 
-def _text(path):
-    """The text of a file ('' while it does not exist)."""
+def _lifecycle_state(ros_node, name):
+    """Return the lifecycle state of the node ``name``, or None while it does not answer."""
+    from lifecycle_client import get_state
     try:
-        return path.read_text(errors='replace')
-    except FileNotFoundError:
-        return ''
+        return get_state(ros_node, name, timeout=2.0)
+    except AssertionError:
+        return None
 
 
 def _kill9(proc):
@@ -220,10 +237,10 @@ def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, n
         code, report, out = check_plant(tmp_path, *args)    # one more window (load)
     assert code == 0 and all(verdicts(report).values()), out
     assert report['mode'] == 'realtime'
-    device.wait_for_line('driver 127.0.0.1:')
+    assert device.driver().startswith('127.0.0.1:')
     assert driver.stop() == 0               # the driver first: a device gone is its fault
     assert device.proc.stop() == 0
-    assert 'stopped; ' in device.log()
+    assert device.status()['final']
 
 
 def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
@@ -255,7 +272,7 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     # the read timeout plus the way here; arrival at this probe is later than the
     # driver's report, so this bounds the driver's own delay from above
     assert errors[0] - killed < 0.1 + 0.05, f'ERROR {errors[0] - killed:.3f} s after the kill'
-    reason = driver.last_line_with('AdapterError: ')
+    reason = driver.status()['fault'].split('AdapterError: ', 1)[-1]
     assert reason.startswith(f'no sample from the device at {device.address} for '), reason
     assert f'(device_read_timeout {READ_TIMEOUT:g} s' in reason
     assert get_state(ros_node, 'truss_plant') == 'unconfigured'
@@ -292,12 +309,12 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
                               device_name='truss_device_1')
     probe.spin_until(lambda: probe.tau_after(0, 30.0), 60.0, 'the driver did not reach tau 30')
     probe.converged(0, tolerance=0.05)
-    driver_address = device.wait_for_line('truss_device: driver ').split()[0]
+    driver_address = device.driver()
     _kill9(device.proc)
     killed_at = len(probe.states)
     port = int(device.address.rsplit(':', 1)[1])
     device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
-    assert device.wait_for_line('truss_device: driver ').split()[0] == driver_address
+    assert device.driver() == driver_address
     assert spin_until(ros_node, lambda: any(abs(s.x - 0.3) < 0.01
                                             for s in probe.states[killed_at:]), 10.0), \
         (f'the driver did not take the restarted device: {len(probe.states) - killed_at} '
@@ -310,7 +327,7 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
                      'the driver did not go on for 40 tau after the restart')
     _assert_increasing(probe.states[killed_at - 100:])
     probe.converged(restart)
-    assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+    assert driver.status()['fault'] is None and driver.poll() is None
 
 
 def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
@@ -322,15 +339,15 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     probe = Probe(ros_node)
     device, driver = udp_loop('-p', 'device_read_timeout:=1.0')
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
-    lapse = 'no command for 0.1 s: zero force until commands return'
-    lapses_before = device.log().count(lapse)
+    lapses_before = device.counter('command_lapses')
     device.proc.process.send_signal(signal.SIGSTOP)
     stopped_at = len(probe.states)
     stopped = time.monotonic()
     spin_until(ros_node, lambda: time.monotonic() - stopped >= 0.5, 1.0)   # the stall itself
     device.proc.process.send_signal(signal.SIGCONT)
     # resumed, the device zeroes the force of the stalled steps past its command timeout
-    lapsed = spin_until(ros_node, lambda: device.log().count(lapse) > lapses_before, 2.0)
+    lapsed = spin_until(ros_node,
+                        lambda: device.counter('command_lapses') > lapses_before, 2.0)
     since = len(probe.states)
     target = probe.states[-1].tau + 30.0
     probe.spin_until(lambda: probe.tau_after(since, target), 60.0,
@@ -341,10 +358,10 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     frozen = max(run[-1].step - run[0].step + 1 for run in (list(r) for _, r in runs))
     assert 300 <= frozen <= 800, f'x stood still for {frozen} steps (0.5 s at 1 kHz: ~500)'
     _assert_increasing(probe.states[stopped_at - 100:])
-    log = device.log()
-    assert lapsed, f'the device did not zero the force of the stalled steps:\n{log}'
-    assert 'commands arrive: applying them' in log[log.rindex(lapse):]
-    assert 'AdapterError' not in driver.log_tail(200)
+    assert lapsed, f'the device did not zero the force of the stalled steps:\n{device.log()}'
+    # after the outage the commands apply again (only their return clears command_stale)
+    assert device.status()['command_stale'] is False, device.status()
+    assert driver.status()['fault'] is None
     probe.converged(since)
 
 
@@ -355,8 +372,7 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, 
     probe = Probe(ros_node)
     device, driver = udp_loop()
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
-    host, port = re.match(r'(\S+):(\d+) ', device.wait_for_line('truss_device: driver ')).groups()
-    driver_port = (host, port)
+    driver_port = device.driver().rsplit(':', 1)
     flood_start = len(probe.states)
     # from a process of its own: the probe must keep up with the states (a reader left behind
     # makes the driver's realtime publisher drop states for every reader, the controller too)
@@ -376,17 +392,16 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, 
     assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
     probe.converged(flood_start)
     # no read of the driver timed out: a new sample came at least every READ_TIMEOUT
-    assert 'AdapterError' not in driver.log_tail(200) and driver.poll() is None
+    assert driver.status()['fault'] is None and driver.poll() is None
     assert driver.stop() == 0               # the driver first: a device gone is its fault
     assert device.proc.stop() == 0
-    summary = device.log().split('stopped; ')[1]
-    malformed = int(summary.split('malformed ')[1].split(',')[0])
-    assert 0 < malformed <= sent // 2, summary
-    assert 'ignored a malformed packet from 127.0.0.1' in device.log()
+    final = device.status()
+    assert final['final'] and 0 < final['counters']['malformed'] <= sent // 2, final
+    assert 'ignored a malformed packet from 127.0.0.1' in device.log()     # for people
 
 
 def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
-        truss_device, tmp_path):
+        truss_device, ros_node, tmp_path):
     """run_experiment --plant driver_node with adapter:=udp (realtime, its own processes)
     against a truss_device that is killed (-9) mid-run: the driver's read times out, it
     takes its fault path and exits with code 1 at once (shutdown_when_done), and
@@ -403,10 +418,11 @@ def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         # mid-run: the driver connected to the device and stepping, the controller active
-        device.wait_for_line('truss_device: driver ', 60.0)
+        device.driver(60.0)
         for name in ('truss_plant', 'fuzzy_fl_controller'):
-            wait_for(lambda: run.poll() is not None or ']: activated' in _text(
-                out / f'{name}.log'), 60.0, f'{name} of run_experiment activated')
+            wait_for(lambda: run.poll() is not None
+                     or _lifecycle_state(ros_node, name) == 'active',
+                     60.0, f'{name} of run_experiment activated')
         assert run.poll() is None, run.communicate()
         _kill9(device.proc)
         stdout, stderr = run.communicate(timeout=120)

@@ -208,6 +208,7 @@ class _Listener(foxglove.websocket.ServerListener):
     def on_parameters_subscribe(self, param_names) -> None:
         with self.bridge.lock:
             self.bridge.parameter_subscriptions.update(param_names)
+            self.bridge.status.update(watched=sorted(self.bridge.parameter_subscriptions))
         self.bridge.get_logger().info(f"clients watch {', '.join(param_names)}")
 
     def on_parameters_unsubscribe(self, param_names) -> None:
@@ -228,6 +229,7 @@ class LiveBridgeNode(Node):
                          'parameter_sets': 0, 'parameter_sets_refused': 0,
                          'parameter_requests_failed': 0, 'client_backlog': p['client_backlog']}
         self.subscribers: Dict[str, set] = {}
+        self.unsubscriptions: Dict[str, int] = {}      # per topic, since the start
         self.last_sequence: Dict[str, int] = {}
         self.parameter_subscriptions = set()
         self.targets = {name: NodeParameters(self, name, p['parameter_timeout'])
@@ -307,6 +309,7 @@ class LiveBridgeNode(Node):
         with self.lock:
             self.subscribers.setdefault(topic, set()).add(client.id)
             self.counters['clients_subscribed'] = len(set().union(*self.subscribers.values()))
+            self.status.update(subscribers={t: sorted(c) for t, c in self.subscribers.items()})
         self.get_logger().info(f'client {client.id} subscribed {topic}')
 
     def on_unsubscribe(self, client, topic: str) -> None:
@@ -314,6 +317,9 @@ class LiveBridgeNode(Node):
         with self.lock:
             self.subscribers.get(topic, set()).discard(client.id)
             self.counters['clients_subscribed'] = len(set().union(*self.subscribers.values()))
+            self.unsubscriptions[topic] = self.unsubscriptions.get(topic, 0) + 1
+            self.status.update(subscribers={t: sorted(c) for t, c in self.subscribers.items()},
+                               unsubscriptions=dict(self.unsubscriptions))
         self.get_logger().info(f'client {client.id} unsubscribed {topic}')
 
     # -------------------------------------------------------------- parameters

@@ -21,7 +21,11 @@ The fields (each present once the event that sets it happened; ``docs/interface.
     the plant after a run it ended itself: ``true`` if every subscriber acknowledged its
     last states within ``ack_timeout``;
 ``address``
-    the live view's WebSocket URL once it serves;
+    the live view's WebSocket URL once it serves (``truss_device``: its UDP address, and
+    beside it ``session``, ``driver``, ``driver_session`` and ``command_stale``);
+``subscribers``, ``unsubscriptions``, ``watched``
+    the live view's client ids per topic, its unsubscriptions per topic so far, and the
+    parameters its clients watch;
 ``counters``
     the node's counters (those of ``/diagnostics``), at each publication and at shutdown;
 ``final``
@@ -33,6 +37,7 @@ No rclpy: :func:`read_status` serves runners that are not ROS nodes.
 import json
 import os
 import tempfile
+import threading
 from typing import Any, Optional
 
 from truss_runtime.params import STRING, ParamSpec
@@ -44,15 +49,23 @@ STATUS_FILE = ParamSpec(
 
 
 class StatusFile:
-    """The status of one node at ``path`` (nothing is written when ``path`` is empty)."""
+    """The status of one node at ``path`` (nothing is written when ``path`` is empty).
+
+    :meth:`update` may be called from any thread (a node's executor and its own threads).
+    """
 
     def __init__(self, path: str, node: str):
         self.path = path
         self.fields: dict = {'node': node, 'pid': os.getpid()}
+        self._lock = threading.Lock()
         self.update()
 
     def update(self, **fields: Any) -> None:
         """Merge ``fields`` into the status and rewrite the file (atomically)."""
+        with self._lock:
+            self._write(fields)
+
+    def _write(self, fields: dict) -> None:
         self.fields.update(fields)
         if not self.path:
             return

@@ -24,6 +24,12 @@ Each start is a new session (a random 32-bit id), sequence from 0, which a drive
 as a restart. The parameters of the truss come from ``--params-file`` (a ROS parameter file:
 ``/**`` then ``truss_plant``, as the plant node reads it) and the options named after them.
 It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with a summary.
+
+With ``--status-file PATH`` it keeps a status file there (:mod:`truss_runtime.status`, as
+the nodes do) for other processes to read instead of its log: ``address`` and ``session``
+once it listens, ``driver`` and ``driver_session`` at each new driver session,
+``command_stale`` and ``counters`` when commands stop and return, and the last
+``counters`` with ``final`` when it stops.
 """
 
 import argparse
@@ -44,6 +50,7 @@ from truss_plant.core.model import PLANT_PARAMS, PlantConfig
 from truss_runtime.timing import TIMING_PARAMS
 from truss_runtime.params import DOUBLE_ARRAY, ParameterError, validate
 from truss_runtime.scheduling import set_thread_priority
+from truss_runtime.status import StatusFile
 from truss_plant.hardware import protocol
 
 DEFAULT_PORT = 9870
@@ -78,13 +85,14 @@ class TrussDevice:
     """The emulated rig: the truss model stepped in real time behind a UDP socket.
 
     ``run()`` loops until ``stop()``; :meth:`tick` is one scheduled instant (the loop's body),
-    so the schedule can also be driven by hand. ``counters`` counts what happened.
+    so the schedule can also be driven by hand. ``counters`` counts what happened; the events
+    go to ``status`` (nothing is written without one).
     """
 
     def __init__(self, config: PlantConfig, seconds_per_tau: float,
                  address: Tuple[str, int] = ('127.0.0.1', DEFAULT_PORT),
                  command_timeout: float = 0.1, command_limit: float = 100.0,
-                 log: Callable[[str], None] = print):
+                 log: Callable[[str], None] = print, status: Optional[StatusFile] = None):
         if not command_timeout > 0:
             raise ValueError(f'command timeout {command_timeout!r} must be positive')
         if not command_limit > 0:
@@ -94,6 +102,7 @@ class TrussDevice:
         self.period_ns = protocol.wall_period_ns(self.sim.h, seconds_per_tau)
         self.command_timeout_ns = int(command_timeout * 1e9)
         self.log = log
+        self.status = status if status is not None else StatusFile('', 'truss_device')
         self.session = secrets.randbits(32) or 1
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -175,6 +184,8 @@ class TrussDevice:
             self.command_sequence = -1
             self.counters['driver_sessions'] += 1
             self.log(f'driver {sender[0]}:{sender[1]} (session {packet.session:#010x})')
+            self.status.update(driver=f'{sender[0]}:{sender[1]}', driver_session=packet.session,
+                               counters=dict(self.counters))
         elif packet.sequence <= self.command_sequence:
             self.counters['commands_out_of_order'] += 1
             return
@@ -192,10 +203,12 @@ class TrussDevice:
                  and t_ns - self.command_arrival_ns <= self.command_timeout_ns)
         if fresh and self.stale:
             self.log('commands arrive: applying them')
+            self.status.update(command_stale=False, counters=dict(self.counters))
         elif not fresh and not self.stale and self.command_arrival_ns is not None:
             self.counters['command_lapses'] += 1
             self.log(f'no command for {self.command_timeout_ns / 1e9:g} s: zero force until '
                      f"commands return ({self.counters['command_lapses']} outages)")
+            self.status.update(command_stale=True, counters=dict(self.counters))
         self.stale = not fresh
         return self.command_force if fresh else 0.0
 
@@ -247,6 +260,7 @@ class TrussDevice:
                 self.next_ns += skipped * self.period_ns
                 self.counters['schedule_restarts'] += 1
                 self.log(f'{skipped} steps behind: schedule started again')
+                self.status.update(counters=dict(self.counters))
             self.tick()
 
     def summary(self) -> str:
@@ -281,6 +295,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--command-timeout', type=float, default=0.1,
                         help='wall seconds without an actuator packet after which the device '
                         'applies zero force (default 0.1)')
+    parser.add_argument('--status-file', default='', metavar='PATH',
+                        help='JSON file the device rewrites at each event (address, driver, '
+                        'command outages, counters; docs/interface.md) for other processes to '
+                        'read; default: none')
     for spec in DEVICE_PARAMS:
         kwargs = dict(nargs=spec.length, type=float) if spec.type == DOUBLE_ARRAY else dict(
             type=float)
@@ -315,8 +333,9 @@ def main(argv=None) -> int:
             value = getattr(args, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"--{name.replace('_', '-')} {value!r} must be positive")
+        status = StatusFile(args.status_file, 'truss_device')
         device = TrussDevice(config, seconds_per_tau, (args.bind, args.port),
-                             args.command_timeout, args.command_limit, log)
+                             args.command_timeout, args.command_limit, log, status)
     except (ValueError, ParameterError, OSError) as exc:
         print(f'truss_device: error: {exc}', file=sys.stderr)
         return 2
@@ -329,11 +348,14 @@ def main(argv=None) -> int:
     log(f'listening on {device.address[0]}:{device.address[1]}, session '
         f'{device.session:#010x}, h = {device.sim.h:.6g} tau, period '
         f'{device.period_ns / 1e6:.6g} ms')
+    status.update(address=f'{device.address[0]}:{device.address[1]}', session=device.session,
+                  priority_refused=refused or None)
     try:
         device.run()
     finally:
         device.close()
         log('stopped; ' + device.summary())
+        status.update(counters=dict(device.counters), final=True)
     return 0
 
 

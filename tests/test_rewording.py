@@ -1,0 +1,155 @@
+"""THE REWORDING TEST: every log message of the nodes blanked, and everything still works.
+
+What one process learns from another travels as data (status files, topics, services,
+/diagnostics), never as a parsed log line; logs are for people and may be reworded freely.
+Here every child process runs with tests/rewording/sitecustomize.py on its PYTHONPATH, which
+replaces the text of every message the nodes log (through rclpy, and truss_device's prints)
+with the placeholder ``LOG``, without touching production code. Under it:
+
+* run_experiment in lockstep (with its progress display) and in realtime ends with its
+  recording;
+* a run whose controller faults fails naming the controller and the reason of its fault;
+* the bench's ROS sections (lockstep with its replica, realtime, soak) report their figures;
+* the suite's helpers (node_processes, the device and live-view helpers) still learn what
+  they wait for.
+
+Each test also checks that the logs really were blanked, so that it cannot pass by reading
+them. A prefix would not prove this (parsers match substrings): the whole text goes.
+"""
+
+import json
+import os
+from pathlib import Path
+import re
+import subprocess
+import sys
+
+import pytest
+
+from conftest import PAPER_YAML, ROOT, wait_for
+
+SITECUSTOMIZE_DIR = os.path.join(ROOT, 'tests', 'rewording')
+PLACEHOLDER = 'LOG'
+# an rclpy log line: [SEVERITY] [time] [logger]: message
+ROS_LOG_LINE = re.compile(r'^\[(?:DEBUG|INFO|WARN|ERROR|FATAL)\] \[[\d.]+\] \[[^\]]*\]: (.*)$')
+
+
+@pytest.fixture
+def blanked(monkeypatch):
+    """Blank the log messages of every process the test starts (their PYTHONPATH)."""
+    path = os.environ.get('PYTHONPATH', '')
+    monkeypatch.setenv('PYTHONPATH', SITECUSTOMIZE_DIR + (os.pathsep + path if path else ''))
+
+
+def assert_blanked(log_path) -> None:
+    """Fail unless the node log at ``log_path`` has messages and each one is the placeholder."""
+    text = Path(log_path).read_text(encoding='utf-8', errors='replace')
+    messages = [m.group(1) for m in map(ROS_LOG_LINE.match, text.splitlines()) if m]
+    assert messages, f'{log_path}: no log message at all:\n{text}'
+    assert set(messages) == {PLACEHOLDER}, f'{log_path}: not blanked:\n{text}'
+
+
+def run_experiment(out, *args, env=None, timeout=300):
+    """Run ``python -m truss_bringup.run_experiment`` of the paper case into ``out``."""
+    return subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
+                           PAPER_YAML, '--out', str(out), *args], capture_output=True,
+                          text=True, timeout=timeout, env=env)
+
+
+def test_a_lockstep_run_ends_with_its_recording(blanked, tmp_path):
+    from truss_studies.run_log import read_run
+    result = run_experiment(tmp_path, '--mode', 'lockstep', '--periods', '2')
+    assert result.returncode == 0, result.stderr
+    log = read_run(str(tmp_path / 'run.mcap'))
+    assert log.steps_recorded() == (4000, 800)                  # every state and command
+    assert (tmp_path / 'trajectory.csv').exists() and (tmp_path / 'metrics.json').exists()
+    for name in ('truss_plant', 'fuzzy_fl_controller', 'mcap_recorder'):
+        assert_blanked(tmp_path / f'{name}.log')
+
+
+def test_a_realtime_run_ends_with_its_recording(blanked, tmp_path):
+    from truss_studies.run_log import read_run
+    result = run_experiment(tmp_path, '--mode', 'realtime', '--periods', '2', '--no-progress',
+                            '--set', '/**.seconds_per_tau=0.2')
+    assert result.returncode == 0, result.stderr
+    states, commands = read_run(str(tmp_path / 'run.mcap')).steps_recorded()
+    assert states > 2000 and commands > 200, (states, commands)
+    for name in ('truss_plant', 'fuzzy_fl_controller'):
+        assert_blanked(tmp_path / f'{name}.log')
+
+
+def test_a_run_whose_controller_faults_fails_naming_it_and_the_reason(blanked, tmp_path):
+    """Report a controller fault with its reason, which only the status file holds.
+
+    The controller's control law raises at its 61st step (tests/failing_controller.py); its
+    log says LOG, so the reason in the runner's report can only come from its status file.
+    """
+    env = dict(os.environ, TRUSS_REWORDING_FAIL_CONTROL_AFTER='60')
+    result = run_experiment(tmp_path, '--mode', 'realtime', '--periods', '2', '--no-progress',
+                            '--set', '/**.seconds_per_tau=0.2', env=env)
+    assert result.returncode == 1, result.stderr
+    failures = [line for line in result.stderr.splitlines() if 'FAILED: ' in line]
+    assert len(failures) == 1, result.stderr
+    assert failures[0].startswith(
+        'run_experiment: FAILED: fuzzy_fl_controller exited with code 1: '), failures[0]
+    assert 'ZeroDivisionError: control law: division by zero' in failures[0], failures[0]
+    assert_blanked(tmp_path / 'fuzzy_fl_controller.log')
+    assert (tmp_path / 'run.mcap').exists(), 'no recording of the failed run'
+
+
+def test_the_bench_ros_sections_report_their_figures(blanked, tmp_path):
+    out = tmp_path / 'results.json'
+    result = subprocess.run(
+        [sys.executable, '-m', 'truss_bench.tools.bench', '--sections', 'lockstep', 'realtime',
+         'soak', '--periods', '0.5', '--duration', '1', '--soak-states', '4000',
+         '--out', str(out)], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    sections = json.loads(out.read_text())['sections']
+    lockstep = sections['lockstep']
+    assert lockstep['exit_code'] == 0, lockstep['stderr_tail']
+    assert lockstep['states_recorded'] == lockstep['states_expected'] == 1000
+    assert lockstep['plant_counters']['timeouts'] == 0, lockstep['plant_counters']
+    assert lockstep['plant_counters']['commands_applied'] == 200, lockstep['plant_counters']
+    assert lockstep['replica']['error'] is None, lockstep['replica']
+    for run in lockstep['replica']['runs']:
+        assert run['plant_counters']['commands_applied'] == 200, run
+        assert run['received']['state'] == 1000, run
+    realtime = sections['realtime']
+    assert realtime['exit_codes'] == {'plant': 0, 'controller': 0}
+    assert realtime['counters']['plant']['published'] > 0, realtime['counters']
+    assert isinstance(realtime['late_cycles']['controller'], int)
+    soak = sections['soak']
+    assert soak['states_recorded'] == soak['states_expected'] == 4000
+    assert all(m['samples'] > 0 for m in soak['memory'].values()), soak['memory']
+
+
+def test_the_test_helpers_learn_what_they_wait_for(blanked, node_processes, tmp_path):
+    """Learn from status files what the helpers wait for, with blanked logs.
+
+    node_processes' status files, the live bridge's address and truss_device's address.
+    """
+    from test_live_bridge import live_address
+    from test_udp_device import Device
+    bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0')
+    assert live_address(bridge).startswith('ws://127.0.0.1:')
+    node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML,
+                   '-p', 'expected_subscribers:=1')
+    plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                           '-p', 'periods:=1.0', '-p', 'shutdown_when_done:=true',
+                           '-p', 'expected_subscribers:=1')
+    wait_for(lambda: plant.poll() is not None, 60.0, 'the plant ended its run')
+    assert plant.poll() == 0, plant.log_tail()
+    status = plant.status()
+    assert status['run_complete']['steps'] == 1999 and status['acknowledged'] is True, status
+    assert status['progress']['tau'] == status['progress']['tau_end'], status
+    for proc in (plant, bridge):
+        assert_blanked(proc.log_path)
+    device = Device(tmp_path, 'truss_device', 1.0)
+    try:
+        assert device.address.startswith('127.0.0.1:')
+        assert device.status()['session'] > 0
+    finally:
+        assert device.proc.stop() == 0
+    assert device.status()['final']
+    printed = Path(device.proc.log_path).read_text().split()
+    assert printed and set(printed) == {PLACEHOLDER}, printed

@@ -19,6 +19,7 @@ from fuzzy_fl_controller.core.closed_loop import simulate
 from truss_studies.run_log import read_run
 from truss_recording.mcap_format import truss_typestore
 from truss_runtime.processes import find_executable
+from truss_runtime.status import read_status
 from truss_studies.scenario import load_scenario
 
 PERIODS = 40
@@ -225,12 +226,14 @@ BURST = 5000
 
 def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub: None):
     """Publish BURST states as fast as the recorder takes them, SIGINT it right after the
-    last publish (after ``before_stop(pub)``); (exit code, recorder log, recorded steps)."""
+    last publish (after ``before_stop(pub)``); (exit code, recorder log, recorded steps,
+    recorder status)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
     from conftest import spin_until
     from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
-    args = ['-p', f'output:={out}']
+    status_file = f'{out}.status.json'
+    args = ['-p', f'output:={out}', '-p', f'status_file:={status_file}']
     for param in recorder_params:
         args += ['-p', param]
     recorder = subprocess.Popen([find_executable('truss_recording', 'recorder_node'),
@@ -257,7 +260,8 @@ def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub
         if recorder.poll() is None:
             recorder.kill()
             recorder.communicate()
-    return recorder.returncode, log, read_run(str(out)).states['step']
+    return (recorder.returncode, log, read_run(str(out)).states['step'],
+            read_status(status_file))
 
 
 def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, tmp_path):
@@ -265,10 +269,10 @@ def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, 
     knows the run's last step and takes messages until it has it, so nothing is lost (with no
     drain it kept 2,087 of these 5,000; a 0.2 s quiet window kept 2,943 to 4,157 of them
     beside two CPU hogs)."""
-    code, log, steps = _burst_into_recorder(ros_node, tmp_path / 'burst.mcap',
-                                            f'last_step:={BURST - 1}', 'drain_limit:=60.0')
+    code, log, steps, status = _burst_into_recorder(
+        ros_node, tmp_path / 'burst.mcap', f'last_step:={BURST - 1}', 'drain_limit:=60.0')
     assert code == 0, log
-    assert 'every topic complete' in log, log
+    assert status['drain']['complete'] and status['final'], status
     assert np.array_equal(steps, np.arange(BURST)), (len(steps), BURST)
 
 
@@ -281,19 +285,20 @@ def test_the_drain_ends_when_every_publisher_is_gone(ros_node, tmp_path):
         assert pub.wait_for_all_acked(Duration(seconds=30)), 'samples not acknowledged in 30 s'
         ros_node.destroy_publisher(pub)
 
-    code, log, steps = _burst_into_recorder(ros_node, tmp_path / 'gone.mcap',
-                                            'drain_limit:=60.0', before_stop=leave)
+    code, log, steps, status = _burst_into_recorder(ros_node, tmp_path / 'gone.mcap',
+                                                    'drain_limit:=60.0', before_stop=leave)
     assert code == 0, log
-    assert 'every topic complete' in log, log
+    assert status['drain']['complete'] and status['final'], status
     assert np.array_equal(steps, np.arange(BURST)), (len(steps), BURST)
 
 
 def test_a_drain_that_gives_up_says_what_it_still_expected(ros_node, tmp_path):
     """last_step never comes: after drain_limit the recorder warns with what it expected."""
-    code, log, steps = _burst_into_recorder(ros_node, tmp_path / 'gives_up.mcap',
-                                            f'last_step:={BURST}', 'drain_limit:=1.0')
+    code, log, steps, status = _burst_into_recorder(
+        ros_node, tmp_path / 'gives_up.mcap', f'last_step:={BURST}', 'drain_limit:=1.0')
     assert code == 0, log
-    assert 'drain_limit 1 s reached' in log, log
+    assert not status['drain']['complete'] and status['drain']['still_expected'], status
+    assert 'drain_limit 1 s reached' in log, log          # the warning for people
     found = re.search(r'still expected: /truss/state: 1 publisher\(s\) left, (\d+) recorded, '
                       rf'last step (\d+) of {BURST}\b', log)
     assert found, log

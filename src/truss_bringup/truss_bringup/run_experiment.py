@@ -25,7 +25,6 @@ watches the run (``ws://127.0.0.1:PORT``); the loop never waits for it.
 import argparse
 import os
 import signal
-import subprocess
 import sys
 import time
 from typing import List, Optional
@@ -34,6 +33,7 @@ from truss_runtime import param_files
 from truss_studies.run_log import read_run
 from fuzzy_fl_controller.core.metrics import compute_metrics
 from truss_runtime.processes import NodeProcess, stop_run
+from truss_runtime.provenance import git_revision
 from truss_studies.outputs import write_outputs
 from truss_studies.scenario import configs_from_tree
 from truss_runtime.param_files import add_parameter_arguments
@@ -49,17 +49,6 @@ NODES = [  # (process name, package, executable): the launch file mirrors this l
 LIVE_NODE = ('live_bridge', 'truss_live', 'live_bridge')   # with --live
 PLANT_EXECUTABLES = {'plant_node': PLANT_NODE_PARAMS,   # executable: parameters it declares
                      'driver_node': DRIVER_NODE_PARAMS}
-
-
-def git_revision() -> str:
-    """The project's git revision (with '-dirty' for uncommitted changes), or 'unknown'."""
-    root = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
-    try:
-        rev = subprocess.run(['git', '-C', root, 'describe', '--always', '--dirty',
-                              '--abbrev=12'], capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.TimeoutExpired):
-        return 'unknown'
-    return rev.stdout.strip() if rev.returncode == 0 else 'unknown'
 
 
 def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode: str,

@@ -78,9 +78,9 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
     reason within one diagnostics period, no more states, the node unconfigured (on_error,
     adapter closed), the counters and the reason in the log, exit code 1."""
     from truss_msgs.msg import TrussState
-    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE
     states = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    ros_node.create_subscription(TrussState, STATE.name, states.append, LOOP_QOS)
     diagnostics = _plant_diagnostics(ros_node)
     args = ('--params-file', PAPER_YAML, '-p', f'time_mode:={mode}')
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
@@ -186,13 +186,12 @@ def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_proc
     its safe_force (lockstep: timeouts, realtime: command_lapses); the reason and the
     counters in the log, exit code 1."""
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_runtime.contract import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC,
-                                    STATUS_QOS, STATUS_TOPIC)
+    from truss_runtime.contract import COMMAND, LATEST_QOS, LOOP_QOS, STATE, STATUS
     states, commands, statuses = [], [], []
     # the newest state only: a probe that keeps all would hold the lockstep loop back
-    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LATEST_QOS)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
-    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
+    ros_node.create_subscription(TrussState, STATE.name, states.append, LATEST_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND.name, commands.append, LOOP_QOS)
+    ros_node.create_subscription(ControllerStatus, STATUS.name, statuses.append, STATUS.qos)
     diagnostics = _plant_diagnostics(ros_node, '/fuzzy_fl_controller')
     plant_diagnostics = _plant_diagnostics(ros_node)
     args = ('--params-file', PAPER_YAML, '-p', f'time_mode:={mode}')

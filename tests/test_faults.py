@@ -18,8 +18,8 @@ def test_sigint_while_messages_flood_in_exits_cleanly(ros_node, node_processes):
     """
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from truss_msgs.msg import TrussState
-    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
-    state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    from truss_runtime.contract import LOOP_QOS, STATE
+    state_pub = ros_node.create_publisher(TrussState, STATE.name, LOOP_QOS)
     for trial in range(8):
         proc = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
                               PAPER_YAML, '-p', 'time_mode:=realtime',
@@ -77,7 +77,7 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     lockstep_timeout is 0.2 s: ten times a loaded machine's usual hiccup, so that the live
     controller's late answers do not count as timeouts."""
     from truss_studies.run_log import read_run
-    from truss_runtime.contract import STATE_TOPIC
+    from truss_runtime.contract import STATE
     periods = 12                                  # of 4 pi each, 2000 plant steps each
     out = tmp_path / 'run.mcap'
     recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
@@ -93,14 +93,14 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     while _plant_tau(plant) < 25.0:               # 4 periods: the error has settled
         assert time.monotonic() < deadline and plant.poll() is None, plant.log_tail()
         ros_node.executor_for_test.spin_once(timeout_sec=0.05)
-    assert ros_node.count_subscribers(STATE_TOPIC) == 2         # controller, recorder
+    assert ros_node.count_subscribers(STATE.name) == 2         # controller, recorder
     _kill9(controller)
     killed = time.monotonic()
     # 12 control instants with safe_force, as the plant reports them on /diagnostics
     assert spin_until(ros_node, lambda: int(plant_counters().get('timeouts', 0)) >= 12, 60.0), \
         f'fewer than 12 timeouts on /diagnostics within 60 s of the kill: {plant_counters()}'
     # gone within 12 s of the kill (Fast DDS's default lease would keep it for 20 s)
-    assert spin_until(ros_node, lambda: ros_node.count_subscribers(STATE_TOPIC) == 1,
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(STATE.name) == 1,
                       max(0.0, killed + 12.0 - time.monotonic())), \
         'the killed controller was still a subscriber of the states 12 s after its kill'
     tau_during_outage = _plant_tau(plant)
@@ -133,9 +133,9 @@ def test_killed_plant_controller_goes_safe_and_recovers_with_a_new_plant(
     """kill -9 of the plant (realtime): the controller publishes the safe command (zero
     force, fault 'state_stale') and controls again when a new plant publishes."""
     from truss_msgs.msg import ControllerStatus
-    from truss_runtime.contract import STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import STATUS
     statuses = []
-    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
+    ros_node.create_subscription(ControllerStatus, STATUS.name, statuses.append, STATUS.qos)
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     node_processes('fuzzy_fl_controller', 'controller_node', *realtime,
                    '-p', 'state_timeout:=0.2')
@@ -163,12 +163,12 @@ def test_bad_states_are_rejected_counted_and_answered_safely(ros_node, node_proc
     controller answers each request with a finite force, the bad ones with the safe
     command and a fault, ignores old steps, and counts everything on /diagnostics."""
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE, STATUS
     commands, statuses = [], []
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
-    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND.name, commands.append, LOOP_QOS)
+    ros_node.create_subscription(ControllerStatus, STATUS.name, statuses.append, STATUS.qos)
     counters = _diagnostics(ros_node, 'fuzzy_fl_controller')
-    state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    state_pub = ros_node.create_publisher(TrussState, STATE.name, LOOP_QOS)
     # state_timeout far above the test's pauses: an older state within it is out of order
     # (after it, a restarted plant), however slowly this loaded machine runs the test
     controller = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
@@ -226,11 +226,11 @@ def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(
     rejected command is counted on /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     states = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    ros_node.create_subscription(TrussState, STATE.name, states.append, LOOP_QOS)
     counters = _diagnostics(ros_node, 'truss_plant')
-    command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
+    command_pub = ros_node.create_publisher(ForceCommand, COMMAND.name, LOOP_QOS)
     plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                            '-p', 'expected_subscribers:=1', '-p', 'lockstep_timeout:=30.0')
     assert spin_until(ros_node, lambda: states, 15.0)
@@ -266,9 +266,9 @@ def test_realtime_plant_applies_safe_force_while_commands_are_stale(ros_node, no
     """kill -9 of the controller in realtime: within command_timeout the plant applies
     safe_force and keeps publishing; commands of a restarted controller apply again."""
     from truss_msgs.msg import TrussState
-    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE
     states = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
+    ros_node.create_subscription(TrussState, STATE.name, states.append, LOOP_QOS)
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *realtime,
                                 name='controller_1')

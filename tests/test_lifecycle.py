@@ -11,10 +11,10 @@ PLANT, CONTROLLER = 'truss_plant', 'fuzzy_fl_controller'
 
 def _recorded(ros_node):
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     seen = {'states': [], 'commands': []}
-    ros_node.create_subscription(TrussState, STATE_TOPIC, seen['states'].append, LOOP_QOS)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, seen['commands'].append,
+    ros_node.create_subscription(TrussState, STATE.name, seen['states'].append, LOOP_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND.name, seen['commands'].append,
                                  LOOP_QOS)
     return seen
 

@@ -15,23 +15,19 @@ import time
 import pytest
 
 from conftest import PAPER_YAML, ROOT, spin_until
-from truss_recording import mcap_format
-from truss_live.live_bridge import LIVE_TOPIC_TYPES
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
-from truss_studies.scenario import load_scenario
+from truss_recording import mcap_format
+from truss_runtime import contract
 from truss_runtime.params import ParameterError
-from truss_runtime.contract import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
+from truss_runtime.status import read_status
+from truss_studies.scenario import load_scenario
 
 CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
 
-
-def resolved(topic: str) -> str:
-    """The channel name of a topic: its name resolved in the root namespace (the nodes')."""
-    return '/' + topic.lstrip('/')
-
-
-STATE, CLOCK, DIAGNOSTICS = map(resolved, (STATE_TOPIC, CLOCK_TOPIC, DIAGNOSTICS_TOPIC))
-LIVE_CHANNEL_TYPES = {resolved(t): msgtype for t, msgtype in LIVE_TOPIC_TYPES.items()}
+# the channel names: the contract's topics resolved in the default namespace (the nodes')
+STATE, CLOCK, DIAGNOSTICS = (t.resolve() for t in (contract.STATE, contract.CLOCK,
+                                                   contract.DIAGNOSTICS))
+LIVE_CHANNEL_TYPES = {t.resolve(): t.type_name for t in contract.TOPICS}
 REALTIME = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
 
 
@@ -317,6 +313,31 @@ def test_channels_come_and_go_with_their_publishers(node_processes):
     code, after, stderr = live_client('channels', url, '--until-gone', CLOCK)
     assert code == 0, stderr
     assert after['channels'] == [DIAGNOSTICS]
+
+
+def test_a_bridge_in_a_namespace_relays_the_truss_topics_of_that_namespace(node_processes,
+                                                                          tmp_path):
+    status = tmp_path / 'bridge.json'
+    bridge = node_processes('truss_live', 'live_bridge', '-r', '__ns:=/rig_a', '-p', 'port:=0',
+                            '-p', f'status_file:={status}')
+    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    rig_state = contract.STATE.resolve('/rig_a')
+    assert read_status(str(status))['relaying'] == [t.resolve('/rig_a') for t in contract.TOPICS]
+    assert read_status(str(status))['parameter_nodes'] == ['/rig_a/fuzzy_fl_controller']
+    for ns, name in (('/rig_a', 'plant_rig_a'), ('/', 'plant_default_namespace')):
+        node_processes('truss_plant', 'plant_node', *REALTIME, '-r', f'__ns:={ns}',
+                       '-p', 'expected_subscribers:=0',          # steps without a controller
+                       '-p', f"publish_clock:={'true' if ns == '/rig_a' else 'false'}",
+                       name=name)
+    code, channels, stderr = live_client('channels', url, '--until', rig_state,
+                                         '--until', CLOCK)
+    assert code == 0, stderr
+    assert channels['channels'] == sorted([CLOCK, DIAGNOSTICS, rig_state])   # not /truss/state
+    code, result, stderr = live_client('stream', url, rig_state, '--seconds', '1',
+                                       '--nominal-rate', repr(nominal_state_rate()),
+                                       '--tolerance', '0.5')
+    assert code == 0, stderr
+    assert result['received'] > 0 and set(result['first']) >= {'step', 'tau', 'x'}
 
 
 def test_a_port_in_use_stops_the_bridge_with_the_address_named(node_processes):

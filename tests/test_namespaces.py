@@ -1,6 +1,8 @@
-"""Relative topic names (issue 10, section 5): `-r __ns:=/rig_a` moves a plant-controller
-pair; two lockstep pairs on one graph, each equal to simulate for its own parameters, recorded
-by one recorder."""
+"""Relative topic names: `-r __ns:=/rig_a` moves a plant-controller pair, and a recorder.
+
+Two lockstep pairs on one graph, each equal to simulate for its own parameters, recorded by
+one recorder; a recorder in a namespace records the pair of that namespace.
+"""
 
 import time
 
@@ -9,8 +11,8 @@ import pytest
 
 from conftest import PAPER_YAML
 from fuzzy_fl_controller.core.closed_loop import simulate
-from truss_studies.scenario import load_scenario
 from truss_plant.core.model import decimation
+from truss_studies.scenario import load_scenario
 
 PERIODS = 2
 RIGS = {'/rig_a': ["fuzzy_fl_controller.mode='fl'"],
@@ -53,8 +55,7 @@ def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, t
     assert recorder.stop() == 0, recorder.log_tail()
 
     from truss_studies.run_log import NamespaceNotFound, read_run
-    from truss_studies.tools import analyze
-    from truss_studies.tools import recheck
+    from truss_studies.tools import analyze, recheck
     with pytest.raises(NamespaceNotFound, match="no truss topics in namespace '/'.*"
                        "namespaces recorded: '/rig_a', '/rig_b'"):
         read_run(str(out))                      # the default namespace has no pair here
@@ -83,3 +84,27 @@ def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, t
     capsys.readouterr()
     assert recheck.main([str(out), '--namespace', '/rig_c', '--params', PAPER_YAML]) == 2
     assert "namespaces recorded: '/rig_a', '/rig_b'" in capsys.readouterr().err
+
+
+def test_a_recorder_in_a_namespace_records_the_pair_of_that_namespace(node_processes,
+                                                                     tmp_path, capsys):
+    """Record the pair of /rig_a with ``recorder_node -r __ns:=/rig_a`` and its default topics.
+
+    It records /rig_a/truss/* (and /clock), with the parameters of the pair of /rig_a:
+    recheck needs no --params.
+    """
+    from test_recorder import record_by_hand
+
+    from truss_recording.reader import McapFile
+    from truss_runtime.contract import RECORDED_TOPICS
+    from truss_studies.run_log import read_run
+    from truss_studies.tools import recheck
+    out = record_by_hand(node_processes, tmp_path, '/rig_a')
+    channels = McapFile(str(out)).contents.channels.values()
+    assert {c.topic for c in channels} == {t.resolve('/rig_a') for t in RECORDED_TOPICS}
+    log = read_run(str(out), '/rig_a')
+    assert log.steps_recorded() == (4000, 800)
+    assert log.metadata['run']['time_mode'] == 'lockstep'
+    capsys.readouterr()
+    assert recheck.main([str(out), '--namespace', '/rig_a']) == 0
+    assert 'max |du|: 0 ' in capsys.readouterr().out

@@ -103,8 +103,11 @@ def test_package_xml_declares_every_import_and_nothing_unused(package):
     keys = {ROSDEP_KEYS[n] for n in run_imports if ROSDEP_KEYS[n]}
     exec_depends = declared(package, 'exec_depend')
     assert keys <= exec_depends, f'{package}/package.xml lacks {sorted(keys - exec_depends)}'
-    assert exec_depends <= keys, (f'{package}/package.xml declares {sorted(exec_depends - keys)}'
-                                  ', which it does not import')
+    # truss_msgs may be declared without an import: its types reach a package through the
+    # topic contract (truss_runtime.contract.Topic.msg_class) and its .msg files through the
+    # ament index (the recorder's type store)
+    unused = exec_depends - keys - {'truss_msgs'}
+    assert not unused, f'{package}/package.xml declares {sorted(unused)}, which it does not import'
     test_keys = {ROSDEP_KEYS.get(n) for n in imports_of([src / 'test'])} - keys - {package,
                                                                                    None}
     assert test_keys <= declared(package, 'test_depend') | exec_depends, \

@@ -14,12 +14,17 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from conftest import PAPER_YAML
+from conftest import PAPER_YAML, wait_for
 from fuzzy_fl_controller.core.closed_loop import simulate
-from truss_studies.run_log import read_run
+from truss_recording.info import describe
 from truss_recording.mcap_format import truss_typestore
+from truss_runtime import param_files
+from truss_runtime.contract import COMMAND, STATE
 from truss_runtime.processes import find_executable
-from truss_studies.scenario import load_scenario
+from truss_runtime.status import read_status
+from truss_studies.run_log import read_run
+from truss_studies.scenario import configs_from_tree, load_scenario
+from truss_studies.tools import recheck
 
 PERIODS = 40
 
@@ -57,9 +62,9 @@ def test_rosbags_and_mcap_ros2_read_the_same_messages(paper_run):
     with open(path, 'rb') as f:
         by_mcap = [(ch.topic, m.log_time, msg) for _, ch, m, msg in
                    make_reader(f, decoder_factories=[DecoderFactory()])
-                   .iter_decoded_messages(topics=['/truss/force_command'])]
+                   .iter_decoded_messages(topics=[COMMAND.resolve()])]
     with AnyReader([Path(path)], default_typestore=truss_typestore()) as reader:
-        conns = [c for c in reader.connections if c.topic == '/truss/force_command']
+        conns = [c for c in reader.connections if c.topic == COMMAND.resolve()]
         by_rosbags = [(c.topic, t, reader.deserialize(raw, c.msgtype))
                       for c, t, raw in reader.messages(connections=conns)]
     assert len(by_mcap) == len(by_rosbags) == 16000
@@ -93,7 +98,7 @@ def test_file_has_the_rosbag2_layout(paper_run):
     assert bag['storage_identifier'] == 'mcap' and bag['version'] == 9
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in bag['topics_with_message_count']}
-    assert counts['/truss/state'] == 80000 and counts['/truss/force_command'] == 16000
+    assert counts[STATE.resolve()] == 80000 and counts[COMMAND.resolve()] == 16000
     assert all(t['topic_metadata']['type_description_hash'].startswith('RIHS01_')
                for t in bag['topics_with_message_count'])
 
@@ -103,6 +108,61 @@ def test_run_provenance_is_stored(paper_run):
     assert log.metadata['run_parameters']['yaml'] == (paper_run / 'parameters.yaml').read_text()
     assert log.metadata['run']['time_mode'] == 'lockstep'
     assert log.metadata['run']['git_revision'] not in ('', 'unknown')
+
+
+def record_by_hand(node_processes, tmp_path, namespace=None):
+    """Record a lockstep run of 2 periods of the paper case as a user does by hand.
+
+    ``recorder_node`` with nothing but ``output`` (and a status file), in ``namespace`` with
+    the pair; returns the path of the recording once the recorder has finished it.
+    """
+    out = tmp_path / 'by_hand.mcap'
+    status = tmp_path / 'recorder.json'
+    ns = ['-r', f'__ns:={namespace}'] if namespace else []
+    recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
+                              '-p', f'status_file:={status}', *ns)
+    controller = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
+                                PAPER_YAML, '-p', 'expected_subscribers:=2', *ns)
+    plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                           '-p', 'periods:=2.0', '-p', 'shutdown_when_done:=true',
+                           '-p', 'expected_subscribers:=2', *ns)
+    wait_for(lambda: plant.poll() is not None, 120, 'the plant ending its 2 periods')
+    assert plant.poll() == 0, plant.log_tail()
+    assert controller.stop() == 0, controller.log_tail()
+    assert recorder.stop() == 0, recorder.log_tail()
+    fully_qualified = (namespace or '') + '/'
+    assert read_status(str(status))['run_parameters'] == [
+        fully_qualified + 'truss_plant', fully_qualified + 'fuzzy_fl_controller']
+    return out
+
+
+def test_a_recording_made_by_hand_carries_the_run_metadata(node_processes, tmp_path, capsys):
+    """Record by hand (no run_parameters_file): the recording carries the run metadata.
+
+    The recorder reads the parameters of the running plant and controller; info shows them
+    and recheck needs no --params.
+    """
+    out = record_by_hand(node_processes, tmp_path)
+    log = read_run(str(out))
+    assert log.steps_recorded() == (4000, 800)
+    assert log.metadata['run']['time_mode'] == 'lockstep'
+    assert log.metadata['run']['git_revision'] not in ('', 'unknown')
+    tree = param_files.parse_parameter_tree(param_files.read_yaml(
+        log.metadata['run_parameters']['yaml']))
+    assert list(tree) == ['truss_plant', 'fuzzy_fl_controller']
+    assert not any('use_sim_time' in params for params in tree.values())
+    plant, controller = configs_from_tree(tree)          # what the offline tools validate
+    paper_plant, paper_controller, _ = load_scenario(PAPER_YAML, [])
+    assert plant.as_dict() == paper_plant.as_dict()
+    assert controller.config.as_dict() == paper_controller.config.as_dict()
+    assert tree['truss_plant']['periods'] == 2.0 and tree['truss_plant']['time_mode'] == 'lockstep'
+    text = describe(str(out))
+    assert re.search(r'^Time mode: +lockstep$', text, re.M), text
+    assert re.search(r'^Run parameters:$', text, re.M) and '    lambda: 0.6' in text, text
+    capsys.readouterr()
+    assert recheck.main([str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "(metadata 'run_parameters')" in printed and 'max |du|: 0 ' in printed, printed
 
 
 def test_times_are_receive_time_and_header_stamp(paper_run):
@@ -121,11 +181,11 @@ def _kill_recorder_mid_run(ros_node, out):
     """A realtime run recorded to ``out`` whose recorder gets SIGKILL about 3 s in; the
     wall time of the kill (ns), the plant's state rate (per wall second) and the steps a
     probe received (a realtime plant drops what a full history refuses: gaps for everyone)."""
-    from truss_msgs.msg import TrussState
     from conftest import spin_until
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_msgs.msg import TrussState
+    from truss_runtime.contract import LOOP_QOS
     seen = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: seen.append(m.step),
+    ros_node.create_subscription(TrussState, STATE.name, lambda m: seen.append(m.step),
                                  LOOP_QOS)
     recorder = subprocess.Popen([find_executable('truss_recording', 'recorder_node'),
                                  '--ros-args', '-p', f'output:={out}',
@@ -147,8 +207,8 @@ def _kill_recorder_mid_run(ros_node, out):
         assert plant.wait(10) == 0
     # a killed process never says goodbye: its subscriptions stay in the graph until their
     # lease ends, and a later lockstep run would count them as its recorder
-    assert spin_until(ros_node, lambda: ros_node.count_subscribers(COMMAND_TOPIC) == 0, 60.0), \
-        "the killed recorder's /truss/force_command subscription stayed in the graph for 60 s"
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(COMMAND.name) == 0, 60.0), \
+        "the killed recorder's command subscription stayed in the graph for 60 s"
     return killed_at, rate, seen
 
 
@@ -172,8 +232,9 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
 def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
     """scripts/recover keeps at least what mcap's streaming reader sees in the killed file;
     then rosbags and the indexed mcap reader, which refuse the killed file, read it."""
-    from mcap.stream_reader import StreamReader
     from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
     from truss_recording.tools import recover
     killed = tmp_path / 'killed.mcap'
     _kill_recorder_mid_run(ros_node, killed)
@@ -200,12 +261,12 @@ def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
         bag_info = yaml.safe_load({m.name: m.metadata for m in reader.iter_metadata()}
                                   ['rosbag2']['serialized_metadata'])
         steps = [m.step for _, _, _, m in reader.iter_decoded_messages(
-            topics=['/truss/state'])]
+            topics=[STATE.resolve()])]
     assert bag_info['message_count'] == kept
     assert steps == list(read_run(str(killed)).states['step'])   # every state, in order
     with AnyReader([out], default_typestore=truss_typestore()) as bag:
         assert bag.message_count == kept
-        conns = [c for c in bag.connections if c.topic == '/truss/state']
+        conns = [c for c in bag.connections if c.topic == STATE.resolve()]
         assert [bag.deserialize(raw, c.msgtype).step
                 for c, _, raw in bag.messages(conns)] == steps
 
@@ -227,21 +288,22 @@ def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub
     """Publish BURST states as fast as the recorder takes them, SIGINT it right after the
     last publish (after ``before_stop(pub)``); (exit code, recorder log, recorded steps)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    from truss_msgs.msg import TrussState
+
     from conftest import spin_until
-    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
+    from truss_msgs.msg import TrussState
+    from truss_runtime.contract import LOOP_QOS
     args = ['-p', f'output:={out}']
     for param in recorder_params:
         args += ['-p', param]
     recorder = subprocess.Popen([find_executable('truss_recording', 'recorder_node'),
                                  '--ros-args', *args], stderr=subprocess.PIPE, text=True)
-    pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    pub = ros_node.create_publisher(TrussState, STATE.name, LOOP_QOS)
     try:
         # matched on the writer's side is enough: a reliable KEEP_ALL writer keeps every
         # sample until this reader acknowledged it, and repairs what a reader that matched
         # it later did not take, on its next heartbeat (50 ms, config/fastdds_profiles.xml)
         assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20.0), \
-            'the recorder did not subscribe /truss/state within 20 s'
+            'the recorder did not subscribe the state topic within 20 s'
         for step in range(BURST):
             msg = TrussState(step=step, tau=step * 0.001, x=0.1)
             while True:

@@ -11,20 +11,21 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_YAML, spin_until
-from truss_recording import mcap_format
-from truss_recording import replay as player
-from truss_studies.analyze import load_run, poincare_points
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
-from truss_studies.tools import analyze
-from truss_studies.tools import recheck
-from truss_recording.tools import replay
-from truss_studies.scenario import load_scenario
 from truss_plant.core.chaos import poincare_section
+from truss_recording import mcap_format
+from truss_recording import replay as player
+from truss_recording.tools import replay
+from truss_runtime import contract
+from truss_studies.analyze import load_run, poincare_points
+from truss_studies.scenario import load_scenario
+from truss_studies.tools import analyze, recheck
 
 PERIODS = 2
 MODES = ('fl', 'fuzzy', 'off')
-TOPICS = ('/truss/state', '/truss/force_command', '/truss/controller_status', '/clock')
+TOPICS = tuple(t.resolve() for t in contract.RECORDED_TOPICS)   # as the runner records them
+STATE, COMMAND, STATUS = (t.resolve() for t in contract.LOOP_TOPICS)
 
 
 def _mode_override(mode):
@@ -59,13 +60,11 @@ def recorded_messages(path):
 def replay_into(node, path, *args, expect=None):
     """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS;
     after it exits, spin until ``expect`` ({topic: count}) messages arrived (30 s at most)."""
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
     got = {t: [] for t in TOPICS}
     for topic in TOPICS:
-        cls = player.message_class(mcap_format.TRUSS_TOPIC_TYPES[topic])
-        node.create_subscription(cls, topic, lambda data, t=topic: got[t].append(data), qos,
-                                 raw=True)
+        cls = contract.find_topic(topic)[0].msg_class()
+        node.create_subscription(cls, topic, lambda data, t=topic: got[t].append(data),
+                                 contract.LOOP_QOS, raw=True)
     proc = subprocess.Popen(
         [sys.executable, '-m', 'truss_recording.tools.replay', path, '--rate', '50',
          '--wait-for-subscribers', '1', '--wait-for-all-acked', '20000', *args],
@@ -90,7 +89,7 @@ def test_replay_delivers_every_message_in_order(runs, ros_node):
     got, code, err = replay_into(ros_node, path,
                                  expect={t: len(m) for t, m in ref.items()})
     assert code == 0, err
-    assert len(ref['/truss/state']) == PERIODS * 2000
+    assert len(ref[STATE]) == PERIODS * 2000
     for topic in TOPICS:         # the recorded /clock is replayed like any topic
         assert len(got[topic]) == len(ref[topic]), topic
         assert got[topic] == ref[topic], topic
@@ -99,16 +98,15 @@ def test_replay_delivers_every_message_in_order(runs, ros_node):
 def test_replay_topics_filter_and_playback_clock(runs, ros_node):
     path = runs['fl']
     ref = recorded_messages(path)
-    got, code, err = replay_into(ros_node, path, '--topics', '/truss/force_command',
-                                 '--clock', '100',
-                                 expect={'/truss/force_command': len(ref['/truss/force_command'])})
+    got, code, err = replay_into(ros_node, path, '--topics', COMMAND, '--clock', '100',
+                                 expect={COMMAND: len(ref[COMMAND])})
     assert code == 0, err
-    assert got['/truss/force_command'] == ref['/truss/force_command']
-    assert got['/truss/state'] == [] and got['/truss/controller_status'] == []
+    assert got[COMMAND] == ref[COMMAND]
+    assert got[STATE] == [] and got[STATUS] == []
     with open(path, 'rb') as f:
         stats = make_reader(f).get_summary().statistics
     clock = [sec * 10**9 + nsec for sec, nsec in
-             (struct.unpack_from('<iI', data, 4) for data in got['/clock'])]
+             (struct.unpack_from('<iI', data, 4) for data in got[contract.CLOCK.name])]
     assert len(clock) >= 2
     # the playback time (recorded log time), not the recorded simulation-time /clock
     assert clock[0] == stats.message_start_time and clock[-1] == stats.message_end_time
@@ -118,7 +116,7 @@ def test_replay_topics_filter_and_playback_clock(runs, ros_node):
 def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, capsys):
     assert replay.main([str(tmp_path / 'nope.mcap')]) == 2
     assert 'nope.mcap: no such file' in capsys.readouterr().err
-    assert replay.main([runs['fl'], '--topics', '/truss/state', '/nope']) == 2
+    assert replay.main([runs['fl'], '--topics', STATE, '/nope']) == 2
     assert "topic '/nope' is not in" in capsys.readouterr().err
     garbage = tmp_path / 'garbage.mcap'
     garbage.write_bytes(b'not an mcap file at all')
@@ -128,9 +126,9 @@ def test_replay_rejects_missing_file_unknown_topic_and_garbage(runs, tmp_path, c
 
 def test_replay_loop_stops_cleanly_on_sigint(runs, ros_node):
     from truss_msgs.msg import TrussState
-    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     received = []                               # serialized states: counted, not decoded
-    ros_node.create_subscription(TrussState, STATE_TOPIC, received.append, LOOP_QOS, raw=True)
+    ros_node.create_subscription(TrussState, contract.STATE.name, received.append,
+                                 contract.LOOP_QOS, raw=True)
     proc = subprocess.Popen(                    # a pass (PERIODS periods) in about 0.25 s
         [sys.executable, '-m', 'truss_recording.tools.replay', runs['off'], '--loop',
          '--rate', '100'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -153,7 +151,7 @@ def test_replay_loop_stops_cleanly_on_sigint(runs, ros_node):
 def test_replay_qos_follows_the_recorded_offers(runs):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
     recording = player.Recording(runs['fl'])
-    state = recording.channels['/truss/state'].qos   # offers recorded without a history
+    state = recording.channels[STATE].qos   # offers recorded without a history
     assert (state.reliability, state.durability, state.history) == (
         ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, HistoryPolicy.KEEP_ALL)
     offered = mcap_format.offered_qos_yaml([mcap_format.qos('keep_last', 7, 'best_effort',

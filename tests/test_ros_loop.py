@@ -220,12 +220,12 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
     executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
     either way the loop runs."""
     from truss_msgs.msg import ForceCommand
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS
+    from truss_runtime.contract import COMMAND, LOOP_QOS
     refused = _sched_fifo_refused()
     allowed = refused is None
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime']
     commands = []
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND.name, commands.append, LOOP_QOS)
     for priority, fifo in ((50, allowed), (0, False)):
         commands.clear()
         controller = node_processes('fuzzy_fl_controller', 'controller_node', *args,
@@ -264,16 +264,15 @@ class LockstepRequester:
 
     def __init__(self, ros_node):
         from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-        from truss_runtime.contract import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                        STATUS_TOPIC)
+        from truss_runtime.contract import COMMAND, LOOP_QOS, STATE, STATUS
         self.node = ros_node
         self.commands, self.statuses = [], []
-        ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,
-                                     STATUS_QOS)
+        ros_node.create_subscription(ControllerStatus, STATUS.name, self.statuses.append,
+                                     STATUS.qos)
         # the controller answers once its command topic has a subscriber (here: the probe)
-        ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, self.commands.append,
+        ros_node.create_subscription(ForceCommand, COMMAND.name, self.commands.append,
                                      LOOP_QOS)
-        self.state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+        self.state_pub = ros_node.create_publisher(TrussState, STATE.name, LOOP_QOS)
         self.message = TrussState
         self.step = 0
         assert spin_until(ros_node, lambda: self.state_pub.get_subscription_count() > 0,
@@ -456,10 +455,10 @@ def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_pr
     stamped in simulation time (tau * seconds_per_tau from 0), not wall time (the plant on
     use_sim_time too, so that its states share that time base)."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     states, commands = [], []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
-    ros_node.create_subscription(ForceCommand, COMMAND_TOPIC, commands.append, LOOP_QOS)
+    ros_node.create_subscription(TrussState, STATE.name, states.append, LOOP_QOS)
+    ros_node.create_subscription(ForceCommand, COMMAND.name, commands.append, LOOP_QOS)
     realtime = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     node_processes('fuzzy_fl_controller', 'controller_node', *realtime,
                    '-p', 'use_sim_time:=true')

@@ -27,10 +27,10 @@ def test_lockstep_plant_takes_new_lockstep_timeout_and_safe_force(ros_node, node
     """Started with a 30 s lockstep_timeout and safe_force 0, changed to 0.3 s and 0.0123: the
     next unanswered request times out after 0.3 s and the plant goes on with 0.0123."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     states = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC, states.append, LOOP_QOS)
-    command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
+    ros_node.create_subscription(TrussState, STATE.name, states.append, LOOP_QOS)
+    command_pub = ros_node.create_publisher(ForceCommand, COMMAND.name, LOOP_QOS)
     plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                            '-p', 'expected_subscribers:=1', '-p', 'lockstep_timeout:=30.0',
                            '-p', 'safe_force:=0.0')
@@ -51,12 +51,12 @@ def test_realtime_plant_takes_a_new_command_timeout(ros_node, node_processes):
     """command_timeout raised from 0.2 s to 3 s at run time: after the last command the plant
     holds it at least 3 s before it applies safe_force."""
     from truss_msgs.msg import ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     arrivals = []
-    ros_node.create_subscription(TrussState, STATE_TOPIC,
+    ros_node.create_subscription(TrussState, STATE.name,
                                  lambda m: arrivals.append((time.monotonic(), m.force, m.step)),
                                  LOOP_QOS)
-    command_pub = ros_node.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS)
+    command_pub = ros_node.create_publisher(ForceCommand, COMMAND.name, LOOP_QOS)
     node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                    '-p', 'time_mode:=realtime', '-p', 'expected_subscribers:=1',
                    '-p', 'command_timeout:=0.2', '-p', 'safe_force:=0.0123')
@@ -88,10 +88,10 @@ def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processe
     """A realtime controller fed a constant state: after lambda and fuzzy_outputs change, its
     commands are the core's for the new values."""
     from truss_msgs.msg import ControllerStatus, TrussState
-    from truss_runtime.contract import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import LOOP_QOS, STATE, STATUS
     statuses = []
-    ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, statuses.append, STATUS_QOS)
-    state_pub = ros_node.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS)
+    ros_node.create_subscription(ControllerStatus, STATUS.name, statuses.append, STATUS.qos)
+    state_pub = ros_node.create_publisher(TrussState, STATE.name, LOOP_QOS)
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML,
                    '-p', 'time_mode:=realtime', '-p', 'state_timeout:=5.0')
     core = load_scenario(PAPER_YAML, [])[1]

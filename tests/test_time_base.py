@@ -18,11 +18,11 @@ def _seconds(stamp) -> float:
 
 def _record_loop(ros_node):
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE, STATUS
     seen = {'state': [], 'command': [], 'status': []}
-    for key, msg_type, topic, qos in (('state', TrussState, STATE_TOPIC, LOOP_QOS),
-                                      ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),
-                                      ('status', ControllerStatus, STATUS_TOPIC, STATUS_QOS)):
+    for key, msg_type, topic, qos in (('state', TrussState, STATE.name, LOOP_QOS),
+                                      ('command', ForceCommand, COMMAND.name, LOOP_QOS),
+                                      ('status', ControllerStatus, STATUS.name, STATUS.qos)):
         ros_node.create_subscription(
             msg_type, topic, lambda m, key=key: seen[key].append((time.time(), m)), qos)
     return seen

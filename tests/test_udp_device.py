@@ -115,12 +115,12 @@ class Probe:
 
     def __init__(self, ros_node):
         from truss_msgs.msg import ControllerStatus, TrussState
-        from truss_runtime.contract import LOOP_QOS, STATE_TOPIC, STATUS_QOS, STATUS_TOPIC
+        from truss_runtime.contract import LOOP_QOS, STATE, STATUS
         self.node = ros_node
         self.states, self.arrivals, self.statuses = [], [], []
-        ros_node.create_subscription(TrussState, STATE_TOPIC, self._on_state, LOOP_QOS)
-        ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,
-                                     STATUS_QOS)
+        ros_node.create_subscription(TrussState, STATE.name, self._on_state, LOOP_QOS)
+        ros_node.create_subscription(ControllerStatus, STATUS.name, self.statuses.append,
+                                     STATUS.qos)
 
     def _on_state(self, msg):
         self.states.append(msg)

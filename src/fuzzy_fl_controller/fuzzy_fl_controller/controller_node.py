@@ -52,8 +52,8 @@ from truss_runtime.params import pick
 from truss_runtime.spin import spin_node
 from truss_runtime.rate_loop import RateLoop
 from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import (COMMAND_TOPIC, LATEST_QOS, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                STATUS_TOPIC, FlowControlledPublisher, stamp_to_ns)
+from truss_runtime.contract import (COMMAND, LATEST_QOS, STATE, STATUS, FlowControlledPublisher,
+                                    stamp_to_ns, wait_for_all_acked)
 from truss_runtime.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
@@ -258,11 +258,11 @@ class FuzzyFLControllerNode(ManagedNode):
         lockstep = p['time_mode'] == 'lockstep'
         self.timing = TIMING[p['time_mode']](self)
         self.command_pub = FlowControlledPublisher(
-            self.create_publisher(ForceCommand, COMMAND_TOPIC, LOOP_QOS), wait=lockstep)
+            self.create_publisher(ForceCommand, COMMAND.name, COMMAND.qos), wait=lockstep)
         self.status_pub = FlowControlledPublisher(
-            self.create_publisher(ControllerStatus, STATUS_TOPIC, STATUS_QOS), wait=lockstep)
+            self.create_publisher(ControllerStatus, STATUS.name, STATUS.qos), wait=lockstep)
         # newest state only: lockstep's request is the last state before the plant waits
-        self.state_sub = self.create_subscription(TrussState, STATE_TOPIC,
+        self.state_sub = self.create_subscription(TrussState, STATE.name,
                                                   self.guarded(self._on_state), LATEST_QOS)
         self.get_logger().info(
             f"{p['time_mode']}: mode {self.controller.config.mode}, control period "
@@ -289,9 +289,8 @@ class FuzzyFLControllerNode(ManagedNode):
             try:
                 self.publish_output(self.safe.safe('controller_fault'), step,
                                     self.get_clock().now().to_msg())
-                deadline = time.monotonic() + SAFE_COMMAND_ACK_TIMEOUT
-                for pub in (self.command_pub, self.status_pub):
-                    pub.wait_for_all_acked(deadline - time.monotonic())
+                wait_for_all_acked((self.command_pub, self.status_pub),
+                                   SAFE_COMMAND_ACK_TIMEOUT)
             except Exception as exc:
                 self.get_logger().error(f'the safe command could not be published: '
                                         f'{type(exc).__name__}: {exc}')

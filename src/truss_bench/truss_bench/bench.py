@@ -408,6 +408,7 @@ def bench_realtime(opts) -> dict:
     """Section 3: achieved rates, period jitter, state-to-command latency, late cycles."""
     import tempfile
     from truss_bench.ros_loop import TopicRecorder, shutdown_counters
+    from truss_runtime.contract import COMMAND, STATE
     from truss_runtime.processes import NodeProcess
     from truss_plant.core.model import decimation
     _ros_environment()
@@ -454,8 +455,8 @@ def bench_realtime(opts) -> dict:
     # columns: callback (perf_counter), step, source (publisher's write), received (middleware)
     states = np.array(recorder.states, dtype=np.int64).reshape(-1, 4)
     commands = np.array(recorder.commands, dtype=np.int64).reshape(-1, 4)
-    for key, topic, rows, nominal in (('state', '/truss/state', states, state_period),
-                                      ('command', '/truss/force_command', commands,
+    for key, topic, rows, nominal in (('state', STATE.resolve(), states, state_period),
+                                      ('command', COMMAND.resolve(), commands,
                                        command_period)):
         window = rows[(rows[:, 0] >= t_start) & (rows[:, 0] < t_end)]
 

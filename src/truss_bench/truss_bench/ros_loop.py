@@ -49,8 +49,8 @@ from truss_runtime.processes import die_with_parent
 from truss_plant.parameters import ACK_TIMEOUT_DEFAULT
 from truss_runtime.spin import spin_node
 from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LATEST_QOS, LOOP_QOS,
-                                STATE_TOPIC, STATUS_QOS, STATUS_TOPIC, FlowControlledPublisher)
+from truss_runtime.contract import (CLOCK, COMMAND, LATEST_QOS, LOOP_QOS, STATE, STATUS,
+                                    FlowControlledPublisher)
 
 BENCH_STATE_TOPIC = '/bench/state'
 BENCH_COMMAND_TOPIC = '/bench/command'
@@ -300,8 +300,8 @@ class TopicRecorder:
         self.ros = PrivateContext('bench_probe')
         self.states: List[tuple] = []
         self.commands: List[tuple] = []
-        for msg_type, topic, rows in ((TrussState, STATE_TOPIC, self.states),
-                                      (ForceCommand, COMMAND_TOPIC, self.commands)):
+        for msg_type, topic, rows in ((TrussState, STATE.name, self.states),
+                                      (ForceCommand, COMMAND.name, self.commands)):
             self.ros.node.create_subscription(msg_type, topic, self._recorder(rows), LOOP_QOS)
 
     @staticmethod
@@ -373,9 +373,9 @@ class ReplicaPlant(Node):
         self.decimation = decimation
         self.expected_subscribers = expected_subscribers
         self.state_pub = FlowControlledPublisher(
-            self.create_publisher(TrussState, replica_topic(STATE_TOPIC), LOOP_QOS), wait=True)
-        self.clock_pub = self.create_publisher(ClockMsg, replica_topic(CLOCK_TOPIC), CLOCK_QOS)
-        self.create_subscription(ForceCommand, replica_topic(COMMAND_TOPIC), self._on_command,
+            self.create_publisher(TrussState, replica_topic(STATE.name), LOOP_QOS), wait=True)
+        self.clock_pub = self.create_publisher(ClockMsg, replica_topic(CLOCK.name), CLOCK.qos)
+        self.create_subscription(ForceCommand, replica_topic(COMMAND.name), self._on_command,
                                  LOOP_QOS)
         self.state = TrussState(x=0.3, x_dot=0.0, force=0.0)
         self.clock_msg = ClockMsg()
@@ -390,7 +390,7 @@ class ReplicaPlant(Node):
 
     def _wait_for_peers(self) -> None:
         ready = (self.state_pub.get_subscription_count() >= self.expected_subscribers
-                 and self.count_publishers(replica_topic(COMMAND_TOPIC)) > 0)
+                 and self.count_publishers(replica_topic(COMMAND.name)) > 0)
         now = time.monotonic()
         if not ready:
             self.ready_since = None
@@ -463,12 +463,12 @@ class ReplicaController(Node):
         super().__init__('replica_controller')
         self.expected_subscribers = expected_subscribers
         self.command_pub = FlowControlledPublisher(
-            self.create_publisher(ForceCommand, replica_topic(COMMAND_TOPIC), LOOP_QOS),
+            self.create_publisher(ForceCommand, replica_topic(COMMAND.name), LOOP_QOS),
             wait=True)
         self.status_pub = FlowControlledPublisher(
-            self.create_publisher(ControllerStatus, replica_topic(STATUS_TOPIC), STATUS_QOS),
+            self.create_publisher(ControllerStatus, replica_topic(STATUS.name), STATUS.qos),
             wait=True)
-        self.create_subscription(TrussState, replica_topic(STATE_TOPIC), self._on_state,
+        self.create_subscription(TrussState, replica_topic(STATE.name), self._on_state,
                                  LATEST_QOS)
         self.command = ForceCommand(force=0.0)
         rules = [0.0] * REPLICA_FIXED_STATUS_RULES
@@ -533,12 +533,12 @@ class ReplicaRecorder(Node):
         self.last_state_ns: Optional[int] = None
         self.done = False
         for key, msg_type, topic, qos in (
-                ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),
-                ('status', ControllerStatus, STATUS_TOPIC, STATUS_QOS),
-                ('clock', ClockMsg, CLOCK_TOPIC, CLOCK_QOS)):
+                ('command', ForceCommand, COMMAND.name, LOOP_QOS),
+                ('status', ControllerStatus, STATUS.name, STATUS.qos),
+                ('clock', ClockMsg, CLOCK.name, CLOCK.qos)):
             self.create_subscription(msg_type, replica_topic(topic), self._counter(key), qos,
                                      raw=True)
-        self.create_subscription(TrussState, replica_topic(STATE_TOPIC), self._on_state,
+        self.create_subscription(TrussState, replica_topic(STATE.name), self._on_state,
                                  LOOP_QOS, raw=True)
 
     def _counter(self, key: str) -> Callable[[bytes], None]:

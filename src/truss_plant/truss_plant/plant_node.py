@@ -55,8 +55,8 @@ from truss_runtime.params import ParamSpec, pick
 from truss_runtime.spin import spin_node, StartupError
 from truss_runtime.rate_loop import RateLoop
 from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import (CLOCK_QOS, CLOCK_TOPIC, COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC,
-                                finite, FlowControlledPublisher, stamp_from_tau)
+from truss_runtime.contract import (CLOCK, COMMAND, STATE, finite, FlowControlledPublisher,
+                                    stamp_from_tau)
 from truss_runtime.watchdog import Watchdog
 
 
@@ -327,12 +327,13 @@ class TrussPlantNode(ManagedNode):
         adapter.write(p['safe_force'])
         self.stepping = STEPPING[p['time_mode']](self)
         self.state_pub = FlowControlledPublisher(
-            self.create_publisher(TrussState, STATE_TOPIC, LOOP_QOS),
+            self.create_publisher(TrussState, STATE.name, STATE.qos),
             wait=p['time_mode'] == 'lockstep')
-        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_QOS)
+        self.clock_pub = (self.create_publisher(ClockMsg, CLOCK.name, CLOCK.qos)
                           if p['publish_clock'] else None)
-        self.command_sub = self.create_subscription(ForceCommand, COMMAND_TOPIC,
-                                                    self.guarded(self._on_command), LOOP_QOS)
+        self.command_sub = self.create_subscription(ForceCommand, COMMAND.name,
+                                                    self.guarded(self._on_command),
+                                                    COMMAND.qos)
         length = f'{self.total_steps} steps' if self.total_steps else 'until shut down'
         self.get_logger().info(
             f"{p['time_mode']}: {type(adapter).__name__}, h = {self.h:.6g} tau, "
@@ -394,7 +395,7 @@ class TrussPlantNode(ManagedNode):
     def _wait_for_peers(self) -> None:
         ready = (self.state_pub.get_subscription_count() >= self.params['expected_subscribers']
                  and (self.params['expected_subscribers'] == 0
-                      or self.count_publishers(COMMAND_TOPIC) > 0))
+                      or self.count_publishers(COMMAND.name) > 0))
         now = time.monotonic()
         if not ready:
             self.ready_since = None

@@ -7,35 +7,37 @@ line of 80 ``=`` and ``MSG: pkg/Type``); messages ``cdr``; channel metadata
 hashes come from the ``rosbags`` type store, with this project's own types registered from
 the installed ``.msg`` files.
 
-The one mapping between rclpy QoS profiles and rosbag2's QoS records is here too: the
-recorder stores what publishers offered (:func:`offered_qos`), replay adapts to it
-(:func:`replay_qos`), info prints it (:func:`offers_from_yaml`).
+The one mapping between rclpy QoS profiles and rosbag2's QoS records is here too (the
+profiles themselves are those of :mod:`truss_runtime.contract`): the recorder stores what
+publishers offered (:func:`offered_qos`), replay adapts to it (:func:`replay_qos`), info
+prints it (:func:`offers_from_yaml`).
 """
 
 import glob
-import os
 from io import StringIO
+import os
 from typing import Dict, List, Sequence
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.rosbag2.metadata import (Qos, QosDurability, QosHistory, QosLiveliness,
-                                      QosReliability, QosTime, ReaderError, dump_qos_v9,
-                                      parse_qos)
+from rosbags.rosbag2.metadata import (
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+    ReaderError,
+    dump_qos_v9,
+    parse_qos,
+)
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from ruamel.yaml import YAML
 
 ROSBAG2_VERSION = 9   # the bag metadata version of ROS 2 Jazzy's rosbag2
 
-TRUSS_TOPIC_TYPES = {
-    '/truss/state': 'truss_msgs/msg/TrussState',
-    '/truss/force_command': 'truss_msgs/msg/ForceCommand',
-    '/truss/controller_status': 'truss_msgs/msg/ControllerStatus',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-}
-
 
 def truss_typestore(msg_dir: str = None):
-    """rosbags type store of ROS 2 Jazzy plus the truss_msgs types."""
+    """Return the rosbags type store of ROS 2 Jazzy plus the truss_msgs types."""
     if msg_dir is None:
         from ament_index_python.packages import get_package_share_directory
         msg_dir = os.path.join(get_package_share_directory('truss_msgs'), 'msg')
@@ -50,8 +52,11 @@ def truss_typestore(msg_dir: str = None):
 
 
 def type_hash(msgtype: str, definition: str) -> str:
-    """RIHS01 type description hash of ``msgtype`` from its full ros2msg ``definition``
-    (the schema text of a recording, nested types included), as rosbag2 records it."""
+    """Return the RIHS01 type description hash of ``msgtype``, as rosbag2 records it.
+
+    ``definition`` is its full ros2msg text (the schema text of a recording, nested types
+    included).
+    """
     store = get_typestore(Stores.EMPTY)
     store.register(get_types_from_msg(definition, msgtype))
     return store.hash_rihs01(msgtype)
@@ -72,7 +77,7 @@ def _yaml_dump(data) -> str:
 
 
 def qos(history: str, depth: int, reliability: str, durability: str) -> Qos:
-    """A rosbags Qos record (names as in rosbag2: keep_last, reliable, volatile, ...)."""
+    """Return a rosbags Qos record (names as in rosbag2: keep_last, reliable, volatile...)."""
     forever = QosTime(sec=9223372036, nsec=854775807)
     return Qos(history=QosHistory[history.upper()], depth=depth,
                reliability=QosReliability[reliability.upper()],
@@ -87,7 +92,7 @@ def offered_qos_yaml(profiles: Sequence[Qos]) -> str:
 
 
 def offers_from_yaml(text: str) -> List[Qos]:
-    """The Qos records of an ``offered_qos_profiles`` value ([] when empty or unparseable)."""
+    """Return the Qos records of an ``offered_qos_profiles`` value ([]: empty, unparseable)."""
     try:
         return list(parse_qos(text)) if text else []
     except (ReaderError, KeyError, TypeError, ValueError):

@@ -1,11 +1,20 @@
 """``mcap_recorder`` node: records the truss topics to one MCAP file per run.
 
-    ros2 run fuzzy_fl_controller recorder_node --ros-args -p output:=run.mcap
+    ros2 run truss_recording recorder_node --ros-args -p output:=run.mcap [-r __ns:=/rig_a]
 
 The file is what ``ros2 bag record -s mcap`` writes (see :mod:`mcap_format`), so
 ``ros2 bag play``/``info``, Foxglove and PlotJuggler open it. Messages are stored as the
 serialized bytes received (raw subscriptions, nothing re-encoded); log time = receive time
-of the node's clock, publish time = the message's header stamp (``/clock``: its time).
+of the node's clock, publish time = the message's header stamp (``/clock``: its time). The
+default ``topics`` are the contract's relative names, so a recorder in ``/rig_a`` records
+``/rig_a/truss/*`` (and ``/clock``).
+
+Run metadata: with ``run_parameters_file`` (the runner) that file, verbatim, is metadata
+``run_parameters`` and ``run_metadata`` is ``run``. Without it (a recording made by hand) the
+recorder reads the parameters of the plant and the controller of its namespace from the
+running nodes (:mod:`truss_recording.run_metadata`) as soon as both are up, and stores them
+as ``run_parameters``, with their time mode and the git revision in ``run``; so ``info`` and
+``recheck`` need no ``--params`` for it either.
 
 Durability: chunks of at most ``chunk_size`` bytes, and the open chunk is closed and the
 file flushed every ``flush_period`` seconds, so a recorder killed with SIGKILL loses at
@@ -24,46 +33,51 @@ local queue are written before the file is finished.
 import os
 import struct
 import time
-from typing import Optional
+from typing import Dict, Optional
 
-from rclpy.node import Node
-from rosgraph_msgs.msg import Clock as ClockMsg
-from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from mcap.writer import CompressionType, Writer
+from rclpy.node import Node
 
 from truss_recording import mcap_format
-from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
-from truss_runtime.spin import spin_node, StartupError
-from truss_runtime.ros_params import declare_validated
+from truss_recording.run_metadata import RunParameterReader
 from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import CLOCK_QOS, LOOP_QOS
+from truss_runtime.contract import (
+    LOOP_TOPICS,
+    RECORDED_TOPICS,
+    STATE,
+    Topic,
+    find_topic,
+    resolve,
+)
+from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
+from truss_runtime.provenance import git_revision
+from truss_runtime.ros_params import declare_validated
+from truss_runtime.spin import StartupError, spin_node
 from truss_runtime.status import STATUS_FILE, StatusFile
 
-MSG_CLASSES = {'truss_msgs/msg/TrussState': TrussState,
-               'truss_msgs/msg/ForceCommand': ForceCommand,
-               'truss_msgs/msg/ControllerStatus': ControllerStatus,
-               'rosgraph_msgs/msg/Clock': ClockMsg}
+RUN_PARAMETERS_PERIOD = 0.2    # wall seconds between looks for the loop nodes' parameters
+RUN_PARAMETERS_GRACE = 2.0     # on SIGINT/SIGTERM: wall seconds to finish a read under way
 
 
-def recorded_type(topic: str) -> Optional[str]:
-    """Message type of a recordable topic: a truss topic (in the default namespace or any
-    other, '/rig_a/truss/state'), or /clock; None for any other name."""
-    if topic in mcap_format.TRUSS_TOPIC_TYPES:
-        return mcap_format.TRUSS_TOPIC_TYPES[topic]
-    for name, msgtype in mcap_format.TRUSS_TOPIC_TYPES.items():
-        if name.startswith('/truss/') and topic.startswith('/') and topic.endswith(name):
-            return msgtype
-    return None
+def recorded_topic(name: str, namespace: str = '/') -> Optional[Topic]:
+    """Return the contract topic of a recordable name resolved in ``namespace``, or None.
+
+    Recordable: a truss topic (relative, 'truss/state', or resolved, '/rig_a/truss/state') or
+    /clock.
+    """
+    found = find_topic(resolve(name, namespace))
+    return found[0] if found is not None and found[0] in RECORDED_TOPICS else None
 
 
 RECORDER_PARAMS = [
     ParamSpec('output', STRING, '', 'MCAP file to write (default: '
               'truss_<wall time>.mcap in the working directory); must not exist.',
               read_only=True),
-    ParamSpec('topics', STRING_ARRAY, list(mcap_format.TRUSS_TOPIC_TYPES),
-              'Topics to record; any of ' + ', '.join(mcap_format.TRUSS_TOPIC_TYPES) + ', the '
-              'truss topics also in a namespace (e.g. /rig_a/truss/state).',
-              check=lambda t: len(t) > 0 and all(recorded_type(name) for name in t),
+    ParamSpec('topics', STRING_ARRAY, [t.name for t in RECORDED_TOPICS],
+              'Topics to record, relative ones in the namespace of the recorder; any of '
+              + ', '.join(t.name for t in RECORDED_TOPICS) + ', or a truss topic of another '
+              'namespace (e.g. /rig_a/truss/state).',
+              check=lambda t: len(t) > 0 and all(recorded_topic(name) for name in t),
               check_text='non-empty, each a truss topic', read_only=True),
     ParamSpec('chunk_size', INTEGER, 1 << 20, 'Largest MCAP chunk, bytes.',
               minimum=1024, maximum=1 << 30, read_only=True),
@@ -80,7 +94,9 @@ RECORDER_PARAMS = [
               'SIGINT/SIGTERM the recording is complete once it and the answer to the last '
               'lockstep request are recorded.', minimum=-1, read_only=True),
     ParamSpec('run_parameters_file', STRING, '', 'ROS parameter file of the run, stored '
-              "verbatim as metadata 'run_parameters'.", read_only=True),
+              "verbatim as metadata 'run_parameters' (empty: the parameters of the plant and "
+              "the controller of the recorder's namespace are read from the running nodes, "
+              "with the time mode and the git revision for metadata 'run').", read_only=True),
     ParamSpec('run_metadata', STRING_ARRAY, [''], "key=value pairs stored as metadata 'run' "
               '(e.g. time_mode, git revision).', read_only=True),
     STATUS_FILE,
@@ -93,7 +109,6 @@ _UINT32 = struct.Struct('<I')
 _UINT64 = struct.Struct('<Q')
 _CDR_LE = b'\x00\x01'                  # encapsulation: plain CDR, little endian
 _REQUEST_OFFSET = 40                   # TrussState.command_requested after step (5 x 8 bytes)
-_STEP_TOPICS = ('/truss/state', '/truss/force_command', '/truss/controller_status')
 
 
 def stamp_ns(data: bytes) -> int:
@@ -138,7 +153,6 @@ class McapRecorderNode(Node):
         self.writer = Writer(self.stream, chunk_size=p['chunk_size'],
                              compression=_COMPRESSION[p['compression']])
         self.writer.start(profile='ros2', library='truss-fuzzy-fl mcap_recorder')
-        self._write_run_metadata()
         self.schemas = {}
         self.channels = {}
         self.counts = {}
@@ -146,28 +160,72 @@ class McapRecorderNode(Node):
         self.first_ns = None
         self.last_ns = 0
         self.last_steps = {}            # topic -> step of the newest message with one
-        self.last_request = None        # step of the newest lockstep request recorded
+        self.last_request = {}          # namespace -> step of its newest lockstep request
         self.finished = False
-        for topic in p['topics']:
-            msgtype = recorded_type(topic)
-            qos = CLOCK_QOS if topic == '/clock' else LOOP_QOS
-            self.create_subscription(MSG_CLASSES[msgtype], topic,
-                                     lambda data, t=topic: self._on_message(t, data),
-                                     qos, raw=True)
+        self.topics: Dict[str, tuple] = {}      # resolved name -> (contract topic, namespace)
+        for name in p['topics']:
+            topic, resolved = recorded_topic(name), self.resolve_topic_name(name)
+            self.topics[resolved] = find_topic(resolved) or (topic, self.get_namespace())
+            self.create_subscription(topic.msg_class(), resolved,
+                                     lambda data, t=resolved: self._on_message(t, data),
+                                     topic.qos, raw=True)
         self.create_timer(p['flush_period'], self.writer.flush, clock=steady_clock())
-        self.get_logger().info(f"recording {', '.join(p['topics'])} to {path}")
+        self.run_reader = None
+        self._start_run_metadata()
+        self.get_logger().info(f"recording {', '.join(self.topics)} to {path}")
 
-    def _write_run_metadata(self) -> None:
+    # -------------------------------------------------------------- run metadata
+    def _user_run_metadata(self) -> dict:
+        return dict(item.split('=', 1) for item in self.params['run_metadata'] if '=' in item)
+
+    def _start_run_metadata(self) -> None:
+        """Write the runner's metadata now, or read the running nodes' parameters."""
         p = self.params
         if p['run_parameters_file']:
             with open(p['run_parameters_file'], encoding='utf-8') as f:
                 self.writer.add_metadata('run_parameters', {'yaml': f.read()})
-        pairs = dict(item.split('=', 1) for item in p['run_metadata'] if '=' in item)
-        if pairs:
-            self.writer.add_metadata('run', pairs)
+            if self._user_run_metadata():
+                self.writer.add_metadata('run', self._user_run_metadata())
+            return
+        self.run_reader = RunParameterReader(self, self.get_namespace())
+        self.run_timer = self.create_timer(RUN_PARAMETERS_PERIOD, self._read_run_parameters,
+                                           clock=steady_clock())
 
+    def _read_run_parameters(self) -> None:
+        if self.run_reader is None or not self.run_reader.poll() or self.finished:
+            return
+        self.writer.add_metadata('run_parameters', {'yaml': self.run_reader.run_parameters()})
+        self.writer.add_metadata('run', {**self.run_reader.run(), **self._user_run_metadata()})
+        nodes = self.run_reader.nodes()
+        self.run_reader = None
+        self.destroy_timer(self.run_timer)
+        self.status.update(run_parameters=nodes)
+        self.get_logger().info(f"run parameters read from {', '.join(nodes)}")
+
+    def _finish_run_metadata(self, executor) -> None:
+        """Complete a read of the run parameters under way before the file is finished.
+
+        At most RUN_PARAMETERS_GRACE; if it does not complete, 'run' is stored without them.
+        """
+        if self.run_reader is None:
+            return
+        if self.run_reader.all_found:
+            deadline = time.monotonic() + RUN_PARAMETERS_GRACE
+            while self.run_reader is not None and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+        if self.run_reader is None:
+            return
+        found = ', '.join(self.run_reader.nodes()) or 'no plant or controller'
+        self.get_logger().warn(
+            f"no run parameters recorded ({found} found in namespace {self.get_namespace()}): "
+            'give --params to the offline tools')
+        self.writer.add_metadata('run', {'git_revision': git_revision(),
+                                         **self._user_run_metadata()})
+        self.run_reader = None
+
+    # -------------------------------------------------------------- messages
     def _channel(self, topic: str) -> int:
-        msgtype = recorded_type(topic)
+        msgtype = self.topics[topic][0].type_name
         if msgtype not in self.schemas:
             self.schemas[msgtype] = self.writer.register_schema(
                 msgtype, 'ros2msg', mcap_format.schema_text(self.store, msgtype).encode())
@@ -188,36 +246,41 @@ class McapRecorderNode(Node):
         self.writer.add_message(channel, log_time=now, data=data, publish_time=stamp_ns(data),
                                 sequence=self.sequence)
         self.counts[topic] += 1
-        if topic in _STEP_TOPICS:
+        kind, namespace = self.topics[topic]
+        if kind in LOOP_TOPICS:
             parsed = loop_step(data)
             if parsed is not None:
                 step, offset = parsed
                 self.last_steps[topic] = max(step, self.last_steps.get(topic, -1))
-                if topic == '/truss/state' and data[offset + _REQUEST_OFFSET]:
-                    self.last_request = step
+                if kind == STATE and data[offset + _REQUEST_OFFSET]:
+                    self.last_request[namespace] = step
         if self.first_ns is None:
             self.first_ns = now
         self.last_ns = now
 
     def still_expected(self) -> list:
-        """What the recorded topics may still bring: one line per incomplete topic.
+        """Return what the recorded topics may still bring: one line per incomplete topic.
 
         A topic is complete when no publisher of it is left, or when ``last_step`` is known
         and its last message is recorded: the state of ``last_step``; for commands and status
-        the answer to the last lockstep request (a realtime run has none: its controller
-        publishes until it is stopped); /clock with the states.
+        the answer to the last lockstep request of their namespace (a realtime run has none:
+        its controller publishes until it is stopped); /clock with the states.
         """
         last_step = self.params['last_step']
-        state_done = last_step >= 0 and self.last_steps.get('/truss/state', -1) >= last_step
+        states_done = {namespace: last_step >= 0 and self.last_steps.get(name, -1) >= last_step
+                       for name, (kind, namespace) in self.topics.items() if kind == STATE}
+        all_states_done = bool(states_done) and all(states_done.values())
         pending = []
-        for topic in self.params['topics']:
-            if topic == '/truss/state':
+        for topic, (kind, namespace) in self.topics.items():
+            state_done = states_done.get(namespace, False)
+            request = self.last_request.get(namespace)
+            if kind == STATE:
                 done = state_done
-            elif topic in _STEP_TOPICS:
-                done = (state_done and self.last_request is not None
-                        and self.last_steps.get(topic, -1) >= self.last_request)
+            elif kind in LOOP_TOPICS:
+                done = (state_done and request is not None
+                        and self.last_steps.get(topic, -1) >= request)
             else:
-                done = state_done          # /clock goes with the states
+                done = all_states_done         # /clock goes with the states
             publishers = 0 if done else self.count_publishers(topic)
             if done or publishers == 0:
                 continue
@@ -225,10 +288,10 @@ class McapRecorderNode(Node):
                     f'{self.counts.get(topic, 0)} recorded')
             if topic in self.last_steps:
                 line += f', last step {self.last_steps[topic]}'
-            if topic == '/truss/state' and last_step >= 0:
+            if kind == STATE and last_step >= 0:
                 line += f' of {last_step}'
-            elif topic in _STEP_TOPICS and state_done and self.last_request is not None:
-                line += f' (the last request was step {self.last_request})'
+            elif kind in LOOP_TOPICS and state_done and request is not None:
+                line += f' (the last request was step {request})'
             pending.append(line)
         return pending
 
@@ -236,8 +299,10 @@ class McapRecorderNode(Node):
         """On SIGINT/SIGTERM: take what is on its way until nothing more can come.
 
         Ends when :meth:`still_expected` is empty, or after ``drain_limit`` seconds (then it
-        warns with what was still expected); then takes what is already queued locally.
+        warns with what was still expected); then takes what is already queued locally. A
+        read of the run parameters under way is completed first.
         """
+        self._finish_run_metadata(executor)
         limit = self.params['drain_limit']
         if limit <= 0.0:
             return
@@ -278,9 +343,13 @@ class McapRecorderNode(Node):
         """Write the rosbag2 record, statistics and summary; close the file."""
         if self.finished:
             return
+        if self.run_reader is not None:      # ended without a drain (e.g. a shutdown)
+            self.writer.add_metadata('run', {'git_revision': git_revision(),
+                                             **self._user_run_metadata()})
+            self.run_reader = None
         self.finished = True
-        topics = [{'name': t, 'type': recorded_type(t), 'qos': offered,
-                   'type_hash': self.store.hash_rihs01(recorded_type(t)),
+        topics = [{'name': t, 'type': self.topics[t][0].type_name, 'qos': offered,
+                   'type_hash': self.store.hash_rihs01(self.topics[t][0].type_name),
                    'count': self.counts[t]} for t, (_, offered) in self.channels.items()]
         self.writer.add_metadata('rosbag2', {
             'serialized_metadata': mcap_format.rosbag2_serialized_metadata(
@@ -298,7 +367,7 @@ class McapRecorderNode(Node):
 
 
 def main(args=None) -> int:
-    """Entry point of ``ros2 run fuzzy_fl_controller recorder_node``."""
+    """Entry point of ``ros2 run truss_recording recorder_node``."""
     return spin_node(McapRecorderNode, 'mcap_recorder', args)
 
 

@@ -1,5 +1,6 @@
-"""The MCAP player: a recorded run (MCAP) played back onto its ROS topics, as rosbag2_py's
-Player under ``ros2 bag play`` (``scripts/replay`` is the command).
+"""The MCAP player: a recorded run (MCAP) played back onto its ROS topics.
+
+As rosbag2_py's Player under ``ros2 bag play`` (``scripts/replay`` is the command).
 
 The ``mcap_player`` node (:class:`McapPlayer`) republishes every message with its recorded
 timing (log-time deltas scaled by 1/rate), publishing the serialized bytes straight from the
@@ -14,13 +15,11 @@ offset, delay, wait for all acked) plus wait for subscribers; ``scripts/replay``
 """
 
 from dataclasses import dataclass
-import importlib
 import signal
 import time
 from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import rclpy
-from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -28,8 +27,9 @@ from rclpy.signals import SignalHandlerOptions
 
 from truss_recording import mcap_format
 from truss_recording.reader import McapFile, McapReadError
+from truss_runtime import contract
+from truss_runtime.contract import CLOCK, LOOP_QOS, FlowControlledPublisher
 from truss_runtime.spin import raise_keyboard_interrupt
-from truss_runtime.contract import CLOCK_QOS, CLOCK_TOPIC, LOOP_QOS
 
 PUBLISH_GIVE_UP = 60.0    # seconds a message may wait for a full writer history
 
@@ -52,18 +52,19 @@ class ChannelInfo:
 
 
 def message_class(msgtype: str):
-    """The installed Python class of ``pkg/msg/Type``, as ``ros2 bag play`` resolves it."""
-    pkg, _, name = msgtype.replace('/msg/', '/').partition('/')
+    """Return the installed class of ``pkg/msg/Type`` (ReplayError if it is not installed)."""
     try:
-        return getattr(importlib.import_module(f'{pkg}.msg'), name)
+        return contract.message_class(msgtype)
     except (ImportError, AttributeError):
         raise ReplayError(f"message type '{msgtype}' is not installed (source "
                           'scripts/env.sh or install/setup.bash)') from None
 
 
 def publisher_qos(offered_yaml: Optional[str]) -> QoSProfile:
-    """QoS for replaying a channel (:func:`truss_recording.mcap_format.replay_qos`);
-    without usable offers the truss topics' LOOP_QOS (keep all), which never drops one."""
+    """Return the QoS for replaying a channel (:func:`~truss_recording.mcap_format.replay_qos`).
+
+    Without usable offers: the truss topics' LOOP_QOS (keep all), which never drops one.
+    """
     return mcap_format.replay_qos(offered_yaml or '', LOOP_QOS)
 
 
@@ -129,7 +130,7 @@ class PlayOptions:
 
 
 def select_topics(recording: Recording, options: PlayOptions) -> List[str]:
-    """The topics to replay; an unknown topic raises ReplayError."""
+    """Return the topics to replay; an unknown topic raises ReplayError."""
     recorded = sorted(recording.channels)
     if options.topics:
         unknown = [t for t in options.topics if t not in recording.channels]
@@ -139,8 +140,8 @@ def select_topics(recording: Recording, options: PlayOptions) -> List[str]:
         topics = list(dict.fromkeys(options.topics))
     else:
         topics = recorded
-    if options.clock_hz is not None and CLOCK_TOPIC in topics:
-        topics.remove(CLOCK_TOPIC)    # --clock publishes the playback time instead
+    if options.clock_hz is not None and CLOCK.name in topics:
+        topics.remove(CLOCK.name)     # --clock publishes the playback time instead
     return topics
 
 
@@ -153,18 +154,19 @@ class McapPlayer(Node):
         self.options = options
         self.topics = select_topics(recording, options)
         self.publishers_by_topic = {
-            t: self.create_publisher(message_class(recording.channels[t].msgtype), t,
-                                     recording.channels[t].qos)
+            t: FlowControlledPublisher(
+                self.create_publisher(message_class(recording.channels[t].msgtype), t,
+                                      recording.channels[t].qos),
+                wait=True, give_up_after=PUBLISH_GIVE_UP)
             for t in self.topics}
         self.clock_pub = None
         if options.clock_hz is not None:
             from rosgraph_msgs.msg import Clock
             self.clock_class = Clock
-            self.clock_pub = self.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+            self.clock_pub = self.create_publisher(Clock, CLOCK.name, CLOCK.qos)
         self.start_ns = recording.start_ns + int(round(options.start_offset * 1e9))
         self.published = 0
         self.clock_published = 0
-        self.publish_retries = 0
 
     def wait_for_subscribers(self) -> None:
         """Block until every replayed topic has the requested number of subscriptions."""
@@ -185,24 +187,22 @@ class McapPlayer(Node):
         self.clock_pub.publish(msg)
         self.clock_published += 1
 
-    def _publish(self, publisher, data: bytes) -> None:
+    @property
+    def publish_retries(self) -> int:
+        """Publishes offered again because a writer's history was full."""
+        return sum(p.retries for p in self.publishers_by_topic.values())
+
+    def _publish(self, publisher: FlowControlledPublisher, data: bytes) -> None:
         """Publish serialized ``data``; offer it again while the writer's history is full.
 
         A reliable KEEP_ALL writer whose subscriber lags fails a publish after its blocking
         time: playback then waits for the subscriber rather than lose the message.
         """
-        deadline = None
-        while True:
-            try:
-                publisher.publish(data)
-                return
-            except _rclpy.RCLError:
-                now = time.monotonic()
-                deadline = deadline or now + PUBLISH_GIVE_UP
-                if now > deadline:
-                    raise ReplayError(f'{publisher.topic_name}: a publish kept failing for '
-                                      f'{PUBLISH_GIVE_UP:g} s (subscriber stuck?)') from None
-                self.publish_retries += 1
+        try:
+            publisher.publish(data)
+        except _rclpy.RCLError:
+            raise ReplayError(f'{publisher.topic_name}: a publish kept failing for '
+                              f'{PUBLISH_GIVE_UP:g} s (subscriber stuck?)') from None
 
     def play_once(self) -> None:
         """One pass over the recording from the start offset."""
@@ -256,9 +256,9 @@ class McapPlayer(Node):
         ms = self.options.wait_for_all_acked_ms
         if ms < 0:
             return True
-        timeout = Duration(nanoseconds=-1) if ms == 0 else Duration(nanoseconds=ms * 10**6)
-        ok = all(p.wait_for_all_acked(timeout) for t, p in self.publishers_by_topic.items()
-                 if self.recording.channels[t].qos.reliability == ReliabilityPolicy.RELIABLE)
+        reliable = [p for t, p in self.publishers_by_topic.items()
+                    if self.recording.channels[t].qos.reliability == ReliabilityPolicy.RELIABLE]
+        ok = contract.wait_for_all_acked(reliable, None if ms == 0 else ms / 1000.0)
         if not ok:
             self.get_logger().warn(f'not every message was acknowledged within {ms} ms')
         return ok

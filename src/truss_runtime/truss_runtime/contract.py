@@ -1,11 +1,15 @@
-"""The topic contract between plant, controller, recorder and tools: names, types, QoS,
-stamps, and the publisher that survives a slow subscriber.
+"""The topic contract between plant, controller, recorder and tools.
 
-Names are relative (as in ros2/demos), so ``--ros-args -r __ns:=/rig_a`` moves a
-plant-controller pair to ``/rig_a/truss/...``; in the default namespace they are
-``/truss/...``. ``/clock`` and ``/diagnostics`` stay absolute, as the ROS conventions want.
+Names, types, QoS, stamps, the acknowledgment wait, and the publisher that survives a slow
+subscriber.
 
-QoS, and why (see the README's topic contract):
+Each topic is one :class:`Topic`. Its name is relative (as in ros2/demos), so
+``--ros-args -r __ns:=/rig_a`` moves a plant-controller pair to ``/rig_a/truss/...``; in the
+default namespace they are ``/truss/...``. ``/clock`` and ``/diagnostics`` stay absolute, as
+the ROS conventions want. :func:`resolve` builds a resolved name, :func:`find_topic` tells the
+contract topic and namespace of one.
+
+Every QoS profile of the project is defined here, and why (see the README's topic contract):
 
 * ``truss/state``, ``truss/force_command``, ``truss/controller_status``: RELIABLE,
   KEEP_ALL, VOLATILE (``LOOP_QOS``): in lockstep a lost sample stalls the handshake and a
@@ -13,23 +17,24 @@ QoS, and why (see the README's topic contract):
   backpressure (lockstep) or a counted drop (realtime). Volatile: a late joiner must never
   act on an old state or force.
 * the controller's state subscription: RELIABLE, KEEP_LAST 1 (``LATEST_QOS``).
-* ``/clock``: RELIABLE, KEEP_LAST 1; only the newest time matters.
-* ``/diagnostics``: the default depth 10, as diagnostic_aggregator and rqt expect.
+* ``/clock``: RELIABLE, KEEP_LAST 1 (``CLOCK_QOS``); only the newest time matters.
+* ``/diagnostics``: KEEP_LAST 10 (``DIAGNOSTICS_QOS``), as diagnostic_aggregator and rqt
+  expect.
+* readers that must never slow a publisher down, best effort: the live view's relay
+  (``RELAY_QOS``, depth 100: a short stall) and the plant check's reader of a plant that
+  only offers best effort (``MONITOR_QOS``, depth 1000).
 """
 
+from dataclasses import dataclass, field
+import importlib
 import math
 import time
+from typing import Iterable, Optional, Tuple, Union
 
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-STATE_TOPIC = 'truss/state'
-COMMAND_TOPIC = 'truss/force_command'
-STATUS_TOPIC = 'truss/controller_status'
-CLOCK_TOPIC = '/clock'
-DIAGNOSTICS_TOPIC = '/diagnostics'
 
 LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                       reliability=ReliabilityPolicy.RELIABLE,
@@ -37,10 +42,121 @@ LOOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL,
 LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-STATUS_QOS = LOOP_QOS
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+RELAY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+
+def message_class(type_name: str):
+    """Return the installed Python class of a ROS type name (``truss_msgs/msg/TrussState``).
+
+    Raises ImportError when the package is not installed, AttributeError when it has no such
+    type.
+    """
+    package, _, name = type_name.replace('/msg/', '/').partition('/')
+    return getattr(importlib.import_module(f'{package}.msg'), name)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract.
+
+    ``name`` is relative to the node's namespace (``truss/state``) or absolute for the global
+    topics (``/clock``); ``type_name`` is the ROS type name (``truss_msgs/msg/TrussState``);
+    ``qos`` is the profile its publishers offer and its recorders subscribe with.
+    """
+
+    name: str
+    type_name: str
+    qos: QoSProfile = field(compare=False, hash=False, repr=False)
+
+    @property
+    def is_global(self) -> bool:
+        """Whether the name is absolute (``/clock``, ``/diagnostics``)."""
+        return self.name.startswith('/')
+
+    def resolve(self, namespace: str = '/') -> str:
+        """Return the name resolved in ``namespace`` (``/rig_a``: ``/rig_a/truss/state``)."""
+        return resolve(self.name, namespace)
+
+    def msg_class(self):
+        """Return the message class of the topic (imported on first use)."""
+        return message_class(self.type_name)
+
+
+STATE = Topic('truss/state', 'truss_msgs/msg/TrussState', LOOP_QOS)
+COMMAND = Topic('truss/force_command', 'truss_msgs/msg/ForceCommand', LOOP_QOS)
+STATUS = Topic('truss/controller_status', 'truss_msgs/msg/ControllerStatus', LOOP_QOS)
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK_QOS)
+DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS)
+
+LOOP_TOPICS = (STATE, COMMAND, STATUS)       # one publisher each, a step index in each message
+RECORDED_TOPICS = LOOP_TOPICS + (CLOCK,)     # what a run's recording holds
+TOPICS = RECORDED_TOPICS + (DIAGNOSTICS,)
+
+
+def resolve(name: str, namespace: str = '/') -> str:
+    """``name`` resolved in ``namespace``: an absolute name as it is, a relative one under it.
+
+    >>> resolve('truss/state', '/rig_a'), resolve('/clock', '/rig_a')
+    ('/rig_a/truss/state', '/clock')
+    """
+    if name.startswith('/'):
+        return name
+    return namespace.rstrip('/') + '/' + name
+
+
+def find_topic(resolved_name: str) -> Optional[Tuple[Topic, str]]:
+    """(contract topic, namespace) of a resolved name, or None for a name not in the contract.
+
+    ``'/rig_a/truss/state'`` -> (STATE, ``'/rig_a'``); ``'/truss/state'`` -> (STATE, ``'/'``);
+    ``'/clock'`` -> (CLOCK, ``'/'``).
+    """
+    for topic in TOPICS:
+        if topic.is_global:
+            if resolved_name == topic.name:
+                return topic, '/'
+        elif resolved_name.startswith('/') and resolved_name.endswith('/' + topic.name):
+            return topic, resolved_name[:-len(topic.name) - 1] or '/'
+    return None
+
+
+def wait_for_all_acked(publishers: Union[object, Iterable], seconds: Optional[float]) -> bool:
+    """Wait until the reliable subscribers acknowledged every sample; True if they all have.
+
+    ``publishers``: one rclpy publisher (or :class:`FlowControlledPublisher`) or several,
+    each its own writer; every matched reliable subscriber of each must acknowledge.
+
+    ``seconds`` (wall) bounds the whole wait, shared by the publishers; None waits without
+    end; 0 or less answers False at once ("not known to be acknowledged"). For a writer about
+    to be destroyed: one destroyed at once takes the samples a slow reader has not yet taken
+    with it. Readers acknowledge in answer to the writer's periodic heartbeat: every 50 ms
+    with the project's config/fastdds_profiles.xml, every 3 s with Fast DDS's default (then a
+    wait of under 3 s runs out).
+    """
+    if seconds is not None and seconds <= 0.0:
+        return False
+    if hasattr(publishers, 'wait_for_all_acked'):
+        publishers = [publishers]
+    deadline = None if seconds is None else time.monotonic() + seconds
+    for publisher in publishers:
+        if isinstance(publisher, FlowControlledPublisher):
+            publisher = publisher.publisher
+        if deadline is None:
+            timeout = Duration(nanoseconds=-1)
+        else:
+            timeout = Duration(nanoseconds=max(int((deadline - time.monotonic()) * 1e9), 0))
+        if not publisher.wait_for_all_acked(timeout):
+            return False
+    return True
 
 
 class FlowControlledPublisher:
@@ -49,7 +165,8 @@ class FlowControlledPublisher:
     When a subscriber (a recorder, say) lags so far that the writer's history is full, the
     middleware's publish fails after its blocking time. With ``wait`` (lockstep) the sample
     is offered again until it goes out: the loop runs at the pace of its slowest reader and
-    loses nothing. Without (realtime) the sample is dropped and counted in ``dropped``.
+    loses nothing; after ``give_up_after`` wall seconds of failures the error is raised.
+    Without (realtime) the sample is dropped and counted in ``dropped``.
     """
 
     def __init__(self, publisher, wait: bool, give_up_after: float = 60.0):
@@ -60,7 +177,7 @@ class FlowControlledPublisher:
         self.retries = 0
 
     def publish(self, msg) -> bool:
-        """Publish ``msg``; False if it was dropped."""
+        """Publish ``msg`` (a message or its serialized bytes); False if it was dropped."""
         deadline = None
         while True:
             try:
@@ -76,22 +193,18 @@ class FlowControlledPublisher:
                     raise
                 self.retries += 1
 
+    @property
+    def topic_name(self) -> str:
+        """Resolved name of the underlying publisher's topic."""
+        return self.publisher.topic_name
+
     def get_subscription_count(self) -> int:
-        """Matched subscriptions of the underlying publisher."""
+        """Return the number of matched subscriptions of the underlying publisher."""
         return self.publisher.get_subscription_count()
 
-    def wait_for_all_acked(self, seconds: float) -> bool:
-        """Wait at most ``seconds`` (wall) until every matched reliable subscriber has
-        acknowledged every sample published; True if they all have.
-
-        For a writer about to be destroyed: one destroyed at once takes the samples a slow
-        reader has not yet taken with it. Readers acknowledge in answer to the writer's
-        periodic heartbeat: every 50 ms with the project's config/fastdds_profiles.xml, every
-        3 s with Fast DDS's default (then a wait of under 3 s runs out).
-        """
-        if seconds <= 0.0:
-            return False
-        return self.publisher.wait_for_all_acked(Duration(nanoseconds=int(seconds * 1e9)))
+    def wait_for_all_acked(self, seconds: Optional[float]) -> bool:
+        """:func:`wait_for_all_acked` for this publisher."""
+        return wait_for_all_acked(self, seconds)
 
 
 def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
@@ -110,5 +223,5 @@ def stamp_to_ns(stamp: Time) -> int:
 
 
 def finite(*values: float) -> bool:
-    """True if every value is a finite number."""
+    """Return True if every value is a finite number."""
     return all(math.isfinite(v) for v in values)

@@ -6,7 +6,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import DIAGNOSTICS_TOPIC
+from truss_runtime.contract import DIAGNOSTICS
 from truss_runtime.status import StatusFile
 
 
@@ -31,7 +31,8 @@ class CounterDiagnostics:
         self.live = live
         self.status = status
         self.fault: Optional[str] = None
-        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS.name,
+                                                DIAGNOSTICS.qos)
         node.create_timer(period, self.publish, clock=steady_clock())
 
     def publish(self) -> None:

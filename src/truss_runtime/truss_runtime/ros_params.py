@@ -22,6 +22,14 @@ _ROS_TYPES = {DOUBLE: ParameterType.PARAMETER_DOUBLE,
 _ROS_OWN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
 
 
+def is_ros_own(name: str) -> bool:
+    """Return True for a parameter of ROS itself (``use_sim_time``, ``qos_overrides.*``).
+
+    Every rclpy node has them (or rclpy reads them); they are not among a node's specs.
+    """
+    return name in _ROS_OWN_PARAMETERS or name.startswith('qos_overrides.')
+
+
 def descriptor(spec: ParamSpec, read_only: Optional[bool] = None) -> ParameterDescriptor:
     """ParameterDescriptor for ``spec``: description, accepted values, range, read-only.
 
@@ -54,8 +62,7 @@ def declare_validated(node: Node, specs: Sequence[ParamSpec],
     """
     known = {spec.name for spec in specs}
     unknown = sorted(name for name in node._parameter_overrides  # the node's --params-file
-                     if name not in known and name not in _ROS_OWN_PARAMETERS
-                     and not name.startswith('qos_overrides.'))
+                     if name not in known and not is_ros_own(name))
     if unknown:
         raise StartupError(f"unknown parameter '{unknown[0]}' for node {node.get_name()}; "
                            'known: ' + ', '.join(sorted(known)))

@@ -22,7 +22,9 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 from truss_msgs.msg import ForceCommand, TrussState
+from truss_runtime.contract import COMMAND, STATE
 
 H = math.pi / (1000.0 * 0.5)        # config/paper.yaml: pi / (plant_rate_factor omega)
 DECIMATION = 5                      # plant_rate_factor / control_rate_factor
@@ -40,11 +42,11 @@ class BrokenPlant(Node):
         reliability = (ReliabilityPolicy.BEST_EFFORT if 'qos' in faults
                        else ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(
-            TrussState, '/truss/state',
+            TrussState, STATE.name,
             QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=reliability,
                        durability=DurabilityPolicy.VOLATILE))
         self.create_subscription(
-            ForceCommand, '/truss/force_command', self._on_command,
+            ForceCommand, COMMAND.name, self._on_command,
             QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE))
         self.step = 0
@@ -57,7 +59,7 @@ class BrokenPlant(Node):
 
     def _wait_for_peers(self) -> None:
         ready = (self.pub.get_subscription_count() >= 1
-                 and self.count_publishers('/truss/force_command') >= 1)
+                 and self.count_publishers(COMMAND.name) >= 1)
         self.ready_ticks = self.ready_ticks + 1 if ready else 0
         if self.ready_ticks >= 20:    # 0.2 s settle, as the simulated plant
             self.gate.cancel()

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from conftest import PAPER_YAML, ROOT, report_failed_attempt
+from truss_runtime.contract import COMMAND, STATE
 
 CLAUSES = ['topic types', 'qos', 'rate', 'jitter', 'monotonic', 'command response',
            'handshake']
@@ -33,6 +34,22 @@ def verdicts(report):
     return {c['name']: c['passed'] for c in report['clauses']}
 
 
+def check_realtime_plant(tmp_path, *args):
+    """Run check_plant against a realtime plant; (exit code, report, output) of the last try.
+
+    A window where only the timing clauses failed (the machine's load) is measured once more,
+    the failed attempt reported (a RetriedAttempt warning).
+    """
+    attempts = 2
+    for attempt in range(1, attempts + 1):
+        code, report, out = check_plant(tmp_path, *args)
+        failed = [name for name, ok in verdicts(report).items() if not ok] if report else None
+        if attempt == attempts or not failed or not set(failed) <= TIMING_CLAUSES:
+            return code, report, out
+        measured = {c['name']: c['measured'] for c in report['clauses'] if not c['passed']}
+        report_failed_attempt('realtime check_plant', attempt, attempts, str(measured))
+
+
 def test_simulated_plant_conforms_in_lockstep(node_processes, tmp_path):
     node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                    '-p', 'expected_subscribers:=1')
@@ -55,24 +72,64 @@ def test_simulated_plant_conforms_in_realtime(node_processes, tmp_path):
     # cores: a stalled tick of the plant is caught up with two states at once, |dt - period|
     # = one period. 1.5 periods tolerates such bursts, not longer stalls; the default
     # bound itself is tested on synthetic arrivals below.
-    args = ('--set', "/**.time_mode='realtime'",
-            '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}',
-            '--max-jitter-us', '15000')
-    # Only the timing clauses depend on the machine's load: a window where they alone fail
-    # is measured once more, and the failed attempt is reported (a RetriedAttempt warning).
-    attempts = 2
-    for attempt in range(1, attempts + 1):
-        code, report, out = check_plant(tmp_path, *args)
-        failed = [name for name, ok in verdicts(report).items() if not ok] if report else None
-        if attempt == attempts or not failed or not set(failed) <= TIMING_CLAUSES:
-            break
-        measured = {c['name']: c['measured'] for c in report['clauses'] if not c['passed']}
-        report_failed_attempt('realtime check_plant', attempt, attempts, str(measured))
+    code, report, out = check_realtime_plant(
+        tmp_path, '--set', "/**.time_mode='realtime'",
+        '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}', '--max-jitter-us', '15000')
     assert code == 0, out
     assert report['mode'] == 'realtime', out
     assert all(verdicts(report).values()), out
     rate = next(c for c in report['clauses'] if c['name'] == 'rate')
     assert rate['requirement'].startswith('100 Hz')
+
+
+def test_a_realtime_plant_conforms_with_the_mode_found_from_its_states(node_processes,
+                                                                     tmp_path):
+    """Check a realtime plant_node with --mode auto and the default config/paper.yaml.
+
+    The file says lockstep: every clause, the stamps' time base included, uses the mode found
+    from the states.
+    """
+    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                   '-p', 'expected_subscribers:=1', '-p', 'time_mode:=realtime')
+    # 1.5 periods of the paper's rate (h = pi/500 s): as above, bursts of a loaded machine
+    code, report, out = check_realtime_plant(tmp_path, '--duration', '3', '--max-jitter-us',
+                                             repr(1.5 * math.pi / 500 * 1e6))
+    assert code == 0, out
+    assert report['mode'] == 'realtime' and report['timing']['time_mode'] == 'lockstep', out
+    monotonic = next(c for c in report['clauses'] if c['name'] == 'monotonic')
+    assert monotonic['passed'] and 'stamps off wall time' in monotonic['measured'], out
+    assert 'note: the parameter file says time_mode lockstep' in out
+
+
+@pytest.mark.parametrize('namespace_args', [
+    ('--namespace', '/rig_a'),
+    ('--ros-args', '-r', '__ns:=/rig_a'),
+])
+def test_a_plant_in_a_namespace_is_checked_there(node_processes, tmp_path, namespace_args):
+    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                   '-r', '__ns:=/rig_a', '-p', 'expected_subscribers:=1')
+    code, report, out = check_plant(tmp_path, '--duration', '2', *namespace_args)
+    assert code == 0, out
+    assert report['mode'] == 'lockstep' and report['namespace'] == '/rig_a', out
+    assert all(verdicts(report).values()), out
+    types = next(c for c in report['clauses'] if c['name'] == 'topic types')
+    assert types['measured'].startswith(f"{STATE.resolve('/rig_a')}: {STATE.type_name} "
+                                        '(1 publisher(s): /rig_a/truss_plant)'), out
+
+
+def test_the_default_namespace_is_not_a_namespaced_plant(node_processes, tmp_path):
+    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
+                   '-r', '__ns:=/rig_a', '-p', 'expected_subscribers:=1')
+    code, report, out = check_plant(tmp_path, '--timeout', '2')
+    assert code == 1 and not any(verdicts(report).values()), out
+    assert f'no publisher on {STATE.resolve()} within 2 s' in out
+
+
+def test_the_namespace_is_given_once(tmp_path):
+    code, report, out = check_plant(tmp_path, '--namespace', '/rig_a',
+                                    '--ros-args', '-r', '__ns:=/rig_b')
+    assert code == 2 and report is None
+    assert 'give the namespace once' in out
 
 
 @pytest.mark.parametrize('faults, failing', [
@@ -100,15 +157,15 @@ def test_no_plant_fails_every_clause(tmp_path):
     code, report, out = check_plant(tmp_path, '--timeout', '1')
     assert code == 1, out
     assert not any(verdicts(report).values())
-    assert 'no publisher on /truss/state within 1 s' in out
+    assert f'no publisher on {STATE.resolve()} within 1 s' in out
 
 
 def test_refuses_to_run_next_to_a_controller(ros_node, tmp_path):
     from truss_msgs.msg import ForceCommand
-    ros_node.create_publisher(ForceCommand, '/truss/force_command', 10)
+    ros_node.create_publisher(ForceCommand, COMMAND.name, 10)
     code, report, out = check_plant(tmp_path, '--timeout', '3')
     assert code == 2 and report is None
-    assert '/test_probe publishes /truss/force_command: stop the controller first' in out
+    assert f'/test_probe publishes {COMMAND.resolve()}: stop the controller first' in out
 
 
 @pytest.mark.parametrize('args, message', [
@@ -119,6 +176,8 @@ def test_refuses_to_run_next_to_a_controller(ros_node, tmp_path):
     (['--set', 'truss_plant.plant_rate_factor=999.0'],
      'plant_rate_factor / control_rate_factor = 999 / 200'),
     (['--params', '/nonexistent.yaml'], 'cannot read parameter file /nonexistent.yaml'),
+    (['--ros-args', '-r', '__ns:=bad-ns'], 'bad ROS arguments'),
+    (['--namespace', '/'], "argument --namespace: '/' is not a namespace"),
 ])
 def test_bad_usage_exits_2_naming_the_problem(tmp_path, args, message):
     code, report, out = check_plant(tmp_path, *args)
@@ -135,8 +194,8 @@ def test_help_says_no_controller_may_run():
 
 def _realtime_observation(intervals_us):
     """A realtime Observation whose states arrive after the given intervals."""
-    from truss_plant.check_plant import Observation
     from truss_msgs.msg import TrussState
+    from truss_plant.check_plant import Observation
     t = [10**18]
     for dt in intervals_us:
         t.append(t[-1] + int(dt * 1000))

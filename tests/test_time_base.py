@@ -107,14 +107,17 @@ def test_check_plant_stamp_clause_follows_the_time_base():
     sent = [wall0 + int(k * H * 1e9) + 30_000 * (k % 3) for k in range(200)]
     wall_stamps = [s - 50_000 for s in sent]                  # taken 50 us before the write
     obs = observation(wall_stamps, sent)
-    assert stamp_basis(obs, timing) == 'wall'
+    assert stamp_basis(obs) == 'wall'
     clause = clause_monotonic(obs, timing)
     assert clause.passed, clause.measured
+    file_says_lockstep = Timing(h=H, decimation=5, seconds_per_tau=1.0, time_mode='lockstep',
+                                lockstep_timeout=1.0)
+    assert clause_monotonic(obs, file_says_lockstep).passed    # the observed mode decides
     late = [s + (30_000_000 if k >= 100 else 0)               # increasing, 30 ms off
             for k, s in enumerate(wall_stamps)]
     clause = clause_monotonic(observation(late, sent), timing)
     assert not clause.passed and 'off wall time' in clause.measured, clause.measured
     sim_stamps = [k * H * 1e9 for k in range(200)]            # a plant on its own /clock
     obs = observation(sim_stamps, sent)
-    assert stamp_basis(obs, timing) == 'simulation'
+    assert stamp_basis(obs) == 'simulation'
     assert clause_monotonic(obs, timing).passed

@@ -190,17 +190,8 @@ def test_the_old_launch_file_includes_the_new_one():
 # ---------------------------------------------------------------- the topic contract
 def contract_topics():
     """Map each topic of truss_runtime.contract to (ROS type name, QoS profile)."""
-    from rclpy.qos import QoSProfile
-
     from truss_runtime import contract
-    if hasattr(contract, 'TOPICS'):                  # the contract as Topic objects
-        return {t.name: (t.type_name, t.qos) for t in contract.TOPICS}
-    return {contract.STATE_TOPIC: ('truss_msgs/msg/TrussState', contract.LOOP_QOS),
-            contract.COMMAND_TOPIC: ('truss_msgs/msg/ForceCommand', contract.LOOP_QOS),
-            contract.STATUS_TOPIC: ('truss_msgs/msg/ControllerStatus', contract.STATUS_QOS),
-            contract.CLOCK_TOPIC: ('rosgraph_msgs/msg/Clock', contract.CLOCK_QOS),
-            contract.DIAGNOSTICS_TOPIC: ('diagnostic_msgs/msg/DiagnosticArray',
-                                         QoSProfile(depth=10))}
+    return {t.name: (t.type_name, t.qos) for t in contract.TOPICS}
 
 
 def qos_text(profile):
@@ -227,7 +218,7 @@ def test_the_topic_table_is_the_contract():
         assert documented[name] == (type_name, qos_text(profile)), name
         package, _, message = type_name.partition('/msg/')
         assert hasattr(importlib.import_module(f'{package}.msg'), message), type_name
-    state_row = next(r for r in rows if _code(r[0])[0] == contract.STATE_TOPIC)
+    state_row = next(r for r in rows if _code(r[0])[0] == contract.STATE.name)
     assert f'the controller reads {qos_text(contract.LATEST_QOS).split(", ")[1]}' \
         in state_row[4]
 

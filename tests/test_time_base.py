@@ -21,17 +21,11 @@ def _seconds(stamp) -> float:
 
 def _record_loop(ros_node):
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-    from truss_runtime.contract import (
-        COMMAND_TOPIC,
-        LOOP_QOS,
-        STATE_TOPIC,
-        STATUS_QOS,
-        STATUS_TOPIC,
-    )
+    from truss_runtime.contract import COMMAND, LOOP_QOS, STATE, STATUS
     seen = {'state': [], 'command': [], 'status': []}
-    for key, msg_type, topic, qos in (('state', TrussState, STATE_TOPIC, LOOP_QOS),
-                                      ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),
-                                      ('status', ControllerStatus, STATUS_TOPIC, STATUS_QOS)):
+    for key, msg_type, topic, qos in (('state', TrussState, STATE.name, LOOP_QOS),
+                                      ('command', ForceCommand, COMMAND.name, LOOP_QOS),
+                                      ('status', ControllerStatus, STATUS.name, STATUS.qos)):
         ros_node.create_subscription(
             msg_type, topic, lambda m, key=key: seen[key].append((time.time(), m)), qos)
     return seen
@@ -126,14 +120,17 @@ def test_check_plant_stamp_clause_follows_the_time_base():
     sent = [wall0 + int(k * H * 1e9) + 30_000 * (k % 3) for k in range(200)]
     wall_stamps = [s - 50_000 for s in sent]                  # taken 50 us before the write
     obs = observation(wall_stamps, sent)
-    assert stamp_basis(obs, timing) == 'wall'
+    assert stamp_basis(obs) == 'wall'
     clause = clause_monotonic(obs, timing)
     assert clause.passed, clause.measured
+    file_says_lockstep = Timing(h=H, decimation=5, seconds_per_tau=1.0, time_mode='lockstep',
+                                lockstep_timeout=1.0)
+    assert clause_monotonic(obs, file_says_lockstep).passed    # the observed mode decides
     late = [s + (30_000_000 if k >= 100 else 0)               # increasing, 30 ms off
             for k, s in enumerate(wall_stamps)]
     clause = clause_monotonic(observation(late, sent), timing)
     assert not clause.passed and 'off wall time' in clause.measured, clause.measured
     sim_stamps = [k * H * 1e9 for k in range(200)]            # a plant on its own /clock
     obs = observation(sim_stamps, sent)
-    assert stamp_basis(obs, timing) == 'simulation'
+    assert stamp_basis(obs) == 'simulation'
     assert clause_monotonic(obs, timing).passed

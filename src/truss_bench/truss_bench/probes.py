@@ -24,7 +24,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from truss_msgs.msg import ForceCommand, TrussState
-from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, FlowControlledPublisher
+from truss_runtime.contract import COMMAND, LOOP_QOS, STATE, FlowControlledPublisher
 
 BENCH_STATE_TOPIC = '/bench/state'
 BENCH_COMMAND_TOPIC = '/bench/command'
@@ -187,8 +187,8 @@ class TopicRecorder:
         self.ros = PrivateContext('bench_probe')
         self.states: List[tuple] = []
         self.commands: List[tuple] = []
-        for msg_type, topic, rows in ((TrussState, STATE_TOPIC, self.states),
-                                      (ForceCommand, COMMAND_TOPIC, self.commands)):
+        for msg_type, topic, rows in ((TrussState, STATE.name, self.states),
+                                      (ForceCommand, COMMAND.name, self.commands)):
             self.ros.node.create_subscription(msg_type, topic, self._recorder(rows), LOOP_QOS)
 
     @staticmethod

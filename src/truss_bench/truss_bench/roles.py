@@ -31,14 +31,13 @@ from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from truss_plant.parameters import ACK_TIMEOUT_DEFAULT
 from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import (
+    CLOCK,
     CLOCK_QOS,
-    CLOCK_TOPIC,
-    COMMAND_TOPIC,
+    COMMAND,
     LATEST_QOS,
     LOOP_QOS,
-    STATE_TOPIC,
-    STATUS_QOS,
-    STATUS_TOPIC,
+    STATE,
+    STATUS,
     FlowControlledPublisher,
 )
 from truss_runtime.ros_params import declare_validated
@@ -130,9 +129,9 @@ class ReplicaPlant(Node):
         self.decimation = decimation
         self.expected_subscribers = expected_subscribers
         self.state_pub = FlowControlledPublisher(
-            self.create_publisher(TrussState, replica_topic(STATE_TOPIC), LOOP_QOS), wait=True)
-        self.clock_pub = self.create_publisher(ClockMsg, replica_topic(CLOCK_TOPIC), CLOCK_QOS)
-        self.create_subscription(ForceCommand, replica_topic(COMMAND_TOPIC), self._on_command,
+            self.create_publisher(TrussState, replica_topic(STATE.name), LOOP_QOS), wait=True)
+        self.clock_pub = self.create_publisher(ClockMsg, replica_topic(CLOCK.name), CLOCK_QOS)
+        self.create_subscription(ForceCommand, replica_topic(COMMAND.name), self._on_command,
                                  LOOP_QOS)
         self.state = TrussState(x=0.3, x_dot=0.0, force=0.0)
         self.clock_msg = ClockMsg()
@@ -147,7 +146,7 @@ class ReplicaPlant(Node):
 
     def _wait_for_peers(self) -> None:
         ready = (self.state_pub.get_subscription_count() >= self.expected_subscribers
-                 and self.count_publishers(replica_topic(COMMAND_TOPIC)) > 0)
+                 and self.count_publishers(replica_topic(COMMAND.name)) > 0)
         now = time.monotonic()
         if not ready:
             self.ready_since = None
@@ -226,12 +225,12 @@ class ReplicaController(Node):
         self.status_file = role_status(self)
         self.expected_subscribers = expected_subscribers
         self.command_pub = FlowControlledPublisher(
-            self.create_publisher(ForceCommand, replica_topic(COMMAND_TOPIC), LOOP_QOS),
+            self.create_publisher(ForceCommand, replica_topic(COMMAND.name), LOOP_QOS),
             wait=True)
         self.status_pub = FlowControlledPublisher(
-            self.create_publisher(ControllerStatus, replica_topic(STATUS_TOPIC), STATUS_QOS),
+            self.create_publisher(ControllerStatus, replica_topic(STATUS.name), STATUS.qos),
             wait=True)
-        self.create_subscription(TrussState, replica_topic(STATE_TOPIC), self._on_state,
+        self.create_subscription(TrussState, replica_topic(STATE.name), self._on_state,
                                  LATEST_QOS)
         self.command = ForceCommand(force=0.0)
         rules = [0.0] * REPLICA_FIXED_STATUS_RULES
@@ -299,12 +298,12 @@ class ReplicaRecorder(Node):
         self.last_state_ns: Optional[int] = None
         self.done = False
         for key, msg_type, topic, qos in (
-                ('command', ForceCommand, COMMAND_TOPIC, LOOP_QOS),
-                ('status', ControllerStatus, STATUS_TOPIC, STATUS_QOS),
-                ('clock', ClockMsg, CLOCK_TOPIC, CLOCK_QOS)):
+                ('command', ForceCommand, COMMAND.name, LOOP_QOS),
+                ('status', ControllerStatus, STATUS.name, STATUS.qos),
+                ('clock', ClockMsg, CLOCK.name, CLOCK_QOS)):
             self.create_subscription(msg_type, replica_topic(topic), self._counter(key), qos,
                                      raw=True)
-        self.create_subscription(TrussState, replica_topic(STATE_TOPIC), self._on_state,
+        self.create_subscription(TrussState, replica_topic(STATE.name), self._on_state,
                                  LOOP_QOS, raw=True)
 
     def _counter(self, key: str) -> Callable[[bytes], None]:

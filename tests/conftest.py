@@ -5,6 +5,8 @@ conftest.py, for the whole suite.
 """
 
 import os
+import subprocess
+import sys
 import time
 import warnings
 
@@ -22,6 +24,40 @@ def report_failed_attempt(what: str, attempt: int, attempts: int, detail: str) -
     """Make a failed attempt of an internal retry visible in the run's output."""
     warnings.warn(RetriedAttempt(f'{what}: attempt {attempt} of {attempts} failed: {detail}'),
                   stacklevel=2)
+
+
+# ---------------------------------------------------------------- runs of run_experiment
+def experiment_command(out, extra=(), **options):
+    """Return the command of a ``run_experiment`` run into ``out``.
+
+    The options are the keywords of :func:`truss_bringup.tools.run_experiment.command`
+    (default: the paper case, no progress display); ``extra`` arguments go last
+    (``--ros-args ...``).
+    """
+    from truss_bringup.tools.run_experiment import command
+    options.setdefault('params', PAPER_YAML)
+    options.setdefault('progress', False)
+    return [sys.executable, '-m', 'truss_bringup.tools.run_experiment',
+            *command(out, **options), *extra]
+
+
+def run_experiment(out, *, wait=900.0, extra=(), **options):
+    """Run ``run_experiment`` into ``out`` to its end, at most ``wait`` seconds.
+
+    Returns the CompletedProcess with its stdout and stderr (see :func:`experiment_command`).
+    """
+    return subprocess.run(experiment_command(out, extra, **options), capture_output=True,
+                          text=True, timeout=wait, stdin=subprocess.DEVNULL)
+
+
+def start_experiment(out, *, start_new_session=False, **options):
+    """Start ``run_experiment`` into ``out`` in the background.
+
+    Returns the Popen, stdout and stderr as text pipes (see :func:`experiment_command`).
+    """
+    return subprocess.Popen(experiment_command(out, **options), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=start_new_session)
 
 
 # ---------------------------------------------------------------- ROS helpers

@@ -1,32 +1,27 @@
 """The driver template (driver_node) with its simulated hardware adapter, over ROS."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
-
-from conftest import PAPER_YAML
-from truss_studies.run_log import read_run
 from test_check_plant import check_plant, verdicts
 
-NOISY = ['--set', 'truss_plant.sensor_noise=[0.001, 0.002]', '--set', 'truss_plant.noise_seed=3',
-         '--set', 'truss_plant.sensor_resolution=[0.0001, 0.0]']
+from conftest import PAPER_YAML, run_experiment
+from truss_studies.run_log import read_run
+
+NOISY = ['truss_plant.sensor_noise=[0.001, 0.002]', 'truss_plant.noise_seed=3',
+         'truss_plant.sensor_resolution=[0.0001, 0.0]']
 
 
-def _run(tmp_path, name, *extra):
+def _run(tmp_path, name, **options):
     out = tmp_path / name
-    result = subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment',
-                             '--params', PAPER_YAML, '--mode', 'lockstep', '--periods', '6',
-                             '--out', str(out), '--no-progress', *extra],
-                            capture_output=True, text=True, timeout=300)
+    result = run_experiment(out, mode='lockstep', periods=6, wait=300, **options)
     assert result.returncode == 0, result.stderr
     return out
 
 
 def test_controller_runs_unchanged_against_the_driver_with_noisy_sensing(tmp_path):
     ideal = read_run(str(_run(tmp_path, 'ideal') / 'run.mcap')).trajectory()
-    out = _run(tmp_path, 'noisy', '--plant', 'driver_node', *NOISY)
+    out = _run(tmp_path, 'noisy', plant='driver_node', overrides=NOISY)
     noisy = read_run(str(out / 'run.mcap')).trajectory()
     assert len(noisy.x) == len(ideal.x) == 12000          # every step, no message lost
     dx = noisy.x - ideal.x

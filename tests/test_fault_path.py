@@ -126,13 +126,19 @@ def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path
 
 
 def test_faulted_run_ends_with_its_reason(ros_node, node_processes, tmp_path):
-    """With shutdown_when_done (as run_experiment runs the plant) a fault ends the process
-    with code 1, and run_experiment's report names the node and the reason."""
-    from truss_bringup.run_experiment import process_failure
+    """Report a fault that ended a run: the node and the reason, from its status file.
+
+    With shutdown_when_done (as run_experiment runs the plant) a fault ends the process
+    with code 1.
+    """
+    from truss_bringup.experiment import exit_report
+    from truss_runtime.status import read_status
     args = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
+    status_file = tmp_path / 'truss_plant.status.json'
     node_processes('fuzzy_fl_controller', 'controller_node', *args)
     driver = _start_failing_driver(tmp_path, 'read', *args, '-p', 'periods:=10.0',
-                                   '-p', 'shutdown_when_done:=true')
+                                   '-p', 'shutdown_when_done:=true',
+                                   '-p', f'status_file:={status_file}')
     try:
         deadline = time.monotonic() + 60.0
         while driver.poll() is None and time.monotonic() < deadline:
@@ -140,7 +146,7 @@ def test_faulted_run_ends_with_its_reason(ros_node, node_processes, tmp_path):
         assert driver.poll() == 1, f'exit {driver.poll()}\n{driver.log_tail()}'
     finally:
         driver.stop()
-    report = process_failure(driver, driver.poll())
+    report = exit_report(driver.name, driver.poll(), read_status(str(status_file)))
     assert report.startswith('truss_plant exited with code 1: ') and 'OSError' in report, report
 
 

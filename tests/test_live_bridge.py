@@ -9,18 +9,17 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 import time
 
 import pytest
 
-from conftest import PAPER_YAML, ROOT, spin_until
-from truss_recording import mcap_format
-from truss_live.live_bridge import LIVE_TOPIC_TYPES
+from conftest import PAPER_YAML, ROOT, spin_until, start_experiment
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
-from truss_studies.scenario import load_scenario
-from truss_runtime.params import ParameterError
+from truss_live.live_bridge import LIVE_TOPIC_TYPES
+from truss_recording import mcap_format
 from truss_runtime.contract import CLOCK_TOPIC, DIAGNOSTICS_TOPIC, STATE_TOPIC
+from truss_runtime.params import ParameterError
+from truss_studies.scenario import load_scenario
 
 CLIENT_DIR = os.path.join(ROOT, 'tests', 'live_client')
 
@@ -162,10 +161,7 @@ def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
     lockstep run still ends with every state and command recorded."""
     node = shutil.which('node')
     assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
-    run = subprocess.Popen([sys.executable, '-m', 'truss_bringup.run_experiment',
-                            '--params', PAPER_YAML, '--periods', '10', '--out', str(tmp_path),
-                            '--no-progress', '--live', '0', '--timeout', '300'],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = start_experiment(tmp_path, periods=10, live=0, timeout=300)
     stalled = None
     try:
         line = run.stderr.readline()

@@ -4,7 +4,6 @@ from pathlib import Path
 import re
 import signal
 import subprocess
-import sys
 import time
 
 from mcap.reader import make_reader
@@ -14,11 +13,11 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from conftest import PAPER_YAML
+from conftest import PAPER_YAML, run_experiment
 from fuzzy_fl_controller.core.closed_loop import simulate
-from truss_studies.run_log import read_run
 from truss_recording.mcap_format import truss_typestore
 from truss_runtime.processes import find_executable
+from truss_studies.run_log import read_run
 from truss_studies.scenario import load_scenario
 
 PERIODS = 40
@@ -28,10 +27,7 @@ PERIODS = 40
 def paper_run(tmp_path_factory):
     """One 40-period lockstep run of the paper case (fuzzy), recorded by run_experiment."""
     out = tmp_path_factory.mktemp('paper_run')
-    result = subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment',
-                             '--params', PAPER_YAML, '--periods', str(PERIODS), '--out',
-                             str(out), '--no-progress'], capture_output=True, text=True,
-                            timeout=900)
+    result = run_experiment(out, periods=PERIODS)
     assert result.returncode == 0, result.stderr
     return out
 
@@ -121,8 +117,8 @@ def _kill_recorder_mid_run(ros_node, out):
     """A realtime run recorded to ``out`` whose recorder gets SIGKILL about 3 s in; the
     wall time of the kill (ns), the plant's state rate (per wall second) and the steps a
     probe received (a realtime plant drops what a full history refuses: gaps for everyone)."""
-    from truss_msgs.msg import TrussState
     from conftest import spin_until
+    from truss_msgs.msg import TrussState
     from truss_runtime.contract import COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC
     seen = []
     ros_node.create_subscription(TrussState, STATE_TOPIC, lambda m: seen.append(m.step),
@@ -172,8 +168,9 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
 def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
     """scripts/recover keeps at least what mcap's streaming reader sees in the killed file;
     then rosbags and the indexed mcap reader, which refuse the killed file, read it."""
-    from mcap.stream_reader import StreamReader
     from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
     from truss_recording.tools import recover
     killed = tmp_path / 'killed.mcap'
     _kill_recorder_mid_run(ros_node, killed)
@@ -227,8 +224,9 @@ def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub
     """Publish BURST states as fast as the recorder takes them, SIGINT it right after the
     last publish (after ``before_stop(pub)``); (exit code, recorder log, recorded steps)."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    from truss_msgs.msg import TrussState
+
     from conftest import spin_until
+    from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS, STATE_TOPIC
     args = ['-p', f'output:={out}']
     for param in recorder_params:

@@ -10,17 +10,16 @@ from mcap.reader import make_reader
 import numpy as np
 import pytest
 
-from conftest import PAPER_YAML, spin_until
-from truss_recording import mcap_format
-from truss_recording import replay as player
-from truss_studies.analyze import load_run, poincare_points
+from conftest import PAPER_YAML, run_experiment, spin_until
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
-from truss_studies.tools import analyze
-from truss_studies.tools import recheck
-from truss_recording.tools import replay
-from truss_studies.scenario import load_scenario
 from truss_plant.core.chaos import poincare_section
+from truss_recording import mcap_format
+from truss_recording import replay as player
+from truss_recording.tools import replay
+from truss_studies.analyze import load_run, poincare_points
+from truss_studies.scenario import load_scenario
+from truss_studies.tools import analyze, recheck
 
 PERIODS = 2
 MODES = ('fl', 'fuzzy', 'off')
@@ -37,11 +36,8 @@ def runs(tmp_path_factory):
     paths = {}
     for mode in MODES:
         out = tmp_path_factory.mktemp(f'run_{mode}')
-        result = subprocess.run(
-            [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-             PAPER_YAML, '--periods', str(PERIODS), '--out', str(out), '--no-progress',
-             '--timeout', '60', '--set', _mode_override(mode)],
-            capture_output=True, text=True, timeout=120)
+        result = run_experiment(out, periods=PERIODS, timeout=60,
+                                overrides=[_mode_override(mode)], wait=120)
         assert result.returncode == 0, result.stderr
         paths[mode] = str(out / 'run.mcap')
     return paths

@@ -3,27 +3,27 @@
 import contextlib
 import os
 import subprocess
-import sys
 import time
 
 from ament_index_python.packages import get_package_prefix
 import numpy as np
 import pytest
 
-from conftest import PAPER_YAML, report_failed_attempt, spin_until, wait_for
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from conftest import (
+    PAPER_YAML,
+    report_failed_attempt,
+    run_experiment,
+    spin_until,
+    start_experiment,
+    wait_for,
+)
 from fuzzy_fl_controller.core.closed_loop import simulate
+from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
 from truss_runtime.processes import find_executable
 from truss_studies.scenario import load_scenario
 
 # h = pi / 500 tau per plant step; this scale makes it 1 ms of wall time (plant at 1 kHz)
 SECONDS_PER_TAU_1KHZ = 0.001 / (np.pi / 500.0)
-
-
-def run_experiment(out, *args, timeout=600):
-    cmd = [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-           PAPER_YAML, '--out', str(out), '--no-progress', *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.mark.parametrize('package, executable', [('truss_plant', 'plant_node'),
@@ -41,8 +41,8 @@ def test_missing_executable_is_named():
 
 @pytest.mark.parametrize('mode', ['fl', 'fuzzy'])
 def test_lockstep_over_ros_reproduces_simulate(tmp_path, mode):
-    result = run_experiment(tmp_path, '--mode', 'lockstep', '--periods', '10',
-                            '--set', f"fuzzy_fl_controller.mode='{mode}'")
+    result = run_experiment(tmp_path, mode='lockstep', periods=10,
+                            overrides=[f"fuzzy_fl_controller.mode='{mode}'"])
     assert result.returncode == 0, result.stderr
     ros = np.loadtxt(tmp_path / 'trajectory.csv', delimiter=',', skiprows=1)
     plant, controller, _ = load_scenario(PAPER_YAML, [f"fuzzy_fl_controller.mode='{mode}'"])
@@ -56,8 +56,8 @@ def test_lockstep_over_ros_reproduces_simulate(tmp_path, mode):
 
 
 def test_runner_rejects_an_inconsistent_parameter_set_before_starting(tmp_path):
-    result = run_experiment(tmp_path, '--periods', '1',
-                            '--set', 'truss_plant.plant_rate_factor=999.0')
+    result = run_experiment(tmp_path, periods=1,
+                            overrides=['truss_plant.plant_rate_factor=999.0'])
     assert result.returncode == 2
     assert 'plant_rate_factor / control_rate_factor = 999 / 200' in result.stderr
     assert not (tmp_path / 'truss_plant.log').exists()
@@ -88,10 +88,7 @@ def _child_pid(parent, name, timeout):
 @contextlib.contextmanager
 def long_run(tmp_path):
     """A 1000-period lockstep run_experiment in the background; killed if still running."""
-    cmd = [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-           PAPER_YAML, '--out', str(tmp_path), '--no-progress', '--periods', '1000']
-    runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              stdin=subprocess.DEVNULL)
+    runner = start_experiment(tmp_path, periods=1000)
     try:
         yield runner
     finally:
@@ -264,8 +261,13 @@ class LockstepRequester:
 
     def __init__(self, ros_node):
         from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-        from truss_runtime.contract import (COMMAND_TOPIC, LOOP_QOS, STATE_TOPIC, STATUS_QOS,
-                                        STATUS_TOPIC)
+        from truss_runtime.contract import (
+            COMMAND_TOPIC,
+            LOOP_QOS,
+            STATE_TOPIC,
+            STATUS_QOS,
+            STATUS_TOPIC,
+        )
         self.node = ros_node
         self.commands, self.statuses = [], []
         ros_node.create_subscription(ControllerStatus, STATUS_TOPIC, self.statuses.append,

@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 import pytest
-
-from conftest import PAPER_YAML, spin_until, wait_for
 from test_check_plant import SECONDS_PER_TAU_100HZ, check_plant, verdicts
+
+from conftest import PAPER_YAML, run_experiment, spin_until, start_experiment, wait_for
 
 SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 Hz
 X_DESIRED = 0.68
@@ -394,13 +394,11 @@ def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
     stderr; the controller and the recorder stop cleanly (no other failure is reported)."""
     device = truss_device('truss_device', 1.0)
     out = tmp_path / 'run'
-    run = subprocess.Popen(
-        [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-         PAPER_YAML, '--mode', 'realtime', '--periods', '1000', '--out', str(out),
-         '--no-progress', '--timeout', '240', '--plant', 'driver_node',
-         '--set', "truss_plant.adapter='udp'",
-         '--set', f"truss_plant.device_address='{device.address}'"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    run = start_experiment(
+        out, mode='realtime', periods=1000, timeout=240, plant='driver_node',
+        overrides=["truss_plant.adapter='udp'",
+                   f"truss_plant.device_address='{device.address}'"],
+        start_new_session=True)
     try:
         # mid-run: the driver connected to the device and stepping, the controller active
         device.wait_for_line('truss_device: driver ', 60.0)
@@ -432,14 +430,11 @@ def test_run_experiment_fails_naming_the_driver_and_why_without_a_device(tmp_pat
     silent.bind(('127.0.0.1', 0))
     address = '127.0.0.1:%d' % silent.getsockname()[1]
     try:
-        run = subprocess.run(
-            [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-             PAPER_YAML, '--mode', 'realtime', '--periods', '100', '--out',
-             str(tmp_path / 'run'), '--no-progress', '--timeout', '120', '--plant',
-             'driver_node', '--set', "truss_plant.adapter='udp'",
-             '--set', f"truss_plant.device_address='{address}'",
-             '--set', 'truss_plant.device_connect_timeout=0.3'],
-            capture_output=True, text=True, timeout=180)
+        run = run_experiment(
+            tmp_path / 'run', mode='realtime', periods=100, timeout=120, plant='driver_node',
+            overrides=["truss_plant.adapter='udp'",
+                       f"truss_plant.device_address='{address}'",
+                       'truss_plant.device_connect_timeout=0.3'], wait=180)
     finally:
         silent.close()
     assert run.returncode == 1, f'exit {run.returncode}\n{run.stdout}\n{run.stderr}'

@@ -9,7 +9,6 @@
 
   <buildtool_depend>ament_python</buildtool_depend>
 
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>fuzzy_fl_controller</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -29,7 +29,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'run_experiment = truss_bringup.run_experiment:main',
+            'run_experiment = truss_bringup.tools.run_experiment:main',
             'demo = truss_bringup.demo:main',
         ],
     },

@@ -3,8 +3,9 @@
     demo [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
          [--no-hardware] [--runs-dir DIR] [--live [PORT]]
 
-For each mode (off, fl, fuzzy, adaptive) runs scripts/run_experiment in lockstep (plant,
-controller and recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``;
+For each mode (off, fl, fuzzy, adaptive) runs the experiment of scripts/run_experiment in
+lockstep (:func:`truss_bringup.run_experiment.run_experiment`: plant, controller and
+recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``;
 then, unless ``--no-hardware``, the fuzzy controller once more against ``driver_node``
 with the simulated hardware of ``HARDWARE`` (noisy, quantized sensing and a lagging
 actuator) into ``runs/<timestamp>/fuzzy_hw/``; then scripts/analyze over all recordings
@@ -22,8 +23,9 @@ import time
 from typing import List, Optional
 
 from fuzzy_fl_controller.core.control_law import MODES
-from truss_studies.tools.compare import format_table
+from truss_bringup.run_experiment import run_experiment
 from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.tools.compare import format_table
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
 
@@ -68,14 +70,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     rows, recordings = {}, []
     for name, mode, plant, hardware in runs:
         out = os.path.join(run_dir, name)
-        cmd = [sys.executable, '-m', 'truss_bringup.run_experiment',
-               '--params', params, '--mode', 'lockstep', '--periods', str(args.periods),
-               '--out', out, '--plant', plant, '--set', f"fuzzy_fl_controller.mode='{mode}'"]
-        for override in hardware + args.overrides:
-            cmd += ['--set', override]
-        if args.live is not None:
-            cmd += ['--live', str(args.live)]
-        if subprocess.run(cmd).returncode != 0:
+        overrides = [f"fuzzy_fl_controller.mode='{mode}'", *hardware, *args.overrides]
+        if run_experiment(out, args.periods, params, overrides, 'lockstep', plant,
+                          args.live) != 0:
             print(f'demo: the {name} run failed; see {out}/*.log', file=sys.stderr)
             return 1
         with open(os.path.join(out, 'metrics.json'), encoding='utf-8') as f:

@@ -1,183 +1,90 @@
-"""scripts/run_experiment: the closed loop over ROS 2, each node its own process.
+"""The closed loop over ROS 2, each node its own process: what ``scripts/run_experiment`` does.
 
-    run_experiment --params FILE [--set NODE.PARAM=VALUE ...] --mode lockstep|realtime
-                   --periods N --out DIR [--plant plant_node|driver_node] [--live [PORT]]
+:func:`run` starts the processes an :class:`~truss_bringup.experiment.Experiment` describes
+(found through the ament index, as ``ros2 run`` finds them), each with its log in
+``DIR/<name>.log``, and lets the plant simulate its periods: it exits when done
+(``shutdown_when_done``), once its subscribers acknowledged its last states. Then it stops
+the other processes with SIGINT (:func:`truss_runtime.processes.stop_run`: in lockstep the
+recorder, then the controller; in realtime the recorder last; the recorder drains what is
+still on its way), computes ``trajectory.csv`` and ``metrics.json`` from the recording and
+prints one summary line.
 
-What ``ros2 launch fuzzy_fl_controller experiment.launch.py`` does on a full install, for
-machines without ros2launch: it writes the effective parameter file DIR/parameters.yaml,
-starts the ``recorder_node`` (writing DIR/run.mcap), the ``controller_node`` and the
-``plant_node`` (found through the ament index, as ``ros2 run`` finds them) with
-``--ros-args --params-file``, lets the plant simulate N forcing periods (it exits when done,
-``shutdown_when_done``, once its subscribers acknowledged its last states; its log shows
-the tau covered), stops the other processes with SIGINT at once (``processes.stop_run``: in
-lockstep the recorder, then the controller; in realtime the recorder last; the recorder
-drains what is still on its way) and exits non-zero, naming the process and, for a node
-that took its fault path (exit code 1), the reason, if any of them failed, or, in lockstep,
-if a message is missing from the recording.
-DIR also gets trajectory.csv and metrics.json computed from the recording (as
-scripts/simulate writes them) and one log file per process. ``--plant driver_node`` runs
-the driver template with its simulated hardware adapter instead of the exact plant (its
-parameters, e.g. ``--set truss_plant.sensor_noise=[0.001,0.002]``, are validated too).
-``--live`` also starts the ``live_bridge`` (port 8765, or PORT; 0: a free one), so Foxglove
-watches the run (``ws://127.0.0.1:PORT``); the loop never waits for it.
+What it learns from the nodes comes from their status files (:mod:`truss_runtime.status`),
+never from their logs: the plant's progress, the live view's address, and the reason of a
+node's fault. A process that exits early, a non-zero exit, a timeout or (lockstep) a message
+missing from the recording make the run fail: exit code 1, each failure on stderr naming the
+process, with the last lines of its log. A run that cannot start (bad parameters, an existing
+recording, a missing executable) exits with code 2 before any process starts.
 """
 
-import argparse
 import os
 import signal
-import subprocess
 import sys
 import time
-from typing import List, Optional
+from typing import List, Optional, Sequence
 
-from truss_runtime import param_files
-from truss_studies.run_log import read_run
 from fuzzy_fl_controller.core.metrics import compute_metrics
+from truss_bringup.experiment import (
+    LIVE_NODE,
+    RECORDER_NODE,
+    Experiment,
+    build_parameter_tree,
+    describe,
+    exit_report,
+    git_revision,
+    prepare,
+)
 from truss_runtime.processes import NodeProcess, stop_run
-from truss_studies.outputs import write_outputs
-from truss_studies.scenario import configs_from_tree
-from truss_runtime.param_files import add_parameter_arguments
-from truss_plant.core.model import decimation
-from truss_plant.parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
 from truss_runtime.spin import raise_keyboard_interrupt
+from truss_runtime.status import read_status
+from truss_studies.outputs import write_outputs
+from truss_studies.run_log import read_run
+from truss_studies.scenario import CONTROLLER_NODE
 
-NODES = [  # (process name, package, executable): the launch file mirrors this list
-    ('mcap_recorder', 'truss_recording', 'recorder_node'),
-    ('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node'),
-    ('truss_plant', 'truss_plant', 'plant_node'),
-]
-LIVE_NODE = ('live_bridge', 'truss_live', 'live_bridge')   # with --live
-PLANT_EXECUTABLES = {'plant_node': PLANT_NODE_PARAMS,   # executable: parameters it declares
-                     'driver_node': DRIVER_NODE_PARAMS}
+__all__ = ['build_parameter_tree', 'git_revision', 'run', 'run_experiment']
 
 
-def git_revision() -> str:
-    """The project's git revision (with '-dirty' for uncommitted changes), or 'unknown'."""
-    root = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
+def run_experiment(out: str, periods: float, params: Optional[str] = None,
+                   overrides: Sequence[str] = (), mode: str = 'lockstep',
+                   plant: str = 'plant_node', live: Optional[int] = None, namespace: str = '/',
+                   progress: bool = True, timeout: float = 3600.0) -> int:
+    """Describe a run (:func:`~truss_bringup.experiment.describe`) and :func:`run` it.
+
+    Returns the exit code of ``scripts/run_experiment``: 0, 1 (the run failed) or 2 (it
+    could not start: the reason on stderr).
+    """
     try:
-        rev = subprocess.run(['git', '-C', root, 'describe', '--always', '--dirty',
-                              '--abbrev=12'], capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.TimeoutExpired):
-        return 'unknown'
-    return rev.stdout.strip() if rev.returncode == 0 else 'unknown'
-
-
-def build_parameter_tree(params_file: Optional[str], overrides: List[str], mode: str,
-                         periods: float, live: bool = False) -> dict:
-    """The parameter file of the run: the user's, the overrides, the mode and the length."""
-    readers = 3 if live else 2        # the other two nodes, and the live_bridge with --live
-    extra = [f'/**.time_mode={mode}', f'truss_plant.periods={periods!r}',
-             'truss_plant.shutdown_when_done=true',            # the plant ends the run
-             f'truss_plant.expected_subscribers={readers}',           # controller, recorder
-             f'fuzzy_fl_controller.expected_subscribers={readers}']   # plant, recorder
-    return param_files.apply_overrides(param_files.load_parameter_file(params_file),
-                                    overrides + extra)
-
-
-def process_failure(process: NodeProcess, code: int) -> str:
-    """``'<node> exited with code <code>'``, with the reason of the node's last fault (the
-    text after 'FAULT: ' in its log: a faulted lifecycle node exits with code 1)."""
-    reason = process.last_line_with('FAULT: ').split('; ')[0]
-    return f'{process.name} exited with code {code}' + (f': {reason}' if reason else '')
-
-
-def run(args) -> int:
-    os.makedirs(args.out, exist_ok=True)
-    try:
-        tree = build_parameter_tree(args.params, args.overrides, args.mode, args.periods,
-                                    args.live is not None)
-        # validate everything before starting
-        plant, controller = configs_from_tree(tree, PLANT_EXECUTABLES[args.plant])
+        experiment = describe(out, params, overrides, mode, periods, plant, live, namespace)
     except ValueError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
-    params_path = os.path.join(args.out, 'parameters.yaml')
-    with open(params_path, 'w', encoding='utf-8') as f:
-        f.write(param_files.to_parameter_yaml(tree))
-    n_steps = plant.steps_for_periods(args.periods)
-    mcap_path = os.path.join(args.out, 'run.mcap')
-    if os.path.exists(mcap_path):
-        print(f'run_experiment: error: {mcap_path} exists; choose a new --out',
-              file=sys.stderr)
-        return 2
-    run_metadata = (('time_mode', args.mode), ('periods', args.periods),
-                    ('git_revision', git_revision()))
-    recorder_args = ['-p', f'output:={mcap_path}', '-p', f'run_parameters_file:={params_path}',
-                     '-p', f'last_step:={n_steps - 1}',
-                     '-p', 'run_metadata:=[' + ','.join(f"'{k}={v}'" for k, v in run_metadata)
-                     + ']']
-    executables = {name: exe for name, _, exe in NODES + [LIVE_NODE]}
-    executables['truss_plant'] = args.plant
-    ros_args = {'mcap_recorder': recorder_args, 'live_bridge': ['-p', f'port:={args.live}']}
+    return run(experiment, progress, timeout)
+
+
+def run(experiment: Experiment, progress: bool = True, timeout: float = 3600.0) -> int:
+    """Start, supervise and stop the processes of ``experiment``; write the run's files.
+
+    ``progress`` shows the simulated tau on stderr; ``timeout`` (wall seconds) ends a run
+    that takes longer. Returns 0, 1 (failed) or 2 (could not start).
+    """
+    exp = experiment
     try:
-        processes = [NodeProcess(name, pkg, executables[name],
-                                 ros_args.get(name, ['--params-file', params_path]),
-                                 os.path.join(args.out, f'{name}.log'))
-                     for name, pkg, _ in ([LIVE_NODE] if args.live is not None else []) + NODES]
-    except FileNotFoundError as exc:
+        processes = [NodeProcess(p.name, p.package, p.executable, p.ros_arguments(),
+                                 os.path.join(exp.out, f'{p.name}.log'))
+                     for p in exp.processes]
+        prepare(exp)
+    except (FileNotFoundError, FileExistsError) as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
-    signal.signal(signal.SIGINT, raise_keyboard_interrupt)   # Ctrl-C and SIGTERM end the
-    signal.signal(signal.SIGTERM, raise_keyboard_interrupt)  # run as ros2 launch does
-    plant_process = processes[-1]
-    failures = []
-    shown = live_shown = ''
+    handlers = {sig: signal.signal(sig, raise_keyboard_interrupt)   # Ctrl-C and SIGTERM
+                for sig in (signal.SIGINT, signal.SIGTERM)}           # end the run
     start = time.monotonic()
     try:
-        for p in processes:
-            p.start()
-        while plant_process.poll() is None:    # the plant exits once the periods are simulated
-            time.sleep(0.1)
-            dead = [p for p in processes[:-1] if p.poll() is not None]
-            if dead:
-                failures += [process_failure(p, p.poll()).replace(' exited ', ' exited early ')
-                             for p in dead]
-                break
-            if time.monotonic() - start > args.timeout:
-                failures.append(f'timed out after {args.timeout:g} s')
-                break
-            if args.live is not None and not live_shown:
-                live_shown = processes[0].last_line_with('live view on ').split(' ')[0]
-                if live_shown:
-                    print(f'\rlive view: {live_shown} (Foxglove: Open connection, Foxglove '
-                          'WebSocket)', file=sys.stderr, flush=True)
-            if args.progress and plant_process.last_line_with('progress: ') != shown:
-                shown = plant_process.last_line_with('progress: ')
-                print(f'\r{args.mode}: {shown}', end='', file=sys.stderr, flush=True)
-        if plant_process.poll() not in (None, 0):
-            failures.append(process_failure(plant_process, plant_process.poll()))
-    except KeyboardInterrupt:
-        failures.append('interrupted')
+        failures = _supervise(exp, processes, progress, timeout, start)
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):    # stopping escalates by itself
-            signal.signal(sig, signal.SIG_IGN)
-        if args.progress:
-            print(file=sys.stderr)
-        *live, recorder_proc, controller_proc, _ = processes
-        codes = stop_run(plant_process, controller_proc, recorder_proc,
-                         args.mode == 'lockstep', live)
-        by_name = {p.name: p for p in processes}
-        for name, code in codes.items():                # in the order they stopped
-            if code != 0 and not any(f.startswith(name) for f in failures):
-                failures.append(process_failure(by_name[name], code))
-
-    if os.path.exists(mcap_path):
-        log = read_run(mcap_path)
-        traj = log.trajectory()
-        if len(traj.x):
-            metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
-            write_outputs(args.out, traj, metrics, param_files.to_parameter_yaml(tree))
-        n_states, n_commands = log.steps_recorded()
-        print(f'{n_states} states, {n_commands} commands recorded in '
-              f'{time.monotonic() - start:.1f} s: {mcap_path}')
-        expected_commands = n_steps // decimation(plant.plant_rate_factor,
-                                                  controller.config.control_rate_factor)
-        if args.mode == 'lockstep' and not failures and (
-                n_states != n_steps or n_commands != expected_commands):
-            failures.append(f'messages lost: {n_states} of {n_steps} states, {n_commands} of '
-                            f'{expected_commands} commands recorded')
-    elif not failures:
-        failures.append(f'no recording at {mcap_path}')
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    failures += _outputs(exp, failures, start)
     for f in failures:
         print(f'run_experiment: FAILED: {f}', file=sys.stderr)
         for p in processes:
@@ -186,26 +93,79 @@ def run(args) -> int:
     return 1 if failures else 0
 
 
-def main(argv: Optional[List[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog='run_experiment', description=__doc__.split('\n')[0])
-    add_parameter_arguments(parser)
-    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep',
-                        help='time mode of the run (sets /**.time_mode)')
-    parser.add_argument('--periods', type=float, required=True,
-                        help='forcing periods 2 pi/Omega to run')
-    parser.add_argument('--out', required=True, metavar='DIR', help='output directory')
-    parser.add_argument('--plant', choices=sorted(PLANT_EXECUTABLES), default='plant_node',
-                        help='plant-side executable of truss_plant (default: plant_node; '
-                        'driver_node: the driver template with simulated hardware)')
-    parser.add_argument('--live', nargs='?', type=int, const=8765, metavar='PORT',
-                        help='also start the live_bridge for Foxglove on PORT (default 8765; '
-                        '0: a free port)')
-    parser.add_argument('--no-progress', dest='progress', action='store_false',
-                        help='do not show the tau covered while running')
-    parser.add_argument('--timeout', type=float, default=3600.0,
-                        help='give up after this many wall seconds (default 3600)')
-    return run(parser.parse_args(argv))
+def _supervise(exp: Experiment, processes: List[NodeProcess], progress: bool,
+               timeout: float, start: float) -> List[str]:
+    """Run until the plant exits (or a failure), stop everything; return the failures."""
+    plant = next(p for p in processes if p.name == exp.final_process)
+    others = [p for p in processes if p is not plant]
+    status = {p.name: p.status_file for p in exp.processes}
+    failures: List[str] = []
+    shown = live_shown = ''
+    try:
+        for p in processes:
+            p.start()
+        while plant.poll() is None:          # the plant exits once the periods are simulated
+            time.sleep(0.1)
+            dead = [p for p in others if p.poll() is not None]
+            if dead:
+                failures += [exit_report(p.name, p.poll(), read_status(status[p.name]),
+                                         early=True) for p in dead]
+                break
+            if time.monotonic() - start > timeout:
+                failures.append(f'timed out after {timeout:g} s')
+                break
+            if LIVE_NODE in status and not live_shown:
+                live_shown = read_status(status[LIVE_NODE]).get('address', '')
+                if live_shown:
+                    print(f'\rlive view: {live_shown} (Foxglove: Open connection, Foxglove '
+                          'WebSocket)', file=sys.stderr, flush=True)
+            now = read_status(status[plant.name]).get('progress')
+            if progress and now:
+                text = f"tau {now['tau']:.1f} of {now['tau_end']:.1f}"
+                if text != shown:
+                    shown = text
+                    print(f'\r{exp.time_mode}: {shown}', end='', file=sys.stderr, flush=True)
+        if plant.poll() not in (None, 0):
+            failures.append(exit_report(plant.name, plant.poll(), read_status(status[plant.name])))
+    except KeyboardInterrupt:
+        failures.append('interrupted')
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):    # stopping escalates by itself
+            signal.signal(sig, signal.SIG_IGN)
+        if progress:
+            print(file=sys.stderr)
+        by_name = {p.name: p for p in processes}
+        codes = stop_run(plant, by_name[CONTROLLER_NODE], by_name[RECORDER_NODE],
+                         exp.lockstep, [p for p in others
+                                        if p.name not in (CONTROLLER_NODE, RECORDER_NODE)])
+        for name, code in codes.items():                # in the order they stopped
+            if code != 0 and not any(f.startswith(name) for f in failures):
+                failures.append(exit_report(name, code, read_status(status[name])))
+    return failures
 
 
-if __name__ == '__main__':
+def _outputs(exp: Experiment, failures: List[str], start: float) -> List[str]:
+    """Read the recording: trajectory.csv, metrics.json, the summary line; return losses."""
+    if not os.path.exists(exp.recording):
+        return [] if failures else [f'no recording at {exp.recording}']
+    try:
+        log = read_run(exp.recording, exp.namespace)
+    except ValueError as exc:                      # not MCAP, or nothing of the namespace
+        return [] if failures else [f'recording unreadable: {exc}']
+    traj = log.trajectory()
+    if len(traj.x):
+        metrics = compute_metrics(traj.x, traj.force, exp.controller.config.x_desired[0])
+        write_outputs(exp.out, traj, metrics, exp.parameters_yaml)
+    n_states, n_commands = log.steps_recorded()
+    print(f'{n_states} states, {n_commands} commands recorded in '
+          f'{time.monotonic() - start:.1f} s: {exp.recording}')
+    if exp.lockstep and exp.steps and not failures and (
+            n_states != exp.steps or n_commands != exp.commands):
+        return [f'messages lost: {n_states} of {exp.steps} states, {n_commands} of '
+                f'{exp.commands} commands recorded']
+    return []
+
+
+if __name__ == '__main__':       # python -m truss_bringup.run_experiment: the command
+    from truss_bringup.tools.run_experiment import main
     sys.exit(main())

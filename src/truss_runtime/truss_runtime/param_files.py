@@ -8,7 +8,9 @@ The same YAML the nodes get with ``--ros-args --params-file``::
       ros__parameters: {gamma: 0.02}
 
 An entry ``/**`` applies to every node; an entry named after a node (``name`` or ``/name``)
-applies to that node and wins over ``/**``. ``--set NODE.PARAM=VALUE`` overrides (VALUE is
+applies to that node and wins over ``/**``. A file describes one plant-controller pair,
+which may run in a namespace: its entries may name the nodes there (``/rig_a/truss_plant``,
+``/**/truss_plant``, as rcl matches them), and read back as those of ``truss_plant``. ``--set NODE.PARAM=VALUE`` overrides (VALUE is
 parsed as YAML; NODE may be ``/**``). Numbers follow rcl's parser, so ``1e6`` is a float
 here as in a node (PyYAML alone reads it as a string). No rclpy.
 """
@@ -65,8 +67,14 @@ def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:
         raise ParameterFileError(f'{source}: top level must map node names to '
                                  "'ros__parameters' entries")
     result: Dict[str, dict] = {}
+    namespaces: Dict[str, str] = {}
     for node, entry in data.items():
-        key = _node_key(str(node))
+        namespace, key = _split_node_name(str(node))
+        first = namespaces.setdefault(key, namespace)
+        if key != WILDCARD and first != namespace and '*' not in first + namespace:
+            raise ParameterFileError(
+                f"{source}: entries for node '{key}' in namespaces '{first}' and "
+                f"'{namespace}'; a parameter file describes one plant-controller pair")
         if not isinstance(entry, dict) or 'ros__parameters' not in entry:
             raise ParameterFileError(f"{source}: entry '{node}' has no 'ros__parameters' map")
         params = entry['ros__parameters'] or {}
@@ -76,8 +84,34 @@ def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:
     return result
 
 
+def _split_node_name(name: str):
+    """Split an entry's name into (namespace, node key).
+
+    ``'/rig_a/truss_plant'`` -> ``('/rig_a', 'truss_plant')``; an entry ending in a wildcard
+    (``/**``, ``/rig_a/*``) has the key ``/**``.
+    """
+    parts = [p for p in name.split('/') if p]
+    namespace = '/' + '/'.join(parts[:-1])
+    if not parts or parts[-1] in ('*', '**'):
+        return namespace, WILDCARD
+    return namespace, parts[-1]
+
+
 def _node_key(name: str) -> str:
-    return WILDCARD if name == WILDCARD else name.strip('/')
+    return _split_node_name(name)[1]
+
+
+def in_namespace(tree: Mapping[str, dict], namespace: str) -> Dict[str, dict]:
+    """Return ``tree`` with each node's entry keyed by its name in ``namespace``.
+
+    ``truss_plant`` becomes ``/rig_a/truss_plant``, the key rcl applies to that node in
+    ``/rig_a``; ``/**`` stays. The root namespace ``/`` keeps the plain names.
+    """
+    ns = '/' + '/'.join(p for p in namespace.split('/') if p)
+    if ns == '/':
+        return {node: dict(params) for node, params in tree.items()}
+    return {node if node == WILDCARD else f'{ns}/{node}': dict(params)
+            for node, params in tree.items()}
 
 
 def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str, dict]:

@@ -9,12 +9,11 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 import time
 
 import pytest
 
-from conftest import PAPER_YAML, ROOT, spin_until, wait_for
+from conftest import PAPER_YAML, ROOT, spin_until, start_experiment, wait_for
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
 from truss_recording import mcap_format
 from truss_runtime import contract
@@ -182,10 +181,7 @@ def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
     lockstep run still ends with every state and command recorded."""
     node = shutil.which('node')
     assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
-    run = subprocess.Popen([sys.executable, '-m', 'truss_bringup.run_experiment',
-                            '--params', PAPER_YAML, '--periods', '10', '--out', str(tmp_path),
-                            '--no-progress', '--live', '0', '--timeout', '300'],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = start_experiment(tmp_path, periods=10, live=0, timeout=300)
     stalled = None
     bridge_status = status_path_for(str(tmp_path / 'live_bridge.log'))    # the run's
     try:

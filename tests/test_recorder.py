@@ -4,7 +4,6 @@ from pathlib import Path
 import re
 import signal
 import subprocess
-import sys
 import time
 
 from mcap.reader import make_reader
@@ -14,7 +13,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from conftest import PAPER_YAML, wait_for
+from conftest import PAPER_YAML, run_experiment, wait_for
 from fuzzy_fl_controller.core.closed_loop import simulate
 from truss_recording.info import describe
 from truss_recording.mcap_format import truss_typestore
@@ -33,10 +32,7 @@ PERIODS = 40
 def paper_run(tmp_path_factory):
     """One 40-period lockstep run of the paper case (fuzzy), recorded by run_experiment."""
     out = tmp_path_factory.mktemp('paper_run')
-    result = subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment',
-                             '--params', PAPER_YAML, '--periods', str(PERIODS), '--out',
-                             str(out), '--no-progress'], capture_output=True, text=True,
-                            timeout=900)
+    result = run_experiment(out, periods=PERIODS)
     assert result.returncode == 0, result.stderr
     return out
 

@@ -135,18 +135,6 @@ class NodeProcess:
         """
         return read_status(self.status_path)
 
-    def last_line_with(self, marker: str) -> str:
-        """Return the text after ``marker`` on the last log line with it ('' if none yet)."""
-        found = ''
-        try:
-            with open(self.log_path, encoding='utf-8', errors='replace') as f:
-                for line in f:
-                    if marker in line:
-                        found = line.split(marker, 1)[1].strip()
-        except OSError:
-            pass
-        return found
-
     def log_tail(self, lines: int = 15) -> str:
         """Return the last lines of the process output (for people, in reports)."""
         try:

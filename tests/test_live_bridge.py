@@ -336,13 +336,11 @@ def test_channels_come_and_go_with_their_publishers(node_processes):
 
 def test_a_bridge_in_a_namespace_relays_the_truss_topics_of_that_namespace(node_processes,
                                                                           tmp_path):
-    status = tmp_path / 'bridge.json'
-    bridge = node_processes('truss_live', 'live_bridge', '-r', '__ns:=/rig_a', '-p', 'port:=0',
-                            '-p', f'status_file:={status}')
-    url = wait_for_log(bridge, r'live view on (ws://127\.0\.0\.1:\d+)').group(1)
+    bridge = node_processes('truss_live', 'live_bridge', '-r', '__ns:=/rig_a', '-p', 'port:=0')
+    url = live_address(bridge)
     rig_state = contract.STATE.resolve('/rig_a')
-    assert read_status(str(status))['relaying'] == [t.resolve('/rig_a') for t in contract.TOPICS]
-    assert read_status(str(status))['parameter_nodes'] == ['/rig_a/fuzzy_fl_controller']
+    assert bridge.status()['relaying'] == [t.resolve('/rig_a') for t in contract.TOPICS]
+    assert bridge.status()['parameter_nodes'] == ['/rig_a/fuzzy_fl_controller']
     for ns, name in (('/rig_a', 'plant_rig_a'), ('/', 'plant_default_namespace')):
         node_processes('truss_plant', 'plant_node', *REALTIME, '-r', f'__ns:={ns}',
                        '-p', 'expected_subscribers:=0',          # steps without a controller

@@ -113,10 +113,8 @@ def record_by_hand(node_processes, tmp_path, namespace=None):
     the pair; returns the path of the recording once the recorder has finished it.
     """
     out = tmp_path / 'by_hand.mcap'
-    status = tmp_path / 'recorder.json'
     ns = ['-r', f'__ns:={namespace}'] if namespace else []
-    recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
-                              '-p', f'status_file:={status}', *ns)
+    recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}', *ns)
     controller = node_processes('fuzzy_fl_controller', 'controller_node', '--params-file',
                                 PAPER_YAML, '-p', 'expected_subscribers:=2', *ns)
     plant = node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
@@ -127,7 +125,7 @@ def record_by_hand(node_processes, tmp_path, namespace=None):
     assert controller.stop() == 0, controller.log_tail()
     assert recorder.stop() == 0, recorder.log_tail()
     fully_qualified = (namespace or '') + '/'
-    assert read_status(str(status))['run_parameters'] == [
+    assert recorder.status()['run_parameters'] == [
         fully_qualified + 'truss_plant', fully_qualified + 'fuzzy_fl_controller']
     return out
 

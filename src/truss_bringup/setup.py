@@ -1,5 +1,5 @@
-import os
 from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
@@ -24,7 +24,8 @@ setup(
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
-    description='Bring-up of the closed loop: the experiment description, its launch file, run_experiment and the demo.',
+    description=('Bring-up of the closed loop: the experiment description, its launch file, '
+                 'run_experiment and the demo.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -1,5 +1,5 @@
-import os
 from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
@@ -24,7 +24,8 @@ setup(
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
-    description='Recording of the truss loop to MCAP: the recorder node, the MCAP layer, reader, info, recover and replay.',
+    description=('Recording of the truss loop to MCAP: the recorder node, the MCAP layer, '
+                 'reader, info, recover and replay.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -1,5 +1,5 @@
-import os
 from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
@@ -24,7 +24,9 @@ setup(
     zip_safe=True,
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
-    description='The shared ROS runtime of the truss stack: managed nodes, parameter specs and files, the topic contract, diagnostics, rate loops, process supervision.',
+    description=('The shared ROS runtime of the truss stack: managed nodes, parameter specs '
+                 'and files, the topic contract, diagnostics, rate loops, process '
+                 'supervision.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -1,7 +1,8 @@
 """``fuzzy_fl_controller`` node: (fuzzy) feedback linearization of the truss over ROS.
 
-Subscribes ``/truss/state``, publishes ``/truss/force_command`` and
-``/truss/controller_status`` at the control rate 200 Omega/pi per unit tau:
+Subscribes ``truss/state``, publishes ``truss/force_command`` and
+``truss/controller_status`` (relative to the node's namespace) at the control rate
+200 Omega/pi per unit tau:
 
 * lockstep: answers every state that has ``command_requested`` set, with the command for
   that step index (stamped with the state's stamp). A repeated request for a step already
@@ -41,19 +42,29 @@ import threading
 import time
 from typing import Optional
 
-from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-
-from fuzzy_fl_controller.core.control_law import (CONTROLLER_PARAMS, ControlOutput,
-                                             ControllerConfig, FuzzyFeedbackLinearization)
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.core.control_law import (
+    CONTROLLER_PARAMS,
+    ControllerConfig,
+    ControlOutput,
+    FuzzyFeedbackLinearization,
+)
 from fuzzy_fl_controller.core.safety import SafeController
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+from truss_runtime.clocks import steady_clock
+from truss_runtime.contract import (
+    COMMAND,
+    LATEST_QOS,
+    STATE,
+    STATUS,
+    FlowControlledPublisher,
+    stamp_to_ns,
+    wait_for_all_acked,
+)
 from truss_runtime.managed_node import ManagedNode
 from truss_runtime.params import pick
-from truss_runtime.spin import spin_node
 from truss_runtime.rate_loop import RateLoop
-from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import (COMMAND, LATEST_QOS, STATE, STATUS, FlowControlledPublisher,
-                                    stamp_to_ns, wait_for_all_acked)
+from truss_runtime.spin import spin_node
 from truss_runtime.watchdog import Watchdog
 
 MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
@@ -95,7 +106,7 @@ class LockstepControl:
         self.node.take_state(msg)
 
     def on_rejected(self, msg: TrussState) -> None:
-        """A rejected state that requests a command is answered with the safe command."""
+        """Answer a rejected state that requests a command with the safe command."""
         if msg.command_requested:
             self.request(msg)
 
@@ -139,9 +150,12 @@ class LockstepControl:
 
 
 class RealtimeControl:
-    """Time mode ``realtime`` of the controller: a RateLoop on the node clock (ROS time, so
-    it follows ``/clock`` under ``use_sim_time``) takes the newest state each control period;
-    command and status are stamped from the node clock."""
+    """Time mode ``realtime`` of the controller: control the newest state each period.
+
+    A RateLoop on the node clock (ROS time, so it follows ``/clock`` under
+    ``use_sim_time``) takes the newest state each control period; command and status are
+    stamped from the node clock.
+    """
 
     def __init__(self, node: 'FuzzyFLControllerNode'):
         self.node = node
@@ -248,7 +262,7 @@ class FuzzyFLControllerNode(ManagedNode):
 
     # --- lifecycle ----------------------------------------------------------------------
     def configure(self, p: dict) -> None:
-        """The control law, its safety wrapper and the topics."""
+        """Build the control law, its safety wrapper and the topics."""
         self.controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, p))
         self.safe = SafeController(self.controller, p['state_bounds'])
         self.state_watchdog = Watchdog(p['state_timeout'])
@@ -275,11 +289,11 @@ class FuzzyFLControllerNode(ManagedNode):
         """Stop controlling; after a fault, one safe command where it can be published.
 
         Then it waits for the subscribers' acknowledgment of it, at most
-        SAFE_COMMAND_ACK_TIMEOUT in all: on_error destroys the publishers next, and a reliable
-        writer destroyed at once takes the samples not yet delivered with it (the plant never
-        got the safe command: tests/test_fault_path.py). Readers acknowledge on the writer's
-        heartbeat (every 50 ms with config/fastdds_profiles.xml; Fast DDS's default 3 s
-        would make the wait run out).
+        SAFE_COMMAND_ACK_TIMEOUT seconds in all: on_error destroys the publishers next, and a
+        reliable writer destroyed at once takes the samples not yet delivered with it, so the
+        plant would not get the safe command (tests/test_fault_path.py). Readers acknowledge
+        on the writer's heartbeat (every 50 ms with config/fastdds_profiles.xml; Fast DDS's
+        default 3 s would make the wait run out).
         """
         if self.timing is None:
             return

@@ -2,9 +2,9 @@
 
 from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS
 from fuzzy_fl_controller.core.safety import SAFETY_PARAMS
+from truss_runtime.params import INTEGER, ParamSpec
 from truss_runtime.status import STATUS_FILE
 from truss_runtime.timing import AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS
-from truss_runtime.params import INTEGER, ParamSpec
 
 CONTROLLER_NODE = 'fuzzy_fl_controller'     # the node name of controller_node
 

@@ -1,7 +1,7 @@
 """``ros2 launch fuzzy_fl_controller experiment.launch.py``: the experiment of truss_bringup.
 
-The launch file moved to ``truss_bringup`` (``ros2 launch truss_bringup
-experiment.launch.py``); this name includes it with the same arguments.
+The experiment's launch file lives in ``truss_bringup`` (``ros2 launch truss_bringup
+experiment.launch.py``); this name includes it and takes the same arguments.
 """
 
 import os
@@ -13,7 +13,7 @@ from launch.launch_description_sources import PythonLaunchDescriptionSource
 
 
 def generate_launch_description():
-    """The launch description of ``truss_bringup``'s experiment.launch.py."""
+    """Return a launch description that includes ``truss_bringup``'s experiment.launch.py."""
     path = os.path.join(get_package_share_directory('truss_bringup'), 'launch',
                         'experiment.launch.py')
     return LaunchDescription([IncludeLaunchDescription(PythonLaunchDescriptionSource(path))])

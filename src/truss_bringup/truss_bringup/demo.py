@@ -36,7 +36,10 @@ HARDWARE = ['truss_plant.sensor_noise=[0.001, 0.002]', 'truss_plant.noise_seed=1
 
 
 def new_run_dir(base: str) -> str:
-    """A fresh ``base/<timestamp>`` directory (a suffix if two demos start in one second)."""
+    """Create and return a fresh directory ``base/<timestamp>``.
+
+    A suffix ``-2``, ``-3``, ... tells apart two demos started in the same second.
+    """
     stamp = time.strftime('%Y%m%d-%H%M%S')
     path, n = os.path.join(base, stamp), 1
     while os.path.exists(path):

@@ -10,9 +10,8 @@ Data: each of ``topics`` (by default the contract's topics of the bridge's names
 (the graph is looked at every ``GRAPH_PERIOD``; the channel goes with its last publisher),
 ``cdr`` messages with their ``ros2msg`` schema (the definition text the recorder writes,
 :mod:`mcap_format`), so Foxglove and PlotJuggler decode them as ROS 2 messages, live and
-recorded alike. Messages are relayed
-as the serialized bytes received, only to the clients that subscribed the channel (log time:
-the receive time of the node's clock).
+recorded alike. Messages are relayed as the serialized bytes received, only to the clients
+that subscribed the channel (log time: the receive time of the node's clock).
 
 A slow client never slows the loop: the bridge subscribes best effort (a reliable publisher
 never waits for it, not even in lockstep), and its callbacks only hand the bytes to the SDK,

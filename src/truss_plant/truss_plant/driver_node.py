@@ -1,4 +1,4 @@
-"""``driver_node``: the template of a hardware driver for the truss (node name ``truss_plant``).
+r"""``driver_node``: the template of a hardware driver for the truss (node name ``truss_plant``).
 
 Same topics, messages, QoS, parameters and behaviour as ``plant_node`` (the node is
 :class:`truss_plant.plant_node.TrussPlantNode`, where all the ROS work lives); only the
@@ -9,7 +9,7 @@ as real hardware brings them; with ``adapter:=udp`` it is
 :class:`truss_plant.hardware.udp.UdpTruss`, a real transport to the rig emulator
 ``truss_device`` (parameters ``UDP_PARAMS``)::
 
-    ros2 run truss_plant driver_node --ros-args --params-file config/paper.yaml \\
+    ros2 run truss_plant driver_node --ros-args --params-file config/paper.yaml \
         -p sensor_noise:="[0.002, 0.005]" -p actuator_time_constant:=0.05
 
 To drive a real truss:
@@ -23,24 +23,32 @@ To drive a real truss:
    ``write`` are called from the node's stepping thread alone (SCHED_FIFO at
    ``thread_priority`` where allowed), so they need no locking, and each must return well
    within one period h · ``seconds_per_tau``;
-2. declare its parameters as ``ParamSpec`` entries (validated at start-up and listed in the
-   README table like all others) and return the adapter from ``make_adapter``;
+2. declare its parameters as ``ParamSpec`` entries (validated at start-up and listed in
+   docs/parameters.md like all others) and return the adapter from ``make_adapter``;
 3. run it with ``time_mode: realtime`` (lockstep needs a simulated adapter) and check it with
    ``scripts/check_plant`` before the controller is connected (docs/interface.md).
 """
 
-from truss_plant.hardware.adapter import ADAPTER_PARAMS, Imperfections, SimulatedTruss, TrussAdapter
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
-from truss_plant.parameters import DRIVER_ADAPTER_PARAMS
-from truss_runtime.params import pick
-from truss_plant.plant_node import TrussPlantNode
-from truss_runtime.spin import spin_node
+from truss_plant.hardware.adapter import (
+    ADAPTER_PARAMS,
+    Imperfections,
+    SimulatedTruss,
+    TrussAdapter,
+)
 from truss_plant.hardware.udp import UdpTruss
+from truss_plant.parameters import DRIVER_ADAPTER_PARAMS
+from truss_plant.plant_node import TrussPlantNode
+from truss_runtime.params import pick
+from truss_runtime.spin import spin_node
 
 
 def make_adapter(params: dict) -> TrussAdapter:
-    """The adapter of this driver from its validated parameters (replace for hardware):
-    ``adapter`` 'simulated' (SimulatedTruss) or 'udp' (UdpTruss to ``truss_device``)."""
+    """Build the adapter of this driver from its validated parameters (replace for hardware).
+
+    ``adapter`` 'simulated' gives a SimulatedTruss with the imperfections of
+    ``ADAPTER_PARAMS``, 'udp' a UdpTruss connected to ``truss_device``.
+    """
     config = PlantConfig.from_dict(pick(PLANT_PARAMS, params))
     if params['adapter'] == 'simulated':
         return SimulatedTruss(config, Imperfections.from_dict(pick(ADAPTER_PARAMS, params)))
@@ -48,7 +56,7 @@ def make_adapter(params: dict) -> TrussAdapter:
 
 
 def make_node() -> TrussPlantNode:
-    """The driver node: the plant node around this driver's adapter and parameters."""
+    """Return the driver node: the plant node around this driver's adapter and parameters."""
     return TrussPlantNode(make_adapter, DRIVER_ADAPTER_PARAMS)  # declares DRIVER_NODE_PARAMS
 
 

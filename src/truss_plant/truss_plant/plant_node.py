@@ -1,11 +1,12 @@
 """``truss_plant`` node: the plant side of the loop, around a :class:`TrussAdapter`.
 
-All ROS work is here, all I/O behind the adapter (:mod:`truss_plant.hardware.adapter`): this node
-reads the adapter once per plant step (h = pi/(plant_rate_factor Omega)), publishes every
-sample on ``/truss/state`` (and ``/clock``), and writes the latest valid force command to
-the adapter (zero-order hold). ``plant_node`` runs it with the exact simulated truss;
-``driver_node`` (:mod:`truss_plant.driver_node`) with the simulated hardware adapter, and is
-the template for a hardware driver. ``time_mode`` chooses the stepping:
+All ROS work is here, all I/O behind the adapter (:mod:`truss_plant.hardware.adapter`): this
+node reads the adapter once per plant step (h = pi/(plant_rate_factor Omega)), publishes every
+sample on ``truss/state`` (relative to the node's namespace; and ``/clock``), and writes the
+latest valid force command to the adapter (zero-order hold). ``plant_node`` runs it with the
+exact simulated truss; ``driver_node`` (:mod:`truss_plant.driver_node`) with the simulated
+hardware adapter, and is the template for a hardware driver. ``time_mode`` chooses the
+stepping:
 
 * ``lockstep``: after the state of a control instant (every plant_rate_factor /
   control_rate_factor steps) the plant sets ``command_requested`` and waits for the
@@ -45,20 +46,25 @@ import time
 from typing import Callable, List, Optional
 
 from rosgraph_msgs.msg import Clock as ClockMsg
-from truss_msgs.msg import ForceCommand, TrussState
 
-from truss_plant.hardware.adapter import SimulatedTruss, TrussAdapter
-from truss_runtime.managed_node import ManagedNode
+from truss_msgs.msg import ForceCommand, TrussState
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig, decimation
+from truss_plant.hardware.adapter import SimulatedTruss, TrussAdapter
 from truss_plant.parameters import PLANT_NODE_PARAMS
 from truss_plant.stepping import STEPPING
-from truss_runtime.params import ParamSpec, pick
-from truss_runtime.spin import spin_node, StartupError
 from truss_runtime.clocks import steady_clock
-from truss_runtime.contract import (CLOCK, COMMAND, STATE, finite, FlowControlledPublisher,
-                                    stamp_from_tau)
+from truss_runtime.contract import (
+    CLOCK,
+    COMMAND,
+    STATE,
+    FlowControlledPublisher,
+    finite,
+    stamp_from_tau,
+)
+from truss_runtime.managed_node import ManagedNode
+from truss_runtime.params import ParamSpec, pick
+from truss_runtime.spin import StartupError, spin_node
 from truss_runtime.watchdog import Watchdog
-
 
 FAULT_COUNTERS = ('commands_ignored', 'commands_invalid', 'commands_out_of_order', 'timeouts',
                   'late_cycles', 'command_lapses')
@@ -70,7 +76,7 @@ def _check_plant(values: dict) -> None:
 
 
 def simulated_truss(params: dict) -> TrussAdapter:
-    """The adapter of ``plant_node``: the exact simulated truss of the parameters."""
+    """Return the adapter of ``plant_node``: the exact simulated truss of the parameters."""
     return SimulatedTruss(PlantConfig.from_dict(pick(PLANT_PARAMS, params)))
 
 
@@ -224,7 +230,7 @@ class TrussPlantNode(ManagedNode):
 
     @property
     def tau(self) -> float:
-        """tau = step h of the last sample (no accumulated rounding)."""
+        """Return the time of the last sample, tau = step * h (no accumulated rounding)."""
         return self.step_index * self.h
 
     def state_msg(self, request: bool) -> TrussState:
@@ -240,8 +246,11 @@ class TrussPlantNode(ManagedNode):
         return msg
 
     def publish_current(self, request: bool) -> None:
-        """Publish the state of the last sample (and /clock, simulation time, at a control
-        instant)."""
+        """Publish the state of the last sample, and ``/clock`` at a control instant.
+
+        ``/clock`` carries the simulation time tau * seconds_per_tau, and only with
+        ``publish_clock``.
+        """
         msg = self.state_msg(request)
         self.state_pub.publish(msg)
         if self.clock_pub is not None and msg.step % self.decimation == 0:
@@ -255,7 +264,10 @@ class TrussPlantNode(ManagedNode):
             self.next_progress += max(self.total_steps // 20, 1)
 
     def finish(self) -> None:
-        """The configured periods are simulated: stop stepping (and exit if asked)."""
+        """End the run once the configured periods are simulated: stop stepping.
+
+        The node exits afterwards when ``shutdown_when_done`` is set.
+        """
         self.finished = True
         self.stepping.finished()
         c = dict(self.counters, **self._publisher_counters())
@@ -267,12 +279,14 @@ class TrussPlantNode(ManagedNode):
         self.done = self.params['shutdown_when_done']
 
     def drain(self, executor) -> None:
-        """spin_node's last call: after a run this node finished itself, wait (at most
-        ``ack_timeout``) until every subscriber acknowledged the states, before the writer
-        is destroyed and takes what a slow reader has not yet taken with it (a starved
-        recorder lost the last 4 states of a run, published after the last command). Readers
-        acknowledge on the writer's heartbeat: with config/fastdds_profiles.xml (every 50 ms)
-        the wait ends within tens of ms, with Fast DDS's default (3 s) it runs out."""
+        """Wait until every subscriber acknowledged the last states (spin_node's last call).
+
+        Only after a run this node finished itself, and at most ``ack_timeout`` seconds:
+        destroying the writer takes with it what a slow reader has not yet taken, and the
+        last states of a run are published after the last command. Readers acknowledge on
+        the writer's heartbeat: with config/fastdds_profiles.xml (every 50 ms) the wait ends
+        within tens of ms, with Fast DDS's default (3 s) it runs out.
+        """
         timeout = self.params['ack_timeout']
         if self.finished and self.state_pub is not None and timeout > 0:
             start = time.monotonic()

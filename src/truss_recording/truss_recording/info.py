@@ -1,7 +1,7 @@
 """What ``ros2 bag info`` prints about a recording, plus this project's run metadata.
 
-Works on unfinished files too (read through :class:`~truss_recording.reader.
-McapFile`), and says so.
+Works on unfinished files too (read through :class:`~truss_recording.reader.McapFile`),
+and says so.
 """
 
 import datetime
@@ -50,7 +50,7 @@ def topic_rows(mcap_file: McapFile) -> List[Dict]:
 
 
 def describe(path: str) -> str:
-    """The info text of the recording at ``path`` (McapReadError if it is not MCAP)."""
+    """Return the info text of the recording at ``path`` (McapReadError if it is not MCAP)."""
     mcap_file = McapFile(path)
     c = mcap_file.contents
     profile = c.header.profile if c.header else ''
@@ -87,7 +87,7 @@ def describe(path: str) -> str:
 
 
 def _ros_distro(mcap_file: McapFile) -> str:
-    """The distro of the rosbag2 record ('jazzy'), or what is known without it."""
+    """Return the distro of the rosbag2 record ('jazzy'), or what is known without it."""
     text = mcap_file.metadata.get('rosbag2', {}).get('serialized_metadata', '')
     for line in text.splitlines():
         if line.startswith('ros_distro:'):

@@ -1,6 +1,6 @@
-"""The project's one MCAP reader: ``replay``, ``recheck``, ``analyze``, ``info`` and ``recover``
-read recordings through :class:`McapFile`.
+"""The project's one MCAP reader, :class:`McapFile`.
 
+``replay``, ``recheck``, ``analyze``, ``info`` and ``recover`` read recordings through it.
 A finished file (summary and footer, as the recorder writes on SIGINT/SIGTERM) is read through
 its index (``mcap.reader.SeekingReader``). An unfinished one (the recorder was killed: no
 summary, no footer, perhaps a torn last chunk) is read linearly, record by record, with the
@@ -93,7 +93,10 @@ class McapContents:
 
 
 def check_mcap_file(path: str) -> int:
-    """The file's size; McapReadError if it is missing or does not start as MCAP."""
+    """Return the file's size in bytes; McapReadError if it is missing or not MCAP.
+
+    A file is taken as MCAP when it starts with the MCAP magic.
+    """
     if not os.path.exists(path):
         raise McapReadError(f'{path}: no such file')
     try:
@@ -223,8 +226,11 @@ class McapFile:
         return out
 
     def channel_time_ranges(self) -> Tuple[Dict[int, int], Dict[int, int]]:
-        """(first, last) log time per channel id; a finished file's summary has no per-channel
-        times, so its messages are read once for them."""
+        """Return the first and the last log time (ns) of each channel, by channel id.
+
+        A finished file's summary has no per-channel times, so its messages are read once
+        for them.
+        """
         c = self.contents
         if c.complete and not c.first_ns:
             for _, channel, message in self.messages(log_time_order=False):
@@ -244,7 +250,7 @@ class McapFile:
 
     def messages(self, topics: Optional[Iterable[str]] = None, start_ns: Optional[int] = None,
                  log_time_order: bool = True) -> Iterator[MessageTuple]:
-        """(schema, channel, message) of ``topics`` (all when None) from ``start_ns`` on."""
+        """Yield (schema, channel, message) of ``topics`` (all when None) from ``start_ns`` on."""
         wanted = None if topics is None else set(topics)
         if self.complete:
             with open(self.path, 'rb') as f:

@@ -20,8 +20,7 @@ from mcap.writer import CompressionType, Writer
 from rosbags.typesys import TypesysError
 
 from truss_recording import mcap_format
-from truss_recording.reader import (McapContents, McapReadError, check_mcap_file,
-                                             linear_records)
+from truss_recording.reader import McapContents, McapReadError, check_mcap_file, linear_records
 
 RECOVERED_BY = 'truss-fuzzy-fl recover'
 
@@ -42,7 +41,7 @@ class RecoverReport:
     end_ns: int = 0
 
     def text(self) -> str:
-        """The report as printed."""
+        """Return the report as printed."""
         lines = [f'recovered {self.source} -> {self.output}',
                  f'  kept {self.kept} messages: ' + ', '.join(
                      f'{t} {n}' for t, n in sorted(self.kept_by_topic.items())),
@@ -115,7 +114,7 @@ def recover(source: str, output: str, chunk_size: int = 1 << 20) -> RecoverRepor
 
 
 def _rosbag2_metadata(file_name: str, contents: McapContents) -> str:
-    """The rosbag2 bag info of what was kept (counts, time range, QoS, type hashes)."""
+    """Return the rosbag2 bag info of what was kept (counts, time range, QoS, type hashes)."""
     topics = []
     for cid, channel in sorted(contents.channels.items()):
         schema = contents.schemas.get(channel.schema_id)

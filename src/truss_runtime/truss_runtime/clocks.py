@@ -8,5 +8,11 @@ from rclpy.clock import Clock, ClockType
 
 
 def steady_clock() -> Clock:
-    """Return a new rclpy clock on steady (monotonic) time, for ``create_timer(clock=...)``."""
+    """Return a new rclpy clock on steady (monotonic) time, for ``create_timer(clock=...)``.
+
+    Returns
+    -------
+    rclpy.clock.Clock
+        A clock of type STEADY_TIME.
+    """
     return Clock(clock_type=ClockType.STEADY_TIME)

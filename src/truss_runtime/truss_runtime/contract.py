@@ -55,11 +55,26 @@ MONITOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
                          durability=DurabilityPolicy.VOLATILE)
 
-def message_class(type_name: str):
-    """Return the installed Python class of a ROS type name (``truss_msgs/msg/TrussState``).
 
-    Raises ImportError when the package is not installed, AttributeError when it has no such
-    type.
+def message_class(type_name: str):
+    """Return the installed Python class of a ROS message type.
+
+    Parameters
+    ----------
+    type_name
+        The ROS type name, ``package/msg/Name`` (``truss_msgs/msg/TrussState``).
+
+    Returns
+    -------
+    type
+        The message class, imported on this call.
+
+    Raises
+    ------
+    ImportError
+        When the package is not installed.
+    AttributeError
+        When the package has no such type.
     """
     package, _, name = type_name.replace('/msg/', '/').partition('/')
     return getattr(importlib.import_module(f'{package}.msg'), name)
@@ -84,7 +99,18 @@ class Topic:
         return self.name.startswith('/')
 
     def resolve(self, namespace: str = '/') -> str:
-        """Return the name resolved in ``namespace`` (``/rig_a``: ``/rig_a/truss/state``)."""
+        """Return the name resolved in ``namespace`` (``/rig_a``: ``/rig_a/truss/state``).
+
+        Parameters
+        ----------
+        namespace
+            The namespace of the node, absolute (``/`` for the default one).
+
+        Returns
+        -------
+        str
+            The absolute topic name; a global topic's name is returned as it is.
+        """
         return resolve(self.name, namespace)
 
     def msg_class(self):
@@ -104,8 +130,22 @@ TOPICS = RECORDED_TOPICS + (DIAGNOSTICS,)
 
 
 def resolve(name: str, namespace: str = '/') -> str:
-    """``name`` resolved in ``namespace``: an absolute name as it is, a relative one under it.
+    """Resolve a topic name in a namespace, as rcl does for a node there.
 
+    Parameters
+    ----------
+    name
+        A topic name: relative (``truss/state``) or absolute (``/clock``).
+    namespace
+        The absolute namespace (``/rig_a``; ``/`` for the default one).
+
+    Returns
+    -------
+    str
+        An absolute name as it is, a relative one under ``namespace``.
+
+    Examples
+    --------
     >>> resolve('truss/state', '/rig_a'), resolve('/clock', '/rig_a')
     ('/rig_a/truss/state', '/clock')
     """
@@ -115,10 +155,19 @@ def resolve(name: str, namespace: str = '/') -> str:
 
 
 def find_topic(resolved_name: str) -> Optional[Tuple[Topic, str]]:
-    """(contract topic, namespace) of a resolved name, or None for a name not in the contract.
+    """Find the contract topic of a resolved name, and the namespace it was resolved in.
 
-    ``'/rig_a/truss/state'`` -> (STATE, ``'/rig_a'``); ``'/truss/state'`` -> (STATE, ``'/'``);
-    ``'/clock'`` -> (CLOCK, ``'/'``).
+    Parameters
+    ----------
+    resolved_name
+        An absolute topic name, as a graph query or a recording gives it.
+
+    Returns
+    -------
+    (Topic, str) or None
+        The contract topic and the namespace (``'/rig_a/truss/state'`` -> (STATE,
+        ``'/rig_a'``); ``'/truss/state'`` -> (STATE, ``'/'``); ``'/clock'`` -> (CLOCK,
+        ``'/'``)), or None for a name not in the contract.
     """
     for topic in TOPICS:
         if topic.is_global:
@@ -130,17 +179,26 @@ def find_topic(resolved_name: str) -> Optional[Tuple[Topic, str]]:
 
 
 def wait_for_all_acked(publishers: Union[object, Iterable], seconds: Optional[float]) -> bool:
-    """Wait until the reliable subscribers acknowledged every sample; True if they all have.
+    """Wait until the reliable subscribers acknowledged every sample.
 
-    ``publishers``: one rclpy publisher (or :class:`FlowControlledPublisher`) or several,
-    each its own writer; every matched reliable subscriber of each must acknowledge.
+    For a writer about to be destroyed: one destroyed at once takes the samples a slow
+    reader has not yet taken with it. Readers acknowledge in answer to the writer's periodic
+    heartbeat: every 50 ms with the project's config/fastdds_profiles.xml, every 3 s with
+    Fast DDS's default (then a wait of under 3 s runs out).
 
-    ``seconds`` (wall) bounds the whole wait, shared by the publishers; None waits without
-    end; 0 or less answers False at once ("not known to be acknowledged"). For a writer about
-    to be destroyed: one destroyed at once takes the samples a slow reader has not yet taken
-    with it. Readers acknowledge in answer to the writer's periodic heartbeat: every 50 ms
-    with the project's config/fastdds_profiles.xml, every 3 s with Fast DDS's default (then a
-    wait of under 3 s runs out).
+    Parameters
+    ----------
+    publishers
+        One rclpy publisher (or :class:`FlowControlledPublisher`) or several, each its own
+        writer; every matched reliable subscriber of each must acknowledge.
+    seconds
+        Wall seconds that bound the whole wait, shared by the publishers; None waits
+        without end; 0 or less answers False at once ("not known to be acknowledged").
+
+    Returns
+    -------
+    bool
+        True if every subscriber of every publisher acknowledged within ``seconds``.
     """
     if seconds is not None and seconds <= 0.0:
         return False
@@ -167,6 +225,15 @@ class FlowControlledPublisher:
     is offered again until it goes out: the loop runs at the pace of its slowest reader and
     loses nothing; after ``give_up_after`` wall seconds of failures the error is raised.
     Without (realtime) the sample is dropped and counted in ``dropped``.
+
+    Parameters
+    ----------
+    publisher
+        The rclpy publisher to wrap.
+    wait
+        Offer a sample again until it goes out (lockstep) instead of dropping it.
+    give_up_after
+        Wall seconds of failed publishes after which ``publish`` raises (with ``wait``).
     """
 
     def __init__(self, publisher, wait: bool, give_up_after: float = 60.0):
@@ -177,7 +244,23 @@ class FlowControlledPublisher:
         self.retries = 0
 
     def publish(self, msg) -> bool:
-        """Publish ``msg`` (a message or its serialized bytes); False if it was dropped."""
+        """Publish ``msg``, retrying or dropping it while the writer's history is full.
+
+        Parameters
+        ----------
+        msg
+            A message, or its serialized bytes.
+
+        Returns
+        -------
+        bool
+            True once it went out, False if it was dropped (without ``wait``).
+
+        Raises
+        ------
+        RCLError
+            rclpy's, with ``wait``, when publishing has failed for ``give_up_after`` seconds.
+        """
         deadline = None
         while True:
             try:
@@ -199,16 +282,46 @@ class FlowControlledPublisher:
         return self.publisher.topic_name
 
     def get_subscription_count(self) -> int:
-        """Return the number of matched subscriptions of the underlying publisher."""
+        """Return the number of matched subscriptions of the underlying publisher.
+
+        Returns
+        -------
+        int
+            The count, as ``Publisher.get_subscription_count`` gives it.
+        """
         return self.publisher.get_subscription_count()
 
     def wait_for_all_acked(self, seconds: Optional[float]) -> bool:
-        """:func:`wait_for_all_acked` for this publisher."""
+        """Wait until this publisher's reliable subscribers acknowledged every sample.
+
+        Parameters
+        ----------
+        seconds
+            Wall seconds the wait may take, as for :func:`wait_for_all_acked`.
+
+        Returns
+        -------
+        bool
+            True if every subscriber acknowledged in time.
+        """
         return wait_for_all_acked(self, seconds)
 
 
 def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
-    """builtin_interfaces/Time of simulation time tau * seconds_per_tau (from t = 0)."""
+    """Return the stamp of the simulation time t = tau * seconds_per_tau (from t = 0).
+
+    Parameters
+    ----------
+    tau
+        Nondimensional time tau = omega0 t of the plant.
+    seconds_per_tau
+        Seconds of simulation time per unit tau.
+
+    Returns
+    -------
+    builtin_interfaces.msg.Time
+        t in whole seconds and nanoseconds (rounded to the nearest ns).
+    """
     t = tau * seconds_per_tau
     sec = math.floor(t)
     nanosec = int(round((t - sec) * 1e9))
@@ -218,10 +331,32 @@ def stamp_from_tau(tau: float, seconds_per_tau: float) -> Time:
 
 
 def stamp_to_ns(stamp: Time) -> int:
-    """builtin_interfaces/Time as integer nanoseconds."""
+    """Return a stamp as integer nanoseconds.
+
+    Parameters
+    ----------
+    stamp
+        A builtin_interfaces/Time.
+
+    Returns
+    -------
+    int
+        ``sec`` * 1e9 + ``nanosec``.
+    """
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def finite(*values: float) -> bool:
-    """Return True if every value is a finite number."""
+    """Return True if every value is a finite number.
+
+    Parameters
+    ----------
+    *values
+        The numbers to check.
+
+    Returns
+    -------
+    bool
+        False if any is NaN or infinite (True for no values).
+    """
     return all(math.isfinite(v) for v in values)

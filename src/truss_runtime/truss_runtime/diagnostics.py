@@ -11,7 +11,7 @@ from truss_runtime.status import StatusFile
 
 
 class CounterDiagnostics:
-    """Publishes a node's counters on ``/diagnostics`` once per wall second.
+    """Publish a node's counters on ``/diagnostics`` once per period of steady time.
 
     One DiagnosticStatus named after the node, a KeyValue per counter (and per entry of
     ``live()``, values read at each publication, e.g. the realtime publishers' drop counts,
@@ -19,6 +19,23 @@ class CounterDiagnostics:
     message), else WARN while any of ``fault_keys`` is non-zero (bad input was counted), else
     OK. :meth:`publish` may be called at once when a fault happens. With ``status``, each
     publication also writes the values as the status file's ``counters``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that publishes; its fully qualified name names the status.
+    counters : dict
+        The counters by name, read (not copied) at each publication.
+    fault_keys : sequence of str
+        Counters that put the level at WARN while non-zero.
+    hardware_id : str
+        The DiagnosticStatus's ``hardware_id``.
+    period : float
+        Seconds of steady time between publications.
+    live : callable
+        Returns more values (a dict) to publish with the counters.
+    status : StatusFile, optional
+        A status file that gets the values as ``counters`` at each publication.
     """
 
     def __init__(self, node: Node, counters: dict, fault_keys: Sequence[str],
@@ -36,7 +53,7 @@ class CounterDiagnostics:
         node.create_timer(period, self.publish, clock=steady_clock())
 
     def publish(self) -> None:
-        """Send the counters now."""
+        """Publish the counters now (and write them to the status file, if any)."""
         values = dict(self.counters)
         values.update(self.live())
         faults = {k: values.get(k, 0) for k in self.fault_keys if values.get(k, 0)}

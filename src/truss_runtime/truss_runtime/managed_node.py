@@ -160,11 +160,30 @@ class ManagedNode(LifecycleNode):
         self.apply_changes(changes)
 
     def apply_changes(self, changes: dict) -> None:
-        """Take parameters changed at run time (a subclass's hook; the default stores them)."""
+        """Take parameters changed at run time (a subclass's hook; the default stores them).
+
+        Parameters
+        ----------
+        changes : dict
+            The changed parameters, by name, already validated and set on the node.
+        """
         self.params.update(changes)
 
     # --- transitions --------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Validate the parameters and call ``configure`` (transition configure).
+
+        Parameters
+        ----------
+        state : LifecycleState
+            The state the transition starts from.
+
+        Returns
+        -------
+        TransitionCallbackReturn
+            SUCCESS; FAILURE when the configuration is refused (ValueError, StartupError),
+            the node then stays ``unconfigured``; ERROR on any other exception (a fault).
+        """
         self._refusal = None
         try:
             self.params = validated_values(self, self.specs, self._check_values)
@@ -185,6 +204,18 @@ class ManagedNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Call ``activate`` (transition activate).
+
+        Parameters
+        ----------
+        state : LifecycleState
+            The state the transition starts from.
+
+        Returns
+        -------
+        TransitionCallbackReturn
+            SUCCESS, or ERROR if ``activate`` raised (a fault).
+        """
         try:
             self.activate()
         except Exception as exc:
@@ -195,6 +226,18 @@ class ManagedNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Call ``deactivate`` (transition deactivate, also the fault path's first step).
+
+        Parameters
+        ----------
+        state : LifecycleState
+            The state the transition starts from.
+
+        Returns
+        -------
+        TransitionCallbackReturn
+            SUCCESS, or ERROR while the node has a fault, which leads on to ``on_error``.
+        """
         self.deactivate()
         if self.fault_reason is not None:
             return TransitionCallbackReturn.ERROR      # the fault path: on to on_error
@@ -203,12 +246,36 @@ class ManagedNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Call ``release`` (transition cleanup).
+
+        Parameters
+        ----------
+        state : LifecycleState
+            The state the transition starts from.
+
+        Returns
+        -------
+        TransitionCallbackReturn
+            SUCCESS.
+        """
         self.release()
         self.status.update(lifecycle_state='unconfigured')
         self.get_logger().info('cleaned up')
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Call ``deactivate`` and ``release``; the process ends SHUTDOWN_GRACE s later.
+
+        Parameters
+        ----------
+        state : LifecycleState
+            The state the transition starts from (any primary state).
+
+        Returns
+        -------
+        TransitionCallbackReturn
+            SUCCESS.
+        """
         self.deactivate()
         self.release()
         self.status.update(lifecycle_state='finalized')
@@ -225,6 +292,20 @@ class ManagedNode(LifecycleNode):
         self.done = True
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Make the output safe, release, report the fault and end ``unconfigured``.
+
+        With ``shutdown_on_fault`` the process then ends.
+
+        Parameters
+        ----------
+        state : LifecycleState
+            The state the failed transition started from.
+
+        Returns
+        -------
+        TransitionCallbackReturn
+            SUCCESS (the node goes to ``unconfigured``).
+        """
         self.deactivate()
         self.release()
         self.get_logger().error(f'on_error: {self.fault_reason}; output made safe, '
@@ -302,7 +383,13 @@ class ManagedNode(LifecycleNode):
                 return
 
     def loops(self) -> Sequence:
-        """Return the RateLoops of the node that run now (a subclass's hook)."""
+        """Return the RateLoops of the node that run now (a subclass's hook).
+
+        Returns
+        -------
+        sequence of RateLoop
+            The loops the heartbeat checks; none by default.
+        """
         return ()
 
     def destroy_node(self) -> None:

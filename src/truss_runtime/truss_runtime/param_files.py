@@ -10,9 +10,10 @@ The same YAML the nodes get with ``--ros-args --params-file``::
 An entry ``/**`` applies to every node; an entry named after a node (``name`` or ``/name``)
 applies to that node and wins over ``/**``. A file describes one plant-controller pair,
 which may run in a namespace: its entries may name the nodes there (``/rig_a/truss_plant``,
-``/**/truss_plant``, as rcl matches them), and read back as those of ``truss_plant``. ``--set NODE.PARAM=VALUE`` overrides (VALUE is
-parsed as YAML; NODE may be ``/**``). Numbers follow rcl's parser, so ``1e6`` is a float
-here as in a node (PyYAML alone reads it as a string). No rclpy.
+``/**/truss_plant``, as rcl matches them), and read back as those of ``truss_plant``.
+``--set NODE.PARAM=VALUE`` overrides (VALUE is parsed as YAML; NODE may be ``/**``).
+Numbers follow rcl's parser, so ``1e6`` is a float here as in a node (PyYAML alone reads it
+as a string). No rclpy.
 """
 
 import argparse
@@ -37,7 +38,23 @@ _RosYamlLoader.add_implicit_resolver(
 
 
 def read_yaml(text_or_stream):
-    """Parse YAML with the number rules of ROS 2 parameter files (``1e6`` is a float)."""
+    """Parse YAML with the number rules of ROS 2 parameter files (``1e6`` is a float).
+
+    Parameters
+    ----------
+    text_or_stream : str or file
+        The YAML text, or a stream to read it from.
+
+    Returns
+    -------
+    Any
+        The document (None for an empty one).
+
+    Raises
+    ------
+    yaml.YAMLError
+        If it is not YAML.
+    """
     return yaml.load(text_or_stream, Loader=_RosYamlLoader)
 
 
@@ -140,6 +157,18 @@ def in_namespace(tree: Mapping[str, dict], namespace: str) -> Dict[str, dict]:
 
     ``truss_plant`` becomes ``/rig_a/truss_plant``, the key rcl applies to that node in
     ``/rig_a``; ``/**`` stays. The root namespace ``/`` keeps the plain names.
+
+    Parameters
+    ----------
+    tree : mapping
+        {node_key: {param: value}}, as :func:`load_parameter_file` returns.
+    namespace : str
+        The namespace the nodes run in (``/rig_a``, ``rig_a`` or ``/``).
+
+    Returns
+    -------
+    dict
+        A new tree; the parameter dicts are copies.
     """
     ns = '/' + '/'.join(p for p in namespace.split('/') if p)
     if ns == '/':
@@ -205,13 +234,30 @@ def node_parameters(tree: Mapping[str, dict], node: str) -> dict:
 
 
 def to_parameter_yaml(params_by_node: Mapping[str, Mapping]) -> str:
-    """Render {node: params} as the text of a ROS 2 parameter file."""
+    """Render {node: params} as the text of a ROS 2 parameter file.
+
+    Parameters
+    ----------
+    params_by_node : mapping
+        {node_key: {param: value}}, written in this order.
+
+    Returns
+    -------
+    str
+        YAML of ``node: {ros__parameters: {...}}`` entries.
+    """
     doc = {node: {'ros__parameters': dict(params)} for node, params in params_by_node.items()}
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
 
 
 def add_parameter_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the options ``--params FILE`` and repeated ``--set NODE.PARAM=VALUE`` to ``parser``."""
+    """Add the options ``--params FILE`` and repeated ``--set NODE.PARAM=VALUE``.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser; the values arrive as ``params`` and ``overrides`` (a list).
+    """
     parser.add_argument('--params', metavar='FILE',
                         help='ROS 2 parameter YAML (default: the built-in paper case)')
     parser.add_argument('--set', metavar='NODE.PARAM=VALUE', action='append', default=[],

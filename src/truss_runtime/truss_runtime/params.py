@@ -2,8 +2,8 @@
 
 One :class:`ParamSpec` per ROS parameter holds its name, type, default, description and
 accepted range. The core validates values with it, the nodes build their
-``ParameterDescriptor`` from it, and the README parameter table is generated from it, so the
-three can never disagree. Nothing here imports rclpy.
+``ParameterDescriptor`` from it, and the parameter tables of docs/parameters.md are generated
+from it, so the three can never disagree. Nothing here imports rclpy.
 """
 
 from dataclasses import dataclass
@@ -19,7 +19,17 @@ BOOL = 'bool'
 
 
 class ParameterError(ValueError):
-    """A parameter value that is not accepted; the message names parameter, value and range."""
+    """A parameter value that is not accepted; the message names parameter, value and range.
+
+    Parameters
+    ----------
+    name : str
+        The parameter.
+    value : Any
+        The value given.
+    accepted : str
+        What the parameter accepts (:meth:`ParamSpec.accepted`) or why the value is refused.
+    """
 
     def __init__(self, name: str, value: Any, accepted: str):
         super().__init__(f"parameter '{name}' = {value!r} is invalid: {accepted}")
@@ -35,7 +45,8 @@ class ParamSpec:
     ``minimum``/``maximum`` bound a number or every element of an array; ``exclusive_minimum``
     makes the lower bound strict. ``length`` fixes an array's length. ``choices`` lists the
     accepted strings. ``check`` is an extra predicate with ``check_text`` describing it.
-    ``read_only`` marks parameters whose change mid-run is unsafe.
+    ``read_only`` marks parameters whose change mid-run is unsafe. ``symbol`` is the paper's
+    symbol of the parameter, for the docs tables.
     """
 
     name: str
@@ -54,7 +65,13 @@ class ParamSpec:
     symbol: str = ''
 
     def accepted(self) -> str:
-        """Return a human-readable description of the accepted values."""
+        """Return a human-readable description of the accepted values.
+
+        Returns
+        -------
+        str
+            Type, length, bounds and extra check, e.g. ``'a finite double, >= 0'``.
+        """
         parts = []
         if self.choices is not None:
             parts.append('one of ' + ', '.join(repr(c) for c in self.choices))
@@ -219,11 +236,35 @@ def validate(specs: Sequence[ParamSpec], values: Mapping[str, Any],
 
 
 def pick(specs: Sequence[ParamSpec], values: Mapping[str, Any]) -> dict:
-    """Return the entries of ``values`` that ``specs`` name."""
+    """Return the entries of ``values`` that ``specs`` name.
+
+    Parameters
+    ----------
+    specs : sequence of ParamSpec
+        The parameters wanted.
+    values : mapping
+        Values by parameter name (may name others too).
+
+    Returns
+    -------
+    dict
+        A new dict of the entries of ``values`` whose name is one of ``specs``.
+    """
     names = {spec.name for spec in specs}
     return {k: v for k, v in values.items() if k in names}
 
 
 def strictly_increasing(values: Sequence[float]) -> bool:
-    """Return whether every element is larger than the one before it."""
+    """Return whether every element is larger than the one before it.
+
+    Parameters
+    ----------
+    values : sequence of float
+        The numbers, in order.
+
+    Returns
+    -------
+    bool
+        True also for fewer than two elements.
+    """
     return all(a < b for a, b in zip(values, values[1:]))

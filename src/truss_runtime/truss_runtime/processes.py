@@ -18,7 +18,25 @@ from truss_runtime.status import read_status
 
 
 def find_executable(package: str, executable: str) -> str:
-    """Path of ``executable`` of ``package``, as ``ros2 run`` finds it."""
+    """Return the path of ``executable`` of ``package``, as ``ros2 run`` finds it.
+
+    Parameters
+    ----------
+    package : str
+        The ROS package, found through the ament index (AMENT_PREFIX_PATH).
+    executable : str
+        The executable's name in ``<prefix>/lib/<package>``.
+
+    Returns
+    -------
+    str
+        The path of an executable file.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the package is not in the ament index or has no such executable.
+    """
     try:
         prefix = get_package_prefix(package)
     except PackageNotFoundError:
@@ -52,6 +70,19 @@ class NodeProcess:
     ROS arguments) and :meth:`status` reads what it writes there
     (:mod:`truss_runtime.status`): what the supervisor learns from the process, never from
     its log. A context manager: leaving the ``with`` block stops the process.
+
+    Parameters
+    ----------
+    name : str
+        The process's name in reports (and in :func:`stop_run`'s result).
+    package, executable : str
+        What to run, as ``ros2 run PACKAGE EXECUTABLE`` (:func:`find_executable`).
+    ros_args : sequence of str
+        The ROS arguments, after ``--ros-args``.
+    log_path : str
+        The file that gets stdout and stderr.
+    status_path : str, optional
+        The status file the process is told to write.
     """
 
     def __init__(self, name: str, package: str, executable: str, ros_args: Sequence[str],
@@ -64,8 +95,22 @@ class NodeProcess:
                      status_path: Optional[str] = None) -> 'NodeProcess':
         """Supervise ``command`` (its first item the program); not started yet.
 
-        With ``status_path``, ``command`` must take ROS arguments after ``--ros-args`` (added
-        when ``command`` has none).
+        Parameters
+        ----------
+        name : str
+            The process's name in reports.
+        command : sequence of str
+            The command line; with ``status_path`` it must take ROS arguments after
+            ``--ros-args`` (added when ``command`` has none).
+        log_path : str
+            The file that gets stdout and stderr.
+        status_path : str, optional
+            The status file the process is told to write.
+
+        Returns
+        -------
+        NodeProcess
+            The supervisor; :meth:`start` starts the process.
         """
         proc = cls.__new__(cls)
         proc._setup(name, list(command), log_path, status_path)
@@ -104,11 +149,28 @@ class NodeProcess:
         log.close()
 
     def poll(self) -> Optional[int]:
-        """Exit code if the process has ended, else None."""
+        """Return the exit code if the process has ended, else None.
+
+        Returns
+        -------
+        int or None
+            The exit code; negative for the signal that ended it.
+        """
         return self.process.poll()
 
     def wait(self, timeout: float) -> bool:
-        """Wait at most ``timeout`` seconds for the process to end by itself; True if it did."""
+        """Wait at most ``timeout`` seconds for the process to end by itself.
+
+        Parameters
+        ----------
+        timeout : float
+            Wall seconds.
+
+        Returns
+        -------
+        bool
+            True if the process ended.
+        """
         try:
             self.process.wait(timeout)
             return True
@@ -116,7 +178,18 @@ class NodeProcess:
             return False
 
     def stop(self, timeout: float = 10.0) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL, each after ``timeout`` seconds; the exit code."""
+        """Stop the process as ``ros2 launch`` does: SIGINT, then SIGTERM, then SIGKILL.
+
+        Parameters
+        ----------
+        timeout : float
+            Wall seconds given to each signal before the next is sent.
+
+        Returns
+        -------
+        int
+            The exit code (negative for the signal that ended it).
+        """
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             if self.process.poll() is not None:
                 break
@@ -130,13 +203,27 @@ class NodeProcess:
     def status(self) -> dict:
         """Return what the process last wrote to its status file.
 
-        ``{}`` before its first write, or without ``status_path``
-        (:func:`truss_runtime.status.read_status`).
+        Returns
+        -------
+        dict
+            The status (:func:`truss_runtime.status.read_status`); ``{}`` before its first
+            write, or without ``status_path``.
         """
         return read_status(self.status_path)
 
     def log_tail(self, lines: int = 15) -> str:
-        """Return the last lines of the process output (for people, in reports)."""
+        """Return the last lines of the process output (for people, in reports).
+
+        Parameters
+        ----------
+        lines : int
+            How many lines.
+
+        Returns
+        -------
+        str
+            The lines, ``''`` if the log cannot be read.
+        """
         try:
             with open(self.log_path, encoding='utf-8', errors='replace') as f:
                 return ''.join(f.readlines()[-lines:])
@@ -145,7 +232,18 @@ class NodeProcess:
 
 
 def status_path_for(log_path: str) -> str:
-    """Return the status file beside a process's log ``DIR/NAME.log``: ``DIR/NAME.status.json``."""
+    """Return the status file beside a process's log: ``DIR/NAME.status.json``.
+
+    Parameters
+    ----------
+    log_path : str
+        The log, ``DIR/NAME.log``.
+
+    Returns
+    -------
+    str
+        The path of the status file.
+    """
     return os.path.splitext(log_path)[0] + '.status.json'
 
 
@@ -153,11 +251,24 @@ def stop_run(plant: NodeProcess, controller: NodeProcess, recorder: NodeProcess,
              lockstep: bool, others: Sequence[NodeProcess] = ()) -> Dict[str, int]:
     """Stop the processes of a run (those started) in the order that loses nothing.
 
-    Returns the exit code of each by name. The plant first (the loop ends). Lockstep: the
-    recorder next, while the controller is still there (a writer that exits first takes its
-    unacknowledged samples with it, and the recorder's drain waits for the state and the
-    answer of its ``last_step``); the controller last. Realtime: the controller, then the
-    recorder, after the loop is quiet. ``others`` (a live bridge, say) after them.
+    The plant first (the loop ends). Lockstep: the recorder next, while the controller is
+    still there (a writer that exits first takes its unacknowledged samples with it, and the
+    recorder's drain waits for the state and the answer of its ``last_step``); the
+    controller last. Realtime: the controller, then the recorder, after the loop is quiet.
+
+    Parameters
+    ----------
+    plant, controller, recorder : NodeProcess
+        The processes of the run; one not started is skipped.
+    lockstep : bool
+        Whether the run is in time mode lockstep.
+    others : sequence of NodeProcess
+        Stopped after them (a live bridge, say).
+
+    Returns
+    -------
+    dict
+        The exit code of each stopped process, by name.
     """
     middle = (recorder, controller) if lockstep else (controller, recorder)
     return {p.name: p.stop() for p in (plant, *middle, *others) if p.process is not None}
@@ -166,9 +277,21 @@ def stop_run(plant: NodeProcess, controller: NodeProcess, recorder: NodeProcess,
 def exec_moved(package: str, executable: str) -> int:
     """Replace this process with ``executable`` of ``package`` (same arguments).
 
-    For the names an older package keeps after an executable moved to a new home: the old
-    name runs the new one exactly as ``ros2 run PACKAGE EXECUTABLE`` would. Returns 2, with
-    the reason on stderr, only when the new home is not installed.
+    For the names a package keeps for an executable that another package now holds: the
+    old name runs the new one exactly as ``ros2 run PACKAGE EXECUTABLE`` would.
+
+    Parameters
+    ----------
+    package : str
+        The package that holds the executable.
+    executable : str
+        Its name.
+
+    Returns
+    -------
+    int
+        2, with the reason on stderr, when the package or executable is not installed;
+        otherwise it does not return.
     """
     try:
         path = find_executable(package, executable)

@@ -8,10 +8,18 @@ from typing import Optional
 def git_revision(root: Optional[str] = None) -> str:
     """Return the project's git revision, or 'unknown' outside a checkout.
 
-    The revision is ``git describe --always --dirty --abbrev=12`` ('-dirty' for uncommitted
-    changes), looked up in ``root``, else in ``$TRUSS_FUZZY_FL_ROOT`` (set by scripts/env.sh), else
-    where this module's source lives (a symlink install points into the checkout), else in
-    the working directory.
+    Parameters
+    ----------
+    root : str, optional
+        The checkout to ask. Without it: ``$TRUSS_FUZZY_FL_ROOT`` (set by scripts/env.sh),
+        else where this module's source lives (a symlink install points into the checkout),
+        else the working directory, the first that answers.
+
+    Returns
+    -------
+    str
+        ``git describe --always --dirty --abbrev=12`` ('-dirty' for uncommitted changes), or
+        'unknown'.
     """
     candidates = [root] if root else [os.environ.get('TRUSS_FUZZY_FL_ROOT'),
                                       os.path.dirname(os.path.realpath(__file__)),

@@ -93,7 +93,14 @@ class RateLoop:
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Stop the loop and wait for the thread (a tick in progress completes)."""
+        """Stop the loop and wait for the thread (a tick in progress completes).
+
+        Parameters
+        ----------
+        timeout : float
+            Wall seconds to wait for the thread; called from the loop's own thread (a
+            tick), it does not wait.
+        """
         self._stop.set()
         self._woken.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:

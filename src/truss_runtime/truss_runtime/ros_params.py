@@ -1,5 +1,8 @@
-"""Parameter glue between the ``ParamSpec`` lists and rclpy: descriptors, declaration with
-validation, run-time changes (the specs are the single source of every parameter)."""
+"""Parameter glue between the ``ParamSpec`` lists and rclpy.
+
+Descriptors, declaration with validation, run-time changes, and the warning for a ``-p``
+value that a parameter file overrules; the specs are the single source of every parameter.
+"""
 
 import sys
 from typing import Any, Callable, List, Mapping, NamedTuple, Optional, Sequence, Union
@@ -41,17 +44,38 @@ def is_ros_own(name: str) -> bool:
     """Return True for a parameter of ROS itself (``use_sim_time``, ``qos_overrides.*``).
 
     Every rclpy node has them (or rclpy reads them); they are not among a node's specs.
+
+    Parameters
+    ----------
+    name : str
+        A parameter name.
+
+    Returns
+    -------
+    bool
+        Whether ROS, not the node's specs, owns the parameter.
     """
     return name in _ROS_OWN_PARAMETERS or name.startswith('qos_overrides.')
 
 
 def descriptor(spec: ParamSpec, read_only: Optional[bool] = None) -> ParameterDescriptor:
-    """ParameterDescriptor for ``spec``: description, accepted values, range, read-only.
+    """Build the ParameterDescriptor of ``spec``: description, accepted values, range.
 
     Parameters are declared with ``dynamic_typing`` so that ``1000`` in a YAML file is
     accepted for a double; the type and every bound are then enforced by the spec.
-    ``read_only`` overrides the spec's (a lifecycle node refuses such a change itself while
-    it is configured, and accepts it while unconfigured).
+
+    Parameters
+    ----------
+    spec : ParamSpec
+        The parameter.
+    read_only : bool, optional
+        Overrides the spec's ``read_only`` (a lifecycle node refuses such a change itself
+        while it is configured, and accepts it while unconfigured).
+
+    Returns
+    -------
+    rcl_interfaces.msg.ParameterDescriptor
+        With an ``integer_range`` for an integer bounded on both sides.
     """
     d = ParameterDescriptor(name=spec.name, type=_ROS_TYPES[spec.type],
                             description=spec.description,
@@ -69,13 +93,33 @@ def declare_validated(node: Node, specs: Sequence[ParamSpec],
                       start_only: Optional[Sequence[str]] = None) -> dict:
     """Declare ``specs`` on ``node`` from its overrides and return the validated values.
 
-    Unknown parameters in the node's parameter file or ``-p`` overrides, invalid values, and
-    a failing ``check(values)`` raise :class:`StartupError` naming parameter, value and the
-    accepted range: the node stops before it publishes anything. A ``-p`` value of the
-    process's command line that a parameter file overrules is logged as a warning
-    (:func:`shadowed_parameters`). With ``start_only`` (a
-    lifecycle node) only those names are declared read-only; the spec's other read-only
-    parameters are declared writable, for the node to refuse while configured.
+    A ``-p`` value of the process's command line that a parameter file overrules is logged
+    as a warning (:func:`shadowed_parameters`).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node, with the overrides rcl resolved for it.
+    specs : sequence of ParamSpec
+        Its parameters.
+    check : callable, optional
+        ``check(values)`` raises ValueError for values that are not valid together.
+    start_only : sequence of str, optional
+        For a lifecycle node: only these names are declared read-only; the spec's other
+        read-only parameters are declared writable, for the node to refuse while
+        configured. None declares each as its spec says.
+
+    Returns
+    -------
+    dict
+        The values of ``specs``, coerced and validated.
+
+    Raises
+    ------
+    StartupError
+        For an unknown parameter in the node's parameter file or ``-p`` overrides, an
+        invalid value or a failing ``check``, naming parameter, value and accepted range:
+        the node stops before it publishes anything.
     """
     known = {spec.name for spec in specs}
     unknown = sorted(name for name in node._parameter_overrides  # the node's --params-file
@@ -94,7 +138,27 @@ def declare_validated(node: Node, specs: Sequence[ParamSpec],
 
 def validated_values(node: Node, specs: Sequence[ParamSpec],
                      check: Optional[Callable[[dict], Any]] = None) -> dict:
-    """The current values of ``specs`` on ``node``, validated (StartupError if not)."""
+    """Return the current values of ``specs`` on ``node``, validated.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node the parameters are declared on.
+    specs : sequence of ParamSpec
+        The parameters to read.
+    check : callable, optional
+        ``check(values)`` raises ValueError for values that are not valid together.
+
+    Returns
+    -------
+    dict
+        The values, coerced to their types.
+
+    Raises
+    ------
+    StartupError
+        For an invalid value or a failing ``check``, with the reason.
+    """
     values = {spec.name: node.get_parameter(spec.name).value for spec in specs}
     try:
         result = validate(specs, values, owner=node.get_name())
@@ -109,9 +173,19 @@ def on_parameter_change(node: Node, specs: Sequence[ParamSpec], current: Callabl
                         check: Callable[[dict], Any], apply: Callable[[dict], None]) -> None:
     """Validate run-time parameter changes with ``check`` and ``apply`` them once set.
 
-    ``check(values)`` receives the merged parameter dict and raises ValueError to reject the
-    change (the reason is returned to the caller of set_parameters); ``apply(changes)`` is
-    called after rclpy has stored the new values.
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node whose parameter callbacks are added.
+    specs : sequence of ParamSpec
+        Its parameters; a change is coerced by its spec before ``check`` sees it.
+    current : callable
+        Returns the node's current values (a dict), into which a change is merged.
+    check : callable
+        ``check(values)`` receives the merged dict and raises ValueError to reject the
+        change; the reason is returned to the caller of set_parameters.
+    apply : callable
+        ``apply(changes)`` is called with the changed values after rclpy stored them.
     """
     by_name = {spec.name: spec for spec in specs}
 
@@ -155,7 +229,17 @@ def ros_parameter_arguments(argv: Sequence[str]) -> List[Union[ParamRule, str]]:
     """List the ``-p`` rules and ``--params-file`` paths of ``argv``, in command-line order.
 
     Only the ROS argument sections count (from ``--ros-args`` to ``--`` or the end), as rcl
-    reads them. A rule is a :class:`ParamRule`, a parameter file its path (a ``str``).
+    reads them.
+
+    Parameters
+    ----------
+    argv : sequence of str
+        A process's command line.
+
+    Returns
+    -------
+    list
+        A :class:`ParamRule` per rule, a parameter file's path (a ``str``) per file.
     """
     found: List[Union[ParamRule, str]] = []
     inside = False
@@ -185,6 +269,18 @@ def node_key_matches(key: str, fully_qualified_name: str) -> bool:
     rcl's rules: ``/**`` every node, ``*`` one name token, ``**`` any number of them; a key
     without wildcards names the node in the root namespace (``truss_plant`` is
     ``/truss_plant``, not ``/rig_a/truss_plant``).
+
+    Parameters
+    ----------
+    key : str
+        The node key, with or without a leading '/'.
+    fully_qualified_name : str
+        The node's name with its namespace (``/rig_a/truss_plant``).
+
+    Returns
+    -------
+    bool
+        Whether rcl applies the key's parameters to that node.
     """
     pattern = ['**'] if key == WILDCARD else key.strip('/').split('/')
     name = fully_qualified_name.strip('/').split('/')
@@ -205,7 +301,7 @@ def _comparable(value: Any) -> Any:
 
 def shadowed_parameters(argv: Sequence[str], fully_qualified_name: str,
                         overrides: Mapping[str, Any]) -> List[str]:
-    """One warning per ``-p`` value of ``argv`` that the node does not get.
+    """Return one warning per ``-p`` value of ``argv`` that the node does not get.
 
     By ROS 2's precedence a node's own entry in a parameter file (``truss_plant:``) wins
     over ``-p`` (a ``/**`` value), and a parameter file given after ``-p`` wins over it too:

@@ -26,7 +26,13 @@ class SpunNode(Protocol):
     exit_code: int               # the process's exit status after the spin (default 0)
 
     def drain(self, executor) -> None:
-        """Spin ``executor`` once more before the node is destroyed."""
+        """Spin ``executor`` once more before the node is destroyed.
+
+        Parameters
+        ----------
+        executor : rclpy.executors.Executor
+            The executor that spun the node.
+        """
 
 
 class StartupError(RuntimeError):
@@ -34,7 +40,20 @@ class StartupError(RuntimeError):
 
 
 def raise_keyboard_interrupt(signum, frame):
-    """Signal handler: end the process's main loop as Ctrl-C does (tools without a node)."""
+    """Signal handler: end the process's main loop as Ctrl-C does (tools without a node).
+
+    Parameters
+    ----------
+    signum : int
+        The signal.
+    frame : frame or None
+        The interrupted frame (unused).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Always.
+    """
     raise KeyboardInterrupt
 
 
@@ -55,6 +74,7 @@ class StopRequest:
         return self.signum is not None
 
     def install(self) -> None:
+        """Make SIGINT and SIGTERM set the flag (in place of their handlers)."""
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handle)
 

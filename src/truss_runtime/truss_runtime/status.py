@@ -52,6 +52,14 @@ class StatusFile:
     """The status of one node at ``path`` (nothing is written when ``path`` is empty).
 
     :meth:`update` may be called from any thread (a node's executor and its own threads).
+    The status starts with ``node`` and ``pid`` and is written at once.
+
+    Parameters
+    ----------
+    path : str
+        The file; empty for none.
+    node : str
+        The node's fully qualified name (or the process's name).
     """
 
     def __init__(self, path: str, node: str):

@@ -13,6 +13,11 @@ class Watchdog:
     Before the first input the watchdog counts as expired (nothing to act on). ``lapses``
     counts the transitions fresh -> stale, ``recoveries`` the transitions stale -> fresh
     after a first input, so each outage is counted once however long it lasts.
+
+    Parameters
+    ----------
+    timeout : float
+        Seconds an input stays fresh; positive (ValueError otherwise).
     """
 
     def __init__(self, timeout: float):

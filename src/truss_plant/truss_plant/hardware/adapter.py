@@ -75,7 +75,7 @@ class TrussAdapter(ABC):
 
     @abstractmethod
     def read(self) -> Measurement:
-        """The sample of the next plant step (the first call: step 0)."""
+        """Return the sample of the next plant step (the first call: step 0)."""
 
     @abstractmethod
     def write(self, force: float) -> None:

@@ -47,11 +47,11 @@ import yaml
 
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
-from truss_runtime.timing import TIMING_PARAMS
+from truss_plant.hardware import protocol
 from truss_runtime.params import DOUBLE_ARRAY, ParameterError, validate
 from truss_runtime.scheduling import set_thread_priority
 from truss_runtime.status import StatusFile
-from truss_plant.hardware import protocol
+from truss_runtime.timing import TIMING_PARAMS
 
 DEFAULT_PORT = 9870
 SECONDS_PER_TAU = next(s for s in TIMING_PARAMS if s.name == 'seconds_per_tau')
@@ -63,7 +63,11 @@ TIMESPEC = struct.Struct('@qq')
 
 
 def load_params_file(path: str) -> dict:
-    """The truss_plant parameters of a ROS parameter file (``/**`` under ``truss_plant``)."""
+    """Return the truss_plant parameters of a ROS parameter file.
+
+    The entry ``/**`` is read first, then ``truss_plant`` (or ``/truss_plant``) over it.
+    ValueError if the file cannot be read or is not a parameter file.
+    """
     try:
         with open(path, encoding='utf-8') as f:
             doc = yaml.safe_load(f) or {}
@@ -150,8 +154,11 @@ class TrussDevice:
         return now
 
     def receive(self) -> None:
-        """Take the datagrams waiting (at most MAX_DATAGRAMS_PER_RECEIVE, so that a flood at
-        any rate cannot hold the schedule): keep the newest ACTUATOR packet, count the rest."""
+        """Take the datagrams waiting: keep the newest ACTUATOR packet, count the rest.
+
+        At most MAX_DATAGRAMS_PER_RECEIVE are taken per call, so that a flood at any rate
+        cannot hold the schedule.
+        """
         for _ in range(protocol.MAX_DATAGRAMS_PER_RECEIVE):
             try:
                 data, ancdata, _, sender = self.sock.recvmsg(
@@ -197,8 +204,11 @@ class TrussDevice:
 
     # --- stepping -----------------------------------------------------------------------
     def _force_at(self, t_ns: int) -> float:
-        """The force to hold over the step starting at ``t_ns``: the newest command while it
-        is at most the command timeout old at ``t_ns``, else zero (each outage said once)."""
+        """Return the force to hold over the step starting at ``t_ns`` (monotonic ns).
+
+        It is the newest command while that is at most the command timeout old at ``t_ns``,
+        else zero; the start and the end of each outage are logged once.
+        """
         fresh = (self.command_arrival_ns is not None
                  and t_ns - self.command_arrival_ns <= self.command_timeout_ns)
         if fresh and self.stale:
@@ -229,9 +239,12 @@ class TrussDevice:
             self.counters['send_errors'] += 1
 
     def tick(self) -> None:
-        """The scheduled instant ``next_ns`` = t_k: integrate step k-1 -> k with the force
-        held since t_(k-1) (none before sample 0), send sample k, then choose the force to
-        hold over step k -> k+1 (a command arriving in (t_(k-1), t_k] shows in sample k+1)."""
+        """Do the work of the scheduled instant ``next_ns`` = t_k.
+
+        Integrate step k-1 -> k with the force held since t_(k-1) (none before sample 0),
+        send sample k, then choose the force to hold over step k -> k+1 (a command arriving
+        in (t_(k-1), t_k] shows in sample k+1).
+        """
         if self.next_ns > self.started_ns:
             self.sim.step()
         self._send_sample()
@@ -264,7 +277,7 @@ class TrussDevice:
             self.tick()
 
     def summary(self) -> str:
-        """The counters as one line."""
+        """Return the counters as one line."""
         return ', '.join(f'{k} {v}' for k, v in self.counters.items())
 
 
@@ -308,7 +321,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def configure(args) -> Tuple[PlantConfig, float]:
-    """The plant configuration and seconds_per_tau of the options; ValueError if invalid."""
+    """Return the plant configuration and seconds_per_tau of the options.
+
+    The parameter file (``--params-file``) comes first, the options named after its
+    parameters over it. ValueError if a value is invalid.
+    """
     values = load_params_file(args.params_file) if args.params_file else {}
     values = {k: v for k, v in values.items() if k in {s.name for s in DEVICE_PARAMS}}
     for spec in DEVICE_PARAMS:

@@ -50,8 +50,11 @@ MAX_SEQUENCE = 2**64 - 1
 
 
 def wall_period_ns(step_size: float, seconds_per_tau: float) -> int:
-    """``period_ns`` of a SENSOR packet: one step h * seconds_per_tau of wall time, in whole
-    ns, as both ends compute it (the nodes' realtime period too)."""
+    """Return the ``period_ns`` of a SENSOR packet: one step h of wall time, in whole ns.
+
+    That is round(h * seconds_per_tau * 1e9), as both ends compute it (the nodes' realtime
+    period too).
+    """
     return int(round(step_size * seconds_per_tau * 1e9))
 
 
@@ -116,7 +119,10 @@ def _check_finite(**values: float) -> None:
 
 
 def encode_sensor(session: int, sequence: int, time_ns: int, sample: SensorSample) -> bytes:
-    """The SENSOR datagram of ``sample`` (step ``sequence``); ProtocolError on bad fields."""
+    """Encode the SENSOR datagram of ``sample`` (step ``sequence``).
+
+    ``time_ns`` is the device time of the sample; ProtocolError on a bad field.
+    """
     _check_finite(x=sample.x, x_dot=sample.x_dot, force=sample.force,
                   step_size=sample.step_size)
     if not (sample.step_size > 0 and 0 < sample.period_ns <= MAX_SEQUENCE
@@ -129,13 +135,13 @@ def encode_sensor(session: int, sequence: int, time_ns: int, sample: SensorSampl
 
 
 def encode_actuator(session: int, sequence: int, time_ns: int, force: float) -> bytes:
-    """The ACTUATOR datagram commanding ``force``; ProtocolError on bad fields."""
+    """Encode the ACTUATOR datagram commanding ``force``; ProtocolError on a bad field."""
     _check_finite(force=force)
     return _frame(ACTUATOR, session, sequence, time_ns, ACTUATOR_PAYLOAD.pack(force))
 
 
 def decode(data: bytes) -> Packet:
-    """The packet in datagram ``data``; ProtocolError naming the first thing wrong with it."""
+    """Decode the packet in datagram ``data``; ProtocolError names the first thing wrong."""
     size = len(data)
     if size < HEADER.size + CRC.size:
         raise ProtocolError(f'too short: {size} bytes (a packet has at least '

@@ -1,6 +1,7 @@
-"""``UdpTruss``: the adapter of a truss rig on UDP (:mod:`truss_plant.hardware.protocol`; no rclpy).
+"""``UdpTruss``: the adapter of a truss rig on UDP (no rclpy).
 
-The driver's side of the link to ``truss_device`` (or real firmware speaking the protocol):
+The driver's side of the link to ``truss_device`` (or real firmware speaking the protocol of
+:mod:`truss_plant.hardware.protocol`):
 
 * :meth:`UdpTruss.open` binds ``device_local_address`` (127.0.0.1, any free port, unless the
   parameter says otherwise), sends a zero-force ACTUATOR packet (the device then sends its
@@ -15,9 +16,9 @@ The driver's side of the link to ``truss_device`` (or real firmware speaking the
   schedule and catch-up stay its own and the two clocks never pile up latency. The first
   read after open counts nothing that queued before it. Samples that a newer one superseded
   before a read are ``samples_skipped``; on the wire, sequence numbers that never arrived are
-  ``lost``, those arriving after a newer one ``reordered``,
-  those arriving twice ``duplicates`` (all three ignored), datagrams that do not decode
-  ``malformed`` and valid ones from another address ``foreign`` (ignored).
+  ``lost``, those arriving after a newer one ``reordered``, those arriving twice
+  ``duplicates`` (all three ignored), datagrams that do not decode ``malformed`` and valid
+  ones from another address ``foreign`` (ignored).
 * :meth:`write` sends one ACTUATOR packet per call (sequence +1, the driver's session).
 * a device restart (a new session, or its sequence going back further than the reorder
   window) is ``device_restarts``; ``device_restart`` chooses what follows: ``fault`` (read
@@ -36,9 +37,9 @@ import socket
 import time
 from typing import Optional, Tuple
 
+from truss_plant.hardware import protocol
 from truss_plant.hardware.adapter import AdapterError, Measurement, TrussAdapter
 from truss_runtime.params import DOUBLE, STRING, ParamSpec
-from truss_plant.hardware import protocol
 
 REORDER_WINDOW = 64         # sequences behind the newest still told apart (lost/reordered)
 HELLO_INTERVAL = 0.1        # s between zero-force packets while open() waits for the device
@@ -220,8 +221,11 @@ class UdpTruss(TrussAdapter):
             select.select([self.sock], [], [], seconds)
 
     def _receive(self) -> None:
-        """Take the datagrams waiting (at most MAX_DATAGRAMS_PER_RECEIVE, so that a flood at
-        any rate cannot hold the node's step); keep the newest in-order sample of the device."""
+        """Take the datagrams waiting and keep the device's newest in-order sample.
+
+        At most MAX_DATAGRAMS_PER_RECEIVE are taken per call, so that a flood at any rate
+        cannot hold the node's step.
+        """
         c = self.counters
         for _ in range(protocol.MAX_DATAGRAMS_PER_RECEIVE):
             try:
@@ -294,11 +298,13 @@ class UdpTruss(TrussAdapter):
 
     # --- TrussAdapter -------------------------------------------------------------------
     def read(self) -> Measurement:
-        """Sample the device now, as a sensor read: its newest sample. It does not wait: with
-        nothing new since the last read it returns that one again (``samples_repeated``: the
-        two clocks' phases crossed, or the node catches up steps), until no new sample came
-        for ``read_timeout``: then AdapterError, as on a device restart (``device_restart``
-        fault) or when not open."""
+        """Return the device's newest sample now, as a sensor read does, without waiting.
+
+        With nothing new since the last read it returns that one again
+        (``samples_repeated``: the two clocks' phases crossed, or the node catches up steps),
+        until no new sample came for ``read_timeout`` wall seconds: then AdapterError, as on a
+        device restart (``device_restart`` fault) or when not open.
+        """
         if self.sock is None:
             raise AdapterError('read: the UDP adapter is not open')
         self._receive()

@@ -56,7 +56,7 @@ def _non_negative(text: str) -> float:
 
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
-    """The command line (see the module docstring)."""
+    """Parse the command line (see the module docstring)."""
     parser = argparse.ArgumentParser(prog='replay', description=__doc__.split('\n')[0])
     parser.add_argument('file', metavar='FILE.mcap', help='recorded run')
     parser.add_argument('--rate', '-r', type=_positive, default=1.0,
@@ -86,8 +86,11 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Entry point: exit 0 when played or interrupted, 2 when the file cannot be played, 1
-    when a publish keeps failing."""
+    """Entry point of ``replay``; return its exit code.
+
+    0 when played or interrupted, 2 when the file cannot be played, 1 when a publish keeps
+    failing.
+    """
     args = parse_args(argv)
     options = PlayOptions(rate=args.rate, loop=args.loop, clock_hz=args.clock_hz,
                           topics=args.topics, start_offset=args.start_offset,

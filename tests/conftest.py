@@ -63,7 +63,7 @@ def start_experiment(out, *, start_new_session=False, **options):
 # ---------------------------------------------------------------- ROS helpers
 @pytest.fixture
 def ros_node():
-    """An rclpy node in a private context, with an executor; shut down after the test."""
+    """Yield an rclpy node in a private context, with an executor; shut down after the test."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     context = rclpy.Context()

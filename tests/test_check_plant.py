@@ -193,7 +193,7 @@ def test_help_says_no_controller_may_run():
 
 
 def _realtime_observation(intervals_us):
-    """A realtime Observation whose states arrive after the given intervals."""
+    """Return a realtime Observation whose states arrive after the given intervals (us)."""
     from truss_msgs.msg import TrussState
     from truss_plant.check_plant import Observation
     t = [10**18]

@@ -3,14 +3,12 @@
 import json
 
 import numpy as np
+from test_check_plant import check_plant, verdicts
 
-from conftest import PAPER_YAML
+from conftest import PAPER_YAML, run_experiment
 from truss_runtime.processes import status_path_for
 from truss_runtime.status import read_status
 from truss_studies.run_log import read_run
-from test_check_plant import check_plant, verdicts
-
-from conftest import run_experiment
 
 NOISY = ['truss_plant.sensor_noise=[0.001, 0.002]', 'truss_plant.noise_seed=3',
          'truss_plant.sensor_resolution=[0.0001, 0.0]']

@@ -1,14 +1,13 @@
-"""The fault path (issue 10, section 2): an adapter that fails mid-run never holds a stale
-force silently."""
+"""The fault path: an adapter that fails mid-run never holds a stale force silently."""
 
 import os
 import sys
 import time
 
+from lifecycle_client import change_state, get_state
 import pytest
 
 from conftest import PAPER_YAML, ROOT, spin_until
-from lifecycle_client import change_state, get_state
 
 FAILING_DRIVER = os.path.join(ROOT, 'tests', 'failing_driver.py')
 FAILING_CONTROLLER = os.path.join(ROOT, 'tests', 'failing_controller.py')
@@ -38,11 +37,15 @@ def _start_failing_controller(tmp_path, fail_after, *ros_args):
 
 
 def _plant_diagnostics(ros_node, node_name='/truss_plant'):
-    """(publication wall time: the header stamp, DiagnosticStatus) of every /diagnostics
-    status of the plant (or of ``node_name``; stamped from its clock, wall time here). The
-    stamp, not the arrival: the probe's Python executor may be seconds behind a lockstep
-    flood of states."""
+    """Collect the plant's /diagnostics statuses with the time each was published.
+
+    Returns a list, filled while ``ros_node`` spins, of (publication wall time: the header
+    stamp, DiagnosticStatus) of every /diagnostics status of the plant (or of ``node_name``;
+    stamped from its clock, wall time here). The stamp, not the arrival: the probe's Python
+    executor may be seconds behind a lockstep flood of states.
+    """
     from diagnostic_msgs.msg import DiagnosticArray
+
     from truss_runtime.contract import stamp_to_ns
     received = []
 
@@ -59,8 +62,11 @@ def _errors(received):
 
 
 def _fault_reported(ros_node, diagnostics, node: str, process) -> tuple:
-    """Wait for the first ERROR on /diagnostics (``diagnostics``: ``node``'s) and for ``node``
-    to end unconfigured (the ERROR goes out first, then on_error runs); (its time, status)."""
+    """Wait for the first ERROR from ``node`` and for ``node`` to end unconfigured.
+
+    ``diagnostics`` holds ``node``'s /diagnostics statuses; the ERROR goes out first, then
+    on_error runs. Returns (its time, status) of the ERROR.
+    """
     assert spin_until(ros_node, lambda: _errors(diagnostics), 60.0), \
         f'no ERROR on /diagnostics from {node}\n{process.log_tail()}'
     t_error, status = _errors(diagnostics)[0]
@@ -73,10 +79,13 @@ def _fault_reported(ros_node, diagnostics, node: str, process) -> tuple:
                                            ('lockstep', 'read')])
 def test_failing_adapter_takes_the_fault_path(ros_node, node_processes, tmp_path, mode,
                                               fail_in):
-    """driver_node (controller running) whose adapter raises OSError after 300 calls:
+    """Check that driver_node takes the fault path when its adapter fails.
+
+    driver_node (controller running) whose adapter raises OSError after 300 calls:
     safe_force written where the actuator still takes it, /diagnostics ERROR with the
     reason within one diagnostics period, no more states, the node unconfigured (on_error,
-    adapter closed), the counters and the reason in its status file, exit code 1."""
+    adapter closed), the counters and the reason in its status file, exit code 1.
+    """
     from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS, STATE
     states = []
@@ -152,9 +161,12 @@ def test_faulted_run_ends_with_its_reason(ros_node, node_processes, tmp_path):
 
 
 def test_adapter_that_cannot_open_fails_configure_safely(ros_node, tmp_path):
-    """open() raising: configure goes through on_error (the adapter closed) back to
-    unconfigured with /diagnostics ERROR naming it; with autostart the process exits with
-    code 2 and the reason."""
+    """Check that an adapter whose open() raises fails configure safely.
+
+    Configure goes through on_error (the adapter closed) back to unconfigured with a
+    /diagnostics ERROR naming it; with autostart the process exits with code 2 and the
+    reason.
+    """
     diagnostics = _plant_diagnostics(ros_node)
     args = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
     driver = _start_failing_driver(tmp_path, 'open', *args, '-p', 'autostart:=false',
@@ -187,12 +199,15 @@ PLANT_SAFE_FORCE = 0.001          # the plant's safe_force, told apart from the 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_failing_control_law_takes_the_controller_fault_path(ros_node, node_processes,
                                                              tmp_path, mode):
-    """controller_node (autostart) whose control law raises ZeroDivisionError at its 61st
+    """Check that controller_node takes its fault path when its control law fails.
+
+    controller_node (autostart) whose control law raises ZeroDivisionError at its 61st
     control step, against the real plant_node: /diagnostics ERROR with the reason within one
     diagnostics period, the controller unconfigured (on_error), one safe command (force 0,
     fault controller_fault) and then no command at all, so the plant's own watchdog applies
     its safe_force (lockstep: timeouts, realtime: command_lapses); the reason and the
-    counters in its status file, exit code 1."""
+    counters in its status file, exit code 1.
+    """
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
     from truss_runtime.contract import COMMAND, LATEST_QOS, LOOP_QOS, STATE, STATUS
     states, commands, statuses = [], [], []

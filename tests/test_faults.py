@@ -1,4 +1,4 @@
-"""Faults survived: signals mid-callback, killed processes, bad messages (issue 5)."""
+"""Faults survived: signals mid-callback, killed processes, bad messages."""
 
 import math
 import signal
@@ -12,11 +12,12 @@ from conftest import PAPER_YAML, spin_until
 def test_sigint_while_messages_flood_in_exits_cleanly(ros_node, node_processes):
     """A signal arriving inside a subscription's message conversion must not crash the node.
 
-    SIGINT used to raise KeyboardInterrupt inside rclpy's C conversion of a TrussState, which
-    surfaced as a RuntimeError and exit code 1 (seen once in CI). Eight controllers, each
-    stopped while a few thousand states per second arrive, must all exit with 0.
+    A KeyboardInterrupt raised by SIGINT inside rclpy's C conversion of a TrussState would
+    surface as a RuntimeError and exit code 1. Eight controllers, each stopped while a few
+    thousand states per second arrive, must all exit with 0.
     """
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
     from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS, STATE
     state_pub = ros_node.create_publisher(TrussState, STATE.name, LOOP_QOS)
@@ -41,7 +42,7 @@ def test_sigint_while_messages_flood_in_exits_cleanly(ros_node, node_processes):
 
 
 def _diagnostics(ros_node, node_name):
-    """A callable returning the newest counters that ``node_name`` put on /diagnostics."""
+    """Return a callable giving the newest counters that ``node_name`` put on /diagnostics."""
     from diagnostic_msgs.msg import DiagnosticArray
     latest = {}
 
@@ -68,16 +69,19 @@ def _plant_tau(proc) -> float:
 
 def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
         ros_node, node_processes, tmp_path):
-    """kill -9 of the controller mid-run (lockstep, recorded): the plant times out at each
+    """Check that the plant goes on safely without its controller and a new one takes over.
+
+    kill -9 of the controller mid-run (lockstep, recorded): the plant times out at each
     control instant and goes on with safe_force, the killed controller leaves the graph
     within the participant lease of config/fastdds_profiles.xml (4 s; until then its reader
     holds back the plant's states), the recorder keeps every state, and a restarted
     controller takes over; the loop converges to x_d again.
 
     lockstep_timeout is 0.2 s: ten times a loaded machine's usual hiccup, so that the live
-    controller's late answers do not count as timeouts."""
-    from truss_studies.run_log import read_run
+    controller's late answers do not count as timeouts.
+    """
     from truss_runtime.contract import STATE
+    from truss_studies.run_log import read_run
     periods = 12                                  # of 4 pi each, 2000 plant steps each
     out = tmp_path / 'run.mcap'
     recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
@@ -130,8 +134,11 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
 
 def test_killed_plant_controller_goes_safe_and_recovers_with_a_new_plant(
         ros_node, node_processes):
-    """kill -9 of the plant (realtime): the controller publishes the safe command (zero
-    force, fault 'state_stale') and controls again when a new plant publishes."""
+    """Check that the controller goes safe without its plant and recovers with a new one.
+
+    kill -9 of the plant (realtime): the controller publishes the safe command (zero
+    force, fault 'state_stale') and controls again when a new plant publishes.
+    """
     from truss_msgs.msg import ControllerStatus
     from truss_runtime.contract import STATUS
     statuses = []
@@ -159,9 +166,12 @@ def test_killed_plant_controller_goes_safe_and_recovers_with_a_new_plant(
 
 
 def test_bad_states_are_rejected_counted_and_answered_safely(ros_node, node_processes):
-    """Injected states (NaN, +-Inf, huge, repeated and old steps, a burst): the lockstep
+    """Check that bad states are rejected, counted and answered with the safe command.
+
+    Injected states (NaN, +-Inf, huge, repeated and old steps, a burst): the lockstep
     controller answers each request with a finite force, the bad ones with the safe
-    command and a fault, ignores old steps, and counts everything on /diagnostics."""
+    command and a fault, ignores old steps, and counts everything on /diagnostics.
+    """
     from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
     from truss_runtime.contract import COMMAND, LOOP_QOS, STATE, STATUS
     commands, statuses = [], []
@@ -221,10 +231,14 @@ def test_bad_states_are_rejected_counted_and_answered_safely(ros_node, node_proc
 
 def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(
         ros_node, node_processes):
-    """Injected commands (NaN, +-Inf, huge, wrong and repeated steps, a burst) to the
+    """Check that bad commands are rejected and counted, and the plant stays finite.
+
+    Injected commands (NaN, +-Inf, huge, wrong and repeated steps, a burst) to the
     lockstep plant: only the valid answer advances it, its states stay finite, every
-    rejected command is counted on /diagnostics."""
+    rejected command is counted on /diagnostics.
+    """
     from diagnostic_msgs.msg import DiagnosticStatus
+
     from truss_msgs.msg import ForceCommand, TrussState
     from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     states = []
@@ -263,8 +277,11 @@ def test_bad_commands_are_rejected_counted_and_the_plant_stays_finite(
 
 
 def test_realtime_plant_applies_safe_force_while_commands_are_stale(ros_node, node_processes):
-    """kill -9 of the controller in realtime: within command_timeout the plant applies
-    safe_force and keeps publishing; commands of a restarted controller apply again."""
+    """Check that a realtime plant applies safe_force while the commands are stale.
+
+    kill -9 of the controller in realtime: within command_timeout the plant applies
+    safe_force and keeps publishing; commands of a restarted controller apply again.
+    """
     from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS, STATE
     states = []

@@ -2,8 +2,9 @@
 
 import time
 
-from conftest import PAPER_YAML, spin_until
 from lifecycle_client import available_transitions, change_state, get_state, set_parameters
+
+from conftest import PAPER_YAML, spin_until
 
 REALTIME = ('--params-file', PAPER_YAML, '-p', 'time_mode:=realtime')
 PLANT, CONTROLLER = 'truss_plant', 'fuzzy_fl_controller'
@@ -24,10 +25,13 @@ def _last_forces(states, n, predicate):
 
 
 def test_lifecycle_transitions_of_plant_and_controller(ros_node, node_processes):
-    """autostart false: both wait unconfigured; configure, activate, deactivate (the
+    """Walk the plant and the controller through every lifecycle transition.
+
+    autostart false: both wait unconfigured; configure, activate, deactivate (the
     controller stops commanding, the plant applies safe_force; the plant stops stepping and
     goes on from the same step), cleanup, shutdown; a parameter that needs reconfiguration is
-    refused while configured and accepted while unconfigured."""
+    refused while configured and accepted while unconfigured.
+    """
     from rclpy.parameter import Parameter
     seen = _recorded(ros_node)
     states, commands = seen['states'], seen['commands']
@@ -103,8 +107,11 @@ def test_autostart_is_the_default(ros_node, node_processes):
 
 
 def test_invalid_change_refused_while_unconfigured(ros_node, node_processes):
-    """Unconfigured, a change is validated with the others (reason returned); configure
-    then builds the node from the valid values."""
+    """Check that an invalid change is refused, with its reason, while unconfigured.
+
+    Unconfigured, a change is validated with the others (reason returned); configure then
+    builds the node from the valid values.
+    """
     from rclpy.parameter import Parameter
     node_processes('truss_plant', 'plant_node', *REALTIME, '-p', 'autostart:=false')
     assert get_state(ros_node, PLANT, timeout=30.0) == 'unconfigured'

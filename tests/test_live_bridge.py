@@ -127,7 +127,7 @@ def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(l
 
 
 def _refusal(name: str, value) -> str:
-    """The reason the controller gives for ``value`` (its ParamSpec's error text)."""
+    """Return the reason the controller gives for ``value`` (its ParamSpec's error text)."""
     spec = next(s for s in CONTROLLER_NODE_PARAMS if s.name == name)
     with pytest.raises(ParameterError) as refused:
         spec.coerce(value)
@@ -177,8 +177,11 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
 
 
 def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):
-    """run_experiment --live: a client that subscribed everything and stopped reading; the
-    lockstep run still ends with every state and command recorded."""
+    """Check that a client that stopped reading does not hold up a lockstep run.
+
+    run_experiment --live: a client that subscribed everything and stopped reading; the
+    lockstep run still ends with every state and command recorded.
+    """
     node = shutil.which('node')
     assert node, 'Node.js (node) is not on PATH: the live view test client needs it'
     run = start_experiment(tmp_path, periods=10, live=0, timeout=300)
@@ -267,8 +270,11 @@ def test_layout_plots_fields_that_exist_on_relayed_topics():
 
 
 def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
-    """/diagnostics (plant, controller, bridge: one status each per second) is relayed, and
-    the bridge's own status carries what it relayed and lost."""
+    """Check that /diagnostics, with the bridge's own counters, reaches the client.
+
+    /diagnostics (plant, controller, bridge: one status each per second) is relayed, and
+    the bridge's own status carries what it relayed and lost.
+    """
     url, _, _ = live_loop
     code, result, stderr = live_client('stream', url, DIAGNOSTICS, '--seconds', '4',
                                        '--nominal-rate', '3', '--tolerance', '0.34',

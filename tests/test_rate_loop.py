@@ -51,9 +51,12 @@ def test_ticks_at_the_period_on_its_own_thread_and_stops():
 
 
 def test_a_late_tick_gets_the_periods_it_missed_and_the_schedule_holds():
-    """A 21 ms stall in the third tick: the next tick is passed the 10 or more periods due,
+    """Check that a late tick gets the periods it missed and the schedule holds.
+
+    A 21 ms stall in the third tick: the next tick is passed the 10 or more periods due,
     and the schedule stays origin + k period: the ticks' lag behind it does not grow (a
-    schedule restarted after a late tick would lag by that tick's lateness from then on)."""
+    schedule restarted after a late tick would lag by that tick's lateness from then on).
+    """
     from truss_runtime.rate_loop import RateLoop
     ticks = Ticks(stall=0.021)
     loop = RateLoop(_steady(), 2_000_000, ticks, 'test_loop')
@@ -103,12 +106,16 @@ def test_bad_period_is_rejected():
 
 
 def test_follows_simulation_time_and_restarts_after_a_backward_jump():
-    """Under ROS time with /clock active the loop ticks per simulated period, whatever the
-    wall time, and a clock that jumps back (a restarted simulation) does not stall it."""
+    """Check that the loop follows simulation time and survives a backward jump.
+
+    Under ROS time with /clock active the loop ticks per simulated period, whatever the
+    wall time, and a clock that jumps back (a restarted simulation) does not stall it.
+    """
     from builtin_interfaces.msg import Time
     from rclpy.clock import ROSClock
     from rclpy.time_source import TimeSource
     from rosgraph_msgs.msg import Clock as ClockMsg
+
     from truss_runtime.rate_loop import RateLoop
     clock = ROSClock()
     source = TimeSource()

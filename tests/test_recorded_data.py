@@ -1,8 +1,9 @@
-"""The reader tools on tests/data/paper_1period.mcap, a recording by an earlier version of the
-recorder (tests/data/make_recording.py), and on unfinished copies of it; no ROS started.
+"""The reader tools on a committed recording and on unfinished copies of it; no ROS started.
 
-The committed file and what reading it gave when it was written (paper_1period.json) stay as
-they are: a change that makes these tests fail breaks reading the files users already have.
+tests/data/paper_1period.mcap is a recording by an earlier version of the recorder
+(tests/data/make_recording.py). The committed file and what reading it gave when it was
+written (paper_1period.json) stay as they are: a change that makes these tests fail breaks
+reading the files users already have.
 """
 
 import importlib.util
@@ -18,17 +19,15 @@ import yaml
 
 from conftest import ROOT
 from fuzzy_fl_controller.core.closed_loop import simulate
-from truss_studies.run_log import read_run
+from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
 from truss_recording.mcap_format import truss_typestore
 from truss_recording.reader import McapFile, McapReadError
-from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
 from truss_recording.replay import Recording
-from truss_studies.scenario import configs_from_tree
+from truss_recording.tools import info, recover
 from truss_runtime.param_files import parse_parameter_tree, read_yaml
-from truss_studies.tools import analyze
-from truss_recording.tools import info
-from truss_studies.tools import recheck
-from truss_recording.tools import recover
+from truss_studies.run_log import read_run
+from truss_studies.scenario import configs_from_tree
+from truss_studies.tools import analyze, recheck
 
 DATA = Path(ROOT, 'tests', 'data')
 RECORDING = DATA / 'paper_1period.mcap'
@@ -44,7 +43,7 @@ def _fingerprint(log):
 
 @pytest.fixture
 def cut_copy(tmp_path):
-    """A copy of the recording cut inside a chunk, as a recorder killed mid-write leaves it."""
+    """Return a copy of the recording cut inside a chunk, as a killed recorder leaves it."""
     data = RECORDING.read_bytes()
     path = tmp_path / 'cut.mcap'
     path.write_bytes(data[:int(len(data) * 0.6)])
@@ -58,8 +57,11 @@ def test_the_recording_reads_as_when_it_was_written():
 
 
 def test_steps_recorded_counts_each_plant_and_control_step_once():
-    """One state per plant step and one command per control step: the copies of a
-    re-sent lockstep request (and of its repeated answer) count once."""
+    """Check that steps_recorded counts each plant and control step once.
+
+    One state per plant step and one command per control step: the copies of a re-sent
+    lockstep request (and of its repeated answer) count once.
+    """
     from truss_studies.run_log import RunLog
     log = read_run(str(RECORDING))
     assert log.steps_recorded() == (2000, 400)
@@ -203,8 +205,11 @@ def test_recover_of_a_finished_file_keeps_it_whole(tmp_path, capsys):
 
 
 def test_installed_tools_work_outside_the_checkout(tmp_path):
-    """The installed executables (as ros2 run finds them) from another directory: info on the
-    recording; the default parameter file comes from the package's share directory."""
+    """Check that the installed tools work from a directory outside the checkout.
+
+    The installed executables (as ros2 run finds them) from another directory: info on the
+    recording; the default parameter file comes from the package's share directory.
+    """
     from truss_runtime.param_files import packaged_parameter_file
     from truss_runtime.processes import find_executable
     shipped = Path(packaged_parameter_file('truss_bringup'))

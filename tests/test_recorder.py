@@ -174,9 +174,12 @@ TIMER_LATENESS = 0.25      # the flush timer may run this late on a loaded machi
 
 
 def _kill_recorder_mid_run(ros_node, out):
-    """A realtime run recorded to ``out`` whose recorder gets SIGKILL about 3 s in; the
-    wall time of the kill (ns), the plant's state rate (per wall second) and the steps a
-    probe received (a realtime plant drops what a full history refuses: gaps for everyone)."""
+    """Record a realtime run to ``out`` and SIGKILL the recorder about 3 s in.
+
+    Returns the wall time of the kill (ns), the plant's state rate (per wall second) and the
+    steps a probe received (a realtime plant drops what a full history refuses: gaps for
+    everyone).
+    """
     from conftest import spin_until
     from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS
@@ -209,8 +212,11 @@ def _kill_recorder_mid_run(ros_node, out):
 
 
 def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path):
-    """SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
-    reads back, in order and without gaps; only what came after it is lost."""
+    """Check that a killed recorder loses at most what came after its last flush.
+
+    SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
+    reads back, in order and without gaps; only what came after it is lost.
+    """
     out = tmp_path / 'killed.mcap'
     killed_at, rate, seen = _kill_recorder_mid_run(ros_node, out)
     log = read_run(str(out))
@@ -226,8 +232,11 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
 
 
 def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
-    """scripts/recover keeps at least what mcap's streaming reader sees in the killed file;
-    then rosbags and the indexed mcap reader, which refuse the killed file, read it."""
+    """Check that scripts/recover completes a recording whose recorder was killed.
+
+    scripts/recover keeps at least what mcap's streaming reader sees in the killed file;
+    then rosbags and the indexed mcap reader, which refuse the killed file, read it.
+    """
     from mcap.records import Message
     from mcap.stream_reader import StreamReader
 
@@ -241,7 +250,7 @@ def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
                 streamed += isinstance(record, Message)
         except Exception:                        # the torn end
             pass
-    with pytest.raises(Exception, match='magic'):        # as the issue found it
+    with pytest.raises(Exception, match='magic'):        # rosbags refuses the killed file
         with AnyReader([killed], default_typestore=truss_typestore()) as bag:
             bag.message_count
     out = tmp_path / 'recovered.mcap'
@@ -281,9 +290,11 @@ BURST = 5000
 
 
 def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub: None):
-    """Publish BURST states as fast as the recorder takes them, SIGINT it right after the
-    last publish (after ``before_stop(pub)``); (exit code, recorder log, recorded steps,
-    recorder status)."""
+    """Publish BURST states as fast as the recorder takes them, then SIGINT the recorder.
+
+    The SIGINT comes right after the last publish (and after ``before_stop(pub)``). Returns
+    (exit code, recorder log, recorded steps, recorder status).
+    """
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     from conftest import spin_until
@@ -322,10 +333,13 @@ def _burst_into_recorder(ros_node, out, *recorder_params, before_stop=lambda pub
 
 
 def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, tmp_path):
-    """SIGINT right after a publisher's last message, the publisher still up: the recorder
-    knows the run's last step and takes messages until it has it, so nothing is lost (with no
-    drain it kept 2,087 of these 5,000; a 0.2 s quiet window kept 2,943 to 4,157 of them
-    beside two CPU hogs)."""
+    """Check that a recorder stopped right after a burst keeps every message.
+
+    SIGINT right after a publisher's last message, the publisher still up: the recorder
+    knows the run's last step and takes messages until it has it, so nothing is lost
+    (without that drain, or with a short quiet window instead, a recorder on a loaded
+    machine loses part of such a burst).
+    """
     code, log, steps, status = _burst_into_recorder(
         ros_node, tmp_path / 'burst.mcap', f'last_step:={BURST - 1}', 'drain_limit:=60.0')
     assert code == 0, log
@@ -334,8 +348,11 @@ def test_stopped_right_after_a_burst_the_recorder_keeps_every_message(ros_node, 
 
 
 def test_the_drain_ends_when_every_publisher_is_gone(ros_node, tmp_path):
-    """Without last_step: the publisher leaves once the recorder's reader acknowledged every
-    sample; the recorder, stopped right then, writes what it had not taken yet."""
+    """Check that, without last_step, the drain ends when every publisher is gone.
+
+    The publisher leaves once the recorder's reader acknowledged every sample; the recorder,
+    stopped right then, writes what it had not taken yet.
+    """
     from rclpy.duration import Duration
 
     def leave(pub):

@@ -55,8 +55,11 @@ def recorded_messages(path):
 
 
 def replay_into(node, path, *args, expect=None):
-    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS;
-    after it exits, spin until ``expect`` ({topic: count}) messages arrived (30 s at most)."""
+    """Run scripts/replay at rate 50 into raw reliable KEEP_ALL subscriptions of TOPICS.
+
+    After it exits, spin until ``expect`` ({topic: count}) messages arrived (30 s at most).
+    Returns ({topic: raw messages received}, exit code, stderr).
+    """
     got = {t: [] for t in TOPICS}
     for topic in TOPICS:
         cls = contract.find_topic(topic)[0].msg_class()

@@ -18,9 +18,9 @@ from conftest import (
     wait_for,
 )
 from fuzzy_fl_controller.core.closed_loop import simulate
+from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
 from truss_runtime.processes import find_executable, status_path_for
 from truss_runtime.status import read_status
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
 from truss_studies.scenario import load_scenario
 
 # h = pi / 500 tau per plant step; this scale makes it 1 ms of wall time (plant at 1 kHz)
@@ -65,8 +65,11 @@ def test_runner_rejects_an_inconsistent_parameter_set_before_starting(tmp_path):
 
 
 def _gone(pid: int) -> bool:
-    """True once process ``pid`` has ended (reaped: an orphan's parent here is pytest, the
-    suite's subreaper, see conftest.py)."""
+    """Return True once process ``pid`` has ended.
+
+    Ended means reaped: an orphan's parent here is pytest, the suite's subreaper (see
+    conftest.py).
+    """
     try:
         os.waitpid(pid, os.WNOHANG)
     except ChildProcessError:
@@ -88,7 +91,7 @@ def _child_pid(parent, name, timeout):
 
 @contextlib.contextmanager
 def long_run(tmp_path):
-    """A 1000-period lockstep run_experiment in the background; killed if still running."""
+    """Run a 1000-period lockstep run_experiment in the background; kill it if still running."""
     runner = start_experiment(tmp_path, periods=1000)
     try:
         yield runner
@@ -99,9 +102,12 @@ def long_run(tmp_path):
 
 
 def _wait_until_the_loop_steps(ros_node, runner):
-    """Wait for the plant of ``runner`` to be up and stepping on commands: its counters on
-    /diagnostics show an applied command. (A probe on the loop's topics would count as one
-    of the subscribers the plant waits for, and let it start before the recorder.)"""
+    """Wait for the plant of ``runner`` to be up and stepping on commands.
+
+    Its counters on /diagnostics show an applied command. (A probe on the loop's topics would
+    count as one of the subscribers the plant waits for, and let it start before the
+    recorder.)
+    """
     from diagnostic_msgs.msg import DiagnosticArray
     applied = []
 
@@ -152,11 +158,14 @@ def _sched_fifo_refused():
 
 
 def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_path):
-    """The realtime plant publishes at 1 kHz and the controller at 200 Hz, within 2 % over
-    5 s. Their loops run under SCHED_FIFO where the OS allows it, as on a loaded machine they
-    must (thread_priority). The rates are the nodes' own: their message counters over the
+    """Check that the realtime rates of plant and controller hold within 2 % over 5 s.
+
+    The realtime plant publishes at 1 kHz and the controller at 200 Hz, within 2 % over 5 s.
+    Their loops run under SCHED_FIFO where the OS allows it, as on a loaded machine they must
+    (thread_priority). The rates are the nodes' own: their message counters over the
     stamps of two /diagnostics samples 5 s apart, both taken by the node at once, so a probe
-    starved of CPU (which receives fewer messages than are sent) cannot shift them."""
+    starved of CPU (which receives fewer messages than are sent) cannot shift them.
+    """
     from diagnostic_msgs.msg import DiagnosticArray
     priority = 0 if _sched_fifo_refused() else 50
     args = ['--params-file', PAPER_YAML, '-p', 'time_mode:=realtime',
@@ -201,8 +210,10 @@ def test_realtime_rates_hold_within_two_percent(ros_node, node_processes, tmp_pa
 
 
 def _fifo_priorities(pid: int) -> list:
-    """rt priorities of the threads of process ``pid`` under SCHED_FIFO (/proc stat fields 40
-    and 41: rt_priority, policy 1), highest first."""
+    """Return the SCHED_FIFO rt priorities of the threads of process ``pid``, highest first.
+
+    They come from /proc stat fields 40 and 41: rt_priority, policy 1 (SCHED_FIFO).
+    """
     found = []
     for tid in os.listdir(f'/proc/{pid}/task'):
         with open(f'/proc/{pid}/task/{tid}/stat', encoding='ascii') as f:
@@ -214,9 +225,12 @@ def _fifo_priorities(pid: int) -> list:
 
 @pytest.mark.skipif(not hasattr(os, 'sched_setscheduler'), reason='Linux scheduling API')
 def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_processes):
-    """thread_priority P > 0 puts each node's loop thread under SCHED_FIFO at P and its
+    """Check that each node's loop runs under SCHED_FIFO at thread_priority.
+
+    thread_priority P > 0 puts each node's loop thread under SCHED_FIFO at P and its
     executor's threads at P - 1 (where the OS allows it; else the node warns), 0 none;
-    either way the loop runs."""
+    either way the loop runs.
+    """
     from truss_msgs.msg import ForceCommand
     from truss_runtime.contract import COMMAND, LOOP_QOS
     refused = _sched_fifo_refused()
@@ -294,8 +308,11 @@ class LockstepRequester:
 
 
 def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, tmp_path):
-    """Each answer is the core's (control_law) for the parameters of the moment: from the
-    file, after valid changes; refused changes leave them as they were."""
+    """Check that each answer is the core's for the parameters of the moment.
+
+    Each answer is the core's (control_law) for the parameters of the moment: from the file,
+    after valid changes; refused changes leave them as they were.
+    """
     from rclpy.parameter import Parameter
     params = tmp_path / 'controller.yaml'
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n'
@@ -342,8 +359,11 @@ def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, 
 
 
 def test_valid_changes_of_outputs_bounds_and_limit_change_the_force(ros_node, node_processes):
-    """fuzzy_outputs, force_limit and state_bounds changed at run time: each next force is
-    the core's for the new values, and differs from the one before."""
+    """Check that valid changes of fuzzy_outputs, force_limit and state_bounds act at once.
+
+    fuzzy_outputs, force_limit and state_bounds changed at run time: each next force is the
+    core's for the new values, and differs from the one before.
+    """
     from rclpy.parameter import Parameter
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML)
     core = load_scenario(PAPER_YAML, [])[1]
@@ -377,9 +397,12 @@ def test_valid_changes_of_outputs_bounds_and_limit_change_the_force(ros_node, no
 
 
 def test_adaptive_mode_adapts_once_per_request_over_ros(ros_node, node_processes):
-    """Adaptive mode (eq. of the adaptive law): a repeated request for a step gets the same
+    """Check that adaptive mode adapts once per request over ROS.
+
+    Adaptive mode (eq. of the adaptive law): a repeated request for a step gets the same
     command without adapting again, so each answer equals the core's after one update per
-    step."""
+    step.
+    """
     from rclpy.parameter import Parameter
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML)
     core = load_scenario(PAPER_YAML, ["fuzzy_fl_controller.mode='adaptive'"])[1]
@@ -449,9 +472,12 @@ def test_a_killed_runner_leaves_no_orphan_nodes(tmp_path):
 
 
 def test_controller_follows_the_plants_clock_with_use_sim_time(ros_node, node_processes):
-    """With use_sim_time the realtime controller runs on the plant's /clock: its commands are
+    """Check that with use_sim_time the controller follows the plant's /clock.
+
+    With use_sim_time the realtime controller runs on the plant's /clock: its commands are
     stamped in simulation time (tau * seconds_per_tau from 0), not wall time (the plant on
-    use_sim_time too, so that its states share that time base)."""
+    use_sim_time too, so that its states share that time base).
+    """
     from truss_msgs.msg import ForceCommand, TrussState
     from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     states, commands = [], []

@@ -1,6 +1,8 @@
-"""Parameters changed at run time take effect (issue 13, section 4): the plant's
-lockstep_timeout, safe_force and command_timeout, and a realtime controller's law; and the
-driver refuses lockstep with a hardware adapter."""
+"""Parameters changed at run time take effect; the driver refuses lockstep with hardware.
+
+The parameters: the plant's lockstep_timeout, safe_force and command_timeout, and a realtime
+controller's law.
+"""
 
 import time
 
@@ -24,8 +26,11 @@ def _set(ros_node, target, **values):
 
 
 def test_lockstep_plant_takes_new_lockstep_timeout_and_safe_force(ros_node, node_processes):
-    """Started with a 30 s lockstep_timeout and safe_force 0, changed to 0.3 s and 0.0123: the
-    next unanswered request times out after 0.3 s and the plant goes on with 0.0123."""
+    """Check that a lockstep plant takes a new lockstep_timeout and safe_force at run time.
+
+    Started with a 30 s lockstep_timeout and safe_force 0, changed to 0.3 s and 0.0123: the
+    next unanswered request times out after 0.3 s and the plant goes on with 0.0123.
+    """
     from truss_msgs.msg import ForceCommand, TrussState
     from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     states = []
@@ -48,8 +53,11 @@ def test_lockstep_plant_takes_new_lockstep_timeout_and_safe_force(ros_node, node
 
 
 def test_realtime_plant_takes_a_new_command_timeout(ros_node, node_processes):
-    """command_timeout raised from 0.2 s to 3 s at run time: after the last command the plant
-    holds it at least 3 s before it applies safe_force."""
+    """Check that a realtime plant takes a new command_timeout at run time.
+
+    command_timeout raised from 0.2 s to 3 s at run time: after the last command the plant
+    holds it at least 3 s before it applies safe_force.
+    """
     from truss_msgs.msg import ForceCommand, TrussState
     from truss_runtime.contract import COMMAND, LOOP_QOS, STATE
     arrivals = []
@@ -85,8 +93,11 @@ def test_realtime_plant_takes_a_new_command_timeout(ros_node, node_processes):
 
 
 def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processes):
-    """A realtime controller fed a constant state: after lambda and fuzzy_outputs change, its
-    commands are the core's for the new values."""
+    """Check that a realtime controller takes a new control law at run time.
+
+    A realtime controller fed a constant state: after lambda and fuzzy_outputs change, its
+    commands are the core's for the new values.
+    """
     from truss_msgs.msg import ControllerStatus, TrussState
     from truss_runtime.contract import LOOP_QOS, STATE, STATUS
     statuses = []
@@ -122,17 +133,23 @@ def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processe
 
 
 def test_driver_refuses_lockstep_with_a_hardware_adapter():
-    """A driver whose adapter is hardware (simulated = False) stops at start-up in lockstep,
-    naming the adapter; the same driver starts in realtime."""
+    """Check that a driver refuses lockstep with a hardware adapter, naming the adapter.
+
+    A driver whose adapter is hardware (simulated = False) stops at start-up in lockstep,
+    naming the adapter; the same driver starts in realtime.
+    """
     import rclpy
+
     from truss_plant.hardware.adapter import ADAPTER_PARAMS, Measurement, TrussAdapter
     from truss_plant.plant_node import TrussPlantNode
     from truss_plant.stepping import RealtimeStepping
     from truss_runtime.spin import StartupError
 
     class BenchRig(TrussAdapter):
-        """A hardware adapter as the driver template's step 1 has one write: a rig at rest
-        (its sensors read a still truss, its actuator holds the force written)."""
+        """A hardware adapter of the kind step 1 of the driver template asks for: a rig at rest.
+
+        Its sensors read a still truss, its actuator holds the force written.
+        """
 
         step_size = 0.001
         force = 0.0
@@ -161,13 +178,17 @@ def test_driver_refuses_lockstep_with_a_hardware_adapter():
 
 
 def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
-    """Adaptive mode in realtime: every control sample on the same state (the loop's own
+    """Check that a realtime catch-up does not adapt twice on one state.
+
+    Adaptive mode in realtime: every control sample on the same state (the loop's own
     ticks and a late tick's catch-up of 5) publishes a command, but the rule outputs adapt
-    once for that state, exactly as the core does for one control step."""
+    once for that state, exactly as the core does for one control step.
+    """
     import rclpy
-    from truss_msgs.msg import TrussState
-    from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+
     from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
+    from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+    from truss_msgs.msg import TrussState
     params = tmp_path / 'adaptive.yaml'             # after paper.yaml: its values win
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n    mode: adaptive\n'
                       '    state_timeout: 30.0\n    thread_priority: 0\n')

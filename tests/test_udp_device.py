@@ -1,7 +1,8 @@
-"""driver_node over a real transport: UdpTruss to the truss_device emulator (UDP, loopback,
-ephemeral ports), in realtime; faults of the device and of the link (issue 10, section 3),
-the driver's fault path when its device dies (/diagnostics ERROR, on_error, configure
-again), and run_experiment's report of such a run.
+"""driver_node over a real transport: UdpTruss to the truss_device emulator, in realtime.
+
+UDP on loopback, ephemeral ports; faults of the device and of the link, the driver's fault
+path when its device dies (/diagnostics ERROR, on_error, configure again), and
+run_experiment's report of such a run.
 """
 
 import itertools
@@ -25,8 +26,8 @@ X_DESIRED = 0.68
 
 DEVICE_PRIORITY = 60
 # the drivers' device_read_timeout in the 1 kHz loop: ERROR well within 100 ms of a kill, and
-# a device of this machine's (Python, two cores shared with the nodes) went silent for 50 ms
-# in 1 full suite of 3 with the default 0.05 s
+# above the default 0.05 s, which a Python device sharing two cores with the nodes can stay
+# silent for
 READ_TIMEOUT = 0.07
 
 
@@ -78,10 +79,12 @@ class Device:
 
 @pytest.fixture
 def truss_device(tmp_path):
-    """Start truss_device processes; on teardown stop them and check a clean exit (0, or
-    -9 where a test killed one). Request it before ``node_processes``: fixtures end in the
-    reverse order, so the driver stops before its device (a device gone first is a fault of
-    the driver, exit code 1)."""
+    """Start truss_device processes; on teardown stop them and check a clean exit.
+
+    A clean exit is 0, or -9 where a test killed one. Request it before ``node_processes``:
+    fixtures end in the reverse order, so the driver stops before its device (a device gone
+    first is a fault of the driver, exit code 1).
+    """
     started = []
 
     def start(name, seconds_per_tau, port=0, *args):
@@ -99,11 +102,13 @@ def truss_device(tmp_path):
 
 @pytest.fixture
 def udp_loop(truss_device, node_processes):
-    """The realtime loop at 1 kHz over UDP: ``start(*driver_args, device_name=...)`` starts
-    a truss_device, the controller_node and a driver_node (adapter udp, expected_subscribers
-    2: the controller and the test's probe; device_read_timeout READ_TIMEOUT) connected to
-    it; (device, driver). The device fixture is set up first, so it ends last: the driver
-    stops before its device."""
+    """Start the realtime loop at 1 kHz over UDP.
+
+    ``start(*driver_args, device_name=...)`` starts a truss_device, the controller_node and
+    a driver_node (adapter udp, expected_subscribers 2: the controller and the test's probe;
+    device_read_timeout READ_TIMEOUT) connected to it, and returns (device, driver). The
+    device fixture is set up first, so it ends last: the driver stops before its device.
+    """
     def start(*driver_args, device_name='truss_device'):
         device = truss_device(device_name, SECONDS_PER_TAU_1KHZ)
         node_processes('fuzzy_fl_controller', 'controller_node',
@@ -146,11 +151,14 @@ class Probe:
         assert spin_until(self.node, predicate, timeout), what
 
     def tau_after(self, since_index, tau):
-        """True once a state at index >= since_index has tau >= ``tau``."""
+        """Return True once a state at index >= since_index has tau >= ``tau``."""
         return len(self.states) > since_index and self.states[-1].tau >= tau
 
     def converged(self, since_index, tolerance=0.01):
-        """max |x - x_d| over the last forcing period of the states since ``since_index``."""
+        """Assert that max |x - x_d| over the last forcing period since ``since_index`` is small.
+
+        Small means below ``tolerance``; every state since then is finite too.
+        """
         states = self.states[since_index:]
         last = [s.x for s in states if s.tau > states[-1].tau - 4 * math.pi]
         error = max(abs(x - X_DESIRED) for x in last)
@@ -180,7 +188,7 @@ print(sent)
 
 
 def _assert_increasing(states):
-    """Steps increase strictly (a realtime publisher may drop a state for a slow reader)."""
+    """Assert that steps increase strictly (a realtime publisher may drop one, never repeat)."""
     steps = np.array([s.step for s in states])
     assert np.all(np.diff(steps) > 0), 'steps repeated or went back'
 
@@ -245,12 +253,15 @@ def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, n
 
 def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
         ros_node, udp_loop, truss_device):
-    """Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
+    """Check that control converges over UDP and that a killed device stops the driver.
+
+    Realtime at 1 kHz: the fuzzy controller holds x_d through driver_node + truss_device;
     kill -9 of the device: the driver's read times out (AdapterError naming the device),
     /diagnostics says ERROR within 100 ms, the driver ends unconfigured and publishes no
     more states, the controller goes to the safe command; a new device on the same port,
     the driver configured and activated again (lifecycle services), the same controller
-    converges again."""
+    converges again.
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from lifecycle_client import change_state, get_state
     errors = []
@@ -300,10 +311,13 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
 
 def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
         ros_node, udp_loop, truss_device):
-    """device_restart resync (and a read timeout longer than the restart takes): kill -9 of
+    """Check that with device_restart resync a restarted device is taken at once.
+
+    device_restart resync (and a read timeout longer than the restart takes): kill -9 of
     truss_device and a new one on its port; the driver holds the last sample meanwhile, then
     reads the new session (x back at its initial 0.3) and the loop converges again, all
-    without a fault."""
+    without a fault.
+    """
     probe = Probe(ros_node)
     device, driver = udp_loop('-p', 'device_restart:=resync', '-p', 'device_read_timeout:=10.0',
                               device_name='truss_device_1')
@@ -332,10 +346,13 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
 
 def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale_force(
         ros_node, udp_loop):
-    """SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the
+    """Check that a device stopped for half a second is ridden through, no stale force held.
+
+    SIGSTOP of truss_device for 0.5 s, then SIGCONT, with device_read_timeout 1 s: the
     driver keeps its rate, publishing the held sample (x frozen) during the stall; the
     device, resumed, catches up its steps and zeroes the force of those that its command
-    timeout (0.1 s) says are stale; the loop converges again."""
+    timeout (0.1 s) says are stale; the loop converges again.
+    """
     probe = Probe(ros_node)
     device, driver = udp_loop('-p', 'device_read_timeout:=1.0')
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
@@ -366,9 +383,12 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
 
 
 def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, udp_loop):
-    """Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
+    """Check that a flood of malformed packets is ignored by the driver and the device.
+
+    Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
     the device's, a few thousand per second for 2 s while the fuzzy controller holds x_d:
-    nothing crashes, no read of the driver fails, the loop stays at x_d, the device counts."""
+    nothing crashes, no read of the driver fails, the loop stays at x_d, the device counts.
+    """
     probe = Probe(ros_node)
     device, driver = udp_loop()
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
@@ -402,11 +422,14 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, 
 
 def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
         truss_device, ros_node, tmp_path):
-    """run_experiment --plant driver_node with adapter:=udp (realtime, its own processes)
+    """Check that run_experiment names the driver and why when its device dies.
+
+    run_experiment --plant driver_node with adapter:=udp (realtime, its own processes)
     against a truss_device that is killed (-9) mid-run: the driver's read times out, it
     takes its fault path and exits with code 1 at once (shutdown_when_done), and
     run_experiment exits 1 with 'FAILED: truss_plant exited with code 1: <the reason>' on
-    stderr; the controller and the recorder stop cleanly (no other failure is reported)."""
+    stderr; the controller and the recorder stop cleanly (no other failure is reported).
+    """
     device = truss_device('truss_device', 1.0)
     out = tmp_path / 'run'
     run = start_experiment(
@@ -439,9 +462,12 @@ def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
 
 
 def test_run_experiment_fails_naming_the_driver_and_why_without_a_device(tmp_path):
-    """run_experiment --plant driver_node with adapter:=udp and no device at the address:
+    """Check that run_experiment names the driver and why when there is no device.
+
+    run_experiment --plant driver_node with adapter:=udp and no device at the address:
     the driver's configure fails (no sample within device_connect_timeout), it exits with
-    code 2, and run_experiment exits 1 naming truss_plant and the reason."""
+    code 2, and run_experiment exits 1 naming truss_plant and the reason.
+    """
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # a port nobody answers on
     silent.bind(('127.0.0.1', 0))
     address = '127.0.0.1:%d' % silent.getsockname()[1]

@@ -1,7 +1,8 @@
-"""How tests/data/paper_1period.mcap was made: one forcing period of the paper case (fuzzy,
-lockstep) over ROS, run as run_experiment runs it, recorded by the real recorder_node in
-32 KiB chunks (so that a cut copy has complete chunks before the cut), plus
-paper_1period.json, what reading it must give.
+"""Make tests/data/paper_1period.mcap and paper_1period.json, what reading it must give.
+
+The recording is one forcing period of the paper case (fuzzy, lockstep) over ROS, run as
+run_experiment runs it, recorded by the real recorder_node in 32 KiB chunks (so that a cut
+copy has complete chunks before the cut).
 
     source scripts/env.sh && ROS_DOMAIN_ID=<yours> python tests/data/make_recording.py OUT_DIR
 
@@ -24,7 +25,7 @@ PERIODS = 1.0
 
 
 def fingerprint(log) -> dict:
-    """What reading the recording gives: counts, a digest of every field, the metadata."""
+    """Return what reading the recording gives: counts, a digest of every field, metadata."""
     def digest(columns):
         h = hashlib.sha256()
         for name in sorted(columns):

@@ -10,7 +10,6 @@
   <buildtool_depend>ament_python</buildtool_depend>
 
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>truss_msgs</exec_depend>

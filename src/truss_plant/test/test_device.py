@@ -88,3 +88,15 @@ def test_a_command_is_held_only_while_fresh_at_each_steps_own_time():
     assert any('ignored a malformed packet' in line for line in log)
     device.close()
     driver.close()
+
+
+def test_the_device_reads_a_parameter_file_with_the_rules_of_the_nodes(tmp_path):
+    """Check that ``1.45e4`` is a float for the device as for a node, node entries win."""
+    from truss_plant.hardware.device import load_params_file
+    path = tmp_path / 'p.yaml'
+    path.write_text('/**:\n  ros__parameters: {omega: 5e-1, gamma: 1.0}\n'
+                    'truss_plant:\n  ros__parameters: {alpha3: 1.45e4, gamma: 2e-2}\n'
+                    'fuzzy_fl_controller:\n  ros__parameters: {mode: fl}\n')
+    assert load_params_file(str(path)) == {'omega': 0.5, 'alpha3': 14500.0, 'gamma': 0.02}
+    with pytest.raises(ValueError, match='cannot read parameter file'):
+        load_params_file(str(tmp_path / 'missing.yaml'))

@@ -88,6 +88,7 @@ class StatusFile:
         directory = os.path.dirname(os.path.abspath(self.path))
         fd, tmp = tempfile.mkstemp(prefix='.status-', dir=directory)
         try:
+            os.fchmod(fd, 0o644)        # as the other files of a run, not mkstemp's 0600
             with os.fdopen(fd, 'w', encoding='utf-8') as f:
                 json.dump(self.fields, f, default=str)
             os.replace(tmp, self.path)

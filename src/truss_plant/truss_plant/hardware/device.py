@@ -43,11 +43,11 @@ import sys
 import time
 from typing import Callable, Optional, Tuple
 
-import yaml
-
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
 from truss_plant.hardware import protocol
+from truss_plant.parameters import PLANT_NODE
+from truss_runtime import param_files
 from truss_runtime.params import DOUBLE_ARRAY, ParameterError, validate
 from truss_runtime.scheduling import set_thread_priority
 from truss_runtime.status import StatusFile
@@ -65,24 +65,15 @@ TIMESPEC = struct.Struct('@qq')
 def load_params_file(path: str) -> dict:
     """Return the truss_plant parameters of a ROS parameter file.
 
-    The entry ``/**`` is read first, then ``truss_plant`` (or ``/truss_plant``) over it.
-    ValueError if the file cannot be read or is not a parameter file.
+    Read with the project's one reader (:mod:`truss_runtime.param_files`, rcl's number
+    rules: ``1e6`` is a float): the entry ``/**`` first, then the node's own over it.
+
+    Raises
+    ------
+    ValueError
+        The file cannot be read or is not a ROS parameter file.
     """
-    try:
-        with open(path, encoding='utf-8') as f:
-            doc = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'cannot read parameter file {path}: {exc}') from None
-    if not isinstance(doc, dict):
-        raise ValueError(f'parameter file {path}: not a map of node names')
-    values = {}
-    for node in ('/**', 'truss_plant', '/truss_plant'):
-        entry = doc.get(node) or {}
-        params = entry.get('ros__parameters', {}) if isinstance(entry, dict) else None
-        if not isinstance(params, dict):
-            raise ValueError(f"parameter file {path}: '{node}' has no ros__parameters map")
-        values.update(params)
-    return values
+    return param_files.node_parameters(param_files.load_parameter_file(path), PLANT_NODE)
 
 
 class TrussDevice:

@@ -1,1 +1,0 @@
-"""Command-line tools composing the numerical core (offline simulation, comparisons)."""

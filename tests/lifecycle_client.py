@@ -1,13 +1,14 @@
-"""Lifecycle services of a managed node, called with rclpy (lifecycle_msgs), for the tests.
+"""Lifecycle and parameter services of a node, called with rclpy, for the tests.
 
-What ``ros2 lifecycle get/set`` does, on the test's own probe node and executor.
+What ``ros2 lifecycle get/set`` and ``ros2 param get/set`` do, on the test's own probe node
+and executor: the one service client of the suite.
 """
 
 import time
 
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 
 from conftest import report_failed_attempt
 
@@ -80,3 +81,10 @@ def set_parameters(ros_node, node_name: str, parameters, timeout: float = 10.0) 
     request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in parameters])
     return _call(ros_node, SetParameters, f'/{node_name}/set_parameters', request,
                  timeout).results
+
+
+def get_parameters(ros_node, node_name: str, names, timeout: float = 10.0) -> list:
+    """Return the ``rcl_interfaces/ParameterValue`` of each of ``names`` on ``node_name``."""
+    request = GetParameters.Request(names=list(names))
+    return _call(ros_node, GetParameters, f'/{node_name}/get_parameters', request, timeout,
+                 idempotent=True).values

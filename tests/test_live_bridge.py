@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import time
 
+from lifecycle_client import get_parameters, set_parameters
 import pytest
 
 from conftest import PAPER_YAML, ROOT, spin_until, start_experiment, wait_for
@@ -135,7 +136,6 @@ def _refusal(name: str, value) -> str:
 
 
 def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
-    from rcl_interfaces.srv import GetParameters
     url, bridge, _ = live_loop
     prefix = '/fuzzy_fl_controller.'
     code, result, stderr = live_client(
@@ -166,11 +166,8 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
             [f"Setting parameter {refused['name']} failed: {reason}"]
         assert refused['statuses'][0]['level'] == 2          # error
     # the controller itself holds the accepted values
-    client = ros_node.create_client(GetParameters, '/fuzzy_fl_controller/get_parameters')
-    assert client.wait_for_service(timeout_sec=10.0)
-    future = client.call_async(GetParameters.Request(names=['lambda', 'mode', 'state_bounds']))
-    assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
-    lambda_, mode, state_bounds = future.result().values
+    lambda_, mode, state_bounds = get_parameters(ros_node, 'fuzzy_fl_controller',
+                                                 ['lambda', 'mode', 'state_bounds'])
     assert (lambda_.double_value, mode.string_value) == (1.0, 'fl')
     assert list(state_bounds.double_array_value) == [-2.0, 2.0, -20.0, 20.0]
     wait_for_log(bridge, re.escape(f'Setting parameter {prefix}lambda failed: '))
@@ -289,8 +286,7 @@ def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
 
 
 def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loop, ros_node):
-    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
     url, bridge, _ = live_loop
     watcher = subprocess.Popen([shutil.which('node'), os.path.join(CLIENT_DIR, 'live_client.mjs'),
                                 'watch', url, '/fuzzy_fl_controller.lambda', '0.9'],
@@ -299,18 +295,12 @@ def test_a_change_made_with_ros_reaches_a_client_watching_the_parameter(live_loo
     try:
         wait_for_status(bridge, lambda status: '/fuzzy_fl_controller.lambda' in status.get(
             'watched', ()), 'had a client watch /fuzzy_fl_controller.lambda')
-        client = ros_node.create_client(SetParameters, '/fuzzy_fl_controller/set_parameters')
-        assert client.wait_for_service(timeout_sec=10.0)
-        request = SetParameters.Request(parameters=[Parameter(
-            name='lambda', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
-                                                double_value=0.9))])
+        change = [Parameter('lambda', value=0.9)]
         # each set publishes a parameter event; the first ones can go out before discovery
         # has matched the bridge's subscription with the controller's publisher
         deadline = time.monotonic() + 30.0
         while watcher.poll() is None and time.monotonic() < deadline:
-            future = client.call_async(request)
-            assert spin_until(ros_node, future.done, 10.0), 'the controller did not answer'
-            assert future.result().results[0].successful
+            assert set_parameters(ros_node, 'fuzzy_fl_controller', change)[0].successful
             spin_until(ros_node, lambda: watcher.poll() is not None, 1.0)
         out, err = watcher.communicate(timeout=30)
     finally:

@@ -262,13 +262,8 @@ def test_realtime_loops_run_under_sched_fifo_at_thread_priority(ros_node, node_p
 
 
 def _call_set_parameters(node, target, parameters):
-    from rcl_interfaces.srv import SetParameters
-    client = node.create_client(SetParameters, f'/{target}/set_parameters')
-    assert client.wait_for_service(timeout_sec=10.0)
-    future = client.call_async(SetParameters.Request(
-        parameters=[p.to_parameter_msg() for p in parameters]))
-    assert spin_until(node, future.done, 10.0)
-    return future.result().results
+    from lifecycle_client import set_parameters
+    return set_parameters(node, target, parameters)
 
 
 class LockstepRequester:

@@ -14,14 +14,10 @@ from truss_studies.scenario import load_scenario
 
 def _set(ros_node, target, **values):
     """Set parameters of node ``target`` over its service; fail naming a refusal."""
-    from rcl_interfaces.srv import SetParameters
+    from lifecycle_client import set_parameters
     from rclpy.parameter import Parameter
-    client = ros_node.create_client(SetParameters, f'/{target}/set_parameters')
-    assert client.wait_for_service(timeout_sec=10.0), f'no /{target}/set_parameters in 10 s'
-    future = client.call_async(SetParameters.Request(
-        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
-    assert spin_until(ros_node, future.done, 10.0), f'/{target}/set_parameters: no answer'
-    for name, result in zip(values, future.result().results):
+    results = set_parameters(ros_node, target, [Parameter(k, value=v) for k, v in values.items()])
+    for name, result in zip(values, results):
         assert result.successful, f'{name}: {result.reason}'
 
 

@@ -4,12 +4,12 @@ import datetime
 import json
 import os
 import platform
-import subprocess
 from typing import Dict, Optional
 
 import numpy as np
 
 from truss_bench.common import ROOT
+from truss_runtime.provenance import git_revision
 
 
 def machine_state() -> dict:
@@ -23,12 +23,8 @@ def machine_state() -> dict:
         state['scipy'] = scipy.__version__
     except ImportError:
         state['scipy'] = None
-    try:
-        state['git_commit'] = subprocess.run(
-            ['git', '-C', ROOT, 'rev-parse', '--short', 'HEAD'], capture_output=True,
-            text=True, timeout=5).stdout.strip() or None
-    except (OSError, subprocess.SubprocessError):
-        state['git_commit'] = None
+    revision = git_revision(ROOT)
+    state['git_commit'] = None if revision == 'unknown' else revision
     return state
 
 

@@ -115,7 +115,8 @@ class RunParameterReader:
 
     def nodes(self) -> List[str]:
         """Fully qualified names of the nodes found so far (plant first)."""
-        return list(dict.fromkeys(r.fully_qualified_name for r in self.reads.values()))
+        return list(dict.fromkeys(self.reads[t].fully_qualified_name for t in self.topics
+                                  if t in self.reads))
 
     def run_parameters(self) -> str:
         """Return the ROS 2 parameter file of the nodes' values (plant first; when done)."""

@@ -26,7 +26,7 @@ import sys
 
 import pytest
 
-from conftest import PAPER_YAML, ROOT, wait_for
+from conftest import PAPER_YAML, ROOT, run_experiment, wait_for
 
 SITECUSTOMIZE_DIR = os.path.join(ROOT, 'tests', 'rewording')
 PLACEHOLDER = 'LOG'
@@ -49,16 +49,9 @@ def assert_blanked(log_path) -> None:
     assert set(messages) == {PLACEHOLDER}, f'{log_path}: not blanked:\n{text}'
 
 
-def run_experiment(out, *args, env=None, timeout=300):
-    """Run ``python -m truss_bringup.run_experiment`` of the paper case into ``out``."""
-    return subprocess.run([sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-                           PAPER_YAML, '--out', str(out), *args], capture_output=True,
-                          text=True, timeout=timeout, env=env)
-
-
 def test_a_lockstep_run_ends_with_its_recording(blanked, tmp_path):
     from truss_studies.run_log import read_run
-    result = run_experiment(tmp_path, '--mode', 'lockstep', '--periods', '2')
+    result = run_experiment(tmp_path, mode='lockstep', periods=2, wait=300)
     assert result.returncode == 0, result.stderr
     log = read_run(str(tmp_path / 'run.mcap'))
     assert log.steps_recorded() == (4000, 800)                  # every state and command
@@ -69,8 +62,8 @@ def test_a_lockstep_run_ends_with_its_recording(blanked, tmp_path):
 
 def test_a_realtime_run_ends_with_its_recording(blanked, tmp_path):
     from truss_studies.run_log import read_run
-    result = run_experiment(tmp_path, '--mode', 'realtime', '--periods', '2', '--no-progress',
-                            '--set', '/**.seconds_per_tau=0.2')
+    result = run_experiment(tmp_path, mode='realtime', periods=2, wait=300,
+                            overrides=['/**.seconds_per_tau=0.2'])
     assert result.returncode == 0, result.stderr
     states, commands = read_run(str(tmp_path / 'run.mcap')).steps_recorded()
     assert states > 2000 and commands > 200, (states, commands)
@@ -78,15 +71,16 @@ def test_a_realtime_run_ends_with_its_recording(blanked, tmp_path):
         assert_blanked(tmp_path / f'{name}.log')
 
 
-def test_a_run_whose_controller_faults_fails_naming_it_and_the_reason(blanked, tmp_path):
+def test_a_run_whose_controller_faults_fails_naming_it_and_the_reason(blanked, tmp_path,
+                                                                     monkeypatch):
     """Report a controller fault with its reason, which only the status file holds.
 
     The controller's control law raises at its 61st step (tests/failing_controller.py); its
     log says LOG, so the reason in the runner's report can only come from its status file.
     """
-    env = dict(os.environ, TRUSS_REWORDING_FAIL_CONTROL_AFTER='60')
-    result = run_experiment(tmp_path, '--mode', 'realtime', '--periods', '2', '--no-progress',
-                            '--set', '/**.seconds_per_tau=0.2', env=env)
+    monkeypatch.setenv('TRUSS_REWORDING_FAIL_CONTROL_AFTER', '60')
+    result = run_experiment(tmp_path, mode='realtime', periods=2, wait=300,
+                            overrides=['/**.seconds_per_tau=0.2'])
     assert result.returncode == 1, result.stderr
     failures = [line for line in result.stderr.splitlines() if 'FAILED: ' in line]
     assert len(failures) == 1, result.stderr

@@ -30,6 +30,7 @@ from truss_bench.common import (
 )
 from truss_bench.machine import read_results
 from truss_bench.role_processes import bracket_replica, measure_lockstep_replica
+from truss_bringup.tools.run_experiment import command
 from truss_plant.core.model import decimation
 from truss_runtime.processes import status_path_for
 from truss_runtime.status import read_status
@@ -87,9 +88,8 @@ def run(opts: Options) -> dict:
               'simulated_seconds': steps * plant.step_size * seconds_per_tau}
     replica_before = measure_lockstep_replica(steps, n_dec)
     with tempfile.TemporaryDirectory(prefix='bench_lockstep_') as out:
-        cmd = [sys.executable, '-m', 'truss_bringup.run_experiment', '--params',
-               PAPER_YAML, '--mode', 'lockstep', '--periods', repr(opts.periods),
-               '--out', out, '--no-progress']
+        cmd = [sys.executable, '-m', 'truss_bringup.tools.run_experiment',
+               *command(out, opts.periods, PAPER_YAML, mode='lockstep', progress=False)]
         t0 = time.perf_counter()
         run = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, cwd=ROOT)
         result['wall_seconds'] = time.perf_counter() - t0

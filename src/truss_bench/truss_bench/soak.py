@@ -13,8 +13,8 @@ import time
 from truss_bench.common import PAPER_YAML, fmt, paper_case, ros_environment
 from truss_bench.probes import rss_mib
 from truss_plant.core.model import decimation
-from truss_runtime import param_files
-from truss_runtime.processes import NodeProcess, status_path_for, stop_run
+from truss_runtime.processes import NodeProcess, stop_run
+from truss_runtime.status import read_status
 
 KEY = 'soak'
 TITLE = '5. Soak: 10^6 states through controller and recorder, memory'
@@ -29,20 +29,15 @@ class Options:
     states: int = 1_000_000
 
 
-def _node(name: str, package: str, executable: str, args: list, out: str) -> NodeProcess:
-    log = os.path.join(out, f'{name}.log')
-    return NodeProcess(name, package, executable, args, log, status_path_for(log))
-
-
-def _done(plant: NodeProcess) -> float:
+def _done(plant_status: str) -> float:
     """Return the fraction of the run the plant has done (its status file's ``progress``)."""
-    progress = plant.status().get('progress') or {}
+    progress = read_status(plant_status).get('progress') or {}
     return progress['tau'] / progress['tau_end'] if progress.get('tau_end') else 0.0
 
 
 def run(opts: Options) -> dict:
     """Run the lockstep paper case over ``states`` plant steps; sample every process's RSS."""
-    from truss_bringup.run_experiment import build_parameter_tree
+    from truss_bringup.experiment import describe, prepare
     from truss_studies.run_log import read_run
     ros_environment()
     plant, cfg = paper_case('fuzzy')
@@ -53,18 +48,13 @@ def run(opts: Options) -> dict:
                       f'({steps} states, {steps // n_dec} commands), with the recorder',
               'states_expected': steps, 'commands_expected': steps // n_dec}
     with tempfile.TemporaryDirectory(prefix='bench_soak_') as out:
-        params = os.path.join(out, 'parameters.yaml')
-        with open(params, 'w', encoding='utf-8') as f:
-            f.write(param_files.to_parameter_yaml(
-                build_parameter_tree(PAPER_YAML, [], 'lockstep', periods)))
-        mcap_path = os.path.join(out, 'soak.mcap')
-        procs = [_node('mcap_recorder', 'truss_recording', 'recorder_node',
-                       ['-p', f'output:={mcap_path}', '-p', f'last_step:={steps - 1}'], out),
-                 _node('fuzzy_fl_controller', 'fuzzy_fl_controller', 'controller_node',
-                       ['--params-file', params], out),
-                 _node('truss_plant', 'truss_plant', 'plant_node',
-                       ['--params-file', params], out)]
+        experiment = describe(out, PAPER_YAML, (), 'lockstep', periods)   # as run_experiment
+        prepare(experiment)
+        mcap_path = experiment.recording
+        procs = [NodeProcess(p.name, p.package, p.executable, p.ros_arguments(),
+                             os.path.join(out, f'{p.name}.log')) for p in experiment.processes]
         recorder, controller, plant_proc = procs
+        plant_status = experiment.process(plant_proc.name).status_file
         samples = {p.name: [] for p in procs}         # (fraction of the run done, MiB)
         t0 = time.perf_counter()
         for p in procs:
@@ -72,7 +62,7 @@ def run(opts: Options) -> dict:
         try:
             while plant_proc.poll() is None and time.perf_counter() - t0 < TIMEOUT:
                 time.sleep(SAMPLE_PERIOD)
-                done = _done(plant_proc)
+                done = _done(plant_status)
                 for p in procs:
                     mib = rss_mib(p.process.pid) if p.poll() is None else None
                     if mib is not None:

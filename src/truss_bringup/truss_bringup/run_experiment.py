@@ -28,10 +28,8 @@ from truss_bringup.experiment import (
     LIVE_NODE,
     RECORDER_NODE,
     Experiment,
-    build_parameter_tree,
     describe,
     exit_report,
-    git_revision,
     prepare,
 )
 from truss_runtime.processes import NodeProcess, stop_run
@@ -41,7 +39,7 @@ from truss_studies.outputs import write_outputs
 from truss_studies.run_log import read_run
 from truss_studies.scenario import CONTROLLER_NODE
 
-__all__ = ['build_parameter_tree', 'git_revision', 'run', 'run_experiment']
+__all__ = ['run', 'run_experiment']
 
 
 def run_experiment(out: str, periods: float, params: Optional[str] = None,

@@ -13,7 +13,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 import yaml
 
-from conftest import PAPER_YAML, run_experiment, wait_for
+from conftest import PAPER_YAML, run_experiment, spin_until, wait_for
 from fuzzy_fl_controller.core.closed_loop import simulate
 from truss_recording.info import describe
 from truss_recording.mcap_format import truss_typestore
@@ -178,7 +178,6 @@ def _kill_recorder_mid_run(ros_node, out):
     steps a probe received (a realtime plant drops what a full history refuses: gaps for
     everyone).
     """
-    from conftest import spin_until
     from truss_msgs.msg import TrussState
     from truss_runtime.contract import LOOP_QOS
     seen = []
@@ -220,6 +219,9 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
     log = read_run(str(out))
     steps = list(log.states['step'])
     assert log.truncated and len(steps) > rate   # states of at least one second kept
+    # the probe's Python callbacks may lag the recorder by seconds of states: take the rest
+    # of what its reader already holds (KEEP_ALL) before comparing
+    spin_until(ros_node, lambda: seen[-1] >= steps[-1], 30.0)
     first = max(steps[0], seen[0])               # both subscribed (the plant did not wait)
     published = [s for s in seen if first <= s <= steps[-1]]
     assert [s for s in steps if s >= first] == published, \

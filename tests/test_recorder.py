@@ -220,11 +220,14 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
     steps = list(log.states['step'])
     assert log.truncated and len(steps) > rate   # states of at least one second kept
     # the probe's Python callbacks may lag the recorder by seconds of states: take the rest
-    # of what its reader already holds (KEEP_ALL) before comparing
-    spin_until(ros_node, lambda: seen[-1] >= steps[-1], 30.0)
+    # of what its reader already holds, then compare where both received (on a loaded machine
+    # the probe's reader may not get the last states before the plant's writer is gone)
+    spin_until(ros_node, lambda: seen[-1] >= steps[-1], 10.0)
     first = max(steps[0], seen[0])               # both subscribed (the plant did not wait)
-    published = [s for s in seen if first <= s <= steps[-1]]
-    assert [s for s in steps if s >= first] == published, \
+    last = min(steps[-1], seen[-1])
+    published = [s for s in seen if first <= s <= last]
+    assert len(published) > rate, f'the probe and the recording share {len(published)} states'
+    assert [s for s in steps if first <= s <= last] == published, \
         'the recording misses states the plant published'
     lost_window = (killed_at - int(log.states['log_time'][-1])) / 1e9
     assert lost_window <= FLUSH_PERIOD + TIMER_LATENESS, \

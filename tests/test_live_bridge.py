@@ -62,23 +62,6 @@ def live_address(bridge) -> str:
     return wait_for_status(bridge, lambda status: status.get('address'), 'served')
 
 
-def wait_for_log(proc, pattern: str, timeout: float = 30.0) -> re.Match:
-    """Return the first match of ``pattern`` in the process's log, waiting for it.
-
-    Only for what a process tells people (a warning); what it did is in its status file.
-    """
-    deadline = time.monotonic() + timeout
-    while True:
-        with open(proc.log_path, encoding='utf-8', errors='replace') as f:
-            match = re.search(pattern, f.read())
-        if match:
-            return match
-        assert proc.poll() is None, f'{proc.name} exited:\n{proc.log_tail()}'
-        assert time.monotonic() < deadline, \
-            f'{proc.name} never logged {pattern!r}:\n{proc.log_tail()}'
-        time.sleep(0.05)
-
-
 @pytest.fixture
 def live_loop(node_processes):
     """Realtime plant and controller of the paper case, and a live_bridge on a free port."""
@@ -170,7 +153,8 @@ def test_parameters_are_got_and_set_through_the_connection(live_loop, ros_node):
                                                  ['lambda', 'mode', 'state_bounds'])
     assert (lambda_.double_value, mode.string_value) == (1.0, 'fl')
     assert list(state_bounds.double_array_value) == [-2.0, 2.0, -20.0, 20.0]
-    wait_for_log(bridge, re.escape(f'Setting parameter {prefix}lambda failed: '))
+    wait_for_status(bridge, lambda status: status.get('counters', {}).get(
+        'parameter_sets_refused') == 3, 'counted the three refused changes')
 
 
 def test_a_stalled_client_does_not_hold_up_a_lockstep_run(tmp_path):

@@ -11,10 +11,12 @@ Subscribes ``truss/state``, publishes ``truss/force_command`` and
   SCHED_FIFO at ``thread_priority``) runs at the control period of ROS time, so it follows
   ``/clock`` under ``use_sim_time``, and computes the force from the newest state received
   (latest-state semantics); a late tick takes the samples it missed (at most
-  MAX_CATCH_UP), so the average rate holds, and counts a late cycle. A sample on the state
-  already controlled (with no parameter changed since) publishes that control step's output
-  again, without a second control (or adaptation) step. The executor thread receives the
-  states and serves parameters and diagnostics.
+  ``control_timing.MAX_CATCH_UP``), so the average rate holds, and counts a late cycle. A
+  sample on the state already controlled (with no parameter changed since) publishes that
+  control step's output again, without a second control (or adaptation) step. The executor
+  thread receives the states and serves parameters and diagnostics.
+
+The two timings are :mod:`fuzzy_fl_controller.control_timing`.
 
 Safety (:mod:`fuzzy_fl_controller.core.safety`): a non-finite state or one outside
 ``state_bounds`` is rejected; a lockstep request carrying it is answered with the safe command
@@ -40,8 +42,8 @@ reason.
 
 import threading
 import time
-from typing import Optional
 
+from fuzzy_fl_controller.control_timing import TIMING
 from fuzzy_fl_controller.core.control_law import (
     CONTROLLER_PARAMS,
     ControllerConfig,
@@ -51,7 +53,6 @@ from fuzzy_fl_controller.core.control_law import (
 from fuzzy_fl_controller.core.safety import SafeController
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import (
     COMMAND,
     LATEST_QOS,
@@ -63,11 +64,9 @@ from truss_runtime.contract import (
 )
 from truss_runtime.managed_node import ManagedNode
 from truss_runtime.params import pick
-from truss_runtime.rate_loop import RateLoop
 from truss_runtime.spin import spin_node
 from truss_runtime.watchdog import Watchdog
 
-MAX_CATCH_UP = 5                # realtime: control samples taken at most in one late tick
 SAFE_COMMAND_ACK_TIMEOUT = 0.25  # s: the fault path's safe command waits for its readers
 FAULT_COUNTERS = ('states_non_finite', 'states_out_of_bounds', 'states_out_of_order',
                   'safe_commands', 'state_lapses', 'late_cycles')
@@ -77,167 +76,6 @@ def _check_controller(values: dict) -> None:
     ControllerConfig.from_dict(pick(CONTROLLER_PARAMS, values))
 
 
-class LockstepControl:
-    """Time mode ``lockstep`` of the controller: answer each request, on the executor thread.
-
-    The command and status carry the request's stamp (simulation time).
-    """
-
-    def __init__(self, node: 'FuzzyFLControllerNode'):
-        self.node = node
-        self.pending_request: Optional[TrussState] = None
-        self.matched = False
-        self.timer = None
-
-    def start(self) -> None:
-        self.timer = self.node.create_timer(0.01, self.node.guarded(self._answer_pending),
-                                            clock=steady_clock())
-
-    def stop(self) -> None:
-        if self.timer is not None:
-            self.node.destroy_timer(self.timer)
-            self.timer = None
-        self.pending_request = None
-
-    def loops(self) -> list:
-        return []
-
-    def on_state(self, msg: TrussState) -> None:
-        self.node.take_state(msg)
-
-    def on_rejected(self, msg: TrussState) -> None:
-        """Answer a rejected state that requests a command with the safe command."""
-        if msg.command_requested:
-            self.request(msg)
-
-    def on_accepted(self, msg: TrussState) -> None:
-        if msg.command_requested:
-            self.request(msg)
-
-    def request(self, msg: TrussState) -> None:
-        """Answer (or re-answer) the plant's request for step ``msg.step``."""
-        node = self.node
-        if node.last_command is not None and node.last_command.step == msg.step:
-            node.counters['repeated_requests'] += 1
-            node.command_pub.publish(node.last_command)
-            return
-        self.pending_request = msg
-        self._answer_pending()
-
-    def _subscribers_matched(self) -> bool:
-        node = self.node
-        n = node.params['expected_subscribers']
-        return (node.command_pub.get_subscription_count() >= n
-                and node.status_pub.get_subscription_count() >= n - 1)
-
-    def _answer_pending(self) -> None:
-        """Answer the open request once every expected subscriber is matched."""
-        if self.pending_request is None:
-            return
-        if not self.matched:
-            self.matched = self._subscribers_matched()
-            if not self.matched:
-                return
-        msg = self.pending_request
-        # open until answered: a control step that raises leaves it for the fault path's
-        # safe command (fault_step)
-        self.node.control(msg, msg.header.stamp)
-        self.pending_request = None
-
-    def fault_step(self) -> Optional[int]:
-        """Step for the safe command after a fault: the open request's, if any."""
-        return self.pending_request.step if self.pending_request is not None else None
-
-
-class RealtimeControl:
-    """Time mode ``realtime`` of the controller: control the newest state each period.
-
-    A RateLoop on the node clock (ROS time, so it follows ``/clock`` under
-    ``use_sim_time``) takes the newest state each control period; command and status are
-    stamped from the node clock.
-    """
-
-    def __init__(self, node: 'FuzzyFLControllerNode'):
-        self.node = node
-        self.loop: Optional[RateLoop] = None
-        self.latest_state: Optional[TrussState] = None
-        # (state, parameter generation, output) of the last control step: a catch-up sample
-        # on the same state with the same parameters repeats that output, so an adaptive law
-        # adapts once per state, as a repeated lockstep request does not adapt twice
-        self.last_step = None
-
-    def start(self) -> None:
-        node = self.node
-        period = node.controller.config.control_period * node.params['seconds_per_tau']
-        prio = node.params['thread_priority']
-        self.loop = RateLoop(
-            node.get_clock(), int(round(period * 1e9)), self._on_period, 'control', prio,
-            lambda reason: node.get_logger().warn(
-                f'thread_priority {prio}: SCHED_FIFO refused ({reason}); controlling at '
-                'normal priority'))
-        self.loop.start()
-
-    def stop(self) -> None:
-        if self.loop is not None:
-            self.loop.stop()
-        with self.node.lock:
-            self.latest_state = None
-
-    def loops(self) -> list:
-        return [self.loop] if self.loop is not None else []
-
-    def on_state(self, msg: TrussState) -> None:
-        with self.node.lock:
-            self.node.take_state(msg)
-
-    def on_rejected(self, msg: TrussState) -> None:
-        pass                            # not a fresh state
-
-    def on_accepted(self, msg: TrussState) -> None:
-        self.latest_state = msg
-
-    def _on_period(self, due: int) -> None:
-        """Control thread: the ``due`` control samples of this tick.
-
-        More than one is due when the tick came late (a late cycle): it takes the missed
-        samples too (at most MAX_CATCH_UP, the rest of a long stall is dropped), so the rate
-        never drifts.
-        """
-        node = self.node
-        if due > 1:
-            node.counters['late_cycles'] += 1
-        for _ in range(min(due, MAX_CATCH_UP)):
-            with node.lock:
-                self._sample()
-
-    def _sample(self) -> None:
-        """One control sample from the newest valid state (or the safe command)."""
-        node = self.node
-        if self.latest_state is None:
-            return                      # no plant seen yet: nothing to command
-        now = time.monotonic()
-        stamp = node.get_clock().now().to_msg()
-        watchdog = node.state_watchdog
-        lapses = watchdog.lapses
-        if watchdog.expired(now):
-            if watchdog.lapses > lapses:
-                node.counters['state_lapses'] += 1
-                node.get_logger().warn(
-                    f"no valid state for {node.params['state_timeout']:g} s: publishing the "
-                    'safe command (zero force) until fresh states return')
-            node.publish_output(node.safe.safe('state_stale'), self.latest_state.step, stamp)
-            return
-        state, last = self.latest_state, self.last_step
-        if last is not None and last[0] is state and last[1] == node.parameter_generation:
-            node.publish_output(last[2], state.step, stamp)      # no second control step
-            return
-        self.last_step = (state, node.parameter_generation, node.control(state, stamp))
-
-    def fault_step(self) -> Optional[int]:
-        return self.latest_state.step if self.latest_state is not None else None
-
-
-TIMING = {'lockstep': LockstepControl, 'realtime': RealtimeControl}     # by time_mode
 
 
 class FuzzyFLControllerNode(ManagedNode):

@@ -4,12 +4,11 @@ import math
 
 import pytest
 
+from truss_plant.core.dimensional import MaterialParams, dimensional_restoring_force
 from truss_plant.core.model import (
-    MaterialParams,
     PlantConfig,
     TrussParams,
     acceleration,
-    dimensional_restoring_force,
     potential,
     restoring_force,
     restoring_force_stiffness,

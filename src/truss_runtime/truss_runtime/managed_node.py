@@ -173,16 +173,9 @@ class ManagedNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Validate the parameters and call ``configure`` (transition configure).
 
-        Parameters
-        ----------
-        state : LifecycleState
-            The state the transition starts from.
-
-        Returns
-        -------
-        TransitionCallbackReturn
-            SUCCESS; FAILURE when the configuration is refused (ValueError, StartupError),
-            the node then stays ``unconfigured``; ERROR on any other exception (a fault).
+        Returns SUCCESS; FAILURE when the configuration is refused (ValueError,
+        StartupError), the node then stays ``unconfigured``; ERROR on any other exception
+        (a fault).
         """
         self._refusal = None
         try:
@@ -206,15 +199,7 @@ class ManagedNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Call ``activate`` (transition activate).
 
-        Parameters
-        ----------
-        state : LifecycleState
-            The state the transition starts from.
-
-        Returns
-        -------
-        TransitionCallbackReturn
-            SUCCESS, or ERROR if ``activate`` raised (a fault).
+        Returns SUCCESS, or ERROR if ``activate`` raised (a fault).
         """
         try:
             self.activate()
@@ -228,15 +213,8 @@ class ManagedNode(LifecycleNode):
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Call ``deactivate`` (transition deactivate, also the fault path's first step).
 
-        Parameters
-        ----------
-        state : LifecycleState
-            The state the transition starts from.
-
-        Returns
-        -------
-        TransitionCallbackReturn
-            SUCCESS, or ERROR while the node has a fault, which leads on to ``on_error``.
+        Returns SUCCESS, or ERROR while the node has a fault, which leads on to
+        ``on_error``.
         """
         self.deactivate()
         if self.fault_reason is not None:
@@ -248,15 +226,7 @@ class ManagedNode(LifecycleNode):
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Call ``release`` (transition cleanup).
 
-        Parameters
-        ----------
-        state : LifecycleState
-            The state the transition starts from.
-
-        Returns
-        -------
-        TransitionCallbackReturn
-            SUCCESS.
+        Returns SUCCESS.
         """
         self.release()
         self.status.update(lifecycle_state='unconfigured')
@@ -266,15 +236,7 @@ class ManagedNode(LifecycleNode):
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Call ``deactivate`` and ``release``; the process ends SHUTDOWN_GRACE s later.
 
-        Parameters
-        ----------
-        state : LifecycleState
-            The state the transition starts from (any primary state).
-
-        Returns
-        -------
-        TransitionCallbackReturn
-            SUCCESS.
+        Returns SUCCESS.
         """
         self.deactivate()
         self.release()

@@ -273,49 +273,6 @@ def unforced_equilibria(theta: float, alpha2: float, alpha3: float,
             for x in sorted(xs)]
 
 
-@dataclass(frozen=True)
-class MaterialParams:
-    """Dimensional SMA constants of the paper's Table 1 (a1 in MPa/K, a2, a3 in MPa, K)."""
-
-    a1: float = 523.29
-    a2: float = 1.868e7
-    a3: float = 2.186e9
-    t_m: float = 288.0
-    t_a: float = 364.3
-
-
-def dimensional_restoring_force(big_x: float, temperature: float, area: float, l0: float,
-                                big_b: float, mat: MaterialParams) -> float:
-    """Return the dimensional restoring term of eq. motion2, with its six bracketed terms.
-
-    (2 A / L0) X {...}, the bracket written term by term as the paper prints it; divided by
-    m L0 omega0^2 it is :func:`restoring_force`.
-
-    Parameters
-    ----------
-    big_x, temperature, area, l0, big_b : float
-        Displacement X, temperature T (K), bar cross-section A, bar length L0 and horizontal
-        bar projection B (X, L0 and B in one unit of length).
-    mat : MaterialParams
-        SMA constants a1, a2, a3, T_M.
-
-    Returns
-    -------
-    float
-        R(X) of m X'' + c X' + R(X) = P0 sin(w t): the unit of A times that of a2.
-    """
-    a1t = mat.a1 * (temperature - mat.t_m)
-    a2, a3 = mat.a2, mat.a3
-    q = big_x * big_x + big_b * big_b
-    bracket = ((a1t - 3 * a2 + 5 * a3)
-               + (-a1t + a2 - a3) * l0 * q ** -0.5
-               + (3 * a2 - 10 * a3) * q ** 0.5 / l0
-               + (-a2 + 10 * a3) * q / l0 ** 2
-               - 5 * a3 * q ** 1.5 / l0 ** 3
-               + a3 * q ** 2 / l0 ** 4)
-    return 2.0 * area / l0 * big_x * bracket
-
-
 PLANT_PARAMS = [
     ParamSpec('theta', DOUBLE, 0.69, 'Nondimensional temperature T/T_M.',
               minimum=0.0, exclusive_minimum=True, read_only=True, symbol='θ'),

@@ -128,3 +128,27 @@ def node_processes(tmp_path):
         expected = getattr(p, 'expected_exit_code', 0)
         assert codes[p.name] == expected, \
             f'{p.name} exited with {codes[p.name]}:\n{p.log_tail()}'
+
+
+@pytest.fixture
+def truss_device(tmp_path):
+    """Start truss_device processes; on teardown stop them and check a clean exit.
+
+    A clean exit is 0, or -9 where a test killed one. Request it before ``node_processes``:
+    fixtures end in the reverse order, so the driver stops before its device (a device gone
+    first is a fault of the driver, exit code 1).
+    """
+    started = []
+
+    def start(name, seconds_per_tau, port=0, *args):
+        from udp_device import Device
+        device = Device(tmp_path, name, seconds_per_tau, port, *args)
+        started.append(device)
+        return device
+
+    yield start
+    codes = {d.proc.name: d.proc.stop() for d in started}
+    for d in started:
+        expected = getattr(d.proc, 'expected_exit_code', 0)
+        assert codes[d.proc.name] == expected, f'{d.proc.name}: {codes[d.proc.name]}\n' \
+            + d.proc.log_tail()

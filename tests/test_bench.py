@@ -121,7 +121,7 @@ def test_realtime_section_ran_and_reported_its_figures(smoke_run):
     """The section ran and filled in every figure.
 
     How good they are is scripts/bench's to print (the rates themselves are tested in
-    test_ros_loop.py).
+    test_realtime_loops.py).
     """
     r = smoke_run[0]['sections']['realtime']
     assert r['exit_codes'] == {'plant': 0, 'controller': 0}

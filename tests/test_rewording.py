@@ -123,7 +123,7 @@ def test_the_test_helpers_learn_what_they_wait_for(blanked, node_processes, tmp_
     node_processes' status files, the live bridge's address and truss_device's address.
     """
     from test_live_bridge import live_address
-    from test_udp_device import Device
+    from udp_device import Device
     bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0')
     assert live_address(bridge).startswith('ws://127.0.0.1:')
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', PAPER_YAML,

@@ -1,13 +1,12 @@
 """driver_node over a real transport: UdpTruss to the truss_device emulator, in realtime.
 
 UDP on loopback, ephemeral ports; faults of the device and of the link, the driver's fault
-path when its device dies (/diagnostics ERROR, on_error, configure again), and
-run_experiment's report of such a run.
+path when its device dies (/diagnostics ERROR, on_error, configure again).
+run_experiment's report of such a run is in test_udp_runs.py.
 """
 
 import itertools
 import math
-import os
 import signal
 import socket
 import subprocess
@@ -17,87 +16,18 @@ import time
 import numpy as np
 import pytest
 from test_check_plant import SECONDS_PER_TAU_100HZ, check_plant, verdicts
+from udp_device import kill9
 
-from conftest import PAPER_YAML, run_experiment, spin_until, start_experiment, wait_for
+from conftest import PAPER_YAML, spin_until
 
 SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 Hz
 X_DESIRED = 0.68
 
 
-DEVICE_PRIORITY = 60
 # the drivers' device_read_timeout in the 1 kHz loop: ERROR well within 100 ms of a kill, and
 # above the default 0.05 s, which a Python device sharing two cores with the nodes can stay
 # silent for
 READ_TIMEOUT = 0.07
-
-
-class Device:
-    """truss_device as a process: its output in a log file, its events in a status file.
-
-    The status file is given with ``--status-file``; ``address`` once the device listens.
-    """
-
-    def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args):
-        from truss_runtime.processes import NodeProcess, find_executable
-        self.status_path = str(tmp_path / f'{name}.status.json')
-        # the emulator stands for firmware on hardware of its own: sharing two cores with
-        # the nodes' SCHED_FIFO 50 loops, it runs one level above them (DEVICE_PRIORITY)
-        self.proc = NodeProcess.from_command(
-            name, [find_executable('truss_plant', 'truss_device'), '--port', str(port),
-                   '--params-file', PAPER_YAML, '--seconds-per-tau', repr(seconds_per_tau),
-                   '--priority', str(DEVICE_PRIORITY), '--status-file', self.status_path,
-                   *args], str(tmp_path / f'{name}.log'))
-        self.proc.start()
-        self.address = self.wait_for(lambda status: status.get('address'), 'listened', 15.0)
-
-    def status(self) -> dict:
-        """Return what the device last wrote to its status file."""
-        from truss_runtime.status import read_status
-        return read_status(self.status_path)
-
-    def counter(self, key) -> int:
-        """Return one of the device's counters, as its status file last reported them."""
-        return self.status().get('counters', {}).get(key, 0)
-
-    def wait_for(self, value_of, what, timeout=10.0):
-        """Wait for the device's status to make ``value_of(status)`` true; that value."""
-        deadline = time.monotonic() + timeout
-        while not value_of(self.status()):
-            assert time.monotonic() < deadline and self.proc.poll() is None, \
-                f'truss_device never {what}:\n{self.proc.log_tail()}'
-            time.sleep(0.02)
-        return value_of(self.status())
-
-    def driver(self, timeout=10.0) -> str:
-        """Return the address of the device's driver ('host:port'), once it has one."""
-        return self.wait_for(lambda status: status.get('driver'), 'took a driver', timeout)
-
-    def log(self):
-        with open(self.proc.log_path, encoding='utf-8', errors='replace') as f:
-            return f.read()
-
-
-@pytest.fixture
-def truss_device(tmp_path):
-    """Start truss_device processes; on teardown stop them and check a clean exit.
-
-    A clean exit is 0, or -9 where a test killed one. Request it before ``node_processes``:
-    fixtures end in the reverse order, so the driver stops before its device (a device gone
-    first is a fault of the driver, exit code 1).
-    """
-    started = []
-
-    def start(name, seconds_per_tau, port=0, *args):
-        device = Device(tmp_path, name, seconds_per_tau, port, *args)
-        started.append(device)
-        return device
-
-    yield start
-    codes = {d.proc.name: d.proc.stop() for d in started}
-    for d in started:
-        expected = getattr(d.proc, 'expected_exit_code', 0)
-        assert codes[d.proc.name] == expected, f'{d.proc.name}: {codes[d.proc.name]}\n' \
-            + d.proc.log_tail()
 
 
 @pytest.fixture
@@ -193,21 +123,6 @@ def _assert_increasing(states):
     assert np.all(np.diff(steps) > 0), 'steps repeated or went back'
 
 
-def _lifecycle_state(ros_node, name):
-    """Return the lifecycle state of the node ``name``, or None while it does not answer."""
-    from lifecycle_client import get_state
-    try:
-        return get_state(ros_node, name, timeout=2.0)
-    except AssertionError:
-        return None
-
-
-def _kill9(proc):
-    proc.process.send_signal(signal.SIGKILL)
-    proc.process.wait(10)
-    proc.expected_exit_code = -signal.SIGKILL
-
-
 @pytest.mark.parametrize('params, message', [
     (['-p', 'device_connect_timeout:=0.3'],
      'cannot start: configure: AdapterError: no sample from the device at 127.0.0.1:{port} '
@@ -277,7 +192,7 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     assert all(s.fault == '' for s in probe.statuses[-100:])
     assert not errors, 'the driver reported ERROR before the kill'
 
-    _kill9(device.proc)
+    kill9(device.proc)
     killed = time.monotonic()
     probe.spin_until(lambda: errors, 10.0, 'the driver sent no ERROR on /diagnostics')
     # the read timeout plus the way here; arrival at this probe is later than the
@@ -324,7 +239,7 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
     probe.spin_until(lambda: probe.tau_after(0, 30.0), 60.0, 'the driver did not reach tau 30')
     probe.converged(0, tolerance=0.05)
     driver_address = device.driver()
-    _kill9(device.proc)
+    kill9(device.proc)
     killed_at = len(probe.states)
     port = int(device.address.rsplit(':', 1)[1])
     device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
@@ -418,70 +333,3 @@ def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, 
     final = device.status()
     assert final['final'] and 0 < final['counters']['malformed'] <= sent // 2, final
     assert 'ignored a malformed packet from 127.0.0.1' in device.log()     # for people
-
-
-def test_run_experiment_fails_naming_the_driver_and_why_when_its_device_dies(
-        truss_device, ros_node, tmp_path):
-    """Check that run_experiment names the driver and why when its device dies.
-
-    run_experiment --plant driver_node with adapter:=udp (realtime, its own processes)
-    against a truss_device that is killed (-9) mid-run: the driver's read times out, it
-    takes its fault path and exits with code 1 at once (shutdown_when_done), and
-    run_experiment exits 1 with 'FAILED: truss_plant exited with code 1: <the reason>' on
-    stderr; the controller and the recorder stop cleanly (no other failure is reported).
-    """
-    device = truss_device('truss_device', 1.0)
-    out = tmp_path / 'run'
-    run = start_experiment(
-        out, mode='realtime', periods=1000, timeout=240, plant='driver_node',
-        overrides=["truss_plant.adapter='udp'",
-                   f"truss_plant.device_address='{device.address}'"],
-        start_new_session=True)
-    try:
-        # mid-run: the driver connected to the device and stepping, the controller active
-        device.driver(60.0)
-        for name in ('truss_plant', 'fuzzy_fl_controller'):
-            wait_for(lambda: run.poll() is not None
-                     or _lifecycle_state(ros_node, name) == 'active',
-                     60.0, f'{name} of run_experiment activated')
-        assert run.poll() is None, run.communicate()
-        _kill9(device.proc)
-        stdout, stderr = run.communicate(timeout=120)
-    finally:
-        if run.poll() is None:
-            os.killpg(run.pid, signal.SIGKILL)
-            run.wait()
-    assert run.returncode == 1, f'exit {run.returncode}\n{stdout}\n{stderr}'
-    failures = [line for line in stderr.splitlines() if 'FAILED: ' in line]
-    assert len(failures) == 1, stderr
-    assert failures[0].startswith(
-        'run_experiment: FAILED: truss_plant exited with code 1: stepping thread died: '
-        f'AdapterError: no sample from the device at {device.address} for '), failures[0]
-    assert f'--- last lines of {out}/truss_plant.log' in stderr
-    assert (out / 'run.mcap').exists(), 'no recording of the failed run'
-
-
-def test_run_experiment_fails_naming_the_driver_and_why_without_a_device(tmp_path):
-    """Check that run_experiment names the driver and why when there is no device.
-
-    run_experiment --plant driver_node with adapter:=udp and no device at the address:
-    the driver's configure fails (no sample within device_connect_timeout), it exits with
-    code 2, and run_experiment exits 1 naming truss_plant and the reason.
-    """
-    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)    # a port nobody answers on
-    silent.bind(('127.0.0.1', 0))
-    address = '127.0.0.1:%d' % silent.getsockname()[1]
-    try:
-        run = run_experiment(
-            tmp_path / 'run', mode='realtime', periods=100, timeout=120, plant='driver_node',
-            overrides=["truss_plant.adapter='udp'",
-                       f"truss_plant.device_address='{address}'",
-                       'truss_plant.device_connect_timeout=0.3'], wait=180)
-    finally:
-        silent.close()
-    assert run.returncode == 1, f'exit {run.returncode}\n{run.stdout}\n{run.stderr}'
-    failures = [line for line in run.stderr.splitlines() if 'FAILED: ' in line]
-    assert failures == [
-        'run_experiment: FAILED: truss_plant exited with code 2: configure: AdapterError: no '
-        f'sample from the device at {address} within 0.3 s (is truss_device running there?)'
-    ], run.stderr

@@ -1,7 +1,8 @@
 """Relative topic names: `-r __ns:=/rig_a` moves a plant-controller pair, and a recorder.
 
 Two lockstep pairs on one graph, each equal to simulate for its own parameters, recorded by
-one recorder; a recorder in a namespace records the pair of that namespace.
+one recorder. A recorder in a namespace is tested in test_recorder.py (a recording made by
+hand).
 """
 
 import time
@@ -84,27 +85,3 @@ def test_two_namespaced_lockstep_pairs_each_reproduce_simulate(node_processes, t
     capsys.readouterr()
     assert recheck.main([str(out), '--namespace', '/rig_c', '--params', PAPER_YAML]) == 2
     assert "namespaces recorded: '/rig_a', '/rig_b'" in capsys.readouterr().err
-
-
-def test_a_recorder_in_a_namespace_records_the_pair_of_that_namespace(node_processes,
-                                                                     tmp_path, capsys):
-    """Record the pair of /rig_a with ``recorder_node -r __ns:=/rig_a`` and its default topics.
-
-    It records /rig_a/truss/* (and /clock), with the parameters of the pair of /rig_a:
-    recheck needs no --params.
-    """
-    from test_recorder import record_by_hand
-
-    from truss_recording.reader import McapFile
-    from truss_runtime.contract import RECORDED_TOPICS
-    from truss_studies.run_log import read_run
-    from truss_studies.tools import recheck
-    out = record_by_hand(node_processes, tmp_path, '/rig_a')
-    channels = McapFile(str(out)).contents.channels.values()
-    assert {c.topic for c in channels} == {t.resolve('/rig_a') for t in RECORDED_TOPICS}
-    log = read_run(str(out), '/rig_a')
-    assert log.steps_recorded() == (4000, 800)
-    assert log.metadata['run']['time_mode'] == 'lockstep'
-    capsys.readouterr()
-    assert recheck.main([str(out), '--namespace', '/rig_a']) == 0
-    assert 'max |du|: 0 ' in capsys.readouterr().out

@@ -131,19 +131,24 @@ def record_by_hand(node_processes, tmp_path, namespace=None):
 
 
 def test_a_recording_made_by_hand_carries_the_run_metadata(node_processes, tmp_path, capsys):
-    """Record by hand (no run_parameters_file): the recording carries the run metadata.
+    """Record by hand (no run_parameters_file), in a namespace: the run metadata is there.
 
-    The recorder reads the parameters of the running plant and controller; info shows them
-    and recheck needs no --params.
+    ``recorder_node -r __ns:=/rig_a`` with its default topics records /rig_a/truss/* (and
+    /clock) and reads the parameters of the running plant and controller of /rig_a; info
+    shows them and recheck needs no --params.
     """
-    out = record_by_hand(node_processes, tmp_path)
-    log = read_run(str(out))
+    from truss_recording.reader import McapFile
+    from truss_runtime.contract import RECORDED_TOPICS
+    out = record_by_hand(node_processes, tmp_path, '/rig_a')
+    channels = McapFile(str(out)).contents.channels.values()
+    assert {c.topic for c in channels} == {t.resolve('/rig_a') for t in RECORDED_TOPICS}
+    log = read_run(str(out), '/rig_a')
     assert log.steps_recorded() == (4000, 800)
     assert log.metadata['run']['time_mode'] == 'lockstep'
     assert log.metadata['run']['git_revision'] not in ('', 'unknown')
     tree = param_files.parse_parameter_tree(param_files.read_yaml(
         log.metadata['run_parameters']['yaml']))
-    assert list(tree) == ['truss_plant', 'fuzzy_fl_controller']
+    assert list(tree) == ['truss_plant', 'fuzzy_fl_controller'], list(tree)
     assert not any('use_sim_time' in params for params in tree.values())
     plant, controller = configs_from_tree(tree)          # what the offline tools validate
     paper_plant, paper_controller, _ = load_scenario(PAPER_YAML, [])
@@ -154,7 +159,7 @@ def test_a_recording_made_by_hand_carries_the_run_metadata(node_processes, tmp_p
     assert re.search(r'^Time mode: +lockstep$', text, re.M), text
     assert re.search(r'^Run parameters:$', text, re.M) and '    lambda: 0.6' in text, text
     capsys.readouterr()
-    assert recheck.main([str(out)]) == 0
+    assert recheck.main([str(out), '--namespace', '/rig_a']) == 0
     printed = capsys.readouterr().out
     assert "(metadata 'run_parameters')" in printed and 'max |du|: 0 ' in printed, printed
 

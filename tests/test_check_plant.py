@@ -64,38 +64,27 @@ def test_simulated_plant_conforms_in_lockstep(node_processes, tmp_path):
     assert '0 states within 0.3 s' in by_name['handshake']['measured']
 
 
-def test_simulated_plant_conforms_in_realtime(node_processes, tmp_path):
-    node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
-                   '-p', 'expected_subscribers:=1', '-p', 'time_mode:=realtime',
-                   '-p', f'seconds_per_tau:={SECONDS_PER_TAU_100HZ!r}')
-    # The default bound (half a period) does not survive other suites sharing the two
-    # cores: a stalled tick of the plant is caught up with two states at once, |dt - period|
-    # = one period. 1.5 periods tolerates such bursts, not longer stalls; the default
-    # bound itself is tested on synthetic arrivals below.
-    code, report, out = check_realtime_plant(
-        tmp_path, '--set', "/**.time_mode='realtime'",
-        '--set', f'/**.seconds_per_tau={SECONDS_PER_TAU_100HZ!r}', '--max-jitter-us', '15000')
-    assert code == 0, out
-    assert report['mode'] == 'realtime', out
-    assert all(verdicts(report).values()), out
-    rate = next(c for c in report['clauses'] if c['name'] == 'rate')
-    assert rate['requirement'].startswith('100 Hz')
-
-
 def test_a_realtime_plant_conforms_with_the_mode_found_from_its_states(node_processes,
                                                                      tmp_path):
     """Check a realtime plant_node with --mode auto and the default config/paper.yaml.
 
     The file says lockstep: every clause, the stamps' time base included, uses the mode found
-    from the states.
+    from the states. (test_udp_device.py checks a realtime driver at 100 Hz, its timing given
+    with --set.)
     """
     node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                    '-p', 'expected_subscribers:=1', '-p', 'time_mode:=realtime')
-    # 1.5 periods of the paper's rate (h = pi/500 s): as above, bursts of a loaded machine
+    # The default bound (half a period) does not survive other suites sharing the two
+    # cores: a stalled tick of the plant is caught up with two states at once, |dt - period|
+    # = one period. 1.5 periods (h = pi/500 s) tolerates such bursts, not longer stalls; the
+    # default bound itself is tested on synthetic arrivals below.
     code, report, out = check_realtime_plant(tmp_path, '--duration', '3', '--max-jitter-us',
                                              repr(1.5 * math.pi / 500 * 1e6))
     assert code == 0, out
     assert report['mode'] == 'realtime' and report['timing']['time_mode'] == 'lockstep', out
+    assert all(verdicts(report).values()), out
+    rate = next(c for c in report['clauses'] if c['name'] == 'rate')
+    assert rate['requirement'].startswith(f'{500 / math.pi:.6g} Hz'), rate
     monotonic = next(c for c in report['clauses'] if c['name'] == 'monotonic')
     assert monotonic['passed'] and 'stamps off wall time' in monotonic['measured'], out
     assert 'note: the parameter file says time_mode lockstep' in out

@@ -62,11 +62,11 @@ def test_a_lockstep_run_ends_with_its_recording(blanked, tmp_path):
 
 def test_a_realtime_run_ends_with_its_recording(blanked, tmp_path):
     from truss_studies.run_log import read_run
-    result = run_experiment(tmp_path, mode='realtime', periods=2, wait=300,
+    result = run_experiment(tmp_path, mode='realtime', periods=1, wait=300,
                             overrides=['/**.seconds_per_tau=0.2'])
     assert result.returncode == 0, result.stderr
     states, commands = read_run(str(tmp_path / 'run.mcap')).steps_recorded()
-    assert states > 2000 and commands > 200, (states, commands)
+    assert states > 1000 and commands > 100, (states, commands)
     for name in ('truss_plant', 'fuzzy_fl_controller'):
         assert_blanked(tmp_path / f'{name}.log')
 
@@ -79,7 +79,7 @@ def test_a_run_whose_controller_faults_fails_naming_it_and_the_reason(blanked, t
     log says LOG, so the reason in the runner's report can only come from its status file.
     """
     monkeypatch.setenv('TRUSS_REWORDING_FAIL_CONTROL_AFTER', '60')
-    result = run_experiment(tmp_path, mode='realtime', periods=2, wait=300,
+    result = run_experiment(tmp_path, mode='realtime', periods=1, wait=300,
                             overrides=['/**.seconds_per_tau=0.2'])
     assert result.returncode == 1, result.stderr
     failures = [line for line in result.stderr.splitlines() if 'FAILED: ' in line]

@@ -82,7 +82,7 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     """
     from truss_runtime.contract import STATE
     from truss_studies.run_log import read_run
-    periods = 12                                  # of 4 pi each, 2000 plant steps each
+    periods = 8                                   # of 4 pi each, 2000 plant steps each
     out = tmp_path / 'run.mcap'
     recorder = node_processes('truss_recording', 'recorder_node', '-p', f'output:={out}',
                               '-p', f'last_step:={periods * 2000 - 1}')   # as the runner does

@@ -206,22 +206,27 @@ def _kill_recorder_mid_run(ros_node, out):
             recorder.kill()
         plant.send_signal(signal.SIGINT)
         assert plant.wait(10) == 0
-    # a killed process never says goodbye: its subscriptions stay in the graph until their
-    # lease ends, and a later lockstep run would count them as its recorder
-    assert spin_until(ros_node, lambda: ros_node.count_subscribers(COMMAND.name) == 0, 60.0), \
-        "the killed recorder's command subscription stayed in the graph for 60 s"
+    # the killed recorder's subscriptions stay in this test's domain until their lease ends;
+    # the next test has a domain of its own (conftest.py)
     return killed_at, rate, seen
 
 
-def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path):
-    """Check that a killed recorder loses at most what came after its last flush.
+def test_a_killed_recording_loses_at_most_the_last_flush_period_and_recovers(
+        ros_node, tmp_path, capsys):
+    """Kill the recorder mid-run (SIGKILL): at most the last flush period is lost.
 
-    SIGKILL mid-run: what the recorder received up to its last flush (every flush_period)
-    reads back, in order and without gaps; only what came after it is lost.
+    What the recorder received up to its last flush (every flush_period) reads back, in
+    order and without gaps; only what came after it is lost. scripts/recover keeps at least
+    what mcap's streaming reader sees in the killed file; then rosbags and the indexed mcap
+    reader, which refuse the killed file, read it.
     """
-    out = tmp_path / 'killed.mcap'
-    killed_at, rate, seen = _kill_recorder_mid_run(ros_node, out)
-    log = read_run(str(out))
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    from truss_recording.tools import recover
+    killed = tmp_path / 'killed.mcap'
+    killed_at, rate, seen = _kill_recorder_mid_run(ros_node, killed)
+    log = read_run(str(killed))
     steps = list(log.states['step'])
     assert log.truncated and len(steps) > rate   # states of at least one second kept
     # the probe's Python callbacks may lag the recorder by seconds of states: take the rest
@@ -238,19 +243,6 @@ def test_killed_recorder_loses_at_most_the_last_flush_period(ros_node, tmp_path)
     assert lost_window <= FLUSH_PERIOD + TIMER_LATENESS, \
         f'the last {lost_window:.3f} s before the kill were lost (flush_period {FLUSH_PERIOD})'
 
-
-def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
-    """Check that scripts/recover completes a recording whose recorder was killed.
-
-    scripts/recover keeps at least what mcap's streaming reader sees in the killed file;
-    then rosbags and the indexed mcap reader, which refuse the killed file, read it.
-    """
-    from mcap.records import Message
-    from mcap.stream_reader import StreamReader
-
-    from truss_recording.tools import recover
-    killed = tmp_path / 'killed.mcap'
-    _kill_recorder_mid_run(ros_node, killed)
     streamed = 0
     with open(killed, 'rb') as f:
         try:
@@ -273,10 +265,10 @@ def test_recover_completes_a_killed_recording(ros_node, tmp_path, capsys):
         assert summary.statistics.message_count == kept
         bag_info = yaml.safe_load({m.name: m.metadata for m in reader.iter_metadata()}
                                   ['rosbag2']['serialized_metadata'])
-        steps = [m.step for _, _, _, m in reader.iter_decoded_messages(
+        recovered = [m.step for _, _, _, m in reader.iter_decoded_messages(
             topics=[STATE.resolve()])]
     assert bag_info['message_count'] == kept
-    assert steps == list(read_run(str(killed)).states['step'])   # every state, in order
+    assert recovered == steps                    # every state, in order
     with AnyReader([out], default_typestore=truss_typestore()) as bag:
         assert bag.message_count == kept
         conns = [c for c in bag.connections if c.topic == STATE.resolve()]

@@ -1,14 +1,17 @@
 """scripts/bench sections 1-3 and 5 (middleware, lockstep, realtime, soak): a smoke run.
 
 Checks the JSON keys and that the numbers are sane (no lost messages, positive round trips,
-the loop's message counts), not how fast anything is.
+the loop's message counts), not how fast anything is. The bench's processes run with their
+log messages blanked, as in test_rewording.py.
 """
 
 import contextlib
 import io
 import json
+import os
 
 import pytest
+from test_rewording import SITECUSTOMIZE_DIR
 
 from truss_bench.common import NODE_EXECUTOR
 from truss_bench.role_processes import bracket_replica
@@ -36,11 +39,17 @@ def test_replica_requests_as_the_plant_does():
 
 @pytest.fixture(scope='module')
 def smoke_run(tmp_path_factory):
-    """One bench run of the three ROS sections at tiny sizes; (results JSON, stdout)."""
+    """One bench run of the ROS sections at tiny sizes; (results JSON, stdout).
+
+    Every process the bench starts runs with its log messages blanked (tests/rewording/,
+    see test_rewording.py): the figures below come from data, never from a log line.
+    """
     out = tmp_path_factory.mktemp('bench') / 'results.json'
     out.write_text(json.dumps({'sections': {'core': {'kept': True}}}))
     printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
+    with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(printed):
+        path = os.environ.get('PYTHONPATH', '')
+        patch.setenv('PYTHONPATH', SITECUSTOMIZE_DIR + (os.pathsep + path if path else ''))
         code = bench.main(['--sections', 'middleware', 'lockstep', 'realtime', 'soak',
                            '--round-trips', '60', '--messages', '500', '--periods', '0.5',
                            '--duration', '1', '--soak-states', '4000', '--out', str(out)])
@@ -125,6 +134,7 @@ def test_realtime_section_ran_and_reported_its_figures(smoke_run):
     """
     r = smoke_run[0]['sections']['realtime']
     assert r['exit_codes'] == {'plant': 0, 'controller': 0}
+    assert r['counters']['plant']['published'] > 0, r['counters']    # from its status file
     for key, nominal in (('state', 1000.0), ('command', 200.0)):
         assert r[key]['nominal_hz'] == pytest.approx(nominal)
         assert r[key]['rate_hz'] > 0, r[key]

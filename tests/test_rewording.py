@@ -9,7 +9,8 @@ with the placeholder ``LOG``, without touching production code. Under it:
 * run_experiment in lockstep (with its progress display) and in realtime ends with its
   recording;
 * a run whose controller faults fails naming the controller and the reason of its fault;
-* the bench's ROS sections (lockstep with its replica, realtime, soak) report their figures;
+* the bench's ROS sections (lockstep with its replica, realtime, soak) report their figures
+  (test_bench.py runs its smoke run this way);
 * the suite's helpers (node_processes, the device and live-view helpers) still learn what
   they wait for.
 
@@ -17,12 +18,9 @@ Each test also checks that the logs really were blanked, so that it cannot pass 
 them. A prefix would not prove this (parsers match substrings): the whole text goes.
 """
 
-import json
 import os
 from pathlib import Path
 import re
-import subprocess
-import sys
 
 import pytest
 
@@ -89,32 +87,6 @@ def test_a_run_whose_controller_faults_fails_naming_it_and_the_reason(blanked, t
     assert 'ZeroDivisionError: control law: division by zero' in failures[0], failures[0]
     assert_blanked(tmp_path / 'fuzzy_fl_controller.log')
     assert (tmp_path / 'run.mcap').exists(), 'no recording of the failed run'
-
-
-def test_the_bench_ros_sections_report_their_figures(blanked, tmp_path):
-    out = tmp_path / 'results.json'
-    result = subprocess.run(
-        [sys.executable, '-m', 'truss_bench.tools.bench', '--sections', 'lockstep', 'realtime',
-         'soak', '--periods', '0.5', '--duration', '1', '--soak-states', '4000',
-         '--out', str(out)], capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr
-    sections = json.loads(out.read_text())['sections']
-    lockstep = sections['lockstep']
-    assert lockstep['exit_code'] == 0, lockstep['stderr_tail']
-    assert lockstep['states_recorded'] == lockstep['states_expected'] == 1000
-    assert lockstep['plant_counters']['timeouts'] == 0, lockstep['plant_counters']
-    assert lockstep['plant_counters']['commands_applied'] == 200, lockstep['plant_counters']
-    assert lockstep['replica']['error'] is None, lockstep['replica']
-    for run in lockstep['replica']['runs']:
-        assert run['plant_counters']['commands_applied'] == 200, run
-        assert run['received']['state'] == 1000, run
-    realtime = sections['realtime']
-    assert realtime['exit_codes'] == {'plant': 0, 'controller': 0}
-    assert realtime['counters']['plant']['published'] > 0, realtime['counters']
-    assert isinstance(realtime['late_cycles']['controller'], int)
-    soak = sections['soak']
-    assert soak['states_recorded'] == soak['states_expected'] == 4000
-    assert all(m['samples'] > 0 for m in soak['memory'].values()), soak['memory']
 
 
 def test_the_test_helpers_learn_what_they_wait_for(blanked, node_processes, tmp_path):

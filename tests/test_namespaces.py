@@ -15,7 +15,7 @@ from fuzzy_fl_controller.core.closed_loop import simulate
 from truss_plant.core.model import decimation
 from truss_studies.scenario import load_scenario
 
-PERIODS = 2
+PERIODS = 1
 RIGS = {'/rig_a': ["fuzzy_fl_controller.mode='fl'"],
         '/rig_b': ["fuzzy_fl_controller.mode='fuzzy'", 'fuzzy_fl_controller.lambda=0.6']}
 

@@ -13,8 +13,10 @@ What it learns from the nodes comes from their status files (:mod:`truss_runtime
 never from their logs: the plant's progress, the live view's address, and the reason of a
 node's fault. A process that exits early, a non-zero exit, a timeout or (lockstep) a message
 missing from the recording make the run fail: exit code 1, each failure on stderr naming the
-process, with the last lines of its log. A run that cannot start (bad parameters, an existing
-recording, a missing executable) exits with code 2 before any process starts.
+process, with the last lines of its log; so does a write of the runner's own files that fails
+(``trajectory.csv``, ``metrics.json``: a full disk, a file size limit), naming the file. A run
+that cannot start (bad parameters, an existing recording, a missing executable, a run
+directory that cannot be written) exits with code 2 before any process starts.
 """
 
 import os
@@ -71,7 +73,7 @@ def run(experiment: Experiment, progress: bool = True, timeout: float = 3600.0) 
                                  os.path.join(exp.out, f'{p.name}.log'))
                      for p in exp.processes]
         prepare(exp)
-    except (FileNotFoundError, FileExistsError) as exc:
+    except OSError as exc:          # an existing recording, a missing executable, no room
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2
     handlers = {sig: signal.signal(sig, raise_keyboard_interrupt)   # Ctrl-C and SIGTERM
@@ -148,20 +150,24 @@ def _outputs(exp: Experiment, failures: List[str], start: float) -> List[str]:
         return [] if failures else [f'no recording at {exp.recording}']
     try:
         log = read_run(exp.recording, exp.namespace)
-    except ValueError as exc:                      # not MCAP, or nothing of the namespace
+    except (ValueError, OSError) as exc:      # not MCAP, nothing of the namespace, unreadable
         return [] if failures else [f'recording unreadable: {exc}']
+    losses = []
     traj = log.trajectory()
     if len(traj.x):
         metrics = compute_metrics(traj.x, traj.force, exp.controller.config.x_desired[0])
-        write_outputs(exp.out, traj, metrics, exp.parameters_yaml)
+        try:
+            write_outputs(exp.out, traj, metrics, exp.parameters_yaml)
+        except OSError as exc:         # a full disk, a file size limit: said, as the others
+            losses.append(f'cannot write the outputs of the run: {exc}')
     n_states, n_commands = log.steps_recorded()
     print(f'{n_states} states, {n_commands} commands recorded in '
           f'{time.monotonic() - start:.1f} s: {exp.recording}')
     if exp.lockstep and exp.steps and not failures and (
             n_states != exp.steps or n_commands != exp.commands):
-        return [f'messages lost: {n_states} of {exp.steps} states, {n_commands} of '
-                f'{exp.commands} commands recorded']
-    return []
+        losses.append(f'messages lost: {n_states} of {exp.steps} states, {n_commands} of '
+                      f'{exp.commands} commands recorded')
+    return losses
 
 
 if __name__ == '__main__':       # python -m truss_bringup.run_experiment: the command

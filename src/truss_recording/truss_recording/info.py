@@ -1,13 +1,15 @@
 """What ``ros2 bag info`` prints about a recording, plus this project's run metadata.
 
 Works on unfinished files too (read through :class:`~truss_recording.reader.McapFile`),
-and says so.
+and says so; a recording split into several files is described as one, its files listed
+(:func:`truss_recording.parts.open_mcap`), as ``ros2 bag info`` lists a split bag's.
 """
 
 import datetime
 import os
 from typing import Dict, List
 
+from truss_recording.parts import open_mcap
 from truss_recording.reader import McapFile
 
 LABEL_WIDTH = 19      # ros2 bag info aligns its values after 'Topic information: '
@@ -51,10 +53,11 @@ def topic_rows(mcap_file: McapFile) -> List[Dict]:
 
 def describe(path: str) -> str:
     """Return the info text of the recording at ``path`` (McapReadError if it is not MCAP)."""
-    mcap_file = McapFile(path)
+    mcap_file = open_mcap(path)
     c = mcap_file.contents
     profile = c.header.profile if c.header else ''
-    lines = ['', _line('Files', os.path.basename(path)),
+    files = [os.path.basename(p) for p in getattr(mcap_file, 'paths', [path])]
+    lines = ['', *(_line('Files' if i == 0 else '', name) for i, name in enumerate(files)),
              _line('Bag size', human_size(c.size)),
              _line('Storage id', 'mcap' + (f' (profile {profile})' if profile != 'ros2'
                                            else '')),

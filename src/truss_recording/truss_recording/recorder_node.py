@@ -16,10 +16,18 @@ running nodes (:mod:`truss_recording.run_metadata`) as soon as both are up, and 
 as ``run_parameters``, with their time mode and the git revision in ``run``; so ``info`` and
 ``recheck`` need no ``--params`` for it either.
 
-Durability: chunks of at most ``chunk_size`` bytes, and the open chunk is closed and the
-file flushed every ``flush_period`` seconds, so a recorder killed with SIGKILL loses at
-most the last ``flush_period`` seconds (or one chunk) of messages; everything before reads
-back. On SIGINT/SIGTERM the recorder first takes the messages already on their way
+Durability and write errors (:mod:`truss_recording.writer`): each chunk (at most
+``chunk_size`` bytes) goes to the kernel once complete, the open chunk every ``flush_period``
+seconds, so a SIGKILL or a write error (a full disk, a file size limit, an I/O error) loses at
+most that chunk; everything before reads back. A write error ends the recording at once: the
+file is finished where there is room left; the recorder says why, with the file and the
+messages written, in its log, on ``/diagnostics`` (ERROR; its counters are there every second)
+and in its status file (``fault``, ``write_error``), drops what still comes (it never holds a
+lockstep loop back) and exits with code 1. ``max_file_size``/``max_file_duration`` split the
+recording as ``ros2 bag record --max-bag-size``/``--max-bag-duration`` do (``run.mcap``,
+``run_1.mcap``, ...; :mod:`truss_recording.parts`).
+
+On SIGINT/SIGTERM the recorder first takes the messages already on their way
 (:meth:`McapRecorderNode.drain`): it goes on until it knows nothing more is coming on any
 recorded topic, at most ``drain_limit`` seconds, and logs what it still expected when it gave
 up; then the file is finished properly (statistics, summary, ``rosbag2`` record).
@@ -31,15 +39,15 @@ local queue are written before the file is finished.
 """
 
 import os
-import struct
 import time
 from typing import Dict, Optional
 
-from mcap.writer import CompressionType, Writer
 from rclpy.node import Node
 
 from truss_recording import mcap_format
+from truss_recording.cdr_fields import REQUEST_OFFSET, loop_step, stamp_ns
 from truss_recording.run_metadata import RunParameterReader
+from truss_recording.writer import RecordingWriteError, RecordingWriter
 from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import (
     LOOP_TOPICS,
@@ -48,7 +56,9 @@ from truss_runtime.contract import (
     Topic,
     find_topic,
     resolve,
+    wait_for_all_acked,
 )
+from truss_runtime.diagnostics import CounterDiagnostics
 from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
 from truss_runtime.provenance import git_revision
 from truss_runtime.ros_params import declare_validated
@@ -57,6 +67,7 @@ from truss_runtime.status import STATUS_FILE, StatusFile
 
 RUN_PARAMETERS_PERIOD = 0.2    # wall seconds between looks for the loop nodes' parameters
 RUN_PARAMETERS_GRACE = 2.0     # on SIGINT/SIGTERM: wall seconds to finish a read under way
+DIAGNOSTICS_ACK = 1.0          # after a write error: wall seconds for /diagnostics readers
 
 
 def recorded_topic(name: str, namespace: str = '/') -> Optional[Topic]:
@@ -83,9 +94,15 @@ RECORDER_PARAMS = [
               minimum=1024, maximum=1 << 30, read_only=True),
     ParamSpec('compression', STRING, 'zstd', 'Chunk compression.',
               choices=('zstd', 'lz4', 'none'), read_only=True),
-    ParamSpec('flush_period', DOUBLE, 1.0, 'Close the open chunk and flush the file at least '
-              'this often (wall seconds): the most a SIGKILL can lose.',
+    ParamSpec('flush_period', DOUBLE, 1.0, 'Write the open chunk at least this often (wall '
+              'seconds): with chunk_size, the most a SIGKILL or a write error can lose.',
               minimum=0.0, exclusive_minimum=True, read_only=True),
+    ParamSpec('max_file_size', INTEGER, 0, 'Go on in a new file (output with _1, _2 ... '
+              'before the extension) once a file reaches this many bytes, as ros2 bag record '
+              '--max-bag-size (0: one file).', minimum=0, read_only=True),
+    ParamSpec('max_file_duration', DOUBLE, 0.0, 'Go on in a new file before a message that '
+              'would make a file longer than this (seconds of log time), as ros2 bag record '
+              '--max-bag-duration (0: no limit).', minimum=0.0, read_only=True),
     ParamSpec('drain_limit', DOUBLE, 5.0, 'On SIGINT/SIGTERM: keep taking messages until '
               'every recorded topic is complete (no publisher left, or last_step recorded), '
               'at most this many seconds (0: stop at once, as ros2 bag record).',
@@ -102,38 +119,6 @@ RECORDER_PARAMS = [
     STATUS_FILE,
 ]
 
-_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-                'none': CompressionType.NONE}
-_HEADER_STAMP = struct.Struct('<iI')   # builtin_interfaces/Time right after the CDR header
-_UINT32 = struct.Struct('<I')
-_UINT64 = struct.Struct('<Q')
-_CDR_LE = b'\x00\x01'                  # encapsulation: plain CDR, little endian
-_REQUEST_OFFSET = 40                   # TrussState.command_requested after step (5 x 8 bytes)
-
-
-def stamp_ns(data: bytes) -> int:
-    """Header stamp of a serialized message whose first field is a Time (all recorded types).
-
-    CDR: 4 bytes encapsulation, then int32 sec and uint32 nanosec, little endian.
-    """
-    sec, nanosec = _HEADER_STAMP.unpack_from(data, 4)
-    return sec * 1_000_000_000 + nanosec
-
-
-def loop_step(data: bytes):
-    """(step, payload offset of step) of a serialized TrussState/ForceCommand/ControllerStatus.
-
-    Each starts with std_msgs/Header (Time, then the frame_id string: uint32 length with the
-    terminating NUL, the bytes) and then uint64 ``step``, aligned to 8 from the payload start
-    (the 4-byte encapsulation header excluded). None for another encapsulation.
-    """
-    if data[:2] != _CDR_LE:
-        return None
-    length = _UINT32.unpack_from(data, 12)[0]
-    offset = 4 + ((12 + length + 7) & ~7)
-    return _UINT64.unpack_from(data, offset)[0], offset
-
-
 class McapRecorderNode(Node):
     """Raw subscriptions to the truss topics, written into one MCAP file."""
 
@@ -149,16 +134,21 @@ class McapRecorderNode(Node):
         self.status = StatusFile(p['status_file'], self.get_fully_qualified_name())
         self.status.update(output=os.path.abspath(path))
         self.store = mcap_format.truss_typestore()
-        self.stream = open(path, 'xb')
-        self.writer = Writer(self.stream, chunk_size=p['chunk_size'],
-                             compression=_COMPRESSION[p['compression']])
-        self.writer.start(profile='ros2', library='truss-fuzzy-fl mcap_recorder')
-        self.schemas = {}
-        self.channels = {}
+        try:
+            self.writer = RecordingWriter(path, p['chunk_size'], p['compression'],
+                                          p['max_file_size'],
+                                          int(p['max_file_duration'] * 1e9))
+        except RecordingWriteError as exc:
+            raise StartupError(exc.report()) from None
+        except OSError as exc:
+            raise StartupError(f"parameter 'output' = {path!r}: cannot create it: "
+                               f'{exc.strerror}') from None
+        self.failure: Optional[RecordingWriteError] = None
+        self.done = False
+        self.exit_code = 0
+        self.keys = {}                  # topic -> its key in the writer
         self.counts = {}
         self.sequence = 0
-        self.first_ns = None
-        self.last_ns = 0
         self.last_steps = {}            # topic -> step of the newest message with one
         self.last_request = {}          # namespace -> step of its newest lockstep request
         self.finished = False
@@ -169,7 +159,10 @@ class McapRecorderNode(Node):
             self.create_subscription(topic.msg_class(), resolved,
                                      lambda data, t=resolved: self._on_message(t, data),
                                      topic.qos, raw=True)
-        self.create_timer(p['flush_period'], self.writer.flush, clock=steady_clock())
+        self.create_timer(p['flush_period'], lambda: self._write(self.writer.write_open_chunk),
+                          clock=steady_clock())
+        self.diagnostics = CounterDiagnostics(self, self.counts, (), live=self._live_values,
+                                              status=self.status)
         self.run_reader = None
         self._start_run_metadata()
         self.get_logger().info(f"recording {', '.join(self.topics)} to {path}")
@@ -183,9 +176,9 @@ class McapRecorderNode(Node):
         p = self.params
         if p['run_parameters_file']:
             with open(p['run_parameters_file'], encoding='utf-8') as f:
-                self.writer.add_metadata('run_parameters', {'yaml': f.read()})
+                self._write(self.writer.add_metadata, 'run_parameters', {'yaml': f.read()})
             if self._user_run_metadata():
-                self.writer.add_metadata('run', self._user_run_metadata())
+                self._write(self.writer.add_metadata, 'run', self._user_run_metadata())
             return
         self.run_reader = RunParameterReader(self, self.get_namespace())
         self.run_timer = self.create_timer(RUN_PARAMETERS_PERIOD, self._read_run_parameters,
@@ -194,8 +187,10 @@ class McapRecorderNode(Node):
     def _read_run_parameters(self) -> None:
         if self.run_reader is None or not self.run_reader.poll() or self.finished:
             return
-        self.writer.add_metadata('run_parameters', {'yaml': self.run_reader.run_parameters()})
-        self.writer.add_metadata('run', {**self.run_reader.run(), **self._user_run_metadata()})
+        self._write(self.writer.add_metadata, 'run_parameters',
+                    {'yaml': self.run_reader.run_parameters()})
+        self._write(self.writer.add_metadata, 'run',
+                    {**self.run_reader.run(), **self._user_run_metadata()})
         nodes = self.run_reader.nodes()
         self.run_reader = None
         self.destroy_timer(self.run_timer)
@@ -219,44 +214,72 @@ class McapRecorderNode(Node):
         self.get_logger().warn(
             f"no run parameters recorded ({found} found in namespace {self.get_namespace()}): "
             'give --params to the offline tools')
-        self.writer.add_metadata('run', {'git_revision': git_revision(),
-                                         **self._user_run_metadata()})
+        self._write(self.writer.add_metadata, 'run', {'git_revision': git_revision(),
+                                                      **self._user_run_metadata()})
         self.run_reader = None
 
+    # -------------------------------------------------------------- writing
+    def _write(self, method, *args) -> bool:
+        """Call a method of the writer; on a write error end the recording (False)."""
+        if self.failure is not None:
+            return False
+        try:
+            method(*args)
+            return True
+        except RecordingWriteError as exc:
+            self._fail(exc)
+            return False
+
+    def _fail(self, error: RecordingWriteError) -> None:
+        """End the recording on a write error: say why, everywhere, and end the process."""
+        self.failure = error
+        self.finished = True            # messages still coming are taken and dropped
+        self.run_reader = None
+        report = error.report()
+        self.get_logger().error(f'recording ended: {report}')
+        self.status.update(fault=report, write_error=error.record(), files=error.files,
+                           counters=dict(self.counts), final=True)
+        self.diagnostics.fault = report
+        self.diagnostics.publish()
+        wait_for_all_acked(self.diagnostics.publisher, DIAGNOSTICS_ACK)
+        self.done = True
+        self.exit_code = 1
+
+    def _live_values(self) -> dict:
+        """Return what /diagnostics and the status file carry beside the counts per topic."""
+        return {'messages_written': self.writer.written, 'file': self.writer.files[-1],
+                'files': len(self.writer.files)}
+
     # -------------------------------------------------------------- messages
-    def _channel(self, topic: str) -> int:
+    def _key(self, topic: str) -> int:
+        """Declare ``topic`` to the writer with what its publishers offer now; its key."""
         msgtype = self.topics[topic][0].type_name
-        if msgtype not in self.schemas:
-            self.schemas[msgtype] = self.writer.register_schema(
-                msgtype, 'ros2msg', mcap_format.schema_text(self.store, msgtype).encode())
         offered = [mcap_format.offered_qos(info.qos_profile)
                    for info in self.get_publishers_info_by_topic(topic)]
-        self.channels[topic] = (self.writer.register_channel(
-            topic, 'cdr', self.schemas[msgtype],
-            {'offered_qos_profiles': mcap_format.offered_qos_yaml(offered)}), offered)
+        self.keys[topic] = self.writer.add_topic(
+            topic, msgtype, mcap_format.schema_text(self.store, msgtype), offered,
+            self.store.hash_rihs01(msgtype))
         self.counts[topic] = 0
-        return self.channels[topic][0]
+        return self.keys[topic]
 
     def _on_message(self, topic: str, data: bytes) -> None:
         if self.finished:
             return
-        channel = self.channels[topic][0] if topic in self.channels else self._channel(topic)
+        key = self.keys[topic] if topic in self.keys else self._key(topic)
         now = self.get_clock().now().nanoseconds
         self.sequence += 1
-        self.writer.add_message(channel, log_time=now, data=data, publish_time=stamp_ns(data),
-                                sequence=self.sequence)
         self.counts[topic] += 1
+        if not self._write(self.writer.add_message, key, now, data, stamp_ns(data),
+                           self.sequence):
+            return
         kind, namespace = self.topics[topic]
         if kind in LOOP_TOPICS:
             parsed = loop_step(data)
             if parsed is not None:
                 step, offset = parsed
                 self.last_steps[topic] = max(step, self.last_steps.get(topic, -1))
-                if kind == STATE and data[offset + _REQUEST_OFFSET]:
+                if kind == STATE and data[offset + REQUEST_OFFSET]:
                     self.last_request[namespace] = step
-        if self.first_ns is None:
-            self.first_ns = now
-        self.last_ns = now
 
     def still_expected(self) -> list:
         """Return what the recorded topics may still bring: one line per incomplete topic.
@@ -304,7 +327,7 @@ class McapRecorderNode(Node):
         """
         self._finish_run_metadata(executor)
         limit = self.params['drain_limit']
-        if limit <= 0.0:
+        if limit <= 0.0 or self.failure is not None:
             return
         start = time.monotonic()
         before = sum(self.counts.values())
@@ -340,24 +363,18 @@ class McapRecorderNode(Node):
         return taken
 
     def finish(self) -> None:
-        """Write the rosbag2 record, statistics and summary; close the file."""
+        """Write the open chunk, the rosbag2 record, statistics and summary; close the file."""
         if self.finished:
             return
         if self.run_reader is not None:      # ended without a drain (e.g. a shutdown)
-            self.writer.add_metadata('run', {'git_revision': git_revision(),
-                                             **self._user_run_metadata()})
+            self._write(self.writer.add_metadata, 'run', {'git_revision': git_revision(),
+                                                          **self._user_run_metadata()})
             self.run_reader = None
         self.finished = True
-        topics = [{'name': t, 'type': self.topics[t][0].type_name, 'qos': offered,
-                   'type_hash': self.store.hash_rihs01(self.topics[t][0].type_name),
-                   'count': self.counts[t]} for t, (_, offered) in self.channels.items()]
-        self.writer.add_metadata('rosbag2', {
-            'serialized_metadata': mcap_format.rosbag2_serialized_metadata(
-                os.path.basename(self.path), self.first_ns or 0, self.last_ns, topics)})
-        self.writer.finish()
-        self.stream.close()
-        self.status.update(counters=dict(self.counts), final=True)
-        self.get_logger().info(f'wrote {self.path}: ' + ', '.join(
+        if not self._write(self.writer.finish):
+            return
+        self.status.update(counters=dict(self.counts), files=self.writer.files, final=True)
+        self.get_logger().info(f"wrote {', '.join(self.writer.files)}: " + ', '.join(
             f'{t} {n}' for t, n in self.counts.items()))
 
     def destroy_node(self) -> None:

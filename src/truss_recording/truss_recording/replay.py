@@ -26,7 +26,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from truss_recording import mcap_format
-from truss_recording.reader import McapFile, McapReadError
+from truss_recording.parts import open_mcap
+from truss_recording.reader import McapReadError
 from truss_runtime import contract
 from truss_runtime.contract import CLOCK, LOOP_QOS, FlowControlledPublisher
 from truss_runtime.spin import raise_keyboard_interrupt
@@ -72,13 +73,15 @@ class Recording:
     """An MCAP file opened for playback: its channels, time range and message stream.
 
     Read through :class:`truss_recording.reader.McapFile`: a file without a summary
-    (recorder killed) is read linearly up to its last complete record, with a warning.
+    (recorder killed) is read linearly up to its last complete record, with a warning; a
+    recording split into several files plays as one
+    (:func:`truss_recording.parts.open_mcap`).
     """
 
     def __init__(self, path: str):
         self.path = path
         try:
-            self.file = McapFile(path)
+            self.file = open_mcap(path)
         except McapReadError as exc:
             raise ReplayError(str(exc)) from None
         self.warning = self.file.unfinished_warning()

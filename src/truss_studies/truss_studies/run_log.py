@@ -11,7 +11,7 @@ from typing import Dict, List, NamedTuple, Optional
 import numpy as np
 
 from fuzzy_fl_controller.core.closed_loop import Trajectory
-from truss_recording.reader import McapFile
+from truss_recording.parts import open_mcap
 
 STATE_FIELDS = ('step', 'tau', 'x', 'x_dot', 'force')
 TRUSS_TOPICS = ('truss/state', 'truss/force_command', 'truss/controller_status')  # relative
@@ -104,12 +104,14 @@ def read_run(path: str, namespace: Optional[str] = None) -> RunLog:
     """Decode the state, command and status messages and the metadata of a run file.
 
     Reads files whose recorder was killed too (:class:`~truss_recording.reader.McapFile`):
-    every complete record counts, ``RunLog.truncated`` and ``RunLog.warning`` tell.
+    every complete record counts, ``RunLog.truncated`` and ``RunLog.warning`` tell. A
+    recording split into several files is read as one
+    (:func:`~truss_recording.parts.open_mcap`).
 
     Parameters
     ----------
     path : str
-        The MCAP file.
+        The MCAP file (the first, for a recording split into several).
     namespace : str, optional
         The pair to read (``<ns>/truss/...``); None: the default namespace, ``/truss/...``.
 
@@ -127,7 +129,7 @@ def read_run(path: str, namespace: Optional[str] = None) -> RunLog:
         ``namespace`` but has some elsewhere, or ``namespace`` is not the default.
     """
     ns = normalize_namespace(namespace or DEFAULT_NAMESPACE)
-    mcap_file = McapFile(path)
+    mcap_file = open_mcap(path)
     state_topic, command_topic, status_topic = namespaced_topics(ns)
     found = recorded_namespaces(c.topic for c in mcap_file.channels.values())
     if ns not in found and (found or ns != DEFAULT_NAMESPACE):

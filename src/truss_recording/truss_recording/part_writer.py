@@ -78,6 +78,7 @@ class McapPart:
         self.end_ns: Optional[int] = None
         self.first_ns: Optional[int] = None      # of the first message given, on disk or not
         self.chunk_indexes: List[ChunkIndex] = []
+        self.indexed = set()      # channels of the last chunk, each with a message index
         self.metadata_indexes: List[MetadataIndex] = []
         self.pending_schemas: List[Schema] = []
         self.pending_channels: List[Channel] = []
@@ -138,6 +139,7 @@ class McapPart:
             self.channels.update((c.id, c) for c in self.pending_channels)
             for cid, n in self.pending_counts.items():
                 self.counts[cid] = self.counts.get(cid, 0) + n
+            self.indexed = set(self.pending_counts)   # a message index follows per channel
             self.start_ns = start if self.start_ns is None else min(start, self.start_ns)
             self.end_ns = end if self.end_ns is None else max(end, self.end_ns)
             self.pending_schemas, self.pending_channels, self.pending_counts = [], [], {}
@@ -221,6 +223,9 @@ class McapPart:
         try (the file is then cut after its last complete record). The file is closed.
         """
         error = None
+        last = self.chunk_indexes[-1] if self.chunk_indexes else None
+        if last is not None and set(last.message_index_offsets) != self.indexed:
+            last.message_index_offsets, last.message_index_length = {}, 0   # cut: none
         try:
             for extra in (metadata, []) if metadata else ([],):
                 try:

@@ -14,7 +14,7 @@ import pytest
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 
-from truss_msgs.msg import TrussState
+from truss_msgs.msg import ForceCommand, TrussState
 from truss_recording import mcap_format, part_writer
 from truss_recording.parts import open_mcap
 from truss_recording.reader import McapFile
@@ -23,6 +23,7 @@ from truss_recording.writer import RecordingWriteError, RecordingWriter
 from truss_runtime.contract import LOOP_QOS
 
 STATE_TYPE = 'truss_msgs/msg/TrussState'
+COMMAND_TYPE = 'truss_msgs/msg/ForceCommand'
 CHUNK = 4096
 START_NS = 1_700_000_000_000_000_000
 STORE = mcap_format.truss_typestore()
@@ -33,39 +34,51 @@ def state(step: int) -> bytes:
     return serialize_message(TrussState(step=step, tau=step * 0.01, x=step * 1e-3))
 
 
-def record(path, steps, chunk_size=CHUNK, **options):
+def add_topic(writer, topic: str, msgtype: str) -> int:
+    """Declare a topic to ``writer`` as the recorder does; return its key."""
+    return writer.add_topic(topic, msgtype, mcap_format.schema_text(STORE, msgtype),
+                            [mcap_format.offered_qos(LOOP_QOS)], STORE.hash_rihs01(msgtype))
+
+
+def record(path, steps, chunk_size=CHUNK, commands=False, **options):
     """Write states 0..steps-1, 1 ms of log time apart, as the recorder does.
 
+    With ``commands``, each state after the command of its step (at the same log time).
     Returns (writer, messages given); a RecordingWriteError ends the writing and is
     returned as the writer's ``error``.
     """
     writer = RecordingWriter(str(path), chunk_size=chunk_size, **options)
-    key = writer.add_topic('/truss/state', STATE_TYPE, mcap_format.schema_text(STORE, STATE_TYPE),
-                           [mcap_format.offered_qos(LOOP_QOS)], STORE.hash_rihs01(STATE_TYPE))
+    command_key = add_topic(writer, '/truss/force_command', COMMAND_TYPE) if commands else None
+    key = add_topic(writer, '/truss/state', STATE_TYPE)
     writer.add_metadata('run', {'time_mode': 'lockstep'})
     given = 0
     try:
         for step in range(steps):
+            log_time = START_NS + step * 1_000_000
+            if commands:
+                given += 1
+                writer.add_message(command_key, log_time,
+                                   serialize_message(ForceCommand(step=step)), step, 2 * step)
             given += 1
-            writer.add_message(key, START_NS + step * 1_000_000, state(step), step, step)
+            writer.add_message(key, log_time, state(step), step, 2 * step + 1)
         writer.finish()
     except RecordingWriteError:
         pass
     return writer, given
 
 
-def steps_in(path) -> list:
-    """Return the steps of every state the recording holds, in order."""
-    return [msg.step for _, _, msg in open_mcap(str(path)).decoded_messages()]
+def steps_in(path, topic='/truss/state') -> list:
+    """Return the steps of every message of ``topic`` the recording holds, in order."""
+    return [msg.step for _, _, msg in open_mcap(str(path)).decoded_messages([topic])]
 
 
-def chunks_of(tmp_path, steps, chunk_size=CHUNK):
+def chunks_of(tmp_path, steps, chunk_size=CHUNK, commands=False):
     """Return the chunk indexes of the recording of ``steps`` states, written without fault.
 
     A recording of the same states into a file of the same name has the same bytes.
     """
     (tmp_path / 'whole').mkdir()
-    record(tmp_path / 'whole' / 'run.mcap', steps, chunk_size)
+    record(tmp_path / 'whole' / 'run.mcap', steps, chunk_size, commands)
     with open(tmp_path / 'whole' / 'run.mcap', 'rb') as f:
         return SeekingReader(f).get_summary().chunk_indexes
 
@@ -126,6 +139,33 @@ def test_a_chunk_whose_index_is_cut_is_kept_and_the_file_ends_after_it(tmp_path,
     assert (failure.written, failure.lost, failure.finished) == (steps_until(second), 0, False)
     assert steps_in(path) == list(range(steps_until(second)))
     assert os.path.getsize(path) == end_of_second       # the torn index record is cut
+
+
+def test_a_chunk_index_names_every_message_index_of_its_chunk_or_none(tmp_path, monkeypatch):
+    """The disk fills inside the second of a chunk's message indexes (the states').
+
+    The cut frees enough for the summary, whose index of that chunk names no message index
+    (naming the commands' alone would hide the chunk's states from an indexed reader asked
+    for the states).
+    """
+    chunks = chunks_of(tmp_path, 4000, 131072, commands=True)
+    states = 2                                              # the states' channel id
+    chunk = next(c for c in chunks if c.message_index_offsets[states]
+                 == max(c.message_index_offsets.values()))
+    index_end = chunk.chunk_start_offset + chunk.chunk_length + chunk.message_index_length
+    capacity = (chunk.message_index_offsets[states] + index_end) // 2
+    monkeypatch.setattr(part_writer, 'os', FaultyOs(capacity, errno.ENOSPC))
+    path = tmp_path / 'run.mcap'
+    writer, _ = record(path, 4000, 131072, commands=True)
+    failure = writer.error
+    assert failure.finished and failure.lost == 0
+    with open(path, 'rb') as f:
+        summary = SeekingReader(f).get_summary()
+    assert summary.chunk_indexes[-1].message_index_offsets == {}
+    states = steps_in(path)                                 # read through the index
+    commands = steps_in(path, '/truss/force_command')
+    assert commands == list(range(steps_until(chunk))) and states == list(range(len(states)))
+    assert len(states) + len(commands) == failure.written and len(states) >= len(commands) - 1
 
 
 def test_max_file_size_and_duration_split_a_recording_read_as_one(tmp_path):

@@ -9,6 +9,7 @@ and the failing device are in tests/test_recording_writer.py.
 import os
 import re
 import resource
+import signal
 import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -37,16 +38,17 @@ def test_a_run_over_a_file_size_limit_ends_naming_the_recorder(ros_node, tmp_pat
     The recorder's write fails with EFBIG (not a SIGXFSZ death): it says why on /diagnostics
     (ERROR), in its status file and in its log (the file, the messages written), and exits 1
     without a traceback, taking what still comes, so the lockstep plant goes on until the
-    runner stops it. The runner fails naming the recorder, and its own trajectory.csv over
-    its limit is a failure naming the file, no part of it left. What was written reads back
-    whole: every state from the first on, in info, recover and read_run.
+    runner, seeing the recorder gone, stops it long before its 40 periods. The runner fails
+    naming the recorder, and its own trajectory.csv over its limit is a failure naming the
+    file, no part of it left. What was written reads back whole: every state from the first
+    on, in info, recover and read_run.
     """
     statuses = []
     ros_node.create_subscription(
         DiagnosticArray, DIAGNOSTICS.name,
         lambda msg: statuses.extend(s for s in msg.status if s.name == '/' + RECORDER_NODE),
         DIAGNOSTICS.qos)
-    runner = subprocess.Popen(experiment_command(tmp_path, periods=3.0, timeout=120),
+    runner = subprocess.Popen(experiment_command(tmp_path, periods=40.0, timeout=120),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               stdin=subprocess.DEVNULL)
     try:
@@ -75,6 +77,8 @@ def test_a_run_over_a_file_size_limit_ends_naming_the_recorder(ros_node, tmp_pat
     assert not (tmp_path / 'trajectory.csv').exists()
     assert 'Traceback' not in err and 'timed out' not in err
     assert not re.search(r'FAILED: (truss_plant|fuzzy_fl_controller)', err), err
+    plant = read_status(str(tmp_path / 'truss_plant.status.json'))['progress']
+    assert plant['tau'] < plant['tau_end']                  # ended by the runner, not held
     log = (tmp_path / f'{RECORDER_NODE}.log').read_text()
     assert 'Traceback' not in log
     assert f'recording ended: cannot write {recording}: File too large' in log
@@ -88,6 +92,29 @@ def test_a_run_over_a_file_size_limit_ends_naming_the_recorder(ros_node, tmp_pat
     assert McapFile(recording).contents.message_count == written
     assert ('File state:        finished' in info(recording)) is failure['finished']
     assert recover(recording, str(tmp_path / 'recovered.mcap')).kept == written
+
+
+def test_a_killed_recorder_ends_a_lockstep_run_naming_it(tmp_path):
+    """SIGKILL the recorder mid-run: the plant is not held; the run ends, naming it."""
+    runner = subprocess.Popen(experiment_command(tmp_path, periods=40.0, timeout=60),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              stdin=subprocess.DEVNULL)
+    try:
+        plant = str(tmp_path / 'truss_plant.status.json')
+        wait_for(lambda: read_status(plant).get('progress', {}).get('tau', 0) > 0, 60,
+                 'the plant stepping')
+        os.kill(read_status(str(tmp_path / f'{RECORDER_NODE}.status.json'))['pid'],
+                signal.SIGKILL)
+        _, err = runner.communicate(timeout=90)
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+            runner.communicate()
+    assert runner.returncode == 1, err
+    assert f'FAILED: {RECORDER_NODE} exited early with code -9' in err
+    assert 'timed out' not in err and 'Traceback' not in err
+    assert not re.search(r'FAILED: (truss_plant|fuzzy_fl_controller)', err), err
+    assert read_status(plant)['progress']['tau'] < read_status(plant)['progress']['tau_end']
 
 
 def test_a_run_split_into_files_reads_as_one(tmp_path, capsys):

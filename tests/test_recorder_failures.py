@@ -6,6 +6,7 @@ none. A small filesystem would need root here (no mount, loop device or FUSE); t
 and the failing device are in tests/test_recording_writer.py.
 """
 
+import json
 import os
 import re
 import resource
@@ -24,6 +25,7 @@ from truss_recording.reader import McapFile
 from truss_recording.recover import recover
 from truss_runtime.contract import DIAGNOSTICS
 from truss_runtime.status import read_status
+from truss_studies.analyze import load_run
 from truss_studies.run_log import read_run
 from truss_studies.tools import recheck
 
@@ -118,7 +120,7 @@ def test_a_killed_recorder_ends_a_lockstep_run_naming_it(tmp_path):
 
 
 def test_a_run_split_into_files_reads_as_one(tmp_path, capsys):
-    """max_file_size: run.mcap, run_1.mcap, ...; the runner, info, replay, recheck see one run.
+    """max_file_size: run.mcap, run_1.mcap, ...; runner, info, replay, recheck, analyze: one run.
 
     The runner's own check (every state and command of the lockstep run recorded once)
     passes on the files read as one.
@@ -138,6 +140,7 @@ def test_a_run_split_into_files_reads_as_one(tmp_path, capsys):
     text = info(recording)
     assert f"Messages:          {sum(counts.values())}" in text
     assert all(name in text for name in files) and 'File state:        finished' in text
+    assert 'Storage id:        mcap\n' in text and 'ROS Distro:        jazzy\n' in text
     played = replay.Recording(recording)
     assert {t: c.count for t, c in played.channels.items()} == counts
     states = [data for topic, _, data in played.messages(['/truss/state'], 0)]
@@ -145,4 +148,7 @@ def test_a_run_split_into_files_reads_as_one(tmp_path, capsys):
     capsys.readouterr()
     assert recheck.main([recording]) == 0
     assert f'compared: {experiment.commands} commands' in capsys.readouterr().out
-    assert os.path.getsize(tmp_path / 'trajectory.csv') > 0
+    analyzed = load_run(recording)                  # what scripts/analyze reads
+    assert len(analyzed.traj.x) == experiment.steps
+    written = json.loads((tmp_path / 'metrics.json').read_text())   # the runner's
+    assert {k: analyzed.metrics[k] for k in written} == written

@@ -86,7 +86,8 @@ class McapRun(McapFile):
         self.parts = parts
         self.paths = [p.path for p in parts]
         self.path = self.paths[0]
-        contents = McapContents(self.path, sum(p.contents.size for p in parts))
+        contents = McapContents(self.path, sum(p.contents.size for p in parts),
+                                parts[0].contents.header)
         schema_ids: Dict[Tuple[str, str, bytes], int] = {}
         topic_ids: Dict[str, int] = {}
         self._merged: List[Dict[int, Tuple[Optional[Schema], Channel]]] = []

@@ -238,7 +238,7 @@ class McapRecorderNode(Node):
         report = error.report()
         self.get_logger().error(f'recording ended: {report}')
         self.status.update(fault=report, write_error=error.record(), files=error.files,
-                           counters=dict(self.counts), final=True)
+                           counters={**self.counts, **self._live_values()}, final=True)
         self.diagnostics.fault = report
         self.diagnostics.publish()
         wait_for_all_acked(self.diagnostics.publisher, DIAGNOSTICS_ACK)
@@ -373,7 +373,8 @@ class McapRecorderNode(Node):
         self.finished = True
         if not self._write(self.writer.finish):
             return
-        self.status.update(counters=dict(self.counts), files=self.writer.files, final=True)
+        self.status.update(counters={**self.counts, **self._live_values()},
+                           files=self.writer.files, final=True)
         self.get_logger().info(f"wrote {', '.join(self.writer.files)}: " + ', '.join(
             f'{t} {n}' for t, n in self.counts.items()))
 

@@ -85,7 +85,6 @@ class McapPart:
         self.pending_counts: Dict[int, int] = {}
         self.pending = 0          # messages in the open chunk
         self.error: Optional[PartWriteError] = None
-        self.closed = False
         self.writer = Writer(self, chunk_size=chunk_size, compression=COMPRESSION[compression])
         self._call(self.writer.start, profile='ros2', library=library)
 
@@ -226,8 +225,11 @@ class McapPart:
         last = self.chunk_indexes[-1] if self.chunk_indexes else None
         if last is not None and set(last.message_index_offsets) != self.indexed:
             last.message_index_offsets, last.message_index_length = {}, 0   # cut: none
+        tries = (metadata, []) if metadata else ([],)
+        if self.committed <= len(MCAP0_MAGIC):
+            tries = ()                    # not even the header reached the file
         try:
-            for extra in (metadata, []) if metadata else ([],):
+            for extra in tries:
                 try:
                     os.ftruncate(self.fd, self.committed)
                     tail = self._tail(extra)
@@ -242,7 +244,6 @@ class McapPart:
             error = exc
         finally:
             os.close(self.fd)
-            self.closed = True
         return error
 
     def _tail(self, metadata: List[Tuple[str, Dict[str, str]]]) -> bytes:

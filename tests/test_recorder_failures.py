@@ -96,6 +96,17 @@ def test_a_run_over_a_file_size_limit_ends_naming_the_recorder(ros_node, tmp_pat
     assert recover(recording, str(tmp_path / 'recovered.mcap')).kept == written
 
 
+def test_a_run_directory_that_cannot_be_made_is_an_error_before_anything_starts(tmp_path):
+    """--out under a file: exit 2 naming it, no traceback, no process started."""
+    (tmp_path / 'a_file').write_text('')
+    out = tmp_path / 'a_file' / 'run'
+    result = subprocess.run(experiment_command(out, periods=1.0), capture_output=True,
+                            text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert result.returncode == 2 and 'Traceback' not in result.stderr
+    assert result.stderr.startswith('run_experiment: error: [Errno 20] Not a directory: '
+                                    f"'{tmp_path / 'a_file'}"), result.stderr
+
+
 def test_a_killed_recorder_ends_a_lockstep_run_naming_it(tmp_path):
     """SIGKILL the recorder mid-run: the plant is not held; the run ends, naming it."""
     runner = subprocess.Popen(experiment_command(tmp_path, periods=40.0, timeout=60),

@@ -136,8 +136,8 @@ def test_a_run_split_into_files_reads_as_one(tmp_path, capsys):
     The runner's own check (every state and command of the lockstep run recorded once)
     passes on the files read as one.
     """
-    experiment = describe(str(tmp_path), PAPER_YAML, (), 'lockstep', 2.0).with_parameters(
-        RECORDER_NODE, max_file_size=60000, chunk_size=16384)
+    experiment = describe(str(tmp_path), PAPER_YAML, (), 'lockstep', 1.0).with_parameters(
+        RECORDER_NODE, max_file_size=40000, chunk_size=16384)
     assert run(experiment, progress=False, timeout=120) == 0
     recording = str(tmp_path / 'run.mcap')
     files = sorted(p.name for p in tmp_path.glob('run*.mcap'))

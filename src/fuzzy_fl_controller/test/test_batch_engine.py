@@ -7,7 +7,12 @@ import pytest
 from fuzzy_fl_controller.core import batch
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.core.control_law import ControllerConfig, FuzzyFeedbackLinearization
-from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
+from fuzzy_fl_controller.core.metrics import (
+    DIVERGENCE_KEYS,
+    METRIC_KEYS,
+    THEOREM_KEYS,
+    compute_metrics,
+)
 from truss_plant.core import chaos
 from truss_plant.core.integrator import rk4_step
 from truss_plant.core.model import PlantConfig
@@ -57,7 +62,7 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
         traj = simulate(plants.config(i), controller, periods)
         ref = compute_metrics(traj.x, traj.force, cfg.x_desired[0])
         got = result.row(i)
-        assert set(got) == set(METRIC_KEYS)
+        assert set(got) == set(METRIC_KEYS + DIVERGENCE_KEYS) and not got['diverged']
         assert got['snap_through_count'] == ref['snap_through_count'], (i, cfg.mode)
         for k in METRIC_KEYS:
             if k in SUMMED:         # summation order differs (streamed vs np.mean's pairwise)

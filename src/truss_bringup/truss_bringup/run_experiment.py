@@ -15,6 +15,11 @@ node's fault. A process that exits early, a non-zero exit, a timeout or (lockste
 missing from the recording make the run fail: exit code 1, each failure on stderr naming the
 process, with the last lines of its log. A run that cannot start (bad parameters, an existing
 recording, a missing executable) exits with code 2 before any process starts.
+
+A plant whose state diverges takes its fault path: the run fails naming it and the tau
+(``truss_plant exited with code 1: ... the truss diverged at step K, tau = ...``), and
+metrics.json, of the states before, says ``"diverged": true`` with the tau of the plant's
+status file (``diverged``), as ``scripts/simulate`` does.
 """
 
 import os
@@ -151,8 +156,10 @@ def _outputs(exp: Experiment, failures: List[str], start: float) -> List[str]:
     except ValueError as exc:                      # not MCAP, or nothing of the namespace
         return [] if failures else [f'recording unreadable: {exc}']
     traj = log.trajectory()
-    if len(traj.x):
-        metrics = compute_metrics(traj.x, traj.force, exp.controller.config.x_desired[0])
+    if len(traj.x):            # a plant that diverged says where in its status file
+        diverged = read_status(exp.process(exp.final_process).status_file).get('diverged')
+        metrics = compute_metrics(traj.x, traj.force, exp.controller.config.x_desired[0],
+                                  diverged['tau'] if diverged else None)
         write_outputs(exp.out, traj, metrics, exp.parameters_yaml)
     n_states, n_commands = log.steps_recorded()
     print(f'{n_states} states, {n_commands} commands recorded in '

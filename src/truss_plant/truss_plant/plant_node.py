@@ -35,7 +35,8 @@ simulation time. Each mode is a strategy object (:mod:`truss_plant.stepping`:
 A lifecycle node (:mod:`truss_runtime.managed_node`): configure makes and opens the adapter,
 activate steps, deactivate writes ``safe_force`` and stops (the adapter is kept), cleanup
 closes it; any exception of the adapter or a tick is a fault (``safe_force`` where
-possible, ``/diagnostics`` ERROR, on_error).
+possible, ``/diagnostics`` ERROR, on_error), and so is a sample that diverged (not finite, or
+beyond the bound of :mod:`truss_plant.core.divergence`; see :meth:`TrussPlantNode.read_sample`).
 
 Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
 in both modes. The counters go to ``/diagnostics`` every second and to the log at shutdown.
@@ -48,6 +49,7 @@ from typing import Callable, List, Optional
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from truss_msgs.msg import ForceCommand, TrussState
+from truss_plant.core.divergence import TrussDiverged, within_bound
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig, decimation
 from truss_plant.hardware.adapter import SimulatedTruss, TrussAdapter
 from truss_plant.parameters import PLANT_NODE_PARAMS
@@ -224,8 +226,21 @@ class TrussPlantNode(ManagedNode):
 
     # --- publishing ---------------------------------------------------------------------
     def read_sample(self) -> None:
-        """Take the next sample from the adapter (one plant step on)."""
-        self.sample = self.adapter.read()
+        """Take the next sample from the adapter (one plant step on).
+
+        A sample that is not within the divergence bound (non-finite, or beyond it:
+        :func:`truss_plant.core.divergence.within_bound`, the test of the offline core) is
+        never published: its step, tau and state go to the status file (``diverged``) and
+        :class:`~truss_plant.core.divergence.TrussDiverged` is raised, so the node takes its
+        fault path (force made safe, ``/diagnostics`` ERROR naming them, on_error).
+        """
+        sample = self.adapter.read()
+        if not within_bound(sample.x, sample.x_dot):
+            step = self.step_index + 1
+            self.status.update(diverged={'step': step, 'tau': step * self.h, 'x': sample.x,
+                                         'x_dot': sample.x_dot})
+            raise TrussDiverged(step, step * self.h, sample.x, sample.x_dot)
+        self.sample = sample
         self.step_index += 1
 
     @property

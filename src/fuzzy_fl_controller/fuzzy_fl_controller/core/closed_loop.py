@@ -5,7 +5,9 @@ at control_rate_factor Omega/pi (1000 and 200 by default). The timing is the one
 lockstep mode reproduces: the plant publishes the state of every step k = 0 .. N-1; at every
 control instant (k a multiple of the decimation plant_rate_factor / control_rate_factor) the
 controller computes u from that state and the plant holds it (zero-order hold) over the next
-decimation steps.
+decimation steps. A run ends at the first state that is not within the divergence bound
+(:func:`truss_plant.core.divergence.within_bound`; the plant node takes its fault path there):
+its trajectory holds the samples before it and says where (``Trajectory.diverged_tau``).
 """
 
 from dataclasses import dataclass
@@ -21,8 +23,12 @@ from fuzzy_fl_controller.core.control_law import (
     nominal_dynamics,
 )
 from fuzzy_fl_controller.core.metrics import theorem_metrics
+from truss_plant.core.divergence import divergence_text, within_bound
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PlantConfig, decimation, equation_of_motion, excitation
+from truss_runtime.resources import check_memory
+
+TRAJECTORY_BYTES_PER_STEP = 5 * 8      # tau, x, x_dot, force, disturbance_estimate: float64
 
 
 @dataclass
@@ -32,6 +38,8 @@ class Trajectory:
     ``force[k]`` is the force applied up to the sample, over [tau_k-1, tau_k) (0 at k = 0):
     what a state message reports, since at a control instant the state goes out before the
     command that answers it. ``disturbance_estimate[k]`` is d_hat held over [tau_k, tau_k+1).
+    ``diverged_tau``: None, or the tau of the first state that left the divergence bound
+    (the run ended there: the samples are those before it, k < diverged_tau / h).
     """
 
     tau: np.ndarray
@@ -39,6 +47,7 @@ class Trajectory:
     x_dot: np.ndarray
     force: np.ndarray
     disturbance_estimate: np.ndarray
+    diverged_tau: Optional[float] = None
 
 
 def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> int:
@@ -87,16 +96,29 @@ def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods
     Returns
     -------
     Trajectory
-        The samples of every plant step k = 0 .. N-1.
+        The samples of every plant step k = 0 .. N-1; or, if the state at step K left the
+        divergence bound, those of k = 0 .. K-1 with ``diverged_tau`` = K h.
+
+    Raises
+    ------
+    ValueError
+        If plant and controller do not fit together, ``periods`` is not positive, the
+        initial state is beyond the divergence bound, or the trajectory cannot fit in
+        memory (:class:`truss_runtime.resources.TooLarge`, with the size it would need).
     """
     n_dec = check_compatible(plant, controller)
     n = plant.steps_for_periods(periods)
+    check_memory(n * TRAJECTORY_BYTES_PER_STEP,
+                 f'the trajectory of {periods:g} periods ({n} plant steps)')
     sim = TrussSimulator(plant)
+    if not within_bound(sim.x, sim.x_dot):
+        raise ValueError('initial_state: ' + divergence_text(0, 0.0, sim.x, sim.x_dot))
     x = np.empty(n)
     v = np.empty(n)
     u = np.empty(n)
     d_hat = np.empty(n)
     held_d_hat = 0.0
+    end, diverged_tau = n, None
     for k in range(n):
         x[k], v[k], u[k] = sim.x, sim.x_dot, sim.last_step_force
         if k % n_dec == 0:
@@ -106,10 +128,15 @@ def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods
             if progress is not None and k % (100 * n_dec) == 0:
                 progress(k, n)
         d_hat[k] = held_d_hat
-        sim.step()
+        if k + 1 < n:                  # the state after the last sample is never sampled
+            sim.step()
+            if not within_bound(sim.x, sim.x_dot):
+                end, diverged_tau = k + 1, sim.tau
+                break
     if progress is not None:
         progress(n, n)
-    return Trajectory(np.arange(n) * sim.h, x, v, u, d_hat)
+    return Trajectory(np.arange(end) * sim.h, x[:end], v[:end], u[:end], d_hat[:end],
+                      diverged_tau)
 
 
 def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):
@@ -167,7 +194,8 @@ def theorem_numbers(traj: Trajectory, plant: PlantConfig,
     Returns
     -------
     dict
-        The :data:`metrics.THEOREM_KEYS`.
+        The :data:`metrics.THEOREM_KEYS`, over the last half of the samples; for a run that
+        diverged (``traj.diverged_tau``) ``theorem_holds`` is False (its max |x~| is inf).
     """
     n_dec = decimation(plant.plant_rate_factor, config.control_rate_factor)
     n = len(traj.x)
@@ -184,5 +212,8 @@ def theorem_numbers(traj: Trajectory, plant: PlantConfig,
     x_ddot = equation_of_motion(forcing, traj.x, traj.x_dot, u_next, plant.truss)
     d = disturbance(forcing, traj.x, traj.x_dot, plant.truss, config.xi, config.theta,
                     config.alpha2_hat, config.alpha3_hat, config.b)
-    return theorem_metrics(error, error_dot, d - d_hat,
-                           error_dynamics(x_ddot, error, error_dot, k0, k1), config.lam)
+    numbers = theorem_metrics(error, error_dot, d - d_hat,
+                              error_dynamics(x_ddot, error, error_dot, k0, k1), config.lam)
+    if traj.diverged_tau is not None:
+        numbers['theorem_holds'] = False
+    return numbers

@@ -357,7 +357,8 @@ class FuzzyFeedbackLinearization:
         error = x - c.x_desired[0]
         error_dot = x_dot - c.x_desired[1]
         s = k1 * error_dot + k0 * error
-        psi = fuzzy.activations(s, c.fuzzy_centers)
+        r, w = fuzzy.rule_interval(s, c.fuzzy_centers)
+        psi = fuzzy.pair_activations(r, w, len(c.fuzzy_centers))
         outputs = list(self.rule_outputs())
         d_hat = fuzzy.infer(psi, outputs)
         if c.mode == 'off':
@@ -365,8 +366,10 @@ class FuzzyFeedbackLinearization:
         else:
             u = feedback_force(self.nominal_dynamics(x, x_dot), error, error_dot, k0, k1, d_hat)
         u_sat = saturate(u, c.force_limit)
-        if c.mode == 'adaptive':
+        if c.mode == 'adaptive':          # the two rules that fire (psi_r = 0 elsewhere)
             rate = c.control_period * c.adaptation_rate
-            self.adaptive_outputs = [adapt(d, rate, s, p, c.output_bound)
-                                     for d, p in zip(self.adaptive_outputs, psi)]
+            adapted = list(self.adaptive_outputs)
+            for j in (r, r + 1):
+                adapted[j] = adapt(adapted[j], rate, s, psi[j], c.output_bound)
+            self.adaptive_outputs = adapted
         return ControlOutput(u_sat, u, u_sat != u, error, error_dot, s, d_hat, psi, outputs)

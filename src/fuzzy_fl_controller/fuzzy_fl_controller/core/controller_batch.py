@@ -159,8 +159,9 @@ def mode_codes(mode, size: int) -> np.ndarray:
 class BatchResult:
     """Per-scenario results of :func:`simulate_batch`.
 
-    ``metrics``: the keys of ``metrics.METRIC_KEYS``, each an array of shape (M,)
-    (snap_through_count as integers), and with ``theorem=True`` those of
+    ``metrics``: the keys of ``metrics.METRIC_KEYS`` and ``metrics.DIVERGENCE_KEYS``, each
+    an array of shape (M,) (snap_through_count as integers, diverged as booleans,
+    diverged_tau NaN where the run did not diverge), and with ``theorem=True`` those of
     ``metrics.THEOREM_KEYS`` (theorem_holds as booleans). ``final_state``: (M, 2) state
     [x, x'] at the last sample N - 1. ``rule_outputs``: (M, N_rules) D_hat in use after the
     run (the adapted ones in mode 'adaptive', the configured ones in 'fuzzy', zeros in 'off'
@@ -172,7 +173,15 @@ class BatchResult:
     rule_outputs: np.ndarray
 
     def row(self, i: int) -> Dict[str, float]:
-        """Return the metrics of scenario ``i`` as ``metrics.compute_metrics`` returns them."""
-        return {k: (int(v[i]) if k == 'snap_through_count' else
-                    bool(v[i]) if k == 'theorem_holds' else float(v[i]))
-                for k, v in self.metrics.items()}
+        """Return the metrics of scenario ``i`` as ``metrics.compute_metrics`` returns them.
+
+        Integers for snap_through_count, booleans for diverged and theorem_holds, None for
+        the diverged_tau of a run that did not diverge (NaN in the array), floats else.
+        """
+        def value(k, v):
+            if k == 'snap_through_count':
+                return int(v)
+            if k in ('diverged', 'theorem_holds'):
+                return bool(v)
+            return None if k == 'diverged_tau' and math.isnan(v) else float(v)
+        return {k: value(k, v[i]) for k, v in self.metrics.items()}

@@ -19,7 +19,10 @@ def rule_interval(s, centers: Sequence[float]):
 
     w = (s - C_r)/(C_r+1 - C_r) on [C_r, C_r+1); below C_1 only rule 1 fires (psi_1 = 1, the
     left trapezoid), from C_N on only rule N (psi_N = 1). The one definition of the
-    activations for the scalar controller and the batch engine.
+    activations for the scalar controller and the batch engine. A NaN s (a gain lambda so
+    large that k0 e overflows) sorts after every centre, as in ``bisect`` and
+    ``numpy.searchsorted``: r = N - 2 and w = NaN, so the force is NaN and the next state
+    diverges (``truss_plant.core.divergence``); never an index past the centres.
 
     Parameters
     ----------
@@ -46,7 +49,7 @@ def rule_interval(s, centers: Sequence[float]):
         return 0, 0.0
     if s >= centers[-1]:
         return n - 2, 1.0
-    r = bisect.bisect_right(centers, s) - 1
+    r = min(bisect.bisect_right(centers, s) - 1, n - 2)
     return r, (s - centers[r]) / (centers[r + 1] - centers[r])
 
 
@@ -68,8 +71,27 @@ def activations(s: float, centers: Sequence[float]) -> List[float]:
     list of float
         psi_r for r = 1..N.
     """
-    psi = [0.0] * len(centers)
-    r, w = rule_interval(s, centers)
+    return pair_activations(*rule_interval(s, centers), len(centers))
+
+
+def pair_activations(r: int, w: float, n: int) -> List[float]:
+    """Return Psi of the pair (r, w) of :func:`rule_interval`: 1 - w at r, w at r + 1, else 0.
+
+    Parameters
+    ----------
+    r : int
+        Index of the left rule of the pair, counted from 0.
+    w : float
+        Activation of rule r + 1.
+    n : int
+        Number of rules N.
+
+    Returns
+    -------
+    list of float
+        psi_r for r = 1..N.
+    """
+    psi = [0.0] * n
     psi[r] = 1.0 - w
     psi[r + 1] = w
     return psi

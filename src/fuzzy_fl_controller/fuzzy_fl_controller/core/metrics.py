@@ -1,11 +1,19 @@
-"""Run metrics, computed the same way from an offline run or from a recorded log."""
+"""Run metrics, computed the same way from an offline run or from a recorded log.
 
-from typing import Dict, Sequence
+A run that diverged (its state left the bound of :mod:`truss_plant.core.divergence`) ended
+there: its metrics are those of the samples before, with ``max_abs_error`` = inf, and say
+so (:data:`DIVERGENCE_KEYS`: ``diverged``, ``diverged_tau``).
+"""
+
+import math
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 
 METRIC_KEYS = ('max_abs_error', 'rms_error', 'mean_error', 'rms_force', 'max_abs_force',
                'snap_through_count', 'x_final')
+# whether the run diverged, and the tau of its first state beyond the bound (None if not)
+DIVERGENCE_KEYS = ('diverged', 'diverged_tau')
 
 # Theorem 1 / Corollary of the paper measured on a run (docs/theorem.md)
 THEOREM_KEYS = ('epsilon', 'bound_x', 'bound_x_dot', 'max_abs_error_dot',
@@ -30,13 +38,15 @@ def snap_through_count(x: Sequence[float]) -> int:
     return int(np.count_nonzero(signs[1:] != signs[:-1]))
 
 
-def compute_metrics(x: Sequence[float], force: Sequence[float],
-                    x_desired: float) -> Dict[str, float]:
+def compute_metrics(x: Sequence[float], force: Sequence[float], x_desired: float,
+                    diverged_tau: Optional[float] = None) -> Dict[str, float]:
     """Compute the metrics of a run sampled at every plant step.
 
     Over the last half of the samples (index >= N // 2), with error e = x - x_d:
     max_abs_error, rms_error, mean_error, rms_force, max_abs_force. Over the whole run:
-    snap_through_count. And x_final, the last sample of x.
+    snap_through_count. And x_final, the last sample of x. For a run that diverged, the
+    samples are those before its state left the bound and max_abs_error is inf (the error
+    is unbounded): never NaN or -inf posing as an error figure.
 
     Parameters
     ----------
@@ -44,11 +54,13 @@ def compute_metrics(x: Sequence[float], force: Sequence[float],
         Displacement x = X/L0 and nondimensional force u at each sample, equally long.
     x_desired : float
         Set point x_d.
+    diverged_tau : float, optional
+        The tau where the run diverged (``Trajectory.diverged_tau``); None if it did not.
 
     Returns
     -------
     dict
-        The :data:`METRIC_KEYS`.
+        The :data:`METRIC_KEYS` and :data:`DIVERGENCE_KEYS`.
 
     Raises
     ------
@@ -63,14 +75,17 @@ def compute_metrics(x: Sequence[float], force: Sequence[float],
     half = x.size // 2
     e = x[half:] - x_desired
     u = force[half:]
+    diverged = diverged_tau is not None
     return {
-        'max_abs_error': float(np.max(np.abs(e))),
+        'max_abs_error': math.inf if diverged else float(np.max(np.abs(e))),
         'rms_error': float(np.sqrt(np.mean(e * e))),
         'mean_error': float(np.mean(e)),
         'rms_force': float(np.sqrt(np.mean(u * u))),
         'max_abs_force': float(np.max(np.abs(u))),
         'snap_through_count': snap_through_count(x),
         'x_final': float(x[-1]),
+        'diverged': diverged,
+        'diverged_tau': float(diverged_tau) if diverged else None,
     }
 
 
@@ -127,10 +142,18 @@ def theorem_metrics(error: Sequence[float], error_dot: Sequence[float],
     e_dot = np.asarray(error_dot, dtype=float)[half:]
     dd = np.asarray(disturbance_error, dtype=float)[half:]
     residual = np.asarray(error_dynamics, dtype=float)[half:] - dd
-    epsilon = float(np.max(np.abs(dd)))
+    epsilon = _max_abs(dd)
     bound_x, bound_x_dot = theorem_bounds(epsilon, lam)
-    max_e, max_e_dot = float(np.max(np.abs(e[half:]))), float(np.max(np.abs(e_dot)))
+    max_e, max_e_dot = float(np.max(np.abs(e[half:]))), _max_abs(e_dot)
     return {'epsilon': epsilon, 'bound_x': bound_x, 'bound_x_dot': bound_x_dot,
-            'max_abs_error_dot': max_e_dot,
-            'sampled_loop_residual': float(np.nanmax(np.abs(residual))),
+            'max_abs_error_dot': max_e_dot, 'sampled_loop_residual': _max_abs(residual),
             'theorem_holds': bool(max_e <= bound_x and max_e_dot <= bound_x_dot)}
+
+
+def _max_abs(values: np.ndarray) -> float:
+    """Return max |v| over the values that are not NaN, 0 if none (a one-sample run).
+
+    The batch engine's streamed maximum, max(m, |v|) from m = 0, which keeps m at a NaN.
+    """
+    known = np.abs(values[~np.isnan(values)])
+    return float(np.max(known)) if known.size else 0.0

@@ -12,6 +12,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from truss_plant.core.divergence import BOUND_TEXT, within_bound
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig, TrussParams
 from truss_runtime.params import ParameterError, ParamSpec
 
@@ -139,6 +140,11 @@ class PlantBatch:
                                  f'theta has {len(self)}')
         for k in ('omega', 'plant_rate_factor'):
             check_values(_PLANT_SPECS[k], np.array([getattr(self, k)]), 'truss_plant')
+        outside = ~within_bound(self.initial_state[:, 0], self.initial_state[:, 1])
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise ParameterError('initial_state', self.initial_state[i].tolist(),
+                                 f'{BOUND_TEXT} (truss_plant, scenario {i})')
 
     def __len__(self) -> int:
         return len(self.theta)

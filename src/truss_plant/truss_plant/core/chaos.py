@@ -5,6 +5,9 @@ Each indicator is written once, for floats (one truss) and for arrays of shape (
 single-configuration functions run them in floats (the batch's arithmetic, without numpy's
 cost per call on arrays of one). The plant is :func:`truss_plant.core.integrator.rk4_step`,
 the variational equation uses :func:`truss_plant.core.model.restoring_force_and_stiffness`.
+A truss whose state diverged (:func:`truss_plant.core.divergence.within_bound` fails for its
+final state: a state beyond the bound overflows to inf and NaN within a step or two, and
+stays there) has no Lyapunov exponent: NaN; its Poincare points are the NaN (or huge) states.
 """
 
 import math
@@ -13,6 +16,7 @@ from typing import Callable, Iterator, List, Optional, Tuple
 import numpy as np
 
 from truss_plant.core.batch import PlantBatch
+from truss_plant.core.divergence import within_bound
 from truss_plant.core.integrator import rk4_step
 from truss_plant.core.model import PlantConfig, excitation, restoring_force_and_stiffness
 
@@ -84,7 +88,8 @@ def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_perio
     Written once for floats (``math`` hypot and log) and arrays (``numpy``'s):
     ``transient_periods`` periods of RK4, then the truss with its variational equation
     (:func:`tangent_rk4_step`), the tangent vector (dx, dv) renormalised once per forcing
-    period; lambda_1 = sum(log |(dx, dv)|) / (periods 2 pi / Omega).
+    period; lambda_1 = sum(log |(dx, dv)|) / (periods 2 pi / Omega). Returns (lambda_1,
+    x, x') with the final state.
     """
     k = 0
     total = transient_periods + periods
@@ -105,7 +110,7 @@ def _benettin(p, x, v, dx, dv, spp: int, h: float, periods: int, transient_perio
         dv = dv / norm
         if progress is not None:
             progress(transient_periods + n + 1, total)
-    return log_sum / (periods * spp * h)
+    return log_sum / (periods * spp * h), x, v
 
 
 def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
@@ -133,11 +138,13 @@ def poincare_batch(plant: PlantBatch, periods: int, transient_periods: int = 0,
     """
     xs = np.empty((len(plant), periods))
     vs = np.empty((len(plant), periods))
-    for j, (x, v) in enumerate(_stroboscopic(
-            plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
-            plant.steps_per_period, plant.step_size, periods, transient_periods, progress)):
-        xs[:, j] = x
-        vs[:, j] = v
+    with np.errstate(over='ignore', invalid='ignore'):     # a diverged truss: inf, NaN
+        for j, (x, v) in enumerate(_stroboscopic(
+                plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
+                plant.steps_per_period, plant.step_size, periods, transient_periods,
+                progress)):
+            xs[:, j] = x
+            vs[:, j] = v
     return xs, vs
 
 
@@ -161,12 +168,15 @@ def largest_lyapunov_batch(plant: PlantBatch, periods: int, transient_periods: i
     Returns
     -------
     ndarray
-        lambda_1 per unit tau, shape (M,).
+        lambda_1 per unit tau, shape (M,); NaN for a truss whose state diverged.
     """
     m = len(plant)
-    return _benettin(plant, plant.initial_state[:, 0].copy(), plant.initial_state[:, 1].copy(),
-                     np.ones(m), np.zeros(m), plant.steps_per_period, plant.step_size,
-                     periods, transient_periods, np.hypot, np.log, progress)
+    with np.errstate(over='ignore', invalid='ignore', divide='ignore'):   # a diverged truss
+        lle, x, v = _benettin(plant, plant.initial_state[:, 0].copy(),
+                              plant.initial_state[:, 1].copy(), np.ones(m), np.zeros(m),
+                              plant.steps_per_period, plant.step_size, periods,
+                              transient_periods, np.hypot, np.log, progress)
+    return np.where(within_bound(x, v), lle, np.nan)
 
 
 def _one(config: PlantConfig) -> tuple:
@@ -192,11 +202,12 @@ def largest_lyapunov_exponent(config: PlantConfig, periods: int,
     Returns
     -------
     float
-        lambda_1 per unit tau.
+        lambda_1 per unit tau; NaN if the state diverged.
     """
     p, x, v, spp, h = _one(config)
-    return float(_benettin(p, x, v, 1.0, 0.0, spp, h, periods, transient_periods,
-                           math.hypot, math.log))
+    lle, x, v = _benettin(p, x, v, 1.0, 0.0, spp, h, periods, transient_periods, math.hypot,
+                          math.log)
+    return float(lle) if within_bound(x, v) else math.nan
 
 
 def poincare_section(config: PlantConfig, periods: int,

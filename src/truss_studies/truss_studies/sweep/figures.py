@@ -19,11 +19,11 @@ THEOREM_PLOT_POINTS = 20000      # per mode at most; beyond, every k-th scenario
 
 
 def bifurcation_figure(out: str, sweep: GammaSweep, gammas: np.ndarray,
-                       xs: np.ndarray) -> None:
+                       xs: np.ndarray, diverged: int = 0) -> None:
     """Draw DIR/bifurcation.png.
 
     ``xs[i]``: x at the stroboscopic times tau = 2 pi n/Omega for the forcing amplitude
-    ``gammas[i]``.
+    ``gammas[i]``; ``diverged`` gamma values diverged (counted in the title).
     """
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(10, 6))
@@ -31,7 +31,7 @@ def bifurcation_figure(out: str, sweep: GammaSweep, gammas: np.ndarray,
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_ylabel('x at tau = 2 pi n / Omega')
     ax.set_title(f'Bifurcation diagram of the uncontrolled truss ({len(gammas)} gamma values, '
-                 f'{sweep.periods} periods after {sweep.transient})')
+                 f'{sweep.periods} periods after {sweep.transient}, {diverged} diverged)')
     save_figure(fig, os.path.join(out, 'bifurcation.png'), DPI)
 
 
@@ -40,7 +40,7 @@ def lyapunov_figure(out: str, sweep: GammaSweep, grid: Dict[str, np.ndarray],
     """Draw DIR/lyapunov.png.
 
     The largest Lyapunov exponent ``lle`` (1/tau) over gamma, or a map over gamma x xi when
-    ``grid`` has xi (gamma-major).
+    ``grid`` has xi (gamma-major); NaN (a point that diverged) is left blank and counted.
     """
     plt = pyplot()
     gammas = grid['gamma']
@@ -49,7 +49,8 @@ def lyapunov_figure(out: str, sweep: GammaSweep, grid: Dict[str, np.ndarray],
         fig, ax = plt.subplots(figsize=(10, 6))
         mesh = ax.pcolormesh(gammas.reshape(shape), grid['xi'].reshape(shape),
                              lle.reshape(shape), cmap='RdBu_r', shading='nearest',
-                             vmin=-np.max(np.abs(lle)), vmax=np.max(np.abs(lle)))
+                             vmin=-np.nanmax(np.abs(lle), initial=0.0),
+                             vmax=np.nanmax(np.abs(lle), initial=0.0))
         fig.colorbar(mesh, ax=ax, label='largest Lyapunov exponent (1/tau)')
         ax.contour(gammas.reshape(shape), grid['xi'].reshape(shape), lle.reshape(shape),
                    levels=[0.0], colors='k', linewidths=0.6)
@@ -61,7 +62,8 @@ def lyapunov_figure(out: str, sweep: GammaSweep, grid: Dict[str, np.ndarray],
         ax.set_ylabel('largest Lyapunov exponent (1/tau)')
     ax.set_xlabel('gamma (forcing amplitude)')
     ax.set_title(f'Largest Lyapunov exponent, uncontrolled truss ({len(lle)} points, '
-                 f'{sweep.periods} periods after {sweep.transient})')
+                 f'{sweep.periods} periods after {sweep.transient}, '
+                 f'{np.count_nonzero(np.isnan(lle))} diverged)')
     save_figure(fig, os.path.join(out, 'lyapunov.png'), DPI)
 
 
@@ -70,19 +72,23 @@ def histograms_figure(out: str, study: MonteCarloStudy, paths: Sequence[str],
     """Draw DIR/montecarlo.png.
 
     Per mode, histograms of the HISTOGRAM_KEYS metrics of the batch files ``paths`` (one
-    column read at a time; ``modes``: the MODES index of each run).
+    column read at a time; ``modes``: the MODES index of each run) over the runs that did
+    not diverge; the legend counts those that did.
     """
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    kept = column(paths, 'diverged') == 0.0
+    labels = {mode: f'{mode} ({np.count_nonzero(~kept[modes == MODES.index(mode)])} diverged)'
+              for mode in study.modes}
     for ax, key in zip(axes.ravel(), HISTOGRAM_KEYS):
         values = np.abs(column(paths, key))
-        positive = values[values > 0]
+        positive = values[kept & (values > 0)]
         lo = positive.min() if len(positive) else 1e-12
-        hi = max(values.max(), lo * 10)
+        hi = max(values[kept].max(initial=0.0), lo * 10)
         bins = np.geomspace(lo, hi, 50)
         for mode in study.modes:
-            v = values[modes == MODES.index(mode)]
-            ax.hist(np.clip(v, lo, hi), bins=bins, histtype='step', lw=1.4, label=mode)
+            v = values[kept & (modes == MODES.index(mode))]
+            ax.hist(np.clip(v, lo, hi), bins=bins, histtype='step', lw=1.4, label=labels[mode])
         ax.set_xscale('log')
         ax.set_xlabel(key + (' (last half)' if key != 'x_final' else ''))
         ax.set_ylabel('runs')
@@ -97,16 +103,18 @@ def theorem_figure(out: str, study: MonteCarloStudy, paths: Sequence[str]) -> No
     """Draw DIR/theorem.png.
 
     Measured max |x~| against the bound epsilon/lambda^2 of Theorem 1, per mode (at most
-    THEOREM_PLOT_POINTS scenarios drawn per mode; the axes span every run).
+    THEOREM_PLOT_POINTS scenarios drawn per mode; the axes span every run that did not
+    diverge: a diverged run's max |x~| is inf, counted in the title, not drawn).
     """
     n, k = study.scenarios, len(study.modes)
     stride = max(1, math.ceil(n / THEOREM_PLOT_POINTS))
+    diverged = column(paths, 'diverged') != 0.0
     drawn = {}
     for name in ('bound_x', 'max_abs_error'):
-        values = column(paths, name).reshape(n, k)
+        values = np.where(diverged, np.nan, column(paths, name)).reshape(n, k)
         drawn[name] = values[::stride].copy()
         if name == 'bound_x':
-            hi_bound = float(np.max(values))
+            hi_bound = float(np.nanmax(values, initial=0.0))
         else:
             positive = values[values > 0]
             lo = float(np.min(positive)) if len(positive) else 1e-9
@@ -121,7 +129,8 @@ def theorem_figure(out: str, study: MonteCarloStudy, paths: Sequence[str]) -> No
     ax.set_xlabel('Theorem 1 bound eps / lambda^2 (eps = max |d - d_hat|, last half)')
     ax.set_ylabel('measured max |x~| (last half)')
     shown = '' if stride == 1 else f' (every {stride}th drawn)'
-    ax.set_title(f'Theorem 1 on {n} random plants{shown}: below the line it holds')
+    ax.set_title(f'Theorem 1 on {n} random plants{shown}, {np.count_nonzero(diverged)} runs '
+                 'diverged: below the line it holds')
     ax.legend(fontsize=8, markerscale=4)
     fig.tight_layout()
     save_figure(fig, os.path.join(out, 'theorem.png'), DPI)

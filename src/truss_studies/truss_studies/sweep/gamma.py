@@ -13,6 +13,7 @@ import numpy as np
 
 from truss_plant.core import chaos
 from truss_plant.core.batch import PlantBatch
+from truss_plant.core.divergence import within_bound
 from truss_plant.core.model import PlantConfig
 from truss_studies.scenario import load_scenario
 from truss_studies.sweep import figures
@@ -65,7 +66,8 @@ def bifurcation(setup: SweepSetup, sweep: GammaSweep) -> str:
 
     Writes DIR/bifurcation.csv (gamma, period, x, x_dot at every stroboscopic time
     tau = 2 pi n/Omega after the transient), bifurcation.png and run.json; returns the
-    printed summary (how many gamma values show a period-1 orbit, how many show many points).
+    printed summary (how many gamma values show a period-1 orbit, how many show many points,
+    how many diverged: a stroboscopic state beyond the divergence bound).
     """
     grid, wall, results = _run_over_gamma(setup, sweep, _poincare_task, 'bifurcation')
     gammas = grid['gamma']
@@ -78,15 +80,17 @@ def bifurcation(setup: SweepSetup, sweep: GammaSweep) -> str:
             for n in range(sweep.periods):
                 w.writerow([repr(float(g)), sweep.transient + n + 1, repr(float(xs[i, n])),
                             repr(float(vs[i, n]))])
-    figures.bifurcation_figure(setup.out, sweep, gammas, xs)
+    diverged = ~within_bound(xs, vs).all(axis=1)
+    figures.bifurcation_figure(setup.out, sweep, gammas, xs, int(np.count_nonzero(diverged)))
     # distinct stroboscopic values per gamma: 1 = period-1 orbit, many = chaos/quasi-periodic
-    distinct = [len(np.unique(np.round(row, 6))) for row in xs]
+    distinct = [len(np.unique(np.round(row, 6))) for row in xs[~diverged]]
     return '\n'.join([
         f'bifurcation: {len(gammas)} gamma values in [{sweep.gamma_min:g}, '
         f'{sweep.gamma_max:g}], {sweep.transient} + {sweep.periods} periods, {wall:.1f} s',
         f'  period-1 (one Poincare point): {sum(d == 1 for d in distinct)}; '
         f'>= {sweep.periods // 2} distinct points: '
-        f'{sum(d >= sweep.periods // 2 for d in distinct)}',
+        f'{sum(d >= sweep.periods // 2 for d in distinct)}; diverged: '
+        f'{int(np.count_nonzero(diverged))}',
         f'  wrote {setup.out}/bifurcation.csv, bifurcation.png'])
 
 
@@ -95,7 +99,7 @@ def lyapunov(setup: SweepSetup, sweep: GammaSweep) -> str:
 
     The grid is gamma, or gamma x xi with ``sweep.xi_points`` (a Lyapunov map). Writes
     DIR/lyapunov.csv (gamma[, xi], lle), lyapunov.png and run.json; returns the printed
-    summary (where the exponent is positive: chaos).
+    summary (where the exponent is positive: chaos; how many points diverged: lle NaN).
     """
     grid, wall, results = _run_over_gamma(setup, sweep, _lyapunov_task, 'lyapunov')
     lle = np.concatenate(results)
@@ -108,11 +112,14 @@ def lyapunov(setup: SweepSetup, sweep: GammaSweep) -> str:
     figures.lyapunov_figure(setup.out, sweep, grid, lle)
     gammas = grid['gamma']
     positive = gammas[lle > 0]
+    diverged = int(np.count_nonzero(np.isnan(lle)))
+    top = (f'max LLE {np.nanmax(lle):.4g} at gamma = {gammas[np.nanargmax(lle)]:.4g}'
+           if diverged < len(lle) else 'no exponent')
     return '\n'.join([
         f'lyapunov: {len(lle)} points, gamma in [{sweep.gamma_min:g}, {sweep.gamma_max:g}]'
         + (f' x xi in [{sweep.xi_min:g}, {sweep.xi_max:g}]' if 'xi' in grid else '')
         + f', {sweep.transient} + {sweep.periods} periods, {wall:.1f} s',
         f'  LLE > 0 (chaotic) at {len(positive)} of them'
         + (f', gamma {positive.min():.4g} .. {positive.max():.4g}' if len(positive) else '')
-        + f'; max LLE {np.max(lle):.4g} at gamma = {gammas[np.argmax(lle)]:.4g}',
+        + f'; {top}; diverged (no exponent): {diverged}',
         f'  wrote {setup.out}/lyapunov.csv, lyapunov.png'])

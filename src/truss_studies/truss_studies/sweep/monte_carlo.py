@@ -13,6 +13,7 @@ size and cluster.
 import csv
 from dataclasses import replace
 import json
+import math
 import os
 from typing import Dict, Sequence
 
@@ -20,7 +21,7 @@ import numpy as np
 
 from fuzzy_fl_controller.core import batch
 from fuzzy_fl_controller.core.control_law import MODES, ControllerConfig
-from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS
+from fuzzy_fl_controller.core.metrics import DIVERGENCE_KEYS, METRIC_KEYS, THEOREM_KEYS
 from truss_plant.core.model import PlantConfig
 from truss_studies.scenario import load_scenario
 from truss_studies.sweep import figures
@@ -68,7 +69,8 @@ def _montecarlo_task(plant: PlantConfig, controller: ControllerConfig, modes: Se
     scenario = np.repeat(np.arange(part.start, part.stop), k).astype(float)
     return np.column_stack([scenario, controllers.mode.astype(float)]
                            + [getattr(plants, p) for p in DRAWN]
-                           + [metrics[m].astype(float) for m in METRIC_KEYS + THEOREM_KEYS])
+                           + [metrics[m].astype(float)
+                              for m in METRIC_KEYS + DIVERGENCE_KEYS + THEOREM_KEYS])
 
 
 def _check_spread_ranges(study: MonteCarloStudy) -> None:
@@ -95,20 +97,26 @@ def _spreads(study: MonteCarloStudy, plant: PlantConfig) -> Dict[str, float]:
 def _per_mode(paths: Sequence[str], modes: np.ndarray, study_modes: Sequence[str]) -> dict:
     """Summarize the runs per mode.
 
-    Median, 95th percentile and max of each HISTOGRAM_KEYS metric, and the number of runs
-    with a snap-through (the client holds one or two columns at a time).
+    The number of runs that diverged (``runs_diverged``); median, 95th percentile and max of
+    each HISTOGRAM_KEYS metric over the runs that did not (None if every run diverged: a
+    diverged run's max_abs_error is inf, no figure of the others); the number of runs with
+    a snap-through. The client holds one or two columns at a time.
     """
-    selections = {mode: modes == MODES.index(mode) for mode in study_modes}
-    per_mode = {mode: {} for mode in study_modes}
+    diverged = column(paths, 'diverged') != 0.0
+    selections = {mode: (modes == MODES.index(mode)) & ~diverged for mode in study_modes}
+    per_mode = {mode: {'runs_diverged': int(np.count_nonzero(diverged[modes == MODES.index(
+        mode)]))} for mode in study_modes}
     for k in HISTOGRAM_KEYS:
         values = column(paths, k)
         for mode, sel in selections.items():
-            per_mode[mode][k] = {'median': float(np.median(values[sel])),
-                                 'p95': float(np.percentile(values[sel], 95)),
-                                 'max': float(np.max(values[sel]))}
+            v = values[sel]
+            per_mode[mode][k] = ({'median': float(np.median(v)),
+                                  'p95': float(np.percentile(v, 95)),
+                                  'max': float(np.max(v))} if v.size else None)
     snap = column(paths, 'snap_through_count')
-    for mode, sel in selections.items():
-        per_mode[mode]['runs_with_snap_through'] = int(np.count_nonzero(snap[sel]))
+    for mode in study_modes:
+        per_mode[mode]['runs_with_snap_through'] = int(np.count_nonzero(
+            snap[modes == MODES.index(mode)]))
     return per_mode
 
 
@@ -139,6 +147,7 @@ def montecarlo(setup: SweepSetup, study: MonteCarloStudy) -> str:
     summary = {'scenarios': n, 'periods': study.periods, 'modes': list(study.modes),
                'runs': runs, 'seed': study.seed, 'random_block': RANDOM_BLOCK,
                'spread': spreads, 'per_mode': _per_mode(paths, modes, study.modes),
+               'runs_diverged': int(np.count_nonzero(column(paths, 'diverged'))),
                'theorem': theorem_summary(paths, study.modes, n)}
     if study.check:
         summary['check'] = check_against_scalar(study, plant, controller.config, paths, runs)
@@ -159,8 +168,9 @@ def check_against_scalar(study: MonteCarloStudy, plant: PlantConfig,
     """Rerun ``study.check`` random rows of the batch files with the scalar core.
 
     The rows are drawn from default_rng([seed, 1]). Returns the rows, their modes and the
-    largest absolute deviation of each metric of METRIC_KEYS (and of all) between the batch
-    engine and ``closed_loop.simulate``.
+    largest absolute deviation of each metric of METRIC_KEYS and DIVERGENCE_KEYS (and of
+    all) between the batch engine and ``closed_loop.simulate`` (0 where both agree, the inf
+    max_abs_error and the NaN diverged_tau of the batch included).
     """
     rng = np.random.default_rng([study.seed, 1])
     rows = np.sort(rng.choice(runs, size=min(study.check, runs), replace=False))
@@ -170,7 +180,8 @@ def check_against_scalar(study: MonteCarloStudy, plant: PlantConfig,
         picked += [np.array(table[i - offset]) for i in rows
                    if offset <= i < offset + len(table)]
         offset += len(table)
-    dev = {k: 0.0 for k in METRIC_KEYS}
+    keys = METRIC_KEYS + DIVERGENCE_KEYS
+    dev = {k: 0.0 for k in keys}
     for row in picked:
         values = dict(zip(COLUMNS, row))
         truss = replace(plant.truss, **{k: float(values[k]) for k in DRAWN})
@@ -178,31 +189,42 @@ def check_against_scalar(study: MonteCarloStudy, plant: PlantConfig,
                                                           plant.plant_rate_factor), size=1)
         ctls = batch.ControllerBatch.from_config(controller, mode=[int(values['mode'])])
         ref = batch.scalar_reference(plants, ctls, 0, study.periods)
-        for k in METRIC_KEYS:
-            dev[k] = max(dev[k], abs(float(values[k]) - float(ref[k])))
+        for k in keys:
+            dev[k] = max(dev[k], _deviation(float(values[k]), ref[k]))
     return {'rows': [int(i) for i in rows],
             'modes': sorted({MODES[int(r[1])] for r in picked}),
             'max_abs_deviation': dev, 'max_abs_deviation_all': max(dev.values())}
 
 
+def _deviation(got: float, expected) -> float:
+    """Return |got - expected|: 0 for equal values (inf too) and for NaN against None/NaN."""
+    expected = math.nan if expected is None else float(expected)
+    if got == expected or (math.isnan(got) and math.isnan(expected)):
+        return 0.0
+    return abs(got - expected) if not math.isnan(got - expected) else math.inf
+
+
 def format_summary(s: dict, run: dict) -> str:
     """Return the printed summary of summary.json ``s`` and run.json ``run``.
 
-    Runs and speed, a Markdown table with one row per mode, Theorem 1, the Corollary, the
-    scalar check.
+    Runs and speed, a Markdown table with one row per mode (the runs that diverged, the
+    figures of the others), Theorem 1, the Corollary, the scalar check.
     """
     where = run['scheduler'] or f"LocalCluster of {run['workers']} workers"
     lines = [f"montecarlo: {s['scenarios']} scenarios x {len(s['modes'])} modes = {s['runs']} "
              f"runs of {s['periods']:g} periods in {run['wall_seconds']:.1f} s "
              f"({run['items_per_second']:.0f} runs/s, {where})",
-             '| mode | max_abs_error median / p95 / max | rms_error median / p95 | '
-             'rms_force median | max_abs_force max | runs with snap-through |',
-             '|---|---|---|---|---|---|']
+             '| mode | runs diverged | max_abs_error median / p95 / max | rms_error median / '
+             'p95 | rms_force median | max_abs_force max | runs with snap-through |',
+             '|---|---|---|---|---|---|---|']
     for mode, m in s['per_mode'].items():
         a, r = m['max_abs_error'], m['rms_error']
-        lines.append(f"| {mode} | {a['median']:.3g} / {a['p95']:.3g} / {a['max']:.3g} | "
-                     f"{r['median']:.3g} / {r['p95']:.3g} | {m['rms_force']['median']:.3g} | "
-                     f"{m['max_abs_force']['max']:.3g} | {m['runs_with_snap_through']} |")
+        figures = ('— | — | — | —' if a is None else
+                   f"{a['median']:.3g} / {a['p95']:.3g} / {a['max']:.3g} | "
+                   f"{r['median']:.3g} / {r['p95']:.3g} | {m['rms_force']['median']:.3g} | "
+                   f"{m['max_abs_force']['max']:.3g}")
+        lines.append(f"| {mode} | {m['runs_diverged']} | {figures} | "
+                     f"{m['runs_with_snap_through']} |")
     t = s.get('theorem')
     if t:
         held = ', '.join(f"{m} {100 * v['theorem_holds_fraction']:.1f} %"

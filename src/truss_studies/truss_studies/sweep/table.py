@@ -9,11 +9,11 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from fuzzy_fl_controller.core.control_law import MODES
-from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS
+from fuzzy_fl_controller.core.metrics import DIVERGENCE_KEYS, METRIC_KEYS, THEOREM_KEYS
 
 DRAWN = ('alpha2', 'alpha3', 'gamma', 'xi')        # the plant parameters drawn per scenario
-COLUMNS = ('scenario', 'mode') + DRAWN + METRIC_KEYS + THEOREM_KEYS
-INTEGER_COLUMNS = ('scenario', 'snap_through_count', 'theorem_holds')
+COLUMNS = ('scenario', 'mode') + DRAWN + METRIC_KEYS + DIVERGENCE_KEYS + THEOREM_KEYS
+INTEGER_COLUMNS = ('scenario', 'snap_through_count', 'diverged', 'theorem_holds')
 HISTOGRAM_KEYS = ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force')
 
 
@@ -32,7 +32,7 @@ def csv_rows(table: np.ndarray) -> Iterator[list]:
     """Yield the rows of a batch as montecarlo.csv holds them.
 
     The mode by name, the integer columns as integers, the others as ``repr`` of the float
-    (every bit kept).
+    (every bit kept; ``diverged_tau`` is ``nan`` for a run that did not diverge).
     """
     for row in table:
         yield [MODES[int(v)] if k == 'mode' else int(v) if k in INTEGER_COLUMNS

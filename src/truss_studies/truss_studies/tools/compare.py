@@ -23,11 +23,17 @@ from truss_studies.scenario import effective_parameters, load_scenario
 
 
 def format_table(rows: Dict[str, dict]) -> str:
-    """Return a Markdown table: one row per mode, one column per metric."""
+    """Return a Markdown table: one row per mode, one column per metric.
+
+    The max_abs_error of a run that diverged reads ``inf (diverged at tau T)``.
+    """
     lines = ['| mode | ' + ' | '.join(METRIC_KEYS) + ' |',
              '|---|' + '---|' * len(METRIC_KEYS)]
     for mode, m in rows.items():
         cells = [str(m[k]) if isinstance(m[k], int) else f'{m[k]:.4g}' for k in METRIC_KEYS]
+        if m.get('diverged'):
+            cells[METRIC_KEYS.index('max_abs_error')] += \
+                f" (diverged at tau {m['diverged_tau']:.4g})"
         lines.append(f'| {mode} | ' + ' | '.join(cells) + ' |')
     return '\n'.join(lines)
 
@@ -51,7 +57,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         except ValueError as exc:
             print(f'compare: error: {exc}', file=sys.stderr)
             return 2
-        rows[mode] = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+        rows[mode] = compute_metrics(traj.x, traj.force, controller.config.x_desired[0],
+                                     traj.diverged_tau)
         print(f'{mode:>8}: {args.periods:g} periods (tau 0 .. {traj.tau[-1]:.1f}) in '
               f'{time.perf_counter() - start:.2f} s', file=sys.stderr)
         if args.out:

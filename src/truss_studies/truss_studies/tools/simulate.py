@@ -3,7 +3,11 @@
     simulate --params FILE [--set NODE.PARAM=VALUE ...] --periods N --out DIR
 
 Writes DIR/trajectory.csv (tau,x,x_dot,force at every plant step), DIR/metrics.json and
-DIR/parameters.yaml (the effective parameters, a valid ROS 2 parameter file).
+DIR/parameters.yaml (the effective parameters, a valid ROS 2 parameter file). A run that
+diverges is a result: it ends at the first state beyond the divergence bound, its files hold
+the samples before, metrics.json says ``"diverged": true`` and the tau (a line on stderr
+too), exit 0. A run too large for this machine's memory is refused before it starts (exit 2,
+with the size it would need).
 """
 
 import argparse
@@ -31,10 +35,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ValueError as exc:  # ParameterError and ParameterFileError are ValueErrors
         print(f'simulate: error: {exc}', file=sys.stderr)
         return 2
-    metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
+    metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0],
+                              traj.diverged_tau)
     metrics.update(theorem_numbers(traj, plant, controller.config))      # docs/theorem.md
     write_outputs(args.out, traj, metrics, effective_parameters(plant, controller))
     print(json.dumps(metrics, indent=2))
+    if traj.diverged_tau is not None:
+        print(f'simulate: the run diverged at tau = {traj.diverged_tau:.9g} (step '
+              f'{len(traj.x)}): metrics of the {len(traj.x)} samples before, max_abs_error '
+              'inf', file=sys.stderr)
     return 0
 
 

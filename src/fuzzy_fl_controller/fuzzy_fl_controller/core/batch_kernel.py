@@ -1,0 +1,242 @@
+"""The compiled kernel of the batch engine: the closed loop of M scenarios in numba.
+
+:func:`compiled_kernel` builds it (once a process; numba caches it on disk under
+:func:`_cache_dir`) from the very functions the scalar core runs, and
+:func:`excitation_table` gives it sin(Omega tau) at the stage times of every step;
+:func:`fuzzy_fl_controller.core.batch.simulate_batch` is its one caller.
+
+Besides the metrics, the kernel finds where each scenario diverged, with the plant core's
+one test (:func:`truss_plant.core.divergence.within_bound`) after every RK4 step, branch-free:
+``diverged_at[i]`` = min(diverged_at[i], k + 1 + n within), n when it never did. A diverged
+scenario goes on stepping NaN (no branch in the loops); ``simulate_batch`` runs it again to
+its last sample before, for the metrics of the part before. Nothing here imports rclpy.
+"""
+
+import functools
+import hashlib
+import math
+import os
+import sys
+from typing import NamedTuple, Tuple
+
+import numpy as np
+
+from fuzzy_fl_controller.core import fuzzy
+from fuzzy_fl_controller.core.control_law import MODES
+
+EXCITATION_BYTES_PER_STEP = 128    # excitation_table: 3 float64 + Python floats while built
+
+
+@functools.cache
+def compiled_kernel():
+    """Build the numba kernel of the closed loop, one scenario after another (once a process).
+
+    The kernel does not re-write the arithmetic: numba compiles the very functions the
+    scalar core runs (``register_jitable``): rk4_step_forced, equation_of_motion,
+    restoring_force, stress, gains, nominal_dynamics, feedback_force, adapt, within_bound.
+    Only the three
+    helpers that dispatch on the argument type in Python (model.sqrt, control_law.saturate,
+    fuzzy.rule_interval) get their float branch as the compiled implementation. No fastmath:
+    IEEE operations in the order written (no fused multiply-add), ``math.sin`` of libm for the
+    table of the excitation; so every scenario reproduces the scalar core to the last bit.
+    """
+    import numba
+    from numba.extending import overload, register_jitable
+
+    from fuzzy_fl_controller.core import closed_loop, control_law
+    from truss_plant.core import divergence, integrator, model
+    numba.config.CACHE_DIR = _cache_dir((model, integrator, divergence, control_law, fuzzy,
+                                         closed_loop, sys.modules[__name__]))
+
+    @overload(model.sqrt)
+    def _sqrt(value):
+        return lambda value: math.sqrt(value)
+
+    @overload(control_law.saturate)
+    def _saturate(value, limit):
+        return lambda value, limit: min(max(value, -limit), limit)
+
+    @overload(fuzzy.rule_interval)
+    def _rule_interval(s, centers):
+        def impl(s, centers):
+            n = len(centers)
+            if s <= centers[0]:
+                return 0, 0.0
+            if s >= centers[n - 1]:
+                return n - 2, 1.0
+            r = 0
+            while r < n - 2 and not s < centers[r + 1]:   # min(bisect_right - 1, n - 2)
+                r += 1
+            return r, (s - centers[r]) / (centers[r + 1] - centers[r])
+        return impl
+
+    for f in (model.stress, model.restoring_force, model.equation_of_motion,
+              integrator.rk4_step_forced, control_law.gains, control_law.nominal_dynamics,
+              control_law.feedback_force, control_law.adapt, control_law.error_dynamics,
+              closed_loop.disturbance, divergence.within_bound):
+        register_jitable(f)
+    disturbance_, eom_, error_dynamics_ = (closed_loop.disturbance, model.equation_of_motion,
+                                           control_law.error_dynamics)
+    rk4 = integrator.rk4_step_forced
+    gains_, f_hat_, force_, saturate_, adapt_ = (
+        control_law.gains, control_law.nominal_dynamics, control_law.feedback_force,
+        control_law.saturate, control_law.adapt)
+    rule_interval = fuzzy.rule_interval
+    within = divergence.within_bound
+    truss = _ScenarioTruss
+    off, adaptive = MODES.index('off'), MODES.index('adaptive')
+
+    @numba.njit(nogil=True, cache=True)
+    def kernel(pl, ct, d, centers, sines, h, n, n_dec, theorem, out, final, diverged_at):
+        """Run the closed loop of the scenarios in ``pl``, ``ct``; results into ``out``.
+
+        Structure of arrays: per step, one loop over the scenarios (independent, so the CPU
+        overlaps their dependency chains and LLVM may vectorize the plant's loop).
+        ``diverged_at[i]``: the first sample K whose state is not within the divergence
+        bound, or n.
+        """
+        theta, gamma, xi, b, alpha2, alpha3, x, v = pl
+        mode, lam, x_d, x_d_dot, xi_h, th_h, a2_h, a3_h, b_h, rate, bound, limit = ct
+        sin0, sin_mid, sin_end = sines
+        sum_e, sum_e2, sum_u2, max_u, e_max, e_min, snaps, x_out, eps, e_dot_max, resid = out
+        m = len(theta)
+        half = n // 2
+        u = np.zeros(m)
+        d_hat_held = np.zeros(m)
+        last_neg = np.empty(m, dtype=np.bool_)
+        seen = np.empty(m, dtype=np.bool_)
+        for i in range(m):
+            sum_e[i] = sum_e2[i] = sum_u2[i] = max_u[i] = snaps[i] = 0.0
+            e_max[i], e_min[i] = -np.inf, np.inf
+            eps[i] = e_dot_max[i] = resid[i] = 0.0
+            last_neg[i] = x[i] < 0.0
+            seen[i] = x[i] != 0.0
+            diverged_at[i] = n             # the initial state is within (PlantBatch)
+        next_control = 0
+        for k in range(n):
+            for i in range(m):                 # snap-through count: sign changes, x != 0
+                xi_ = x[i]
+                if xi_ != 0.0:
+                    neg = xi_ < 0.0
+                    if seen[i] and neg != last_neg[i]:
+                        snaps[i] += 1.0
+                    last_neg[i] = neg
+                    seen[i] = True
+            if k >= half:
+                for i in range(m):
+                    e = x[i] - x_d[i]
+                    sum_e[i] += e
+                    e_max[i] = max(e_max[i], e)
+                    e_min[i] = min(e_min[i], e)
+                    sum_e2[i] += e * e
+            if k == next_control:
+                next_control += n_dec
+                held = min(k + n_dec, n - 1) - max(k + 1, half) + 1
+                for i in range(m):
+                    k0, k1 = gains_(lam[i])
+                    error = x[i] - x_d[i]
+                    error_dot = v[i] - x_d_dot[i]
+                    s = k1 * error_dot + k0 * error
+                    r, w = rule_interval(s, centers)
+                    psi_lo = 1.0 - w
+                    d_hat = psi_lo * d[i, r] + w * d[i, r + 1]
+                    if mode[i] == off:
+                        ui = 0.0
+                    else:
+                        ui = force_(f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i],
+                                           b_h[i]), error, error_dot, k0, k1, d_hat)
+                    ui = saturate_(ui, limit[i])
+                    u[i] = ui
+                    d_hat_held[i] = d_hat
+                    if mode[i] == adaptive:
+                        d[i, r] = adapt_(d[i, r], rate[i], s, psi_lo, bound[i])
+                        d[i, r + 1] = adapt_(d[i, r + 1], rate[i], s, w, bound[i])
+                    if held > 0:
+                        sum_u2[i] += held * (ui * ui)
+                        max_u[i] = max(max_u[i], abs(ui))
+            if theorem and k >= half:  # Theorem 1 (metrics.theorem_metrics), streamed
+                for i in range(m):
+                    p = truss(theta[i], gamma[i], xi[i], b[i], alpha2[i], alpha3[i])
+                    forcing = gamma[i] * sin0[k]
+                    error = x[i] - x_d[i]
+                    error_dot = v[i] - x_d_dot[i]
+                    dd = disturbance_(forcing, x[i], v[i], p, xi_h[i], th_h[i], a2_h[i],
+                                      a3_h[i], b_h[i]) - d_hat_held[i]
+                    eps[i] = max(eps[i], abs(dd))
+                    e_dot_max[i] = max(e_dot_max[i], abs(error_dot))
+                    if k < n - 1:
+                        k0, k1 = gains_(lam[i])
+                        x_ddot = eom_(forcing, x[i], v[i], u[i], p)
+                        resid[i] = max(resid[i], abs(error_dynamics_(x_ddot, error, error_dot,
+                                                                     k0, k1) - dd))
+            if k < n - 1:              # the state after the last step is never sampled
+                s0, s1, s2 = sin0[k], sin_mid[k], sin_end[k]
+                for i in range(m):
+                    p = truss(theta[i], gamma[i], xi[i], b[i], alpha2[i], alpha3[i])
+                    g = gamma[i]
+                    x[i], v[i] = rk4(x[i], v[i], u[i], h, p, g * s0, g * s1, g * s2)
+                    diverged_at[i] = min(diverged_at[i], k + 1 + n * within(x[i], v[i]))
+        count = n - half
+        for i in range(m):
+            e_max[i] = max(e_max[i], -e_min[i])
+            sum_e2[i] = math.sqrt(sum_e2[i] / count)
+            sum_e[i] = sum_e[i] / count
+            sum_u2[i] = math.sqrt(sum_u2[i] / count)
+            x_out[i] = x[i]
+            final[i, 0] = x[i]
+            final[i, 1] = v[i]
+
+    return kernel
+
+
+def _cache_dir(modules) -> str:
+    """Return where numba caches the compiled kernel: a directory named by a hash of sources.
+
+    numba checks only the kernel's own file for changes; the kernel inlines functions of
+    other modules, so the cache is keyed by all of them: a change to any (say the restoring
+    force) compiles afresh. Base: $TRUSS_NUMBA_CACHE, else ~/.cache/truss_fuzzy_fl/numba.
+    """
+    digest = hashlib.sha256()
+    for module in modules:
+        with open(module.__file__, 'rb') as f:
+            digest.update(f.read())
+    base = os.environ.get('TRUSS_NUMBA_CACHE') or os.path.join(
+        os.path.expanduser('~'), '.cache', 'truss_fuzzy_fl', 'numba')
+    return os.path.join(base, digest.hexdigest()[:16])
+
+
+class _ScenarioTruss(NamedTuple):
+    """One scenario's plant parameters inside the compiled kernel (the fields rk4 reads)."""
+
+    theta: float
+    gamma: float
+    xi: float
+    b: float
+    alpha2: float
+    alpha3: float
+
+
+def excitation_table(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
+    """Return sin(Omega tau) at rk4_step's stage times tau = k h, k h + h/2, k h + h.
+
+    Computed with ``math.sin`` and the expressions of rk4_step (tau = k h; tau + 0.5 h;
+    tau + h), shared by all scenarios of a batch.
+
+    Parameters
+    ----------
+    omega : float
+        Forcing frequency Omega.
+    h : float
+        Plant step in units of tau.
+    n : int
+        Number of steps k = 0 .. n - 1.
+
+    Returns
+    -------
+    tuple of ndarray
+        Three arrays of shape (n,): at the start, the middle and the end of each step.
+    """
+    taus = [k * h for k in range(n)]
+    hh = 0.5 * h
+    return tuple(np.array([math.sin(omega * t) for t in ts]) for ts in
+                 (taus, [t + hh for t in taus], [t + h for t in taus]))

@@ -12,7 +12,12 @@ import pytest
 
 from conftest import PAPER_YAML, run_experiment, spin_until
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
-from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS, compute_metrics
+from fuzzy_fl_controller.core.metrics import (
+    DIVERGENCE_KEYS,
+    METRIC_KEYS,
+    THEOREM_KEYS,
+    compute_metrics,
+)
 from truss_plant.core.chaos import poincare_section
 from truss_recording import mcap_format
 from truss_recording import replay as player
@@ -202,7 +207,8 @@ def test_analysis_metrics_equal_simulate(analysis, mode):
     traj = simulate(plant, controller, PERIODS)
     expected = compute_metrics(traj.x, traj.force, controller.config.x_desired[0])
     got = json.loads((analysis / mode / 'metrics.json').read_text())
-    assert set(got) == set(METRIC_KEYS) | set(THEOREM_KEYS)    # a simulated lockstep log
+    assert set(got) == set(METRIC_KEYS + DIVERGENCE_KEYS + THEOREM_KEYS)  # a lockstep log
+    assert got['diverged'] is False and got['diverged_tau'] is None
     expected.update(theorem_numbers(traj, plant, controller.config))
     for key in METRIC_KEYS + THEOREM_KEYS:
         assert abs(got[key] - expected[key]) <= 1e-9, key

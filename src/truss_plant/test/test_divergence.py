@@ -28,7 +28,7 @@ def test_a_state_is_within_the_bound_when_finite_and_inside_for_floats_and_array
 
 
 def test_an_initial_state_beyond_the_bound_is_refused_naming_it():
-    with pytest.raises(ParameterError, match=r"'initial_state' = \[200.0, 0.0\].*\|x\| <= 100"):
+    with pytest.raises(ParameterError, match=r"'initial_state' = \[200.0, 0.0\].*abs\(x\) <= 100"):
         PlantConfig.from_dict({'initial_state': [200.0, 0.0]})
     with pytest.raises(ParameterError, match=r"'initial_state'.*scenario 1"):
         PlantBatch.from_config(PLANT, initial_state=[[0.3, 0.0], [0.0, 2e4], [0.1, 0.0]])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fuzzy_fl_controller.core import batch
-from fuzzy_fl_controller.core.metrics import METRIC_KEYS, THEOREM_KEYS
+from fuzzy_fl_controller.core.metrics import DIVERGENCE_KEYS, METRIC_KEYS, THEOREM_KEYS
 from truss_plant.core import chaos
 from truss_plant.core.model import PlantConfig
 from truss_studies.sweep import batches
@@ -26,16 +26,26 @@ def _read_csv(path):
 
 
 def test_sweep_montecarlo_command_line(tmp_path):
+    """Monte Carlo from x(0) = 2.03, at the edge of RK4's reach: 3 of the 8 plants diverge.
+
+    The diverged runs are counted (CSV, summary, figures) and kept out of the figures of the
+    others; the scalar core, rerun on every row, agrees with the batch engine on them too.
+    """
     out = tmp_path / 'mc'
     proc = subprocess.run(
         [sys.executable, '-m', 'truss_studies.tools.sweep', 'montecarlo',
-         '--scenarios', '8', '--periods', '2', '--workers', '2', '--seed', '3', '--check', '2',
-         '--gamma-spread', '0.1', '--out', str(out)],
+         '--scenarios', '8', '--periods', '2', '--workers', '2', '--seed', '3', '--check', '24',
+         '--gamma-spread', '0.1', '--set', 'truss_plant.initial_state=[2.03, 0.0]',
+         '--out', str(out)],
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     header, rows = _read_csv(out / 'montecarlo.csv')
     assert header == (['scenario', 'mode', 'alpha2', 'alpha3', 'gamma', 'xi'] + list(METRIC_KEYS)
-                      + list(THEOREM_KEYS))
+                      + list(DIVERGENCE_KEYS) + list(THEOREM_KEYS))
+    diverged = [r[header.index('diverged')] == '1' for r in rows]
+    assert sum(diverged) == 9 and not all(diverged)
+    assert all(float(r[header.index('max_abs_error')]) == float('inf') for r, d in
+               zip(rows, diverged) if d)
     assert len(rows) == 8 * 3
     assert sorted({r[1] for r in rows}) == ['adaptive', 'fl', 'fuzzy']
     assert [int(r[0]) for r in rows] == [i for i in range(8) for _ in range(3)]
@@ -44,8 +54,14 @@ def test_sweep_montecarlo_command_line(tmp_path):
     assert len({r[4] for r in rows[::3]}) == 8      # gamma spread applied
     assert (out / 'montecarlo.png').stat().st_size > 0
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['runs'] == 24
+    assert summary['runs'] == 24 and summary['runs_diverged'] == 9
+    assert sum(m['runs_diverged'] for m in summary['per_mode'].values()) == 9
+    for m in summary['per_mode'].values():    # the figures of the runs that did not diverge
+        assert np.isfinite(m['max_abs_error']['max']) and np.isfinite(m['rms_error']['p95'])
+    assert len(summary['check']['rows']) == 24
     assert summary['check']['max_abs_deviation_all'] <= TOL
+    assert summary['check']['max_abs_deviation']['diverged_tau'] == 0.0
+    assert '| runs diverged |' in proc.stdout
     assert set(summary['theorem']['per_mode']) == {'fl', 'fuzzy', 'adaptive'}
     assert set(summary['theorem']['corollary_against_fl']) == {'fuzzy', 'adaptive'}
     assert (out / 'theorem.png').stat().st_size > 0
@@ -59,17 +75,21 @@ def test_sweep_montecarlo_command_line(tmp_path):
     ('lyapunov', 'lyapunov.csv', ['gamma', 'lle']),
 ])
 def test_sweep_gamma_commands(tmp_path, capsys, command, csv_name, columns):
+    """Sweep gamma = 0.01, 1e5, 2e5: the truss diverges under the two large ones, counted."""
     out = tmp_path / command
-    assert sweep.main([command, '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '3',
+    assert sweep.main([command, '--gamma-min', '0.01', '--gamma-max', '2e5', '--points', '3',
                        '--transient', '1', '--periods', '2', '--workers', '1', '--quiet',
                        '--out', str(out)]) == 0
     header, rows = _read_csv(out / csv_name)
     assert header == columns
     assert len(rows) == (3 * 2 if command == 'bifurcation' else 3)
     assert [float(r[0]) for r in rows][::2 if command == 'bifurcation' else 1] == \
-        pytest.approx([0.01, 0.03, 0.05])
+        pytest.approx([0.01, 1e5, 2e5])
     assert (out / csv_name.replace('.csv', '.png')).stat().st_size > 0
-    assert command in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert command in printed
+    assert ('diverged: 2' if command == 'bifurcation' else 'diverged (no exponent): 2') \
+        in printed, printed
 
 
 def test_sweep_lyapunov_map_over_gamma_and_xi(tmp_path, capsys):

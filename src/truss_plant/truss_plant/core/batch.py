@@ -144,7 +144,8 @@ class PlantBatch:
         if outside.any():
             i = int(np.flatnonzero(outside)[0])
             raise ParameterError('initial_state', self.initial_state[i].tolist(),
-                                 f'{BOUND_TEXT} (truss_plant, scenario {i})')
+                                 f'within the divergence bound {BOUND_TEXT} '
+                                 f'(truss_plant, scenario {i})')
 
     def __len__(self) -> int:
         return len(self.theta)

@@ -17,7 +17,7 @@ from truss_runtime.errors import HardwareError
 
 X_BOUND = 100.0            # |x| = |X/L0| beyond it: diverged
 X_DOT_BOUND = 1.0e4        # |dx/dtau| beyond it: diverged
-BOUND_TEXT = f'finite, |x| <= {X_BOUND:g} and |x_dot| <= {X_DOT_BOUND:g}'
+BOUND_TEXT = f'abs(x) <= {X_BOUND:g} and abs(x_dot) <= {X_DOT_BOUND:g}'
 
 
 def within_bound(x, x_dot):
@@ -44,7 +44,7 @@ def state_within_bound(state) -> bool:
 def divergence_text(step: int, tau: float, x: float, x_dot: float) -> str:
     """Return the reason a run stopped: the step, its tau and the state that left the bound."""
     return (f'the truss diverged at step {step}, tau = {tau:.9g}: x = {x:.6g}, '
-            f'x_dot = {x_dot:.6g} (a state must be {BOUND_TEXT})')
+            f'x_dot = {x_dot:.6g} (a state must be finite with {BOUND_TEXT})')
 
 
 class TrussDiverged(HardwareError):

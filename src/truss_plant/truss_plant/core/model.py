@@ -291,9 +291,8 @@ PLANT_PARAMS = [
               minimum=0.0, read_only=True, symbol='α2'),
     ParamSpec('alpha3', DOUBLE, 1.450e4, 'Material constant a3/(a1 T_M).',
               minimum=0.0, exclusive_minimum=True, read_only=True, symbol='α3'),
-    ParamSpec('initial_state', DOUBLE_ARRAY, [0.3, 0.0], 'Initial state [x, dx/dtau]; '
-              'within the divergence bound (docs/model.md).', length=2,
-              check=state_within_bound, check_text=BOUND_TEXT,
+    ParamSpec('initial_state', DOUBLE_ARRAY, [0.3, 0.0], 'Initial state [x, dx/dtau].', length=2,
+              check=state_within_bound, check_text='within the divergence bound ' + BOUND_TEXT,
               read_only=True, symbol='x(0)'),
     ParamSpec('plant_rate_factor', DOUBLE, 1000.0, 'Plant samples per unit tau are '
               'plant_rate_factor*Omega/pi (RK4 step h = pi/(plant_rate_factor Omega)).',

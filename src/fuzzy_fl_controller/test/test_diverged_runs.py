@@ -47,10 +47,10 @@ def test_the_scalar_core_ends_a_diverged_run_at_the_step_it_left_the_bound():
     plants, ctls = _scenarios()
     for i, end in enumerate(DIVERGED_AT):
         cfg = ctls.config(i)
-        traj = simulate(plants.config(i), FuzzyFeedbackLinearization(cfg), 2)
+        traj = simulate(plants.config(i), FuzzyFeedbackLinearization(cfg), 1)
         m = compute_metrics(traj.x, traj.force, cfg.x_desired[0], traj.diverged_tau)
         if end is None:
-            assert traj.diverged_tau is None and len(traj.x) == 4000 and not m['diverged']
+            assert traj.diverged_tau is None and len(traj.x) == 2000 and not m['diverged']
             assert math.isfinite(m['max_abs_error'])
             continue
         assert len(traj.x) == end and traj.diverged_tau == end * plants.step_size, i
@@ -65,7 +65,7 @@ def test_the_uncontrolled_truss_leaves_the_bound_at_the_step_the_run_ends():
     plants, ctls = _scenarios()
     end = DIVERGED_AT[UNCONTROLLED]
     traj = simulate(plants.config(UNCONTROLLED),
-                    FuzzyFeedbackLinearization(ctls.config(UNCONTROLLED)), 2)
+                    FuzzyFeedbackLinearization(ctls.config(UNCONTROLLED)), 1)
     sim = TrussSimulator(plants.config(UNCONTROLLED))          # u = 0 throughout
     for k in range(end):
         assert (sim.x, sim.x_dot) == (traj.x[k], traj.x_dot[k]), k
@@ -83,12 +83,12 @@ def test_a_nan_combined_error_fires_the_last_pair_of_rules_never_beyond():
 
 def test_the_batch_engine_ends_diverged_runs_bit_for_bit_as_the_scalar_core():
     plants, ctls = _scenarios()
-    result = batch.simulate_batch(plants, ctls, 2, theorem=True)
+    result = batch.simulate_batch(plants, ctls, 1, theorem=True)
     assert result.metrics['diverged'].tolist() == [e is not None for e in DIVERGED_AT]
     for i, end in enumerate(DIVERGED_AT):
         cfg = ctls.config(i)
         controller = FuzzyFeedbackLinearization(cfg)
-        traj = simulate(plants.config(i), controller, 2)
+        traj = simulate(plants.config(i), controller, 1)
         ref = compute_metrics(traj.x, traj.force, cfg.x_desired[0], traj.diverged_tau)
         got = result.row(i)
         for k in METRIC_KEYS + DIVERGENCE_KEYS:

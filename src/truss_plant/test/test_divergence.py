@@ -43,11 +43,18 @@ def test_the_error_of_a_diverged_sample_names_step_tau_and_state():
     assert (exc.step, exc.x) == (11, 3.2e11)
 
 
-def test_a_diverged_truss_has_no_lyapunov_exponent_and_nan_poincare_points():
-    plants = PlantBatch.from_config(PLANT, gamma=[0.02, 1e5])
+def test_a_diverged_truss_has_no_lyapunov_exponent():
+    """Check that a truss beyond the bound, finite or not, has no exponent.
+
+    A soft spring (theta = 5, alpha2 = 0, alpha3 = 1e-15) forced at gamma = 1e4 swings to
+    |x| ~ 155: finite, but beyond the bound, so diverged (200 steps per period suffice).
+    """
+    coarse = PlantConfig.from_dict({'plant_rate_factor': 100.0})
+    plants = PlantBatch.from_config(coarse, theta=[0.69, 5.0], alpha2=[124.0, 0.0],
+                                    alpha3=[14500.0, 1e-15], gamma=[0.02, 1e4])
+    xs, vs = chaos.poincare_batch(plants, periods=1, transient_periods=0)
+    assert np.isfinite(xs).all() and within_bound(xs, vs).ravel().tolist() == [True, False]
     lle = chaos.largest_lyapunov_batch(plants, periods=1, transient_periods=0)
     assert math.isfinite(lle[0]) and math.isnan(lle[1])
     assert math.isnan(chaos.largest_lyapunov_exponent(plants.config(1), periods=1,
                                                       transient_periods=0))
-    xs, vs = chaos.poincare_batch(plants, periods=1, transient_periods=0)
-    assert within_bound(xs, vs).ravel().tolist() == [True, False]

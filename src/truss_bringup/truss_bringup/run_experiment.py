@@ -17,6 +17,11 @@ process, with the last lines of its log; so does a write of the runner's own fil
 (``trajectory.csv``, ``metrics.json``: a full disk, a file size limit), naming the file. A run
 that cannot start (bad parameters, an existing recording, a missing executable, a run
 directory that cannot be written) exits with code 2 before any process starts.
+
+A plant whose state diverges takes its fault path: the run fails naming it and the tau
+(``truss_plant exited with code 1: ... the truss diverged at step K, tau = ...``), and
+metrics.json, of the states before, says ``"diverged": true`` with the tau of the plant's
+status file (``diverged``), as ``scripts/simulate`` does.
 """
 
 import os
@@ -154,8 +159,10 @@ def _outputs(exp: Experiment, failures: List[str], start: float) -> List[str]:
         return [] if failures else [f'recording unreadable: {exc}']
     losses = []
     traj = log.trajectory()
-    if len(traj.x):
-        metrics = compute_metrics(traj.x, traj.force, exp.controller.config.x_desired[0])
+    if len(traj.x):            # a plant that diverged says where in its status file
+        diverged = read_status(exp.process(exp.final_process).status_file).get('diverged')
+        metrics = compute_metrics(traj.x, traj.force, exp.controller.config.x_desired[0],
+                                  diverged['tau'] if diverged else None)
         try:
             write_outputs(exp.out, traj, metrics, exp.parameters_yaml)
         except OSError as exc:         # a full disk, a file size limit: said, as the others

@@ -43,7 +43,7 @@ def test_sensor_packets_round_trip_exactly(session, sequence, time_ns, x, x_dot,
 @given(sessions, sequences, sequences, finite)
 def test_actuator_packets_round_trip_exactly(session, sequence, time_ns, force):
     data = encode_actuator(session, sequence, time_ns, force)
-    assert len(data) == protocol.MAX_PACKET_SIZE - 33 == 40
+    assert len(data) == protocol.HEADER.size + protocol.ACTUATOR_PAYLOAD.size + 4 == 40
     packet = decode(data)
     assert (packet.kind, packet.session, packet.sequence, packet.time_ns) == (
         ACTUATOR, session, sequence, time_ns)
@@ -72,7 +72,9 @@ GOOD = encode_sensor(7, 8, 9, SensorSample(0.5, 0.0, 0.0, 0.01, 1000000))
     (GOOD[:31], 'too short: 31 bytes'),
     (b'\x00' * 65507, 'too long: 65507 bytes'),
     (b'XXXX' + GOOD[4:], "wrong magic b'XXXX'"),
-    (_refit(GOOD[:4] + b'\x02' + GOOD[5:-4]), 'protocol version 2 (this end speaks 1)'),
+    (_refit(GOOD[:4] + b'\x03' + GOOD[5:-4]), 'protocol version 3 (this end speaks 1)'),
+    (_refit(GOOD[:4] + b'\x02' + GOOD[5:-4]), 'a keyed packet (version 2) and this end has no '
+     'key'),
     (_refit(GOOD[:5] + b'\x09' + GOOD[6:-4]), 'unknown kind 9'),
     (_refit(GOOD[:6] + b'\x00\x08' + GOOD[8:-4]), 'sensor payload length 8 (expected 41)'),
     (GOOD[:-5] + GOOD[-4:], '72 bytes for a 41-byte payload (expected 73)'),

@@ -220,6 +220,7 @@ def test_a_device_restart_faults_until_opened_again(device):
     adapter.close()
     adapter.close()                                        # idempotent
     assert device.commands()[1].payload.force == 0.0       # close left zero force, once
+    assert device.commands()[1].kind == protocol.RELEASE   # then left the link
     t = threading.Thread(target=device.answer_hello, args=(2,))
     t.start()
     adapter.open()

@@ -6,7 +6,7 @@ nodes declare. The timing parameters both loop nodes share are in :mod:`truss_ru
 
 from truss_plant.core.model import PLANT_PARAMS
 from truss_plant.hardware.adapter import ADAPTER_PARAMS
-from truss_plant.hardware.udp import UDP_PARAMS
+from truss_plant.hardware.udp_params import UDP_PARAMS
 from truss_runtime.params import BOOL, DOUBLE, INTEGER, STRING, ParamSpec
 from truss_runtime.status import STATUS_FILE
 from truss_runtime.timing import AUTOSTART, THREAD_PRIORITY, TIMING_PARAMS

@@ -5,8 +5,9 @@ force held over each step) and speaks :mod:`truss_plant.hardware.protocol`:
 
 * every plant step h (wall period h * seconds_per_tau on its own monotonic clock, an
   absolute schedule) it sends the SENSOR packet of sample k (sequence k) to its driver;
-* the driver is whoever sent the newest valid ACTUATOR packet (its address; a new session of
-  a driver is taken at once). Before the first one the device runs but sends nothing;
+* its driver is one peer (``--peer``, or the first to send until silent for
+  ``--peer-timeout``); with ``--key-file`` the link is keyed (protocol version 2): the rules
+  are :mod:`truss_plant.hardware.device_link`'s. Before its first driver it sends nothing;
 * it holds the force of the newest ACTUATOR packet (older or repeated sequences are counted
   and ignored) over each step, but only while that packet is at most ``--command-timeout``
   wall seconds old, measured from its arrival (the kernel's receive timestamp): when commands
@@ -23,7 +24,8 @@ force held over each step) and speaks :mod:`truss_plant.hardware.protocol`:
 Each start is a new session (a random 32-bit id), sequence from 0, which a driver recognises
 as a restart. The parameters of the truss come from ``--params-file`` (a ROS parameter file:
 ``/**`` then ``truss_plant``, as the plant node reads it) and the options named after them.
-It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with a summary.
+It binds 127.0.0.1 unless ``--bind`` says otherwise (another address needs a key, or
+``--allow-remote``). SIGINT/SIGTERM: exit 0 with a summary.
 
 With ``--status-file PATH`` it keeps a status file there (:mod:`truss_runtime.status`, as
 the nodes do) for other processes to read instead of its log: ``address`` and ``session``
@@ -45,7 +47,8 @@ from typing import Callable, Optional, Tuple
 
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
-from truss_plant.hardware import protocol
+from truss_plant.hardware import device_link, protocol
+from truss_plant.hardware.link_key import check_bind, load_key
 from truss_plant.parameters import PLANT_NODE
 from truss_runtime import param_files
 from truss_runtime.params import DOUBLE_ARRAY, ParameterError, validate
@@ -87,7 +90,9 @@ class TrussDevice:
     def __init__(self, config: PlantConfig, seconds_per_tau: float,
                  address: Tuple[str, int] = ('127.0.0.1', DEFAULT_PORT),
                  command_timeout: float = 0.1, command_limit: float = 100.0,
-                 log: Callable[[str], None] = print, status: Optional[StatusFile] = None):
+                 log: Callable[[str], None] = print, status: Optional[StatusFile] = None,
+                 key: Optional[bytes] = None, peer_timeout: float = 2.0,
+                 peer: Optional[Tuple[str, int]] = None):
         if not command_timeout > 0:
             raise ValueError(f'command timeout {command_timeout!r} must be positive')
         if not command_limit > 0:
@@ -99,6 +104,8 @@ class TrussDevice:
         self.log = log
         self.status = status if status is not None else StatusFile('', 'truss_device')
         self.session = secrets.randbits(32) or 1
+        self.key = key
+        self.link = device_link.DriverLink(self.session, key is not None, peer_timeout, peer)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind(address)
@@ -110,9 +117,6 @@ class TrussDevice:
         if self.timestamps:
             self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         self.address = self.sock.getsockname()
-        self.peer: Optional[Tuple[str, int]] = None
-        self.driver_session: Optional[int] = None
-        self.command_sequence = -1
         self.command_force = 0.0
         self.command_arrival_ns: Optional[int] = None     # monotonic ns
         self.stale = True
@@ -120,8 +124,9 @@ class TrussDevice:
         self.next_ns = self.started_ns
         self.counters = dict(steps=0, sent=0, send_errors=0, commands=0,
                              commands_out_of_order=0, commands_invalid=0, malformed=0,
-                             driver_sessions=0,
-                             command_lapses=0, schedule_restarts=0)
+                             unauthenticated=0, foreign=0, hellos=0, replayed=0,
+                             driver_sessions=0, releases=0, command_lapses=0,
+                             schedule_restarts=0)
         self._stop = False
 
     def stop(self) -> None:
@@ -145,7 +150,7 @@ class TrussDevice:
         return now
 
     def receive(self) -> None:
-        """Take the datagrams waiting: keep the newest ACTUATOR packet, count the rest.
+        """Take the datagrams waiting: keep the newest command of the driver, count the rest.
 
         At most MAX_DATAGRAMS_PER_RECEIVE are taken per call, so that a flood at any rate
         cannot hold the schedule.
@@ -159,36 +164,44 @@ class TrussDevice:
             except OSError:
                 continue          # an ICMP error of an earlier send; nothing to read
             try:
-                packet = protocol.decode(data)
-                if packet.kind != protocol.ACTUATOR:
+                packet = protocol.decode(data, self.key)
+                if packet.kind == protocol.SENSOR:
                     raise protocol.ProtocolError('a sensor packet sent to the device')
             except protocol.ProtocolError as exc:
-                self.counters['malformed'] += 1
-                if self.counters['malformed'] == 1:
-                    self.log(f'ignored a malformed packet from {sender[0]}:{sender[1]}: {exc} '
-                             f'(counting the rest)')
+                what = ('unauthenticated' if isinstance(exc, protocol.AuthenticationError)
+                        else 'malformed')
+                self.counters[what] += 1
+                if self.counters[what] == 1:
+                    self.log(f'ignored {"an" if what[0] == "u" else "a"} {what} packet from '
+                             f'{sender[0]}:{sender[1]}: {exc} (counting the rest)')
                 continue
-            self._take_command(packet, sender, self._arrival_ns(ancdata))
+            self._take_command(packet, sender[:2], self._arrival_ns(ancdata))
 
     def _take_command(self, packet: protocol.Packet, sender, arrival_ns: int) -> None:
+        verdict = self.link.judge(packet, sender, arrival_ns)
+        if verdict != device_link.TAKE:
+            self.counters[verdict] += 1
+            if verdict == device_link.FOREIGN and self.counters[verdict] == 1:
+                self.log(f'ignored {sender[0]}:{sender[1]}: not the driver (counting the rest)')
+            return
+        if packet.kind == protocol.RELEASE:
+            self.link.take(packet, sender, arrival_ns)
+            self.counters['releases'] += 1
+            self.command_force = 0.0
+            self.log(f'driver {sender[0]}:{sender[1]} released the link')
+            self.status.update(driver=None, counters=dict(self.counters))
+            return
         if abs(packet.payload.force) > self.command_limit:
             self.counters['commands_invalid'] += 1
             if self.counters['commands_invalid'] == 1:
                 self.log(f'ignored a force of {packet.payload.force:g} from {sender[0]}:'
                          f'{sender[1]} (|u| > {self.command_limit:g}; counting the rest)')
             return
-        if packet.session != self.driver_session:
-            self.driver_session = packet.session
-            self.command_sequence = -1
+        if self.link.take(packet, sender, arrival_ns):
             self.counters['driver_sessions'] += 1
             self.log(f'driver {sender[0]}:{sender[1]} (session {packet.session:#010x})')
             self.status.update(driver=f'{sender[0]}:{sender[1]}', driver_session=packet.session,
                                counters=dict(self.counters))
-        elif packet.sequence <= self.command_sequence:
-            self.counters['commands_out_of_order'] += 1
-            return
-        self.peer = sender
-        self.command_sequence = packet.sequence
         self.command_force = packet.payload.force
         self.command_arrival_ns = arrival_ns
         self.counters['commands'] += 1
@@ -219,15 +232,20 @@ class TrussDevice:
                                        self.period_ns,
                                        protocol.FLAG_COMMAND_STALE if self.stale else 0)
         self.counters['steps'] = sim.step_index + 1
-        if self.peer is None:
-            return
-        data = protocol.encode_sensor(self.session, sim.step_index,
-                                      self.next_ns - self.started_ns, sample)
-        try:
-            self.sock.sendto(data, self.peer)
-            self.counters['sent'] += 1
-        except OSError:
-            self.counters['send_errors'] += 1
+        link = self.link
+        targets = [] if link.driver is None else [(link.driver, link.driver_session)]
+        if link.hello is not None:        # keyed: one hello answered per step, the newest
+            targets.append(link.hello)
+            link.hello = None
+        for address, session in targets:
+            data = protocol.encode_sensor(self.session, sim.step_index,
+                                          self.next_ns - self.started_ns, sample, self.key,
+                                          session if self.key is not None else 0)
+            try:
+                self.sock.sendto(data, address)
+                self.counters['sent'] += 1
+            except OSError:
+                self.counters['send_errors'] += 1
 
     def tick(self) -> None:
         """Do the work of the scheduled instant ``next_ns`` = t_k.
@@ -285,7 +303,16 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f'UDP port to listen on (default {DEFAULT_PORT}; 0: any free '
                         'port, printed at start)')
     parser.add_argument('--bind', default='127.0.0.1',
-                        help='address to bind (default 127.0.0.1, loopback only)')
+                        help='address to bind (default 127.0.0.1, loopback only; another '
+                        'needs --key-file or --allow-remote)')
+    parser.add_argument('--key-file', default='', metavar='PATH', help='the key of a keyed '
+                        'link (docs/security.md); the driver reads the same file (key_file)')
+    parser.add_argument('--allow-remote', action='store_true', help='bind a non-loopback '
+                        '--bind without a key (anyone who reaches it commands the truss)')
+    parser.add_argument('--peer', default='', metavar='HOST:PORT', help='the one driver '
+                        'address taken (default: the first to send, until silent)')
+    parser.add_argument('--peer-timeout', type=float, default=2.0, metavar='S', help='wall '
+                        's of silence after which another driver may take it (default 2)')
     parser.add_argument('--params-file', help='ROS parameter file (e.g. config/paper.yaml): '
                         'its /** and truss_plant parameters')
     parser.add_argument('--priority', type=int, default=50, choices=range(0, 100),
@@ -337,13 +364,17 @@ def main(argv=None) -> int:
 
     try:
         config, seconds_per_tau = configure(args)
-        for name in ('command_timeout', 'command_limit'):
+        for name in ('command_timeout', 'command_limit', 'peer_timeout'):
             value = getattr(args, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"--{name.replace('_', '-')} {value!r} must be positive")
+        key = load_key(args.key_file) if args.key_file else None
+        check_bind(args.bind, key is not None, args.allow_remote, '--bind', 'use --allow-remote')
+        peer = device_link.parse_peer(args.peer) if args.peer else None
         status = StatusFile(args.status_file, 'truss_device')
         device = TrussDevice(config, seconds_per_tau, (args.bind, args.port),
-                             args.command_timeout, args.command_limit, log, status)
+                             args.command_timeout, args.command_limit, log, status, key,
+                             args.peer_timeout, peer)
     except (ValueError, ParameterError, OSError) as exc:
         print(f'truss_device: error: {exc}', file=sys.stderr)
         return 2
@@ -355,9 +386,9 @@ def main(argv=None) -> int:
             'priority')
     log(f'listening on {device.address[0]}:{device.address[1]}, session '
         f'{device.session:#010x}, h = {device.sim.h:.6g} tau, period '
-        f'{device.period_ns / 1e6:.6g} ms')
+        f'{device.period_ns / 1e6:.6g} ms, ' + ('keyed (HMAC-SHA256)' if key else 'unkeyed'))
     status.update(address=f'{device.address[0]}:{device.address[1]}', session=device.session,
-                  priority_refused=refused or None)
+                  keyed=key is not None, priority_refused=refused or None)
     try:
         device.run()
     finally:

@@ -19,12 +19,18 @@ The driver's side of the link to ``truss_device`` (or real firmware speaking the
   ``lost``, those arriving after a newer one ``reordered``, those arriving twice
   ``duplicates`` (all three ignored), datagrams that do not decode ``malformed`` and valid
   ones from another address ``foreign`` (ignored).
+* with a key (``key_file``, :mod:`truss_plant.hardware.link_key`) the link is keyed
+  (protocol version 2): a packet the key does not vouch for is ``unauthenticated``, one
+  addressed to another session of the driver, from a device session it left, or from
+  behind the reorder window is ``replayed`` (all ignored). Without a key it binds loopback
+  only, unless ``allow_remote``.
 * :meth:`write` sends one ACTUATOR packet per call (sequence +1, the driver's session).
 * a device restart (a new session, or its sequence going back further than the reorder
   window) is ``device_restarts``; ``device_restart`` chooses what follows: ``fault`` (read
   raises AdapterError; the node's fault path, and configuring again connects to the new
   session) or ``resync`` (the new session's samples are taken from then on).
-* :meth:`close` sends zero force and releases the socket; it can be called more than once.
+* :meth:`close` sends zero force and RELEASE (the device's peer lock is free at once), and
+  releases the socket; it can be called more than once.
 
 ``counters`` is the live dict of these counts (keys fixed from the start), for the node's
 ``/diagnostics``; ``FAULT_COUNTERS`` are those that mean something went wrong.
@@ -35,50 +41,18 @@ import secrets
 import select
 import socket
 import time
-from typing import Optional, Tuple
+from typing import Optional, Set, Tuple
 
 from truss_plant.hardware import protocol
 from truss_plant.hardware.adapter import AdapterError, Measurement, TrussAdapter
-from truss_runtime.params import DOUBLE, STRING, ParamSpec
+from truss_plant.hardware.link_key import KeyFileError, check_bind, load_key
+from truss_plant.hardware.udp_params import DEVICE_RESTART_POLICIES, split_address
 
 REORDER_WINDOW = 64         # sequences behind the newest still told apart (lost/reordered)
 HELLO_INTERVAL = 0.1        # s between zero-force packets while open() waits for the device
-DEVICE_RESTART_POLICIES = ('fault', 'resync')
-FAULT_COUNTERS = ('lost', 'duplicates', 'reordered', 'malformed', 'foreign', 'read_timeouts',
-                  'device_restarts', 'send_errors')
-
-
-def _is_address(text: str) -> bool:
-    host, sep, port = text.rpartition(':')
-    return bool(sep and host and port.isdigit() and 0 <= int(port) <= 65535)
-
-
-UDP_PARAMS = [
-    ParamSpec('device_address', STRING, '127.0.0.1:9870', "UDP adapter: the device's "
-              'host:port (truss_device --port).', check=_is_address,
-              check_text="'host:port'", read_only=True),
-    ParamSpec('device_local_address', STRING, '127.0.0.1:0', 'UDP adapter: host:port the '
-              'driver binds (port 0: any free one); 0.0.0.0 only if the device is on another '
-              'machine.', check=_is_address, check_text="'host:port'", read_only=True),
-    ParamSpec('device_connect_timeout', DOUBLE, 2.0, 'UDP adapter: wall seconds that '
-              'configuring waits for the first sample of the device.', minimum=0.0,
-              exclusive_minimum=True, read_only=True),
-    ParamSpec('device_read_timeout', DOUBLE, 0.05, 'UDP adapter: wall seconds without a new '
-              'sample of the device after which a read fails (the fault path), counted while '
-              'the driver reads: its reads without news must span half of it (a stall of the '
-              'driver itself is not a silent device).', minimum=0.0,
-              exclusive_minimum=True, read_only=True),
-    ParamSpec('device_restart', STRING, 'fault', "UDP adapter: on a device restart (new "
-              "session): 'fault' (the read fails; configure again to connect to it) or "
-              "'resync' (take the new session's samples at once).",
-              choices=DEVICE_RESTART_POLICIES, read_only=True),
-]
-
-
-def split_address(text: str) -> Tuple[str, int]:
-    """'host:port' as (host, port)."""
-    host, _, port = text.rpartition(':')
-    return host.strip('[]'), int(port)
+FAULT_COUNTERS = ('lost', 'duplicates', 'reordered', 'malformed', 'foreign',
+                  'unauthenticated', 'replayed', 'read_timeouts', 'device_restarts',
+                  'send_errors')
 
 
 class UdpTruss(TrussAdapter):
@@ -89,7 +63,8 @@ class UdpTruss(TrussAdapter):
     def __init__(self, step_size: float, period_ns: int,
                  device_address: str = '127.0.0.1:9870',
                  local_address: str = '127.0.0.1:0', connect_timeout: float = 2.0,
-                 read_timeout: float = 0.05, device_restart: str = 'fault'):
+                 read_timeout: float = 0.05, device_restart: str = 'fault',
+                 key: Optional[bytes] = None, allow_remote: bool = False):
         if device_restart not in DEVICE_RESTART_POLICIES:
             raise ValueError(f'device_restart {device_restart!r}: one of '
                              f'{DEVICE_RESTART_POLICIES}')
@@ -101,11 +76,14 @@ class UdpTruss(TrussAdapter):
         self.connect_timeout = connect_timeout
         self.read_timeout = read_timeout
         self.device_restart = device_restart
+        self.key = key
+        self.allow_remote = allow_remote
         self.sock: Optional[socket.socket] = None
         self.session = 0                  # ours, for ACTUATOR packets
         self.sequence = 0
         self.opened_ns = 0
         self.device_session: Optional[int] = None
+        self.retired: Set[int] = set()     # keyed: device sessions left behind
         self.newest: Optional[protocol.Packet] = None   # newest sample received
         self.returned = -1                # sequence of the last sample read() returned
         self._seen = 0                    # bit i: sequence newest - i received
@@ -117,7 +95,8 @@ class UdpTruss(TrussAdapter):
         #                                               row that found nothing new
         self._held: Optional[Measurement] = None
         self.counters = dict(received=0, samples_skipped=0, samples_repeated=0, lost=0,
-                             duplicates=0, reordered=0, malformed=0, foreign=0, read_timeouts=0,
+                             duplicates=0, reordered=0, malformed=0, foreign=0,
+                             unauthenticated=0, replayed=0, read_timeouts=0,
                              device_restarts=0, device_command_lapses=0, sent=0,
                              send_errors=0)
         self.last_malformed = ''
@@ -125,11 +104,18 @@ class UdpTruss(TrussAdapter):
     @classmethod
     def from_params(cls, step_size: float, seconds_per_tau: float,
                     params: dict) -> 'UdpTruss':
-        """From validated ``UDP_PARAMS`` values and the plant's h and seconds_per_tau."""
+        """From validated ``UDP_PARAMS`` values and the plant's h and seconds_per_tau.
+
+        AdapterError if ``key_file`` is given and cannot be used (it names why).
+        """
+        try:
+            key = load_key(params['key_file']) if params['key_file'] else None
+        except KeyFileError as exc:
+            raise AdapterError(f'key_file: {exc}') from None
         return cls(step_size, protocol.wall_period_ns(step_size, seconds_per_tau),
                    params['device_address'], params['device_local_address'],
                    params['device_connect_timeout'], params['device_read_timeout'],
-                   params['device_restart'])
+                   params['device_restart'], key, params['allow_remote'])
 
     @property
     def step_size(self) -> float:
@@ -146,6 +132,11 @@ class UdpTruss(TrussAdapter):
         if self.sock is not None:
             return
         try:
+            check_bind(self.local[0], self.key is not None, self.allow_remote,
+                       'device_local_address', 'set allow_remote')
+        except ValueError as exc:
+            raise AdapterError(str(exc)) from None
+        try:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         except OSError as exc:
             raise AdapterError(f'cannot create a UDP socket: {exc}') from None
@@ -161,6 +152,7 @@ class UdpTruss(TrussAdapter):
         self.sequence = 0
         self.opened_ns = time.monotonic_ns()
         self.device_session = None
+        self.retired = set()
         self.newest = None
         self.returned = -1
         self._seen = 0
@@ -191,6 +183,8 @@ class UdpTruss(TrussAdapter):
                 next_hello = now + HELLO_INTERVAL
             self._wait(min(deadline, next_hello) - now)
             self._receive()
+        if self.key is not None:
+            self.write(0.0)       # addressed to the device's session: it takes this driver
         sample = self.newest.payload
         if not (math.isclose(sample.step_size, self._step_size, rel_tol=1e-12)
                 and sample.period_ns == self.period_ns):
@@ -211,7 +205,9 @@ class UdpTruss(TrussAdapter):
             return
         try:
             self.write(0.0)
-        except AdapterError:
+            self._send(protocol.encode_release, self.session, self.sequence,
+                       time.monotonic_ns() - self.opened_ns, self.key, self._peer_session())
+        except (AdapterError, protocol.ProtocolError):
             pass
         self._release()
 
@@ -235,28 +231,38 @@ class UdpTruss(TrussAdapter):
             except OSError:
                 continue            # an ICMP error of an earlier send (device port closed)
             try:
-                packet = protocol.decode(data)
+                packet = protocol.decode(data, self.key)
+            except protocol.AuthenticationError:
+                c['unauthenticated'] += 1
+                continue
             except protocol.ProtocolError as exc:
                 c['malformed'] += 1
                 self.last_malformed = f'{sender[0]}:{sender[1]}: {exc}'
                 continue
             if packet.kind != protocol.SENSOR or sender[:2] != self.device:
                 c['foreign'] += 1
-                continue
-            self._take(packet)
+            elif self.key is not None and (packet.peer_session != self.session
+                                           or packet.session in self.retired):
+                c['replayed'] += 1
+            else:
+                self._take(packet)
 
     def _take(self, packet: protocol.Packet) -> None:
         c = self.counters
-        c['received'] += 1
         if self.device_session is None:
+            c['received'] += 1
             self._start_session(packet)
             return
+        newest = self.newest.sequence
+        if packet.session == self.device_session and newest - packet.sequence >= \
+                REORDER_WINDOW and self.key is not None:
+            c['replayed'] += 1             # a keyed device's sequence never goes back
+            return
+        c['received'] += 1
         if packet.session != self.device_session:
             self._restart(f'session {self.device_session:#010x} -> {packet.session:#010x}',
                           packet)
-            return
-        newest = self.newest.sequence
-        if packet.sequence > newest:
+        elif packet.sequence > newest:
             gap = packet.sequence - newest
             self._seen = ((self._seen << gap) | 1) & ((1 << REORDER_WINDOW) - 1)
             if not self._priming:
@@ -291,6 +297,8 @@ class UdpTruss(TrussAdapter):
     def _restart(self, what: str, packet: protocol.Packet) -> None:
         self.counters['device_restarts'] += 1
         if self.device_restart == 'resync':
+            if self.key is not None:
+                self.retired.add(self.device_session)
             self._start_session(packet)
         elif self._fault is None:
             self._fault = (f'the device at {self.device_address} restarted ({what}); '
@@ -337,10 +345,21 @@ class UdpTruss(TrussAdapter):
         if self.sock is None:
             raise AdapterError('write: the UDP adapter is not open')
         try:
-            data = protocol.encode_actuator(self.session, self.sequence,
-                                            time.monotonic_ns() - self.opened_ns, force)
+            self._send(protocol.encode_actuator, self.session, self.sequence,
+                       time.monotonic_ns() - self.opened_ns, force, self.key,
+                       self._peer_session())
         except protocol.ProtocolError as exc:
             raise AdapterError(f'write: {exc}') from None
+
+    def _peer_session(self) -> int:
+        """Return the device session a keyed packet is for (0: before the first sample)."""
+        if self.key is None or self.device_session is None:
+            return 0
+        return self.device_session
+
+    def _send(self, encode, *fields) -> None:
+        """Send the packet ``encode(*fields)``; count it, next sequence; AdapterError."""
+        data = encode(*fields)
         try:
             self.sock.sendto(data, self.device)
         except OSError as exc:

@@ -35,6 +35,10 @@ def test_parameters_come_from_the_file_then_the_options():
     (['--command-timeout', '0'], '--command-timeout 0.0 must be positive'),
     (['--command-limit', 'inf'], '--command-limit inf must be positive'),
     (['--plant-rate-factor', 'nan'], "parameter 'plant_rate_factor' = nan is invalid"),
+    (['--peer-timeout', '0'], '--peer-timeout 0.0 must be positive'),
+    (['--peer', 'driver'], "--peer 'driver' is not 'host:port'"),
+    (['--key-file', '/nonexistent.key'], 'key file /nonexistent.key: cannot read it'),
+    (['--bind', '0.0.0.0'], '--bind 0.0.0.0 is not a loopback address and the link has no key'),
 ])
 def test_bad_options_exit_2_naming_the_problem(capsys, args, message):
     assert main(args + ['--port', '0']) == 2

@@ -159,3 +159,77 @@ def test_the_emulator_counts_and_ignores_a_flood_of_malformed_datagrams(truss_de
     assert proc.returncode == 0, out
     final = status()
     assert final['final'] and final['counters']['malformed'] == sent, (final, out)
+
+
+def test_the_emulator_serves_one_driver_and_is_free_at_once_when_it_closes(truss_device):
+    """The peer lock on the emulator; the observed fault was a stranger's push on the truss.
+
+    A stranger's well-formed commands (force 7.25, a session of its own, a valid CRC), sent
+    while the driver owns the link, never reach the truss and get no sample back; the
+    driver's close() releases the device, so a new driver (another port) connects at once,
+    well before the 2 s peer timeout.
+    """
+    proc, address, status = truss_device()
+    host, port = address.split(':')
+    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=0.5)
+    adapter.open()
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(('127.0.0.1', 0))
+    stranger.setblocking(False)
+    forces = []
+    for k in range(200):
+        stranger.sendto(protocol.encode_actuator(99, k, 0, 7.25), (host, int(port)))
+        adapter.write(0.1)
+        forces.append(adapter.read().force)
+        time.sleep(0.001)
+    assert 7.25 not in forces and forces[-1] == 0.1
+    with pytest.raises(BlockingIOError):
+        stranger.recv(2048)
+    stranger.close()
+    adapter.close()
+    second = UdpTruss(H, PERIOD_NS, address, read_timeout=0.5, connect_timeout=0.5)
+    second.open()
+    second.close()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(10) == 0
+    final = status()['counters']
+    assert (final['foreign'], final['releases'], final['driver_sessions']) == (200, 2, 2), final
+
+
+def test_a_keyed_link_resyncs_to_a_restarted_device_and_refuses_an_unkeyed_driver(
+        truss_device, tmp_path):
+    """A restarted keyed device answers the driver's packets for its old session as hellos.
+
+    So a driver with ``device_restart`` resync goes on with the new session; a driver
+    without the key gets no sample (the device counts its packets unauthenticated).
+    """
+    key = bytes(range(32))
+    key_file = tmp_path / 'truss.key'
+    key_file.write_text(key.hex())
+    os.chmod(key_file, 0o600)
+    proc, address, status = truss_device('--key-file', str(key_file))
+    adapter = UdpTruss(H, PERIOD_NS, address, read_timeout=5.0, device_restart='resync',
+                       key=key)
+    adapter.open()
+    assert status()['keyed'] and adapter.device_session == status()['session']
+
+    def drive(force, until, what):
+        deadline = time.monotonic() + 3.0
+        while not until(adapter.read()):
+            adapter.write(force)
+            time.sleep(0.001)
+            assert time.monotonic() < deadline, what
+    drive(0.1, lambda m: m.force == 0.1, 'the keyed device did not apply the command')
+    proc.kill()
+    proc.wait(10)
+    proc, _, status = truss_device('--key-file', str(key_file), '--port', address.split(':')[1])
+    drive(0.2, lambda m: m.force == 0.2, 'the driver did not go on with the restarted device')
+    assert adapter.device_session == status()['session']
+    assert adapter.counters['device_restarts'] == 1
+    with pytest.raises(AdapterError, match='no sample from the device'):
+        UdpTruss(H, PERIOD_NS, address, connect_timeout=0.3).open()
+    adapter.close()
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(10) == 0
+    final = status()['counters']
+    assert final['unauthenticated'] >= 3 and final['hellos'] >= 1, final

@@ -33,21 +33,22 @@ def load_key(path: str) -> bytes:
         one line of hex digits, or the key is shorter than ``MIN_KEY_BYTES`` bytes.
     """
     try:
-        fd = os.open(path, os.O_RDONLY)
+        with open(path, 'rb') as f:
+            mode = os.fstat(f.fileno()).st_mode
+            if mode & 0o077:
+                raise KeyFileError(f'key file {path} is open to group or others (mode '
+                                   f'{stat.S_IMODE(mode):04o}): chmod 600 {path}')
+            text = f.read(4096)
+    except IsADirectoryError:
+        raise KeyFileError(f'key file {path} is not a regular file') from None
     except OSError as exc:
         raise KeyFileError(f'key file {path}: cannot read it: {exc.strerror}') from None
-    with os.fdopen(fd, 'rb') as f:
-        mode = os.fstat(f.fileno()).st_mode
-        if not stat.S_ISREG(mode):
-            raise KeyFileError(f'key file {path} is not a regular file')
-        if mode & 0o077:
-            raise KeyFileError(
-                f'key file {path} is open to group or others (mode {stat.S_IMODE(mode):04o}): '
-                f'chmod 600 {path}')
-        text = f.read(4096)
     try:
-        key = bytes.fromhex(text.decode('ascii').strip())
-    except (UnicodeDecodeError, ValueError):
+        digits = text.decode('ascii').strip()
+        if any(c.isspace() for c in digits):
+            raise ValueError(digits)
+        key = bytes.fromhex(digits)
+    except ValueError:               # UnicodeDecodeError too
         raise KeyFileError(f'key file {path} does not hold a key as hex digits on one line '
                            '(e.g. from: openssl rand -hex 32)') from None
     if len(key) < MIN_KEY_BYTES:

@@ -2,7 +2,8 @@
 
 UDP on loopback, ephemeral ports; faults of the device and of the link, the driver's fault
 path when its device dies (/diagnostics ERROR, on_error, configure again).
-run_experiment's report of such a run is in test_udp_runs.py.
+run_experiment's report of such a run is in test_udp_runs.py, a flood of the link and a
+stranger at the actuator in test_udp_flood.py.
 """
 
 import itertools
@@ -10,7 +11,6 @@ import math
 import signal
 import socket
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -94,27 +94,6 @@ class Probe:
         error = max(abs(x - X_DESIRED) for x in last)
         assert error < tolerance, f'max |x - x_d| = {error:.4g} over the last period'
         assert all(math.isfinite(s.x) and math.isfinite(s.x_dot) for s in states)
-
-
-# wrong magic, short, empty, huge, zeros after the magic, random: a few thousand a second
-FLOOD = """
-import os, socket, sys, time
-duration, targets = float(sys.argv[1]), [(sys.argv[2], int(sys.argv[3])),
-                                         (sys.argv[4], int(sys.argv[5]))]
-junk = [b'XXXX' + bytes(69), b'TRUS', b'', b'\\xff' * 65000, b'TRUS' + bytes(69),
-        os.urandom(73), os.urandom(40)]
-flood, sent, end = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), 0, time.monotonic() + duration
-while time.monotonic() < end:
-    for data in junk:
-        for target in targets:
-            try:
-                flood.sendto(data, target)
-                sent += 1
-            except OSError:
-                pass
-    time.sleep(0.002)
-print(sent)
-"""
 
 
 def _assert_increasing(states):
@@ -295,41 +274,3 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     assert device.status()['command_stale'] is False, device.status()
     assert driver.status()['fault'] is None
     probe.converged(since)
-
-
-def test_a_flood_of_malformed_packets_is_ignored_by_driver_and_device(ros_node, udp_loop):
-    """Check that a flood of malformed packets is ignored by the driver and the device.
-
-    Wrong magic, short, huge, random and corrupted datagrams at the driver's port and at
-    the device's, a few thousand per second for 2 s while the fuzzy controller holds x_d:
-    nothing crashes, no read of the driver fails, the loop stays at x_d, the device counts.
-    """
-    probe = Probe(ros_node)
-    device, driver = udp_loop()
-    probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
-    driver_port = device.driver().rsplit(':', 1)
-    flood_start = len(probe.states)
-    # from a process of its own: the probe must keep up with the states (a reader left behind
-    # makes the driver's realtime publisher drop states for every reader, the controller too)
-    flooding = subprocess.Popen([sys.executable, '-c', FLOOD, '2.0', *driver_port,
-                                 *device.address.rsplit(':', 1)],
-                                stdout=subprocess.PIPE, text=True)
-    spin_until(ros_node, lambda: flooding.poll() is not None, 20.0)
-    assert flooding.wait(10) == 0
-    sent = int(flooding.stdout.read())
-    since = len(probe.states)
-    target = probe.states[-1].tau + 10.0
-    probe.spin_until(lambda: probe.tau_after(since, target), 30.0,
-                     'the driver did not go on after the flood')
-    during = probe.states[flood_start:since]
-    assert len(during) > 500, f'{len(during)} states in 2 s of flood'
-    _assert_increasing(probe.states[flood_start:])
-    assert np.max(np.abs(np.array([s.x for s in during]) - X_DESIRED)) < 0.01
-    probe.converged(flood_start)
-    # no read of the driver timed out: a new sample came at least every READ_TIMEOUT
-    assert driver.status()['fault'] is None and driver.poll() is None
-    assert driver.stop() == 0               # the driver first: a device gone is its fault
-    assert device.proc.stop() == 0
-    final = device.status()
-    assert final['final'] and 0 < final['counters']['malformed'] <= sent // 2, final
-    assert 'ignored a malformed packet from 127.0.0.1' in device.log()     # for people

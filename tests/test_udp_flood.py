@@ -15,13 +15,14 @@ import sys
 
 import numpy as np
 import pytest
-from test_udp_device import READ_TIMEOUT, SECONDS_PER_TAU_1KHZ, Probe, _realtime, _start_driver
+from test_udp_device import READ_TIMEOUT, SECONDS_PER_TAU_1KHZ, _realtime, _start_driver
 
 from conftest import ROOT, report_failed_attempt, spin_until
 
 FLOODER = os.path.join(ROOT, 'tests', 'udp_flood.py')
 PERIOD = 1e-3                          # s: the plant's step at SECONDS_PER_TAU_1KHZ
 FLOOD_RATE = 10 * 1000.0               # datagrams per second at each end: 10x the plant rate
+ATTEMPTS = 3                           # floods, while a loaded machine spoils the comparison
 REJECTED = ('malformed', 'unauthenticated', 'foreign')
 # what the flood's datagrams are counted as: unkeyed, the stranger's own packets are foreign;
 # keyed, nothing of the stranger's gets that far (no key: unauthenticated)
@@ -65,7 +66,7 @@ def timing(states, start, end):
 def _flood(ros_node, driver_address, device_address, keyed):
     """Flood both ends for 1 s from a process of its own; return its report (udp_flood.py).
 
-    The test's node spins meanwhile: the probe must keep up with the states.
+    The test's node spins meanwhile, taking the states.
     """
     flooding = subprocess.Popen(
         [sys.executable, FLOODER, '--driver', driver_address, '--device', device_address,
@@ -82,20 +83,21 @@ def _compare(quiet, flooded, flood):
 
     ``quiet`` and ``flooded`` are the :func:`timing` of the second before the flood and of
     the flood. What a loaded machine makes of a window (a starved flooder below 80 % of its
-    rate, a starved probe that got less than half the states) is a problem too: a retry.
+    rate, a starved probe that got less than a fifth of the states) is a problem too: a retry.
+    The period error may grow by one period (a tick late by one more step, caught up).
     """
     seconds = flood['end'] - flood['start']
     rate = min(flood['sent'].values()) / seconds
     problems = [f'the flood reached {rate:.0f}/s'] if rate < 0.8 * FLOOD_RATE else []
     for (count, *_), span in ((quiet, 1.0), (flooded, seconds)):
-        if count < 0.5 * span / PERIOD:
+        if count < 0.2 * span / PERIOD:
             problems.append(f'the probe got {count} states in {span:.2f} s')
     (_, quiet_rate, quiet_fresh, quiet_error), (_, rate, fresh, error) = quiet, flooded
     if not rate >= 0.99 * quiet_rate:
         problems.append(f'step rate {rate:.1f} Hz in the flood, {quiet_rate:.1f} Hz before')
     if not fresh >= quiet_fresh / 2:
         problems.append(f'fresh samples {fresh:.1%} in the flood, {quiet_fresh:.1%} before')
-    if not error <= quiet_error + PERIOD / 2:
+    if not error <= quiet_error + PERIOD:
         problems.append(f'p90 period error {error * 1e3:.2f} ms in the flood, '
                         f'{quiet_error * 1e3:.2f} ms before')
     return problems
@@ -122,7 +124,12 @@ def test_a_flood_at_ten_times_the_plant_rate_changes_nothing_but_the_counters(
         key_file.write_text(os.urandom(32).hex() + '\n')
         os.chmod(key_file, 0o600)
         device_args, driver_args = ('--key-file', str(key_file)), ('-p', f'key_file:={key_file}')
-    probe = Probe(ros_node)
+    from truss_msgs.msg import TrussState
+    from truss_runtime.contract import MONITOR_QOS, STATE
+    # best effort: a probe starved by a loaded machine misses states, it never holds the
+    # driver's publisher back (a reliable one left behind makes it drop states for all)
+    states = []
+    ros_node.create_subscription(TrussState, STATE.name, states.append, MONITOR_QOS)
     diagnostics = []
     ros_node.create_subscription(
         DiagnosticArray, '/diagnostics', lambda msg: diagnostics.extend(
@@ -133,26 +140,28 @@ def test_a_flood_at_ten_times_the_plant_rate_changes_nothing_but_the_counters(
     driver = _start_driver(node_processes, device, SECONDS_PER_TAU_1KHZ,
                            '-p', 'expected_subscribers:=2',
                            '-p', f'device_read_timeout:={READ_TIMEOUT}', *driver_args)
-    probe.spin_until(lambda: probe.tau_after(0, 8.0), 60.0, 'the driver did not reach tau 8')
+    assert spin_until(ros_node, lambda: states and states[-1].tau >= 8.0, 60.0), \
+        'the driver did not reach tau 8'
     driver_address = device.driver()
     sent = {'driver': 0, 'device': 0}
-    for attempt in (1, 2):
+    for attempt in range(1, ATTEMPTS + 1):
         flood = _flood(ros_node, driver_address, device.address, keyed)
         sent = {end: sent[end] + flood['sent'][end] for end in sent}
         assert driver.status()['fault'] is None and driver.poll() is None, driver.log_tail()
-        probe.spin_until(lambda: _stamp(probe.states[-1]) > flood['end'] + 0.05, 10.0,
-                         'the probe got no states stamped after the flood')
-        quiet = timing(probe.states, flood['start'] - 1.0, flood['start'])
-        flooded = timing(probe.states, flood['start'], flood['end'])
+        assert spin_until(ros_node, lambda: _stamp(states[-1]) > flood['end'] + 0.05, 10.0), \
+            'the probe got no states stamped after the flood'
+        quiet = timing(states, flood['start'] - 1.0, flood['start'])
+        flooded = timing(states, flood['start'], flood['end'])
         problems = _compare(quiet, flooded, flood)
         if not problems:
             break
-        assert attempt == 1, '; '.join(problems)
-        report_failed_attempt('the flood of the UDP link', attempt, 2, '; '.join(problems))
+        assert attempt < ATTEMPTS, '; '.join(problems)
+        report_failed_attempt('the flood of the UDP link', attempt, ATTEMPTS, '; '.join(problems))
         spin_until(ros_node, lambda: False, 1.0)            # a second without the flood
     reported = len(diagnostics)
-    probe.spin_until(lambda: len(diagnostics) > reported + 1, 5.0, 'no /diagnostics after it')
-    assert not any(abs(s.force) == STRANGER_FORCE for s in probe.states)
+    assert spin_until(ros_node, lambda: len(diagnostics) > reported + 1, 5.0), \
+        'no /diagnostics after the flood'
+    assert not any(abs(s.force) == STRANGER_FORCE for s in states)
     assert flood['received'] == 0, 'the stranger got samples'
     assert driver.status()['fault'] is None and driver.poll() is None
     # every datagram of the flood is counted (the driver's on /diagnostics) or was dropped

@@ -1,17 +1,18 @@
-"""A stranger on the host flooding both ends of a UDP link, for tests/test_udp_flood.py.
+"""A stranger on the host flooding one end of a UDP link, for tests/test_udp_flood.py.
 
-    python tests/udp_flood.py --driver HOST:PORT --device HOST:PORT --rate HZ --duration S
+    python tests/udp_flood.py --to driver|device --address HOST:PORT --rate HZ --duration S
                               [--keyed]
 
-It sends ``--rate`` datagrams per second to each end for ``--duration`` seconds, on an
-absolute schedule (a burst every millisecond, catching up if it fell behind), cycling
-through what each end must reject: random bytes, truncated packets, a wrong magic, a wrong
-version, well-formed packets of its own (a session of its own, a valid CRC: the driver gets
-sensor packets, the device actuator packets of force ``STRANGER_FORCE``, a RELEASE and a
-sensor packet in the wrong direction) and, with ``--keyed``, version 2 packets under
-another key. It listens on its socket meanwhile. At the end it prints one JSON line:
-``start`` and ``end`` (wall time, ``time.time()``: the first and the last burst), ``sent``
-per end and ``received`` (datagrams that came back to it).
+It sends ``--rate`` datagrams per second to the end at ``--address`` for ``--duration``
+seconds, on an absolute schedule (a burst every millisecond, catching up if it fell
+behind), cycling through what that end must reject: random bytes, truncated packets, a
+wrong magic, a wrong version, well-formed packets of its own (a session of its own, a valid
+CRC: the driver gets sensor packets, the device actuator packets of force
+``STRANGER_FORCE``, a RELEASE and a sensor packet in the wrong direction) and, with
+``--keyed``, version 2 packets under another key. It listens on its socket meanwhile. At
+the end it prints one JSON line: ``start`` and ``end`` (wall time, ``time.time()``: the
+first and the last burst), ``sent`` and ``received`` (datagrams that came back to it).
+One process per end: on a loaded machine each gets its own share of the CPU.
 """
 
 import argparse
@@ -56,8 +57,8 @@ def junk(kind, keyed):
 
 def main():
     parser = argparse.ArgumentParser()
-    parser.add_argument('--driver', type=_address, required=True)
-    parser.add_argument('--device', type=_address, required=True)
+    parser.add_argument('--to', choices=('driver', 'device'), required=True)
+    parser.add_argument('--address', type=_address, required=True)
     parser.add_argument('--rate', type=float, required=True)
     parser.add_argument('--duration', type=float, required=True)
     parser.add_argument('--keyed', action='store_true')
@@ -65,40 +66,37 @@ def main():
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', 0))
     sock.setblocking(False)
-    targets = {'driver': (args.driver, protocol.SENSOR), 'device': (args.device,
-                                                                      protocol.ACTUATOR)}
-    sent = dict.fromkeys(targets, 0)
-    rounds = {name: junk(kind, args.keyed) for name, (_, kind) in targets.items()}
-    received = 0
+    datagrams = junk(protocol.SENSOR if args.to == 'driver' else protocol.ACTUATOR,
+                     args.keyed)
+    send, address, sent, received = sock.sendto, args.address, 0, 0
+    total = int(args.rate * args.duration)
     start = time.monotonic()
     start_wall = time.time()
-    total = int(args.rate * args.duration)
-    while min(sent.values()) < total:
+    while sent < total:
         due = min(int((time.monotonic() - start) * args.rate) + 1, total)
-        for name, (address, _) in targets.items():
-            datagrams = rounds[name]
-            while sent[name] < due:
-                try:
-                    sock.sendto(datagrams[sent[name] % len(datagrams)], address)
-                except OSError:
-                    pass
-                sent[name] += 1
-        while True:
+        while sent < due:
             try:
-                sock.recv(2048)
-                received += 1
-            except (BlockingIOError, ConnectionRefusedError):
-                break
+                send(datagrams[sent % len(datagrams)], address)
+            except OSError:
+                pass
+            sent += 1
         end_wall = time.time()
+        received += _drain(sock)
         time.sleep(0.001)
-    time.sleep(0.2)                     # what the ends might still answer
+    time.sleep(0.2)                     # what the end might still answer
+    received += _drain(sock)
+    print(json.dumps(dict(start=start_wall, end=end_wall, sent=sent, received=received)))
+
+
+def _drain(sock):
+    """Return the number of datagrams waiting at ``sock``, taking them."""
+    count = 0
     while True:
         try:
             sock.recv(2048)
-            received += 1
+            count += 1
         except (BlockingIOError, ConnectionRefusedError):
-            break
-    print(json.dumps(dict(start=start_wall, end=end_wall, sent=sent, received=received)))
+            return count
 
 
 if __name__ == '__main__':

@@ -17,7 +17,12 @@ import pytest
 from conftest import PAPER_YAML, ROOT, run_experiment
 from fuzzy_fl_controller.core.closed_loop import simulate
 from truss_bringup import experiment as ex
-from truss_bringup.tools.run_experiment import command, parser, split_ros_arguments
+from truss_bringup.tools.run_experiment import (
+    command,
+    live_access,
+    parser,
+    split_ros_arguments,
+)
 from truss_runtime import param_files
 from truss_studies.scenario import configs_from_tree, load_scenario
 
@@ -72,9 +77,28 @@ def test_a_live_run_adds_the_bridge_and_a_reader_of_each_topic(tmp_path):
     bridge = run.process('live_bridge')
     assert bridge.parameters['port'] == 0
     assert bridge.parameters['parameter_nodes'] == ['/fuzzy_fl_controller']
+    assert {k: bridge.parameters[k] for k in ex.LIVE_ACCESS} == {
+        'address': '127.0.0.1', 'allow_remote': False, 'allow_parameter_writes': False}
     assert run.tree['truss_plant']['expected_subscribers'] == 3
     assert run.tree['fuzzy_fl_controller']['expected_subscribers'] == 3
     assert run.tree['/**']['time_mode'] == 'realtime'
+
+
+def test_the_live_views_access_is_given_to_the_bridge_and_checked_as_it_checks_it(tmp_path):
+    run = ex.describe(str(tmp_path), PAPER_YAML, (), 'lockstep', 1, live_port=0,
+                      live_access={'address': '0.0.0.0', 'allow_remote': True,
+                                   'allow_parameter_writes': True})
+    assert {k: run.process('live_bridge').parameters[k] for k in ex.LIVE_ACCESS} == {
+        'address': '0.0.0.0', 'allow_remote': True, 'allow_parameter_writes': True}
+    for access, message in (({'address': '0.0.0.0'}, "'0.0.0.0' is not a loopback address"),
+                            ({'allow_remote': 'yes'}, "parameter 'allow_remote' = 'yes'"),
+                            ({'port': 1}, 'live view option port: expected one of address')):
+        with pytest.raises(ValueError, match=message):
+            ex.describe(str(tmp_path), PAPER_YAML, (), 'lockstep', 1, live_port=0,
+                        live_access=access)
+    with pytest.raises(ValueError, match='allow_parameter_writes need a live view'):
+        ex.describe(str(tmp_path), PAPER_YAML, (), 'lockstep', 1,
+                    live_access={'allow_parameter_writes': True})
 
 
 def test_a_namespaced_run_has_every_node_there_and_a_file_that_matches_them(tmp_path):
@@ -194,7 +218,8 @@ def test_exit_reasons_name_the_process_and_its_fault(tmp_path):
 def test_the_launch_arguments_describe_the_same_run(tmp_path):
     defaults = {name: default for name, default, _ in ex.launch_arguments()}
     assert set(defaults) == {'params_file', 'time_mode', 'periods', 'output', 'plant',
-                             'autostart', 'namespace', 'live'}
+                             'autostart', 'namespace', 'live', 'live_address', 'allow_remote',
+                             'allow_parameter_writes'}
     assert os.path.basename(defaults['params_file']) == 'paper.yaml'
     run = ex.describe_launch(defaults)
     assert _layout(run) == NODES and run.namespace == '/'
@@ -202,16 +227,19 @@ def test_the_launch_arguments_describe_the_same_run(tmp_path):
     assert (run.steps, run.process('mcap_recorder').parameters['last_step']) == (0, -1)
     assert run.tree['truss_plant']['shutdown_when_done'] is False      # periods:=0: no end
     args = dict(defaults, output=str(tmp_path / 'x.mcap'), periods='2', namespace='rig_a',
-                autostart='false', live='8765', time_mode='realtime')
+                autostart='false', live='8765', time_mode='realtime',
+                allow_parameter_writes='true')
     launched = ex.describe_launch(args)
     direct = ex.describe(str(tmp_path), defaults['params_file'], (), 'realtime', 2.0,
                          live_port=8765, namespace='/rig_a', autostart=False,
-                         recording='x.mcap')
+                         recording='x.mcap', live_access={'allow_parameter_writes': True})
     assert launched.processes == direct.processes
     assert launched.parameters_yaml == direct.parameters_yaml
     assert launched.tree['truss_plant']['autostart'] is False
     with pytest.raises(ValueError, match='autostart:=maybe'):
         ex.describe_launch(dict(defaults, autostart='maybe'))
+    with pytest.raises(ValueError, match="allow_remote: the live view's options need live"):
+        ex.describe_launch(dict(defaults, allow_remote='true'))
 
 
 # ------------------------------------------------------------------------ the launch file
@@ -300,6 +328,11 @@ def test_the_command_line_of_a_run_parses_back_to_its_options():
     defaults = parser().parse_args(command('/tmp/x', 1))
     assert (defaults.mode, defaults.plant, defaults.live, defaults.namespace,
             defaults.progress) == ('lockstep', 'plant_node', None, '/', True)
+    assert live_access(defaults) == {}
+    access = {'address': '0.0.0.0', 'allow_remote': True, 'allow_parameter_writes': True}
+    opened = parser().parse_args(command('/tmp/x', 1, live=0, live_address='0.0.0.0',
+                                         allow_remote=True, allow_parameter_writes=True))
+    assert live_access(opened) == access
 
 
 def test_the_namespace_is_taken_as_a_ros_argument_and_nothing_else():

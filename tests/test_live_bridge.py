@@ -64,11 +64,15 @@ def live_address(bridge) -> str:
 
 @pytest.fixture
 def live_loop(node_processes):
-    """Realtime plant and controller of the paper case, and a live_bridge on a free port."""
+    """Realtime plant and controller of the paper case, and a live_bridge on a free port.
+
+    The bridge lets its clients set parameters (allow_parameter_writes).
+    """
     # parameter_timeout 10 s: on a loaded machine the bridge may discover the controller's
     # parameter services later than 2 s (the default) after the controller offers them
     bridge = node_processes('truss_live', 'live_bridge', '-p', 'port:=0',
-                            '-p', 'parameter_timeout:=10.0')
+                            '-p', 'parameter_timeout:=10.0',
+                            '-p', 'allow_parameter_writes:=true')
     url = live_address(bridge)
     controller = node_processes('fuzzy_fl_controller', 'controller_node', *REALTIME)
     node_processes('truss_plant', 'plant_node', *REALTIME)
@@ -264,8 +268,10 @@ def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
     statuses = {s['name']: s for m in result['messages'] for s in m['status']}
     assert {'/truss_plant', '/fuzzy_fl_controller', '/live_bridge'} <= set(statuses)
     bridge = {kv['key']: kv['value'] for kv in statuses['/live_bridge']['values']}
-    assert {'relayed', 'lost_before_bridge', 'client_backlog', 'clients_subscribed'} <= \
-        set(bridge)
+    assert {'relayed', 'lost_before_bridge', 'client_backlog', 'clients_subscribed',
+            'client_messages_refused', 'client_messages_ignored', 'client_protocol_errors',
+            'handshakes_refused', 'client_outbox_full_reports',
+            'client_outbox_drops_happened'} <= set(bridge)
     assert int(bridge['relayed']) > 0 and bridge['client_backlog'] == '1024'
 
 

@@ -4,7 +4,9 @@
         params_file:=/path/to/paper.yaml time_mode:=lockstep periods:=40 output:=run.mcap \
         plant:=plant_node     # or driver_node (the driver template, simulated hardware)
         namespace:=rig_a      # every node of the run in /rig_a
-        live:=8765            # also the live bridge for Foxglove
+        live:=8765            # also the live bridge for Foxglove, on 127.0.0.1
+        allow_parameter_writes:=true    # its clients may set the controller's parameters
+        live_address:=0.0.0.0 allow_remote:=true    # other hosts may connect (security.md)
 
 The processes, their parameters and namespace are those of one description,
 :func:`truss_bringup.experiment.describe` (here through ``describe_launch``, from the launch

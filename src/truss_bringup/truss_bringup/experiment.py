@@ -19,6 +19,7 @@ import re
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from truss_live.access import ACCESS_PARAMS, check_bind
 from truss_plant.core.model import PlantConfig, decimation
 from truss_plant.parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
 from truss_runtime import param_files
@@ -32,6 +33,8 @@ PLANT_EXECUTABLES = {'plant_node': PLANT_NODE_PARAMS,   # executable: parameters
                      'driver_node': DRIVER_NODE_PARAMS}
 TIME_MODES = ('lockstep', 'realtime')
 DEFAULT_LIVE_PORT = 8765
+# the live bridge's parameters of who may reach it and write (docs/security.md), a run's options
+LIVE_ACCESS = tuple(spec.name for spec in ACCESS_PARAMS)
 PARAMETERS_FILE = 'parameters.yaml'
 _NAMESPACE_TOKEN = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
 
@@ -188,7 +191,8 @@ def build_parameter_tree(params_file: Optional[str], overrides: Sequence[str], m
 def describe(out: str, params_file: Optional[str] = None, overrides: Sequence[str] = (),
              time_mode: str = 'lockstep', periods: float = 0.0, plant: str = 'plant_node',
              live_port: Optional[int] = None, namespace: str = '/', autostart: bool = True,
-             recording: str = 'run.mcap') -> Experiment:
+             recording: str = 'run.mcap',
+             live_access: Optional[Mapping[str, Any]] = None) -> Experiment:
     """Describe a closed-loop run into directory ``out``, every parameter validated.
 
     Parameters
@@ -211,6 +215,9 @@ def describe(out: str, params_file: Optional[str] = None, overrides: Sequence[st
         Plant and controller configure and activate themselves at start.
     recording : str
         The MCAP file, relative to ``out`` (or absolute).
+    live_access : mapping, optional
+        Values of the live bridge's :data:`LIVE_ACCESS` parameters (the others keep their
+        defaults: 127.0.0.1, no remote access, no parameter writes); needs ``live_port``.
 
     Returns
     -------
@@ -225,6 +232,10 @@ def describe(out: str, params_file: Optional[str] = None, overrides: Sequence[st
     if periods < 0:
         raise ValueError(f'periods = {periods!r}: expected >= 0')
     ns = normalize_namespace(namespace)
+    if live_access and live_port is None:
+        raise ValueError(f"the live view's {', '.join(sorted(live_access))} need a live view "
+                         '(--live)')
+    access = live_access_parameters(live_access or {})
     tree = build_parameter_tree(params_file, overrides, time_mode, periods,
                                 live_port is not None, autostart)
     plant_config, controller = configs_from_tree(tree, PLANT_EXECUTABLES[plant])
@@ -252,7 +263,7 @@ def describe(out: str, params_file: Optional[str] = None, overrides: Sequence[st
     live = []
     if live_port is not None:
         live = [Process(LIVE_NODE, 'truss_live', 'live_bridge', ns, False,
-                        parameters={'port': int(live_port),
+                        parameters={'port': int(live_port), **access,
                                     'parameter_nodes': [nodes[0].fully_qualified_name],
                                     'status_file': status(LIVE_NODE)},
                         status_file=status(LIVE_NODE))]
@@ -260,6 +271,24 @@ def describe(out: str, params_file: Optional[str] = None, overrides: Sequence[st
                       param_files.to_parameter_yaml(param_files.in_namespace(tree, ns)),
                       recording_path, tuple(live + [recorder] + nodes), plant_config,
                       controller, steps, commands)
+
+
+def live_access_parameters(values: Mapping[str, Any]) -> Dict[str, Any]:
+    """Return every :data:`LIVE_ACCESS` parameter of the live bridge: ``values`` or default.
+
+    Each value is checked as the bridge checks it (its ``ParamSpec``, then the bind rule of
+    :func:`truss_live.access.check_bind`), so a run the bridge would refuse never starts.
+    ValueError naming the parameter otherwise.
+    """
+    specs = {s.name: s for s in ACCESS_PARAMS}
+    unknown = sorted(set(values) - set(specs))
+    if unknown:
+        raise ValueError(f"live view option {', '.join(unknown)}: expected one of "
+                         f"{', '.join(LIVE_ACCESS)}")
+    checked = {name: specs[name].coerce(values[name]) if name in values else spec.default
+               for name, spec in specs.items()}
+    check_bind(checked['address'], checked['allow_remote'])
+    return checked
 
 
 def prepare(experiment: Experiment) -> None:
@@ -295,6 +324,12 @@ def launch_arguments() -> List[Tuple[str, str, str]]:
          '(false: they wait unconfigured for ros2 lifecycle set)'),
         ('namespace', '', 'namespace of every node of the run (e.g. rig_a)'),
         ('live', '', 'also start the live bridge on this port (0: a free one; empty: none)'),
+        ('live_address', '127.0.0.1', 'address the live bridge binds (one other hosts can '
+         'reach needs allow_remote:=true)'),
+        ('allow_remote', 'false', 'let the live bridge bind an address other hosts can reach '
+         '(docs/security.md)'),
+        ('allow_parameter_writes', 'false', "let the live view's clients set the controller's "
+         'parameters (docs/security.md)'),
     ]
 
 
@@ -302,14 +337,29 @@ def describe_launch(arguments: Mapping[str, str]) -> Experiment:
     """Describe the run of the launch arguments' values (:func:`describe`).
 
     The values are strings, as ``ros2 launch`` has them: ``periods:=2``, ``autostart:=false``,
-    ``namespace:=rig_a``, ``live:=8765`` (empty: no live bridge).
+    ``namespace:=rig_a``, ``live:=8765`` (empty: no live bridge), ``allow_remote:=true``.
     """
-    flag = arguments['autostart'].strip().lower()
-    if flag not in ('true', 'false'):
-        raise ValueError(f"autostart:={arguments['autostart']}: expected true or false")
     output = arguments['output']
     live = arguments['live'].strip()
+    defaults = {name: default for name, default, _ in launch_arguments()}
+    access = {'address': arguments['live_address'].strip(),
+              'allow_remote': _flag(arguments, 'allow_remote'),
+              'allow_parameter_writes': _flag(arguments, 'allow_parameter_writes')}
+    if not live:
+        given = [name for name in ('live_address', 'allow_remote', 'allow_parameter_writes')
+                 if arguments[name].strip().lower() != defaults[name]]
+        if given:
+            raise ValueError(f"{', '.join(given)}: the live view's options need live:=PORT")
     return describe(os.path.dirname(output) or '.', arguments['params_file'] or None, (),
                     arguments['time_mode'], float(arguments['periods']), arguments['plant'],
                     int(live) if live else None, arguments['namespace'] or '/',
-                    flag == 'true', os.path.basename(output))
+                    _flag(arguments, 'autostart'), os.path.basename(output),
+                    access if live else None)
+
+
+def _flag(arguments: Mapping[str, str], name: str) -> bool:
+    """Return the launch argument ``name`` (``true`` or ``false``) as a bool; ValueError."""
+    flag = arguments[name].strip().lower()
+    if flag not in ('true', 'false'):
+        raise ValueError(f'{name}:={arguments[name]}: expected true or false')
+    return flag == 'true'

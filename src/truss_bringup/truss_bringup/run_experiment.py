@@ -21,7 +21,7 @@ import os
 import signal
 import sys
 import time
-from typing import List, Optional, Sequence
+from typing import Any, List, Mapping, Optional, Sequence
 
 from fuzzy_fl_controller.core.metrics import compute_metrics
 from truss_bringup.experiment import (
@@ -45,14 +45,18 @@ __all__ = ['run', 'run_experiment']
 def run_experiment(out: str, periods: float, params: Optional[str] = None,
                    overrides: Sequence[str] = (), mode: str = 'lockstep',
                    plant: str = 'plant_node', live: Optional[int] = None, namespace: str = '/',
-                   progress: bool = True, timeout: float = 3600.0) -> int:
+                   progress: bool = True, timeout: float = 3600.0,
+                   live_access: Optional[Mapping[str, Any]] = None) -> int:
     """Describe a run (:func:`~truss_bringup.experiment.describe`) and :func:`run` it.
+
+    ``live_access``: the live bridge's address and switches (``describe``'s ``live_access``).
 
     Returns the exit code of ``scripts/run_experiment``: 0, 1 (the run failed) or 2 (it
     could not start: the reason on stderr).
     """
     try:
-        experiment = describe(out, params, overrides, mode, periods, plant, live, namespace)
+        experiment = describe(out, params, overrides, mode, periods, plant, live, namespace,
+                              live_access=live_access)
     except ValueError as exc:
         print(f'run_experiment: error: {exc}', file=sys.stderr)
         return 2

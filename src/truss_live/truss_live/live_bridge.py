@@ -18,11 +18,18 @@ never waits for it, not even in lockstep), and its callbacks only hand the bytes
 which never blocks: each client has an outbox of ``client_backlog`` messages, and when a
 client falls behind its oldest messages are dropped. Messages lost before the bridge (gaps in
 a publisher's sequence numbers) are counted and published on ``/diagnostics`` with the
-relayed counts; the SDK does not report the drops in a client's outbox.
+relayed counts, and so is what the SDK logs of the clients (:mod:`truss_live.sdk_log`): the
+messages it refused or ignored, the connections it closed for a protocol error, the
+handshakes it refused and its reports of a full outbox (it gives no count of the dropped
+messages). A client's subscriptions cost a dictionary update; the status file and the log get
+them once per ``GRAPH_PERIOD``, so a storm of subscriptions does not hold up the relay.
 
-Parameters: the parameters of the nodes in ``parameter_nodes`` (relative names in the
-bridge's namespace) are the server's parameters, served by
-:class:`truss_live.parameter_bridge.ParameterBridge`.
+Access (:mod:`truss_live.access`, docs/security.md): the server binds a loopback address
+unless ``allow_remote``, and then logs who can reach it. The parameters of the nodes in
+``parameter_nodes`` (relative names in the bridge's namespace) are the server's parameters,
+served by :class:`truss_live.parameter_bridge.ParameterBridge`: clients read them, and set
+them only with ``allow_parameter_writes``. The SDK gives no hook into the handshake, so the
+server cannot refuse a browser's page by its ``Origin``.
 """
 
 import threading
@@ -33,17 +40,22 @@ from foxglove.websocket import Capability
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from truss_live import access, sdk_log
 from truss_live.parameter_bridge import PARAM_SEPARATOR, ParameterBridge
 from truss_recording import mcap_format
 from truss_runtime.clocks import steady_clock
 from truss_runtime.contract import RECORDED_TOPICS, RELAY_QOS, TOPICS, find_topic, resolve
 from truss_runtime.diagnostics import CounterDiagnostics
-from truss_runtime.params import DOUBLE, INTEGER, STRING, STRING_ARRAY, ParamSpec
+from truss_runtime.params import DOUBLE, INTEGER, STRING_ARRAY, ParamSpec
 from truss_runtime.ros_params import declare_validated
 from truss_runtime.spin import StartupError, spin_node
 from truss_runtime.status import STATUS_FILE, StatusFile
 
 GRAPH_PERIOD = 0.5             # wall seconds between looks for topics that appeared or went
+# the counters that put the bridge's /diagnostics at WARN while non-zero
+WARN_COUNTERS = ('lost_before_bridge', 'parameter_sets_refused', 'parameter_requests_failed',
+                 'client_messages_refused', 'client_protocol_errors', 'handshakes_refused',
+                 sdk_log.DROPS_KEY)
 
 
 def live_topic(name: str, namespace: str = '/'):
@@ -56,9 +68,7 @@ def live_topic(name: str, namespace: str = '/'):
 
 
 LIVE_BRIDGE_PARAMS = [
-    ParamSpec('address', STRING, '127.0.0.1', 'Address the WebSocket server binds '
-              '(0.0.0.0: every interface).', check=lambda a: len(a) > 0,
-              check_text='non-empty', read_only=True),
+    *access.ACCESS_PARAMS,
     ParamSpec('port', INTEGER, 8765, 'TCP port of the WebSocket server (0: a free port, '
               'logged at start-up).', minimum=0, maximum=65535, read_only=True),
     ParamSpec('topics', STRING_ARRAY, [t.name for t in TOPICS],
@@ -122,11 +132,19 @@ class LiveBridgeNode(Node):
                          'parameter_requests_failed': 0, 'client_backlog': p['client_backlog']}
         self.subscribers: Dict[str, set] = {}
         self.unsubscriptions: Dict[str, int] = {}      # per topic, since the start
+        self.subscriptions_changed = False             # not yet in the status file and log
         self.last_sequence: Dict[str, int] = {}
+        try:
+            access.check_bind(p['address'], p['allow_remote'])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        sdk_log.install(sdk_log.SdkLogCounter(self.counters, self.lock,
+                                              self.get_logger().warn))
         self.parameters = ParameterBridge(
             self, [resolve(n, self.get_namespace()) for n in p['parameter_nodes']],
             p['parameter_timeout'], self.counters, self.lock,
-            lambda message: self.server.publish_status(message, foxglove.StatusLevel.Error))
+            lambda message: self.server.publish_status(message, foxglove.StatusLevel.Error),
+            writes=p['allow_parameter_writes'])
         self.foxglove_context = foxglove.Context()
         self.channels: Dict[str, foxglove.Channel] = {}   # while the topic has a publisher
         self.names = []                                    # resolved names, as configured
@@ -157,15 +175,28 @@ class LiveBridgeNode(Node):
             raise StartupError(f"cannot serve on {p['address']}:{p['port']}: {exc}") from None
         self.parameters.push = self.server.publish_parameter_values
         self._advertise()
-        self.create_timer(GRAPH_PERIOD, self._advertise, clock=steady_clock())
-        self.diagnostics = CounterDiagnostics(
-            self, self.counters, ('lost_before_bridge', 'parameter_sets_refused',
-                                  'parameter_requests_failed'), status=self.status)
+        self.create_timer(GRAPH_PERIOD, self._on_graph_period, clock=steady_clock())
+        self.diagnostics = CounterDiagnostics(self, self.counters, WARN_COUNTERS,
+                                              status=self.status)
         self.status.update(address=f"ws://{p['address']}:{self.server.port}",
-                           relaying=list(self.names), parameter_nodes=list(targets))
+                           relaying=list(self.names), parameter_nodes=list(targets),
+                           parameter_writes=p['allow_parameter_writes'])
+        writes = 'read and set' if p['allow_parameter_writes'] else 'read only'
         self.get_logger().info(
             f"live view on ws://{p['address']}:{self.server.port} relaying "
-            f"{', '.join(self.names)}; parameters of {', '.join(targets) or 'no node'}")
+            f"{', '.join(self.names)}; parameters ({writes}) of "
+            f"{', '.join(targets) or 'no node'}")
+        remote = not access.is_loopback(p['address'])
+        who = access.reach(p['address'], self.server.port, p['allow_parameter_writes'],
+                           list(targets), access.interface_addresses() if remote else ())
+        if remote or p['allow_parameter_writes']:
+            self.get_logger().warn(who)
+        else:
+            self.get_logger().info(who)
+
+    def _on_graph_period(self) -> None:
+        self._advertise()
+        self._write_subscriptions()
 
     def _advertise(self) -> None:
         """Advertise each topic's channel while the topic has a publisher, as it appears."""
@@ -197,12 +228,11 @@ class LiveBridgeNode(Node):
             self.counters['relayed'] += 1
 
     def on_subscribe(self, client, topic: str) -> None:
-        """Count a client's subscription of ``topic``."""
+        """Count a client's subscription of ``topic`` (in the status file within a period)."""
         with self.lock:
             self.subscribers.setdefault(topic, set()).add(client.id)
             self.counters['clients_subscribed'] = len(set().union(*self.subscribers.values()))
-            self.status.update(subscribers={t: sorted(c) for t, c in self.subscribers.items()})
-        self.get_logger().info(f'client {client.id} subscribed {topic}')
+            self.subscriptions_changed = True
 
     def on_unsubscribe(self, client, topic: str) -> None:
         """Count a client's end of its subscription of ``topic`` (or the client left)."""
@@ -210,14 +240,25 @@ class LiveBridgeNode(Node):
             self.subscribers.get(topic, set()).discard(client.id)
             self.counters['clients_subscribed'] = len(set().union(*self.subscribers.values()))
             self.unsubscriptions[topic] = self.unsubscriptions.get(topic, 0) + 1
-            self.status.update(subscribers={t: sorted(c) for t, c in self.subscribers.items()},
+            self.subscriptions_changed = True
+
+    def _write_subscriptions(self) -> None:
+        """Write the subscriptions to the status file and the log, if they changed."""
+        with self.lock:
+            if not self.subscriptions_changed:
+                return
+            self.subscriptions_changed = False
+            subscribers = {t: sorted(c) for t, c in self.subscribers.items()}
+            self.status.update(subscribers=subscribers,
                                unsubscriptions=dict(self.unsubscriptions))
-        self.get_logger().info(f'client {client.id} unsubscribed {topic}')
+        held = [f"{t} by clients {', '.join(map(str, c))}" for t, c in subscribers.items() if c]
+        self.get_logger().info(f"subscriptions: {'; '.join(held) or 'none'}")
 
     def destroy_node(self) -> None:
         """Stop the server (clients are disconnected), log the counters, then destroy."""
         if getattr(self, 'server', None) is not None:
             self.server.stop()
+            self._write_subscriptions()
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))
         self.status.update(counters=dict(self.counters), final=True)

@@ -8,7 +8,9 @@ does, so a change is validated by the node itself; a refused change leaves the v
 was and the node's reason goes to the clients as an error status
 (``Setting parameter /fuzzy_fl_controller.lambda failed: <reason>``, the text of
 ``ros2 param set``). Changes made by anyone are pushed to the clients watching them
-(``/parameter_events``).
+(``/parameter_events``). Unless the bridge allows parameter writes, every set is refused
+(``Setting parameter /fuzzy_fl_controller.lambda failed: parameter writes from the live view
+are off ...``) and never reaches the node; the values stay readable.
 """
 
 import threading
@@ -22,6 +24,8 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 
 PARAM_SEPARATOR = '.'          # <node>.<parameter>, as foxglove_bridge
+WRITES_OFF = ('parameter writes from the live view are off (live_bridge parameter '
+              'allow_parameter_writes; run_experiment --allow-parameter-writes)')
 
 
 def ros_to_foxglove(name: str, value: ParameterMsg) -> foxglove.Parameter:
@@ -124,12 +128,13 @@ class ParameterBridge:
 
     ``counters`` (guarded by ``lock``) counts ``parameter_sets``, ``parameter_sets_refused``
     and ``parameter_requests_failed``; ``report(message)`` tells the clients of a failure (an
-    error status) after it was logged.
+    error status) after it was logged. Without ``writes`` every set is refused.
     """
 
     def __init__(self, node: Node, targets: List[str], timeout: float, counters: dict,
-                 lock: threading.Lock, report: Callable[[str], None]):
+                 lock: threading.Lock, report: Callable[[str], None], writes: bool = False):
         self.node = node
+        self.writes = writes
         self.targets = {name: NodeParameters(node, name, timeout) for name in targets}
         self.counters = counters
         self.lock = lock
@@ -175,8 +180,13 @@ class ParameterBridge:
     def set_parameters(self, parameters: List[foxglove.Parameter]) -> List[foxglove.Parameter]:
         """Set each parameter on its node, as ``ros2 param set``; the values after the call.
 
-        A refused value is reported with the node's reason and the current value returned.
+        A refused value is reported with the node's reason and the current value returned;
+        without ``writes``, every value is refused (:data:`WRITES_OFF`).
         """
+        if not self.writes:
+            for p in parameters:
+                self._refuse(p.name, WRITES_OFF)
+            return self.get_parameters([p.name for p in parameters])
         by_node: Dict[str, list] = {}
         for p in parameters:
             try:
@@ -201,17 +211,22 @@ class ParameterBridge:
                 continue
             for name, result in zip(names, results):
                 full_name = node + PARAM_SEPARATOR + name
-                with self.lock:
-                    self.counters['parameter_sets'] += 1
-                    if not result.successful:
-                        self.counters['parameter_sets_refused'] += 1
                 if result.successful:
+                    with self.lock:
+                        self.counters['parameter_sets'] += 1
                     self.node.get_logger().info(f'set {full_name}')
                 else:
-                    message = f'Setting parameter {full_name} failed: {result.reason}'
-                    self.node.get_logger().warn(message)
-                    self.report(message)
+                    self._refuse(full_name, result.reason)
         return self.get_parameters([p.name for p in parameters])
+
+    def _refuse(self, full_name: str, reason: str) -> None:
+        """Count, log and report the refusal of a set of ``full_name``."""
+        with self.lock:
+            self.counters['parameter_sets'] += 1
+            self.counters['parameter_sets_refused'] += 1
+        message = f'Setting parameter {full_name} failed: {reason}'
+        self.node.get_logger().warn(message)
+        self.report(message)
 
     def watch(self, names: List[str]) -> None:
         """Clients watch ``names``: their changes are pushed."""

@@ -2,6 +2,7 @@
 
     run_experiment --params FILE [--set NODE.PARAM=VALUE ...] --mode lockstep|realtime
                    --periods N --out DIR [--plant plant_node|driver_node] [--live [PORT]]
+                   [--live-address ADDR] [--allow-remote] [--allow-parameter-writes]
                    [--namespace NS | --ros-args -r __ns:=NS]
 
 What ``ros2 launch truss_bringup experiment.launch.py`` does on a full install, for machines
@@ -19,8 +20,10 @@ and one status file (``<name>.status.json``) per process.
 of the exact plant (its parameters, e.g. ``--set truss_plant.sensor_noise=[0.001,0.002]``,
 are validated too). ``--live`` also starts the ``live_bridge`` (port 8765, or PORT; 0: a
 free one), so Foxglove watches the run (``ws://127.0.0.1:PORT``); the loop never waits for
-it. ``--namespace /rig_a`` (or ``--ros-args -r __ns:=/rig_a``, as for any ROS node) runs
-every node of the run in that namespace.
+it. Its clients read the controller's parameters; ``--allow-parameter-writes`` lets them set
+them. ``--live-address`` binds another address; one other hosts can reach needs
+``--allow-remote`` (docs/security.md). ``--namespace /rig_a`` (or ``--ros-args -r
+__ns:=/rig_a``, as for any ROS node) runs every node of the run in that namespace.
 """
 
 import argparse
@@ -49,6 +52,15 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--live', nargs='?', type=int, const=DEFAULT_LIVE_PORT, metavar='PORT',
                    help=f'also start the live_bridge for Foxglove on PORT (default '
                    f'{DEFAULT_LIVE_PORT}; 0: a free port)')
+    p.add_argument('--live-address', metavar='ADDR',
+                   help='address the live_bridge binds (default 127.0.0.1); one other hosts '
+                   'can reach needs --allow-remote')
+    p.add_argument('--allow-remote', action='store_true',
+                   help='let the live_bridge bind an address other hosts can reach: they '
+                   'connect without authentication (docs/security.md)')
+    p.add_argument('--allow-parameter-writes', action='store_true',
+                   help="let the live view's clients set the controller's parameters (off: "
+                   'they read them; docs/security.md)')
     p.add_argument('--namespace', metavar='NS', default='/',
                    help='namespace of every node of the run (default: /); the same as '
                    '--ros-args -r __ns:=NS')
@@ -63,11 +75,13 @@ def command(out: str, periods: float, params: Optional[str] = None,
             overrides: Sequence[str] = (), mode: Optional[str] = None,
             plant: Optional[str] = None, live: Optional[int] = None,
             namespace: Optional[str] = None, progress: bool = True,
-            timeout: Optional[float] = None) -> List[str]:
+            timeout: Optional[float] = None, live_address: Optional[str] = None,
+            allow_remote: bool = False, allow_parameter_writes: bool = False) -> List[str]:
     """Write the arguments of run_experiment for these options.
 
-    The keywords are those of :func:`~truss_bringup.run_experiment.run_experiment`; None
-    leaves an option at its default.
+    The keywords are those of :func:`~truss_bringup.run_experiment.run_experiment` (its
+    ``live_access`` as ``live_address``, ``allow_remote``, ``allow_parameter_writes``); None
+    or False leaves an option at its default.
     """
     args = ['--out', str(out), '--periods', repr(float(periods))]
     if params is not None:
@@ -75,10 +89,20 @@ def command(out: str, periods: float, params: Optional[str] = None,
     for item in overrides:
         args += ['--set', item]
     for option, value in (('--mode', mode), ('--plant', plant), ('--live', live),
-                          ('--namespace', namespace), ('--timeout', timeout)):
+                          ('--live-address', live_address), ('--namespace', namespace),
+                          ('--timeout', timeout)):
         if value is not None:
             args += [option, str(value)]
+    args += [flag for flag, on in (('--allow-remote', allow_remote),
+                                   ('--allow-parameter-writes', allow_parameter_writes)) if on]
     return args if progress else args + ['--no-progress']
+
+
+def live_access(args: argparse.Namespace) -> dict:
+    """Return the live bridge's parameters the options set (``describe``'s ``live_access``)."""
+    given = {'address': args.live_address, 'allow_remote': args.allow_remote or None,
+             'allow_parameter_writes': args.allow_parameter_writes or None}
+    return {name: value for name, value in given.items() if value is not None}
 
 
 def split_ros_arguments(argv: Sequence[str]) -> Tuple[List[str], Optional[str]]:
@@ -116,7 +140,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         p.error(f'--namespace {args.namespace} and --ros-args -r __ns:={ros_namespace} differ')
     return run_experiment(args.out, args.periods, args.params, args.overrides, args.mode,
                           args.plant, args.live, ros_namespace or args.namespace,
-                          args.progress, args.timeout)
+                          args.progress, args.timeout, live_access(args))
 
 
 if __name__ == '__main__':

@@ -89,9 +89,10 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     refusal = evil.wait_for(lambda m: m.get('op') == 'status', 'a status')
     assert (refusal['level'], refusal['message']) == (
         2, f'Setting parameter {LAMBDA} failed: {WRITES_OFF}')
-    # garbage: 5 refused (each answered with an error status), 2 ignored
+    # garbage: 6 refused (each answered with an error status), 2 ignored
     state, diagnostics_channel = channels[STATE], channels[contract.DIAGNOSTICS.resolve()]
     evil.send(_ops('{not json', {'op': 'nope'}, frame(BINARY, b'\x99junk'), frame(BINARY),
+                   {'op': 'subscribeConnectionGraph'},
                    {'op': 'subscribe', 'subscriptions': [{'id': 1, 'channelId': 999999}]},
                    {'op': 'subscribe', 'subscriptions': [{'id': 2, 'channelId': state}]},
                    {'op': 'subscribe', 'subscriptions': [{'id': 3, 'channelId': state}]},
@@ -107,18 +108,19 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
                   'the answer after the storm', timeout=30)
     errors = [m['message'] for m in evil.messages if m.get('op') == 'status'
               and m['level'] == 2][1:]
-    assert len(errors) == 5 and errors[0].startswith('Invalid message'), errors
+    assert len(errors) == 6 and errors[0].startswith('Invalid message'), errors
     # frames that break the WebSocket protocol close their connection
     for bad in (frame(0x3, b'x'), frame(0x1, length=1 << 40)):     # no such opcode; 1 TiB
         broken = RawWebSocket(url)
         broken.send(bad)
         assert broken.closed_by_server(), bad
-    # handshakes without the SDK's subprotocol are refused
+    # handshakes without the SDK's subprotocol are refused, and a plain HTTP request
     for protocols in (('foxglove.websocket.v1',), None):
         assert RawWebSocket(url, protocols=protocols).status == 400
+    assert RawWebSocket(url, request=b'GET / HTTP/1.1\r\nHost: x\r\n\r\n').status == 0
     end = time.monotonic()
-    counted = {'client_messages_refused': 5, 'client_messages_ignored': 2,
-               'client_protocol_errors': 2, 'handshakes_refused': 2,
+    counted = {'client_messages_refused': 6, 'client_messages_ignored': 2,
+               'client_protocol_errors': 2, 'handshakes_refused': 3,
                'parameter_sets_refused': 1, 'parameter_requests_failed': 0}
 
     def bridge_status():
@@ -136,6 +138,9 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     # the controller kept its lambda; a well-behaved client is served as before
     (lambda_,) = get_parameters(ros_node, 'fuzzy_fl_controller', ['lambda'])
     assert lambda_.double_value == 0.6
+    with open(bridge.log_path, encoding='utf-8') as f:        # who can reach it, for people
+        log = f.read()
+    assert 'reachable from this machine only' in log and 'set those parameters' not in log
     code, result, stderr = live_client('params', url, '--get', LAMBDA)
     assert code == 0, stderr
     assert result['get']['values'] == {LAMBDA: 0.6}

@@ -23,9 +23,9 @@ The fields (each present once the event that sets it happened; ``docs/interface.
 ``address``
     the live view's WebSocket URL once it serves (``truss_device``: its UDP address, and
     beside it ``session``, ``driver``, ``driver_session`` and ``command_stale``);
-``subscribers``, ``unsubscriptions``, ``watched``
-    the live view's client ids per topic, its unsubscriptions per topic so far, and the
-    parameters its clients watch;
+``parameter_writes``, ``subscribers``, ``unsubscriptions``, ``watched``
+    whether the live view's clients may set parameters, its client ids per topic, its
+    unsubscriptions per topic so far, and the parameters its clients watch;
 ``counters``
     the node's counters (those of ``/diagnostics``), at each publication and at shutdown;
 ``final``

@@ -50,14 +50,19 @@ class StateWatcher(threading.Thread):
         self.store = mcap_format.truss_typestore()
         self.received = []
         self.running = True
+        self.error = None             # why it stopped before it was told to
 
     def run(self) -> None:
         self.ws.sock.settimeout(5.0)
-        while self.running:
-            opcode, payload = self.ws.receive()
-            if opcode == BINARY and payload[0] == 1:       # message data: id, log time, CDR
-                message = self.store.deserialize_cdr(payload[13:], 'truss_msgs/msg/TrussState')
-                self.received.append((time.monotonic(), message.step))
+        try:
+            while self.running:
+                opcode, payload = self.ws.receive()
+                if opcode == BINARY and payload[0] == 1:    # message data: id, log time, CDR
+                    message = self.store.deserialize_cdr(payload[13:],
+                                                         'truss_msgs/msg/TrussState')
+                    self.received.append((time.monotonic(), message.step))
+        except OSError as exc:                  # timeout, or the bridge closed the connection
+            self.error = exc
 
 
 def _ops(*messages):
@@ -147,6 +152,7 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     # the watcher got every state, in order, all along
     watcher.running = False
     watcher.join(timeout=10)
+    assert watcher.error is None, watcher.error
     steps = [step for _, step in watcher.received]
     assert steps == list(range(steps[0], steps[0] + len(steps))), 'a state was dropped'
     during = [t for t, _ in watcher.received if start <= t <= end]

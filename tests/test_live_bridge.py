@@ -269,9 +269,9 @@ def test_the_bridge_counters_reach_the_client_on_diagnostics(live_loop):
     assert {'/truss_plant', '/fuzzy_fl_controller', '/live_bridge'} <= set(statuses)
     bridge = {kv['key']: kv['value'] for kv in statuses['/live_bridge']['values']}
     assert {'relayed', 'lost_before_bridge', 'client_backlog', 'clients_subscribed',
-            'client_messages_refused', 'client_messages_ignored', 'client_protocol_errors',
-            'handshakes_refused', 'client_outbox_full_reports',
-            'client_outbox_drops_happened'} <= set(bridge)
+            'client_connections', 'client_protocol_errors', 'handshakes_refused',
+            'client_outbox_full_reports', 'client_outbox_drops_happened'} <= set(bridge)
+    assert int(bridge['client_connections']) >= 1
     assert int(bridge['relayed']) > 0 and bridge['client_backlog'] == '1024'
 
 

@@ -1,12 +1,16 @@
 """The live view against hostile clients: garbage, storms, a page of another site, drops.
 
-Nothing crashes and nothing holds up the relay; every input the bridge or its SDK rejects is
-counted on /diagnostics; parameter writes are off unless allowed. The hostile clients are
-built by hand (tests/raw_websocket.py), the well-behaved one is Foxglove's own client
-(tests/live_client).
+Nothing crashes, deadlocks or holds up the relay; what is refused is refused with the reason;
+what can be counted (the bridge's refusals, the SDK's closed connections, refused handshakes
+and full outboxes) is counted on /diagnostics; parameter writes are off unless allowed. The
+hostile clients are built by hand (tests/raw_websocket.py), the well-behaved one is
+Foxglove's own client (tests/live_client).
 """
 
 import logging
+import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -94,7 +98,8 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     refusal = evil.wait_for(lambda m: m.get('op') == 'status', 'a status')
     assert (refusal['level'], refusal['message']) == (
         2, f'Setting parameter {LAMBDA} failed: {WRITES_OFF}')
-    # garbage: 6 refused (each answered with an error status), 2 ignored
+    # garbage: 6 refused by the SDK, each answered with an error status (not counted:
+    # truss_live.sdk_log), 2 ignored
     state, diagnostics_channel = channels[STATE], channels[contract.DIAGNOSTICS.resolve()]
     evil.send(_ops('{not json', {'op': 'nope'}, frame(BINARY, b'\x99junk'), frame(BINARY),
                    {'op': 'subscribeConnectionGraph'},
@@ -124,8 +129,7 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
         assert RawWebSocket(url, protocols=protocols).status == 400
     assert RawWebSocket(url, request=b'GET / HTTP/1.1\r\nHost: x\r\n\r\n').status == 0
     end = time.monotonic()
-    counted = {'client_messages_refused': 6, 'client_messages_ignored': 2,
-               'client_protocol_errors': 2, 'handshakes_refused': 3,
+    counted = {'client_connections': 4, 'client_protocol_errors': 2, 'handshakes_refused': 3,
                'parameter_sets_refused': 1, 'parameter_requests_failed': 0}
 
     def bridge_status():
@@ -192,7 +196,9 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
             if counters[sdk_log.DROPS_FLAG]:
                 break
         assert (counters[sdk_log.DROPS_KEY], counters[sdk_log.DROPS_FLAG]) == (1, True)
-        assert [m.split(' 127.0.0.1:')[0] for m in logged] == ['foxglove-sdk: outbox for client']
+        assert [m.split(' 127.0.0.1:')[0] for m in logged] == [
+            'foxglove-sdk: Registered client', 'foxglove-sdk: outbox for client']
+        assert counters['client_connections'] == 1
         stalled.close()
     finally:
         server.stop()
@@ -202,18 +208,36 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
 def test_the_sdk_log_is_passed_on_once_per_period_with_the_number_left_out():
     counters, logged = {}, []
     handler = sdk_log.SdkLogCounter(counters, threading.Lock(), logged.append, period=0.05)
-    logger = logging.getLogger('foxglove.websocket.connected_client.test')
+    logger = logging.getLogger('foxglove.websocket.connected_client.poller.test')
     logger.addHandler(handler)
     logger.propagate = False
     try:
         for _ in range(3):
-            logger.debug('Sending error to client 127.0.0.1:1: Invalid message: x')
-        logger.debug('Client 127.0.0.1:1 subscribed to channel 1')    # neither: not logged
+            logger.error('Error receiving from client 127.0.0.1:1: Space limit exceeded')
+        logger.info('Connection closed by client 127.0.0.1:1')     # neither: not logged
         time.sleep(0.06)
-        logger.debug('Sending error to client 127.0.0.1:1: Unknown channel ID: 9')
+        logger.error('Error receiving from client 127.0.0.1:2: invalid opcode: 3')
     finally:
         logger.removeHandler(handler)
-    assert counters['client_messages_refused'] == 4
-    assert logged == ['foxglove-sdk: Sending error to client 127.0.0.1:1: Invalid message: x',
-                      'foxglove-sdk: Sending error to client 127.0.0.1:1: Unknown channel '
-                      'ID: 9 (2 more like it since the last one logged)']
+    assert counters['client_protocol_errors'] == 4
+    assert logged == [
+        'foxglove-sdk: Error receiving from client 127.0.0.1:1: Space limit exceeded',
+        'foxglove-sdk: Error receiving from client 127.0.0.1:2: invalid opcode: 3 (2 more like '
+        'it since the last one logged)']
+
+
+PROBE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'sdk_lock_probe.py')
+
+
+def test_refusals_the_sdk_logs_under_a_lock_never_deadlock_the_relay():
+    """Check the SDK's log filter against the client traffic that deadlocks the SDK's default.
+
+    A server configured as the bridge configures it, in a process of its own (a deadlock
+    would hang it): a client floods it with subscriptions of an unknown channel and second
+    subscriptions of a channel, while the process logs on one channel and opens and closes
+    others, for half a second.
+    """
+    result = subprocess.run([sys.executable, PROBE, '0.5'], capture_output=True, text=True,
+                            timeout=30)
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.split()[-1]) > 0

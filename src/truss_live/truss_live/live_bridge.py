@@ -19,9 +19,10 @@ which never blocks: each client has an outbox of ``client_backlog`` messages, an
 client falls behind its oldest messages are dropped. Messages lost before the bridge (gaps in
 a publisher's sequence numbers) are counted and published on ``/diagnostics`` with the
 relayed counts, and so is what the SDK logs of the clients (:mod:`truss_live.sdk_log`): the
-messages it refused or ignored, the connections it closed for a protocol error, the
-handshakes it refused and its reports of a full outbox (it gives no count of the dropped
-messages). A client's subscriptions cost a dictionary update; the status file and the log get
+connections, those it closed for a protocol error, the handshakes it refused and its reports
+of a full outbox (it gives no count of the dropped messages); the messages it refuses are
+answered with an error status but not counted (they are logged under a lock, see there). A
+client's subscriptions cost a dictionary update; the status file and the log get
 them once per ``GRAPH_PERIOD``, so a storm of subscriptions does not hold up the relay.
 
 Access (:mod:`truss_live.access`, docs/security.md): the server binds a loopback address
@@ -54,8 +55,7 @@ from truss_runtime.status import STATUS_FILE, StatusFile
 GRAPH_PERIOD = 0.5             # wall seconds between looks for topics that appeared or went
 # the counters that put the bridge's /diagnostics at WARN while non-zero
 WARN_COUNTERS = ('lost_before_bridge', 'parameter_sets_refused', 'parameter_requests_failed',
-                 'client_messages_refused', 'client_protocol_errors', 'handshakes_refused',
-                 sdk_log.DROPS_KEY)
+                 'client_protocol_errors', 'handshakes_refused', sdk_log.DROPS_KEY)
 
 
 def live_topic(name: str, namespace: str = '/'):

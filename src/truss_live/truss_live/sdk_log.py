@@ -8,36 +8,43 @@ that counts, per kind, the records of :data:`COUNTED` (the SDK's own wording) an
 those and the SDK's warnings and errors on to the node's log, each kind at most once per
 :data:`LOG_PERIOD` seconds with the number of like ones left out.
 
-pyo3-log reads a logger's level when the SDK first logs through it, so :func:`install` must
-run before the server starts. ``FOXGLOVE_LOG_LEVEL`` in the environment overrides these levels
-(the SDK reads it first): the counts are then incomplete.
+Only the records of the modules :data:`SDK_LOG_FILTER` lets through reach Python. The SDK
+logs some records while it holds a lock of a client: its channels (the refusal of a
+subscription of an unknown channel) or its subscriptions (a second subscription of a
+channel). pyo3-log takes the GIL to hand a record to Python, while the bridge's executor holds
+the GIL in ``Channel.log``, ``Channel()`` or ``close()``, which wait for those locks: the
+process deadlocks (a client that subscribes unknown channels while a channel comes or goes is
+enough, with the SDK's default logging too). So the records of ``connected_client``, the
+module that logs under those locks (the messages it refuses among them), are dropped in
+Rust, where no GIL is needed: the filter is the SDK's ``FOXGLOVE_LOG_LEVEL``, which
+:func:`install` sets before the server starts (the SDK reads it once per process, when its
+first server starts).
 """
 
 import logging
+import os
 import threading
 import time
 from typing import Callable, Dict, Tuple
 
 SDK_LOGGER = 'foxglove.websocket'
-# the records that only the debug level carries: the error or warning status the SDK sends a
-# client for a message it refuses or ignores
-DEBUG_LOGGER = 'foxglove.websocket.connected_client'
+# FOXGLOVE_LOG_LEVEL directives: the SDK's WebSocket modules that log under no lock of a
+# client at INFO, the others off (connected_client logs under a client's locks)
+SDK_LOG_FILTER = ('foxglove::websocket=off', 'foxglove::websocket::connected_client=off',
+                  'foxglove::websocket::server=info',
+                  'foxglove::websocket::connected_client::poller=info',
+                  'foxglove::websocket::connected_client::send_lossy=info')
 LOG_PERIOD = 5.0            # wall seconds between two log lines of one kind
 
 # counter -> what its records begin with (foxglove-sdk 0.30.3, rust/foxglove/src/websocket/)
 COUNTED: Dict[str, Tuple[str, ...]] = {
-    # a message refused with an error status sent back: text that is not JSON, an unknown
-    # "op", a binary message of an unknown opcode, a subscription of an unknown channel or of a
-    # used subscription id, a request of a capability the server does not offer
-    'client_messages_refused': ('Sending error to client',),
-    # a message ignored: with a warning status sent back (a second subscription of a channel,
-    # the unadvertisement of a channel the client never advertised), or an empty binary one
-    'client_messages_ignored': ('Sending warning to client', 'Received empty binary message'),
+    # a connection that completed its handshake (the record names the client's address)
+    'client_connections': ('Registered client',),
     # a frame that breaks the WebSocket protocol (an opcode RFC 6455 does not define, a frame
     # over 16 MiB, a message over 64 MiB, an unmasked frame): the SDK closes the connection
     'client_protocol_errors': ('Error receiving from client',),
-    # an HTTP request the SDK does not upgrade (not a WebSocket handshake, or without the
-    # subprotocol foxglove.sdk.v1): answered 400 and closed
+    # an HTTP request the SDK does not upgrade: a WebSocket handshake without the subprotocol
+    # foxglove.sdk.v1 (answered 400), or not a WebSocket handshake (closed)
     'handshakes_refused': ('Dropping client',),
     # a client's outbox was full and its oldest messages were dropped; the SDK reports it at
     # most once per 30 s per process, so this counts reports, not messages
@@ -102,13 +109,16 @@ class SdkLogCounter(logging.Handler):
 
 
 def install(handler: SdkLogCounter) -> None:
-    """Attach ``handler`` to the SDK's WebSocket loggers; before the server starts.
+    """Attach ``handler`` to the SDK's WebSocket loggers and set the SDK's filter.
 
-    The records stop there (they are not propagated to the root logger, whose last-resort
-    handler would print every one on stderr); the handler passes on what people should read.
+    Before the process's first server starts. :data:`SDK_LOG_FILTER` goes after the
+    directives ``FOXGLOVE_LOG_LEVEL`` has already (or ``warn``), so it wins for its modules.
+    The records stop at the handler (they are not propagated to the root logger, whose handler
+    would print every one on stderr); the handler passes on what people should read.
     """
+    given = os.environ.get('FOXGLOVE_LOG_LEVEL', '').strip()
+    os.environ['FOXGLOVE_LOG_LEVEL'] = ','.join([given or 'warn', *SDK_LOG_FILTER])
     logger = logging.getLogger(SDK_LOGGER)
     logger.setLevel(logging.INFO)
-    logging.getLogger(DEBUG_LOGGER).setLevel(logging.DEBUG)
     logger.addHandler(handler)
     logger.propagate = False

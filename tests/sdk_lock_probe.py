@@ -23,7 +23,7 @@ from truss_live import sdk_log  # noqa: E402
 
 
 def main(seconds: float) -> int:
-    sdk_log.install(sdk_log.SdkLogCounter({}, threading.Lock(), lambda line: None))
+    sdk_log.install(sdk_log.SdkLogCounter({}, threading.Lock(), lambda warn, line: None))
     context = foxglove.Context()
     server = foxglove.start_server(host='127.0.0.1', port=0, context=context)
     schema = foxglove.Schema(name='Probe', encoding='ros2msg', data=b'int32 a')

@@ -173,7 +173,8 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
     once, and the SDK logs its (throttled) report: counted, flagged and logged.
     """
     counters, logged = {}, []
-    handler = sdk_log.SdkLogCounter(counters, threading.Lock(), logged.append)
+    handler = sdk_log.SdkLogCounter(counters, threading.Lock(),
+                                    lambda warn, line: logged.append((warn, line)))
     sdk_log.install(handler)
     context = foxglove.Context()
     server = foxglove.start_server(host='127.0.0.1', port=0, context=context,
@@ -196,8 +197,9 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
             if counters[sdk_log.DROPS_FLAG]:
                 break
         assert (counters[sdk_log.DROPS_KEY], counters[sdk_log.DROPS_FLAG]) == (1, True)
-        assert [m.split(' 127.0.0.1:')[0] for m in logged] == [
-            'foxglove-sdk: Registered client', 'foxglove-sdk: outbox for client']
+        assert [(warn, line.split(' 127.0.0.1:')[0]) for warn, line in logged] == [
+            (False, 'foxglove-sdk: Registered client'),
+            (True, 'foxglove-sdk: outbox for client')]
         assert counters['client_connections'] == 1
         stalled.close()
     finally:
@@ -207,7 +209,8 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
 
 def test_the_sdk_log_is_passed_on_once_per_period_with_the_number_left_out():
     counters, logged = {}, []
-    handler = sdk_log.SdkLogCounter(counters, threading.Lock(), logged.append, period=0.05)
+    handler = sdk_log.SdkLogCounter(counters, threading.Lock(),
+                                    lambda warn, line: logged.append(line), period=0.05)
     logger = logging.getLogger('foxglove.websocket.connected_client.poller.test')
     logger.addHandler(handler)
     logger.propagate = False

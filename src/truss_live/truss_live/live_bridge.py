@@ -138,8 +138,10 @@ class LiveBridgeNode(Node):
             access.check_bind(p['address'], p['allow_remote'])
         except ValueError as exc:
             raise StartupError(str(exc)) from None
-        sdk_log.install(sdk_log.SdkLogCounter(self.counters, self.lock,
-                                              self.get_logger().warn))
+        logger = self.get_logger()
+        sdk_log.install(sdk_log.SdkLogCounter(
+            self.counters, self.lock,
+            lambda warn, text: logger.warn(text) if warn else logger.info(text)))
         self.parameters = ParameterBridge(
             self, [resolve(n, self.get_namespace()) for n in p['parameter_nodes']],
             p['parameter_timeout'], self.counters, self.lock,

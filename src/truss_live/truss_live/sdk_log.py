@@ -59,12 +59,13 @@ class SdkLogCounter(logging.Handler):
 
     ``counters`` gets each key of :data:`COUNTED` at 0 and :data:`DROPS_FLAG` False; the flag
     turns True at the first outbox report. The counted records and those at WARNING and above
-    go to ``log(text)`` (the node's warning log), each kind at most once per ``period``
-    seconds, saying how many like records were left out since.
+    go to ``log(warn, text)`` (the node's log; ``warn`` for the records at WARNING and above
+    and the outbox reports, else info), each kind at most once per ``period`` seconds, saying
+    how many like records were left out since.
     """
 
-    def __init__(self, counters: dict, lock: threading.Lock, log: Callable[[str], None],
-                 period: float = LOG_PERIOD):
+    def __init__(self, counters: dict, lock: threading.Lock,
+                 log: Callable[[bool, str], None], period: float = LOG_PERIOD):
         super().__init__(logging.DEBUG)
         self.counters = counters
         self.counter_lock = lock
@@ -94,9 +95,10 @@ class SdkLogCounter(logging.Handler):
                 if key == DROPS_KEY:
                     self.counters[DROPS_FLAG] = True
         if key is not None or record.levelno >= logging.WARNING:
-            self._pass_on(key or record.name, message)
+            self._pass_on(key or record.name, message,
+                          record.levelno >= logging.WARNING or key == DROPS_KEY)
 
-    def _pass_on(self, kind: str, message: str) -> None:
+    def _pass_on(self, kind: str, message: str, warn: bool) -> None:
         now = time.monotonic()
         last = self.last_logged.get(kind)
         if last is not None and now - last < self.period:
@@ -105,7 +107,7 @@ class SdkLogCounter(logging.Handler):
         self.last_logged[kind] = now
         left_out = self.left_out.pop(kind, 0)
         more = f' ({left_out} more like it since the last one logged)' if left_out else ''
-        self.log(f'foxglove-sdk: {message}{more}')
+        self.log(warn, f'foxglove-sdk: {message}{more}')
 
 
 def install(handler: SdkLogCounter) -> None:

@@ -23,6 +23,7 @@ from test_live_bridge import REALTIME, STATE, live_address, live_client, wait_fo
 
 from conftest import spin_until, wait_for
 from truss_live import sdk_log
+from truss_live.live_bridge import stop_server
 from truss_live.parameter_bridge import WRITES_OFF
 from truss_recording import mcap_format
 from truss_runtime import contract
@@ -166,11 +167,13 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     evil.close()
 
 
-def test_a_full_outbox_is_counted_from_the_sdk_log():
-    """Check the count of the SDK's outbox reports, on a server of this process.
+def test_a_full_outbox_is_counted_and_does_not_hold_up_the_stop():
+    """Check the count of the SDK's outbox reports, and the stop, on a server of this process.
 
     A client that subscribed and never reads; a backlog of 16 messages of 64 KiB fills at
-    once, and the SDK logs its (throttled) report: counted, flagged and logged.
+    once, and the SDK logs its (throttled) report: counted, flagged and logged. Once its
+    socket's buffers are full too, the server's stop would wait for it for ever: the bridge's
+    stop gives up after its wait.
     """
     counters, logged = {}, []
     handler = sdk_log.SdkLogCounter(counters, threading.Lock(),
@@ -179,6 +182,7 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
     context = foxglove.Context()
     server = foxglove.start_server(host='127.0.0.1', port=0, context=context,
                                    message_backlog_size=16)
+    stalled = None
     try:
         channel = foxglove.Channel('/big', message_encoding='cdr', context=context,
                                    schema=foxglove.Schema(name='Big', encoding='ros2msg',
@@ -192,18 +196,18 @@ def test_a_full_outbox_is_counted_from_the_sdk_log():
         while not channel.has_sinks() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert (counters[sdk_log.DROPS_KEY], counters[sdk_log.DROPS_FLAG]) == (0, False)
-        for _ in range(1000):
+        for _ in range(1000):                   # 64 MiB: beyond the socket's buffers
             channel.log(b'x' * 65536)
-            if counters[sdk_log.DROPS_FLAG]:
-                break
         assert (counters[sdk_log.DROPS_KEY], counters[sdk_log.DROPS_FLAG]) == (1, True)
         assert [(warn, line.split(' 127.0.0.1:')[0]) for warn, line in logged] == [
             (False, 'foxglove-sdk: Registered client'),
             (True, 'foxglove-sdk: outbox for client')]
         assert counters['client_connections'] == 1
-        stalled.close()
+        assert not stop_server(server, wait=0.5)         # still waiting for the client
     finally:
-        server.stop()
+        if stalled is not None:
+            stalled.close()                              # now the stop ends
+        assert stop_server(server, wait=10.0)
         logging.getLogger(sdk_log.SDK_LOGGER).removeHandler(handler)
 
 

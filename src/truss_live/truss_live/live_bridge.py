@@ -53,9 +53,24 @@ from truss_runtime.spin import StartupError, spin_node
 from truss_runtime.status import STATUS_FILE, StatusFile
 
 GRAPH_PERIOD = 0.5             # wall seconds between looks for topics that appeared or went
+STOP_WAIT = 2.0                # wall seconds the server may take to stop
 # the counters that put the bridge's /diagnostics at WARN while non-zero
 WARN_COUNTERS = ('lost_before_bridge', 'parameter_sets_refused', 'parameter_requests_failed',
                  'client_protocol_errors', 'handshakes_refused', sdk_log.DROPS_KEY)
+
+
+def stop_server(server, wait: float = STOP_WAIT) -> bool:
+    """Stop a Foxglove server, waiting at most ``wait`` wall seconds; whether it stopped.
+
+    ``WebSocketServer.stop`` waits until each client was sent its close frame, which for a
+    client that stopped reading, once the socket's buffers are full, takes minutes; it waits
+    without the GIL, so it is left to finish in a daemon thread, which the process's exit
+    ends.
+    """
+    stopper = threading.Thread(target=server.stop, name='foxglove-stop', daemon=True)
+    stopper.start()
+    stopper.join(wait)
+    return not stopper.is_alive()
 
 
 def live_topic(name: str, namespace: str = '/'):
@@ -259,7 +274,10 @@ class LiveBridgeNode(Node):
     def destroy_node(self) -> None:
         """Stop the server (clients are disconnected), log the counters, then destroy."""
         if getattr(self, 'server', None) is not None:
-            self.server.stop()
+            if not stop_server(self.server):
+                self.get_logger().warn(
+                    f'the WebSocket server did not stop within {STOP_WAIT:g} s (a client '
+                    'that stopped reading); the process ends without waiting for it')
             self._write_subscriptions()
         self.get_logger().info('shutting down; ' + ', '.join(
             f'{k} {v}' for k, v in self.counters.items()))

@@ -34,9 +34,12 @@ simulation time. Each mode is a strategy object (:mod:`truss_plant.stepping`:
 
 A lifecycle node (:mod:`truss_runtime.managed_node`): configure makes and opens the adapter,
 activate steps, deactivate writes ``safe_force`` and stops (the adapter is kept), cleanup
-closes it; any exception of the adapter or a tick is a fault (``safe_force`` where
-possible, ``/diagnostics`` ERROR, on_error), and so is a sample that diverged (not finite, or
-beyond the bound of :mod:`truss_plant.core.divergence`; see :meth:`TrussPlantNode.read_sample`).
+closes it; a stop (SIGINT, SIGTERM, shutdown) from any state does what deactivate and cleanup
+do; any exception of the adapter or a tick is a fault (``safe_force`` where possible,
+``/diagnostics`` ERROR, on_error), and so is a sample that diverged (not finite, or beyond the
+bound of :mod:`truss_plant.core.divergence`; see :meth:`TrussPlantNode.read_sample`). The
+status's ``output_force`` is the last force written to the adapter, after each deactivate
+and stop.
 
 Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
 in both modes. The counters go to ``/diagnostics`` every second and to the log at shutdown.
@@ -101,6 +104,8 @@ class TrussPlantNode(ManagedNode):
         self.stepping = None
         self.state_pub = self.clock_pub = self.command_sub = None
         self.gate = None
+        self.finished = False         # the configured periods are simulated (drain's cue)
+        self.output_force: Optional[float] = None    # the last force written to the adapter
         self.dropped_before = self.retries_before = 0
         # realtime: the newest valid command, handed from the executor to the stepping thread
         self.command_lock = threading.Lock()
@@ -138,7 +143,7 @@ class TrussPlantNode(ManagedNode):
         self.finished = False
         self.next_progress = 0
         self.wall_period = self.h * p['seconds_per_tau']
-        adapter.write(p['safe_force'])
+        self.write_force(p['safe_force'])
         self.stepping = STEPPING[p['time_mode']](self)
         self.state_pub = FlowControlledPublisher(
             self.create_publisher(TrussState, STATE.name, STATE.qos),
@@ -163,7 +168,11 @@ class TrussPlantNode(ManagedNode):
             'command publisher')
 
     def deactivate(self) -> None:
-        """Stop stepping and write safe_force (if the actuator can still be written)."""
+        """Stop stepping and write safe_force (if the actuator can still be written).
+
+        The status's ``output_force`` then says the last force written (safe_force, or what
+        the actuator last took if the write failed).
+        """
         if self.gate is not None:
             self.destroy_timer(self.gate)
             self.gate = None
@@ -172,10 +181,11 @@ class TrussPlantNode(ManagedNode):
         self.started = False
         if self.adapter is not None:
             try:
-                self.adapter.write(self.params['safe_force'])
+                self.write_force(self.params['safe_force'])
             except Exception as exc:
                 self.get_logger().error(f'safe_force could not be written: '
                                         f'{type(exc).__name__}: {exc}')
+            self.status.update(output_force=self.output_force)
 
     def release(self) -> None:
         """Destroy the topics and close the adapter (zero force)."""
@@ -223,6 +233,16 @@ class TrussPlantNode(ManagedNode):
         self.started = True
         self.get_logger().info('peers matched, stepping')
         self.stepping.start()
+
+    # --- the adapter --------------------------------------------------------------------
+    def write_force(self, force: float) -> None:
+        """Command the actuator force ``force`` (nondimensional u) and remember it.
+
+        Called by the thread that owns the adapter (the stepping thread in realtime, else
+        the executor's); raises what the adapter's ``write`` raises.
+        """
+        self.adapter.write(force)
+        self.output_force = force
 
     # --- publishing ---------------------------------------------------------------------
     def read_sample(self) -> None:

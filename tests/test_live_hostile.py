@@ -167,6 +167,34 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     evil.close()
 
 
+def _send_queue(local_port: int, remote_port: int) -> int:
+    """Return the bytes queued in this machine's TCP socket local_port -> remote_port."""
+    with open('/proc/net/tcp', encoding='ascii') as f:
+        for line in f.read().splitlines()[1:]:
+            fields = line.split()
+            if (int(fields[1].split(':')[1], 16), int(fields[2].split(':')[1], 16)) == \
+                    (local_port, remote_port):
+                return int(fields[4].split(':')[0], 16)
+    return 0
+
+
+def _fill_the_send_queue(channel, local_port: int, remote_port: int) -> int:
+    """Log 64 KiB messages until the server's socket to a stalled client stays full.
+
+    Returns the bytes queued in that socket once they stayed the same for three looks 50 ms
+    apart (0 if that did not happen within 30 s).
+    """
+    last, same, deadline = -1, 0, time.monotonic() + 30
+    while same < 3 and time.monotonic() < deadline:
+        for _ in range(16):
+            channel.log(b'x' * 65536)
+        time.sleep(0.05)
+        queued = _send_queue(local_port, remote_port)
+        same = same + 1 if queued == last and queued > 0 else 0
+        last = queued
+    return last if same == 3 else 0
+
+
 def test_a_full_outbox_is_counted_and_does_not_hold_up_the_stop():
     """Check the count of the SDK's outbox reports, and the stop, on a server of this process.
 
@@ -182,7 +210,7 @@ def test_a_full_outbox_is_counted_and_does_not_hold_up_the_stop():
     context = foxglove.Context()
     server = foxglove.start_server(host='127.0.0.1', port=0, context=context,
                                    message_backlog_size=16)
-    stalled = None
+    stalled = stopping = None
     try:
         channel = foxglove.Channel('/big', message_encoding='cdr', context=context,
                                    schema=foxglove.Schema(name='Big', encoding='ros2msg',
@@ -196,19 +224,24 @@ def test_a_full_outbox_is_counted_and_does_not_hold_up_the_stop():
         while not channel.has_sinks() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert (counters[sdk_log.DROPS_KEY], counters[sdk_log.DROPS_FLAG]) == (0, False)
-        for _ in range(1000):                   # 64 MiB: beyond the socket's buffers
-            channel.log(b'x' * 65536)
+        queued = _fill_the_send_queue(channel, server.port, stalled.sock.getsockname()[1])
+        assert queued > 0, 'the server never filled its socket to the client'
         assert (counters[sdk_log.DROPS_KEY], counters[sdk_log.DROPS_FLAG]) == (1, True)
         assert [(warn, line.split(' 127.0.0.1:')[0]) for warn, line in logged] == [
             (False, 'foxglove-sdk: Registered client'),
             (True, 'foxglove-sdk: outbox for client')]
         assert counters['client_connections'] == 1
-        assert not stop_server(server, wait=0.5)         # still waiting for the client
+        stopping = stop_server(server, wait=0.5)
+        assert stopping.is_alive(), 'the stop did not wait for the stalled client'
     finally:
         if stalled is not None:
             stalled.close()                              # now the stop ends
-        assert stop_server(server, wait=10.0)
+        if stopping is None:
+            server.stop()
+        else:
+            stopping.join(10.0)
         logging.getLogger(sdk_log.SDK_LOGGER).removeHandler(handler)
+    assert not stopping.is_alive(), 'the stop did not end once the client was gone'
 
 
 def test_the_sdk_log_is_passed_on_once_per_period_with_the_number_left_out():

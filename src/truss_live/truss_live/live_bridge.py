@@ -59,18 +59,19 @@ WARN_COUNTERS = ('lost_before_bridge', 'parameter_sets_refused', 'parameter_requ
                  'client_protocol_errors', 'handshakes_refused', sdk_log.DROPS_KEY)
 
 
-def stop_server(server, wait: float = STOP_WAIT) -> bool:
-    """Stop a Foxglove server, waiting at most ``wait`` wall seconds; whether it stopped.
+def stop_server(server, wait: float = STOP_WAIT) -> threading.Thread:
+    """Stop a Foxglove server, waiting at most ``wait`` wall seconds.
 
     ``WebSocketServer.stop`` waits until each client was sent its close frame, which for a
     client that stopped reading, once the socket's buffers are full, takes minutes; it waits
     without the GIL, so it is left to finish in a daemon thread, which the process's exit
-    ends.
+    ends. Returns that thread: alive if the server has not stopped yet (``stop`` must not be
+    called again meanwhile: the SDK refuses a second call while the first runs).
     """
     stopper = threading.Thread(target=server.stop, name='foxglove-stop', daemon=True)
     stopper.start()
     stopper.join(wait)
-    return not stopper.is_alive()
+    return stopper
 
 
 def live_topic(name: str, namespace: str = '/'):
@@ -274,7 +275,7 @@ class LiveBridgeNode(Node):
     def destroy_node(self) -> None:
         """Stop the server (clients are disconnected), log the counters, then destroy."""
         if getattr(self, 'server', None) is not None:
-            if not stop_server(self.server):
+            if stop_server(self.server).is_alive():
                 self.get_logger().warn(
                     f'the WebSocket server did not stop within {STOP_WAIT:g} s (a client '
                     'that stopped reading); the process ends without waiting for it')

@@ -231,8 +231,10 @@ def test_a_full_outbox_is_counted_and_does_not_hold_up_the_stop():
             (False, 'foxglove-sdk: Registered client'),
             (True, 'foxglove-sdk: outbox for client')]
         assert counters['client_connections'] == 1
+        asked = time.monotonic()
         stopping = stop_server(server, wait=0.5)
-        assert stopping.is_alive(), 'the stop did not wait for the stalled client'
+        assert time.monotonic() - asked < 10.0, 'the stop waited for the stalled client'
+        assert stopping.is_alive(), 'the SDK did not wait for the stalled client'
     finally:
         if stalled is not None:
             stalled.close()                              # now the stop ends

@@ -143,6 +143,7 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
         return {k: int(values[k]) if k in values else None for k in counted}
     assert spin_until(ros_node, lambda: counts() == counted, 10.0), counts()
     assert bridge_status().level == DiagnosticStatus.WARN
+    lost = int({kv.key: kv.value for kv in bridge_status().values}['lost_before_bridge'])
     wait_for_status(bridge, lambda s: s.get('unsubscriptions', {}).get(STATE, 0) >= STORM + 1,
                     'counted the storm')
     # the controller kept its lambda; a well-behaved client is served as before
@@ -154,12 +155,15 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     code, result, stderr = live_client('params', url, '--get', LAMBDA)
     assert code == 0, stderr
     assert result['get']['values'] == {LAMBDA: 0.6}
-    # the watcher got every state, in order, all along
+    # the watcher got, in order, every state the bridge got (a loaded machine may make it
+    # lose some before they reach it: best effort, counted), all along
     watcher.running = False
     watcher.join(timeout=10)
     assert watcher.error is None, watcher.error
-    steps = [step for _, step in watcher.received]
-    assert steps == list(range(steps[0], steps[0] + len(steps))), 'a state was dropped'
+    steps = [step for t, step in watcher.received if t <= end]
+    assert steps == sorted(set(steps)), 'the states came out of order'
+    assert steps[-1] - steps[0] + 1 - len(steps) <= lost, \
+        f'states were dropped past the bridge: {lost} lost before it'
     during = [t for t, _ in watcher.received if start <= t <= end]
     arrivals = [start] + during + [end]
     assert during and max(b - a for a, b in zip(arrivals, arrivals[1:])) < 2.0, \

@@ -61,9 +61,8 @@ def start_experiment(out, *, start_new_session=False, **options):
 
 
 # ---------------------------------------------------------------- ROS helpers
-@pytest.fixture
-def ros_node():
-    """Yield an rclpy node in a private context, with an executor; shut down after the test."""
+def _probe_node():
+    """Yield an rclpy node in a private context (the ROS domain of now), with an executor."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     context = rclpy.Context()
@@ -76,6 +75,18 @@ def ros_node():
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def ros_node():
+    """Yield an rclpy node in a private context, with an executor; shut down after the test."""
+    yield from _probe_node()
+
+
+@pytest.fixture(scope='module')
+def module_ros_node():
+    """As ``ros_node``, for a module: in the domain of the module's fixtures' processes."""
+    yield from _probe_node()
 
 
 def spin_until(node, predicate, timeout: float) -> bool:

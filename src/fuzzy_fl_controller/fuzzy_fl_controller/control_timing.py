@@ -87,12 +87,12 @@ class LockstepControl:
                 return
         msg = self.pending_request
         # open until answered: a control step that raises leaves it for the fault path's
-        # safe command (fault_step)
+        # safe command (safe_command_step)
         self.node.control(msg, msg.header.stamp)
         self.pending_request = None
 
-    def fault_step(self) -> Optional[int]:
-        """Step for the safe command after a fault: the open request's, if any."""
+    def safe_command_step(self) -> Optional[int]:
+        """Step for the safe command of a deactivate (a fault, a stop): the open request's."""
         return self.pending_request.step if self.pending_request is not None else None
 
 
@@ -180,7 +180,8 @@ class RealtimeControl:
             return
         self.last_step = (state, node.parameter_generation, node.control(state, stamp))
 
-    def fault_step(self) -> Optional[int]:
+    def safe_command_step(self) -> Optional[int]:
+        """Step for the safe command of a deactivate (a fault, a stop): the newest state's."""
         return self.latest_state.step if self.latest_state is not None else None
 
 

@@ -29,11 +29,14 @@ input is counted; the counters go to ``/diagnostics`` every second and to the lo
 shutdown.
 
 A lifecycle node (:mod:`truss_runtime.managed_node`): configure builds the control law and
-the topics, activate starts answering (lockstep) or the control loop (realtime), and an
-inactive controller publishes no commands (the plant's watchdog then applies
-``safe_force``). A fault (an exception in a tick or a callback, a control thread that died)
-publishes one safe command (zero force, fault ``controller_fault``) where it can, reports
-ERROR on ``/diagnostics`` and ends the node ``unconfigured`` (on_error).
+the topics, activate starts answering (lockstep) or the control loop (realtime). Deactivate
+and a stop (SIGINT, SIGTERM, the shutdown transition) from active publish one safe command
+(zero force, fault ``controller_stopped``) for the step it was controlling (realtime: the
+newest state's; lockstep: an open request's, if any), and an inactive controller publishes
+no commands (the plant's watchdog then applies ``safe_force``). A fault (an exception in a
+tick or a callback, a control thread that died) publishes one safe command (zero force, fault
+``controller_fault``) where it can, reports ERROR on ``/diagnostics`` and ends the node
+``unconfigured`` (on_error).
 
 ``mode``, ``lambda``, ``fuzzy_outputs``, ``state_bounds`` (and the adaptation and
 saturation parameters) can be changed while running; invalid values are rejected with the
@@ -124,23 +127,29 @@ class FuzzyFLControllerNode(ManagedNode):
         self.timing.start()
 
     def deactivate(self) -> None:
-        """Stop controlling; after a fault, one safe command where it can be published.
+        """Stop controlling, with one safe command where it can be published.
 
-        Then it waits for the subscribers' acknowledgment of it, at most
-        SAFE_COMMAND_ACK_TIMEOUT seconds in all: on_error destroys the publishers next, and a
-        reliable writer destroyed at once takes the samples not yet delivered with it, so the
-        plant would not get the safe command (tests/test_fault_path.py). Readers acknowledge
-        on the writer's heartbeat (every 50 ms with config/fastdds_profiles.xml; Fast DDS's
-        default 3 s would make the wait run out).
+        When the node was controlling (the step of the open request in lockstep, of the
+        newest state in realtime): fault ``controller_fault`` after a fault,
+        ``controller_stopped`` on a deactivate or a stop (the latter not counted in
+        ``safe_commands``: no fault). Then it waits for the subscribers' acknowledgment of
+        it, at most SAFE_COMMAND_ACK_TIMEOUT seconds in all: release (cleanup, on_error, the
+        shutdown) destroys the publishers, and a reliable writer destroyed at once takes the
+        samples not yet delivered with it, so the plant would not get the safe command
+        (tests/test_fault_path.py, tests/test_stops.py). Readers acknowledge on the writer's
+        heartbeat (every 50 ms with config/fastdds_profiles.xml; Fast DDS's default 3 s would
+        make the wait run out).
         """
         if self.timing is None:
             return
-        step = self.timing.fault_step()
+        step = self.timing.safe_command_step()
         self.timing.stop()
-        if self.fault_reason is not None and step is not None and self.command_pub:
+        if step is not None and self.command_pub:
+            faulted = self.fault_reason is not None
             try:
-                self.publish_output(self.safe.safe('controller_fault'), step,
-                                    self.get_clock().now().to_msg())
+                self.publish_output(
+                    self.safe.safe('controller_fault' if faulted else 'controller_stopped'),
+                    step, self.get_clock().now().to_msg(), count_fault=faulted)
                 wait_for_all_acked((self.command_pub, self.status_pub),
                                    SAFE_COMMAND_ACK_TIMEOUT)
             except Exception as exc:
@@ -211,9 +220,14 @@ class FuzzyFLControllerNode(ManagedNode):
         self.publish_output(out, state.step, stamp)
         return out
 
-    def publish_output(self, out: ControlOutput, step: int, stamp) -> None:
-        """Publish the command and the status of one control sample."""
-        if out.fault:
+    def publish_output(self, out: ControlOutput, step: int, stamp,
+                       count_fault: bool = True) -> None:
+        """Publish the command and the status of one control sample.
+
+        A safe command (``out.fault`` set) counts in ``safe_commands`` unless
+        ``count_fault`` is false (the stop's, which is no fault).
+        """
+        if out.fault and count_fault:
             self.counters['safe_commands'] += 1
         if out.saturated:
             self.counters['saturated'] += 1

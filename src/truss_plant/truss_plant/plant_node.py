@@ -99,6 +99,8 @@ class TrussPlantNode(ManagedNode):
         self.stepping = None
         self.state_pub = self.clock_pub = self.command_sub = None
         self.gate = None
+        self.finished = False         # the configured periods are simulated (drain's cue)
+        self.output_force: Optional[float] = None    # the last force written to the adapter
         self.dropped_before = self.retries_before = 0
         # realtime: the newest valid command, handed from the executor to the stepping thread
         self.command_lock = threading.Lock()
@@ -136,7 +138,7 @@ class TrussPlantNode(ManagedNode):
         self.finished = False
         self.next_progress = 0
         self.wall_period = self.h * p['seconds_per_tau']
-        adapter.write(p['safe_force'])
+        self.write_force(p['safe_force'])
         self.stepping = STEPPING[p['time_mode']](self)
         self.state_pub = FlowControlledPublisher(
             self.create_publisher(TrussState, STATE.name, STATE.qos),
@@ -161,7 +163,11 @@ class TrussPlantNode(ManagedNode):
             'command publisher')
 
     def deactivate(self) -> None:
-        """Stop stepping and write safe_force (if the actuator can still be written)."""
+        """Stop stepping and write safe_force (if the actuator can still be written).
+
+        The status's ``output_force`` then says the last force written (safe_force, or what
+        the actuator last took if the write failed).
+        """
         if self.gate is not None:
             self.destroy_timer(self.gate)
             self.gate = None
@@ -170,10 +176,11 @@ class TrussPlantNode(ManagedNode):
         self.started = False
         if self.adapter is not None:
             try:
-                self.adapter.write(self.params['safe_force'])
+                self.write_force(self.params['safe_force'])
             except Exception as exc:
                 self.get_logger().error(f'safe_force could not be written: '
                                         f'{type(exc).__name__}: {exc}')
+            self.status.update(output_force=self.output_force)
 
     def release(self) -> None:
         """Destroy the topics and close the adapter (zero force)."""
@@ -221,6 +228,16 @@ class TrussPlantNode(ManagedNode):
         self.started = True
         self.get_logger().info('peers matched, stepping')
         self.stepping.start()
+
+    # --- the adapter --------------------------------------------------------------------
+    def write_force(self, force: float) -> None:
+        """Command the actuator force ``force`` (nondimensional u) and remember it.
+
+        Called by the thread that owns the adapter (the stepping thread in realtime, else
+        the executor's); raises what the adapter's ``write`` raises.
+        """
+        self.adapter.write(force)
+        self.output_force = force
 
     # --- publishing ---------------------------------------------------------------------
     def read_sample(self) -> None:

@@ -72,7 +72,7 @@ class LockstepStepping:
     def _advance(self, force: float) -> None:
         """Hold ``force`` over one control interval, publishing every state."""
         node = self.node
-        node.adapter.write(force)
+        node.write_force(force)
         self.waiting_step = None
         for i in range(node.decimation):
             if node.total_steps is not None and node.step_index + 1 >= node.total_steps:
@@ -164,7 +164,7 @@ class RealtimeStepping:
         try:
             if due > 1:
                 node.counters['late_cycles'] += 1
-            node.adapter.write(self._force())
+            node.write_force(self._force())
             for _ in range(due):
                 if node.total_steps is not None and node.step_index + 1 >= node.total_steps:
                     node.finish()
@@ -174,7 +174,7 @@ class RealtimeStepping:
             return True
         except Exception:
             try:
-                node.adapter.write(node.params['safe_force'])
+                node.write_force(node.params['safe_force'])
             except Exception:
                 pass                       # reported by the fault path
             raise

@@ -1,13 +1,13 @@
-"""The node runtime: ``spin_node``, ``StopRequest`` and ``StartupError``.
+"""The node runtime: ``spin_node`` and ``StartupError``.
 
-:func:`spin_node` is the ``main()`` of every node: init, spin, signals, drain, exit code.
+:func:`spin_node` is the ``main()`` of every node: init, spin, signals (the stop request of
+:mod:`truss_runtime.signals`), drain, exit code.
 The optional protocol of a node that ``spin_node`` runs, explicit in :class:`SpunNode`:
 ``done`` (True ends the spin), ``drain(executor)`` (spins the executor once more before the
 node is destroyed, e.g. a recorder taking what is on its way) and ``exit_code`` (the
 process's exit status; 0 if the node has none).
 """
 
-import signal
 import sys
 from typing import Callable, Optional, Protocol
 
@@ -17,6 +17,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+from truss_runtime.signals import StopRequest
 
 
 class SpunNode(Protocol):
@@ -57,41 +59,19 @@ def raise_keyboard_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-class StopRequest:
-    """SIGINT/SIGTERM recorded as a flag that a node's main loop polls.
-
-    A handler that raised ``KeyboardInterrupt`` could fire while rclpy's C code runs Python
-    (the generated message conversion calls the field setters) and surface there as
-    ``RuntimeError: Unable to convert call argument '0'``, a crash with exit code 1. The
-    flag ends the loop between callbacks instead; the loop wakes at least every 0.1 s.
-    (A guard condition would wake it at once, but rclpy's EventsExecutor rejects them.)
-    """
-
-    def __init__(self) -> None:
-        self.signum: Optional[int] = None
-
-    def __bool__(self) -> bool:
-        return self.signum is not None
-
-    def install(self) -> None:
-        """Make SIGINT and SIGTERM set the flag (in place of their handlers)."""
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
-
-    def _handle(self, signum, frame) -> None:
-        self.signum = signum
-
-
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
               executor_class: Callable = EventsExecutor) -> int:
     """Run a node as the ``main()`` body of every node: init, spin, clean exit on a signal.
 
     SIGINT and SIGTERM both end the spin as Ctrl-C does (also when the process was started
-    with SIGINT ignored, as background jobs are), between two callbacks (:class:`StopRequest`),
-    within 0.1 s: the loop is ``spin_once`` with a timeout, which sees the request. The node is
-    destroyed while its context is still valid, so its last log lines reach /rosout. The
-    optional protocol of a node (:class:`SpunNode`): ``done`` True ends the spin;
-    ``drain(executor)`` spins it once more before the node is destroyed.
+    with SIGINT ignored, as background jobs are), between two callbacks
+    (:class:`~truss_runtime.signals.StopRequest`), within 0.1 s: the loop is ``spin_once``
+    with a timeout, which sees the request. The node is destroyed while its context is still
+    valid, so its last log lines reach /rosout. A second SIGINT or SIGTERM at any time after
+    the first (the drain and the node's shutdown included) ends the process at once with
+    exit code 130 or 143 and one line on stderr. The optional protocol of a node
+    (:class:`SpunNode`): ``done`` True ends the spin; ``drain(executor)`` spins it once more
+    before the node is destroyed.
 
     The default executor is rclpy's EventsExecutor (C++; experimental in Jazzy); scripts/bench
     compares it with the SingleThreadedExecutor. Its timers do not follow simulation time
@@ -115,14 +95,15 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
     int
         The process's exit code: the node's ``exit_code`` (0 if it has none; a lifecycle node
         of this project: 1 after a fault it did not recover from), or 2 if the node cannot
-        start (a parameter file rcl cannot read, bad parameters).
+        start (a parameter file rcl cannot read, bad parameters). (A second stop signal
+        exits at once, with 130 or 143, and does not return.)
     """
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except _rclpy.RCLError as exc:      # e.g. a --params-file that is missing or not YAML
         print(f'[FATAL] [{name}]: cannot start: {exc}', file=sys.stderr)
         return 2
-    stop = StopRequest()
+    stop = StopRequest(name)
     stop.install()
     node = None
     executor = executor_class()
@@ -140,9 +121,6 @@ def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = 
         rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')
         return 2
     finally:
-        # while cleaning up, a second Ctrl-C is ignored and SIGTERM ends the process at once
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         executor.shutdown()
         if node is not None:
             node.destroy_node()

@@ -23,20 +23,21 @@ force held over each step) and speaks :mod:`truss_plant.hardware.protocol`:
 Each start is a new session (a random 32-bit id), sequence from 0, which a driver recognises
 as a restart. The parameters of the truss come from ``--params-file`` (a ROS parameter file:
 ``/**`` then ``truss_plant``, as the plant node reads it) and the options named after them.
-It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with a summary.
+It binds 127.0.0.1 unless ``--bind`` says otherwise. SIGINT/SIGTERM: exit 0 with a summary;
+a second one while it stops ends it at once (:mod:`truss_runtime.signals`: exit 130 or 143).
 
 With ``--status-file PATH`` it keeps a status file there (:mod:`truss_runtime.status`, as
 the nodes do) for other processes to read instead of its log: ``address`` and ``session``
 once it listens, ``driver`` and ``driver_session`` at each new driver session,
-``command_stale`` and ``counters`` when commands stop and return, and the last
-``counters`` with ``final`` when it stops.
+``command_stale`` and ``counters`` when commands stop and return (with ``command_force``, the
+force of the newest command, held until the outage, when they stop), and the last
+``counters`` and ``command_force`` with ``final`` when it stops.
 """
 
 import argparse
 import math
 import secrets
 import select
-import signal
 import socket
 import struct
 import sys
@@ -50,6 +51,7 @@ from truss_plant.parameters import PLANT_NODE
 from truss_runtime import param_files
 from truss_runtime.params import DOUBLE_ARRAY, ParameterError, validate
 from truss_runtime.scheduling import set_thread_priority
+from truss_runtime.signals import StopRequest
 from truss_runtime.status import StatusFile
 from truss_runtime.timing import TIMING_PARAMS
 
@@ -209,7 +211,8 @@ class TrussDevice:
             self.counters['command_lapses'] += 1
             self.log(f'no command for {self.command_timeout_ns / 1e9:g} s: zero force until '
                      f"commands return ({self.counters['command_lapses']} outages)")
-            self.status.update(command_stale=True, counters=dict(self.counters))
+            self.status.update(command_stale=True, command_force=self.command_force,
+                               counters=dict(self.counters))
         self.stale = not fresh
         return self.command_force if fresh else 0.0
 
@@ -328,7 +331,10 @@ def configure(args) -> Tuple[PlantConfig, float]:
 
 
 def main(argv=None) -> int:
-    """Entry point of ``truss_device``: 0 after SIGINT/SIGTERM, 2 on bad options."""
+    """Entry point of ``truss_device``: 0 after SIGINT/SIGTERM, 2 on bad options.
+
+    A second SIGINT/SIGTERM while it stops exits at once (130/143, one line on stderr).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
 
@@ -347,8 +353,7 @@ def main(argv=None) -> int:
     except (ValueError, ParameterError, OSError) as exc:
         print(f'truss_device: error: {exc}', file=sys.stderr)
         return 2
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, frame: device.stop())
+    StopRequest('truss_device', device.stop).install()
     refused = set_thread_priority(args.priority)
     if refused:
         log(f'priority {args.priority}: SCHED_FIFO refused ({refused}); running at normal '
@@ -363,7 +368,8 @@ def main(argv=None) -> int:
     finally:
         device.close()
         log('stopped; ' + device.summary())
-        status.update(counters=dict(device.counters), final=True)
+        status.update(counters=dict(device.counters), command_force=device.command_force,
+                      final=True)
     return 0
 
 

@@ -1,0 +1,267 @@
+"""The processes of tests/test_stops.py, all started at once, each brought to its state.
+
+Every case is a process of its own (a stop ends it), in a namespace of its own, so that no
+two meet: the managed nodes in each state for each signal, the plain processes, the ones
+made slow by tests/slow_stop.py, and one ``truss_device`` per UDP driver that connects.
+A process that needs no peer (the unconfigured ones, the plain and the slow ones) runs with
+ROS discovery off (``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF``): forty participants that all
+discover one another take twice the CPU time to start. The others share the module's ROS
+domain with the test's probe node, which configures the inactive ones and, in the active
+cases, plays the peer: it commands the plant side and feeds states to the controller.
+"""
+
+import contextlib
+from dataclasses import dataclass
+import os
+import sys
+import time
+from typing import Dict, Optional
+
+from conftest import PAPER_YAML, ROOT, wait_for
+
+SAFE_FORCE = 0.05             # the plant side's safe_force here, not 0: told apart from close()
+COMMANDED = 0.2               # the force the probe commands
+MANAGED = {                   # kind: (package, executable, node name, its own arguments)
+    'plant_node': ('truss_plant', 'plant_node', 'truss_plant', ()),     # lockstep (paper.yaml)
+    'driver_sim_lockstep': ('truss_plant', 'driver_node', 'truss_plant', ()),
+    'driver_sim_realtime': ('truss_plant', 'driver_node', 'truss_plant',
+                            ('-p', 'time_mode:=realtime')),
+    'driver_udp_realtime': ('truss_plant', 'driver_node', 'truss_plant',
+                            ('-p', 'time_mode:=realtime', '-p', 'adapter:=udp')),
+    'controller_node': ('fuzzy_fl_controller', 'controller_node', 'fuzzy_fl_controller',
+                        ('-p', 'time_mode:=realtime')),
+}
+STATES = ('unconfigured', 'inactive', 'active')
+SIGNALS = ('SIGINT', 'SIGTERM')
+PLAIN = ('recorder_node', 'live_bridge', 'truss_device')
+# second-signal cases: (kind, first signal, second signal)
+SECOND = [(kind, 'SIGINT', 'SIGINT') for kind in ('plant_node', 'controller_node',
+                                                  'recorder_node', 'live_bridge',
+                                                  'truss_device')]
+SECOND += [('plant_node', 'SIGTERM', 'SIGTERM'), ('plant_node', 'SIGINT', 'SIGTERM')]
+SLOW_STOP = os.path.join(ROOT, 'tests', 'slow_stop.py')
+# kind: (method slowed down where the shutdown starts, entry point, arguments)
+SLOW = {
+    'plant_node': ('truss_runtime.managed_node:ManagedNode.destroy_node',
+                   'truss_plant.plant_node:main', ('--ros-args', '-p', 'autostart:=false')),
+    'controller_node': ('truss_runtime.managed_node:ManagedNode.destroy_node',
+                        'fuzzy_fl_controller.controller_node:main',
+                        ('--ros-args', '-p', 'autostart:=false')),
+    'recorder_node': ('truss_recording.recorder_node:McapRecorderNode.destroy_node',
+                      'truss_recording.recorder_node:main', ('--ros-args',)),
+    'live_bridge': ('truss_live.live_bridge:LiveBridgeNode.destroy_node',
+                    'truss_live.live_bridge:main', ('--ros-args', '-p', 'port:=0')),
+    'truss_device': ('truss_plant.hardware.device:TrussDevice.close',
+                     'truss_plant.hardware.device:main', ()),
+}
+TRANSITION = ('truss_plant.plant_node:TrussPlantNode.configure', 'truss_plant.plant_node:main')
+
+
+@dataclass
+class Case:
+    """One process of the matrix: what a test signals and checks."""
+
+    name: str
+    proc: object                                     # a NodeProcess
+    namespace: str = '/'
+    node: str = ''                                   # the managed node's name in namespace
+    device: Optional[object] = None                  # the UDP driver's Device
+    mark: str = ''                                   # slow cases: written in the slow method
+    output: str = ''                                 # the recorder's file
+    status_path: str = ''                            # truss_device's (--status-file)
+    release: str = ''                                # transition cases: lets it go on
+
+    def status(self) -> dict:
+        """Return what the process last wrote to its status file."""
+        from truss_runtime.status import read_status
+        return read_status(self.status_path or self.proc.status_path)
+
+    def log(self) -> str:
+        """Return the process's output so far (stdout and stderr)."""
+        with open(self.proc.log_path, encoding='utf-8', errors='replace') as f:
+            return f.read()
+
+
+@contextlib.contextmanager
+def discovery_off(off: bool = True):
+    """Start processes with ROS discovery off (no peers at all) inside the block."""
+    previous = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    if off:
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'OFF'
+    try:
+        yield
+    finally:
+        if previous is None:
+            os.environ.pop('ROS_AUTOMATIC_DISCOVERY_RANGE', None)
+        else:
+            os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = previous
+
+
+def _managed_args(kind: str, state: str, namespace: str, device=None) -> list:
+    _, _, _, extra = MANAGED[kind]
+    args = ['--params-file', PAPER_YAML, '-r', f'__ns:={namespace}',
+            '-p', f"autostart:={'true' if state == 'active' else 'false'}", *extra]
+    if kind != 'controller_node':
+        args += ['-p', 'expected_subscribers:=0', '-p', f'safe_force:={SAFE_FORCE}',
+                 '-p', 'lockstep_timeout:=0.3']
+    if device is not None:
+        args += ['-p', f'device_address:={device.address}']
+    return args
+
+
+class Matrix:
+    """Every case of tests/test_stops.py, started in ``directory`` (see the module docstring)."""
+
+    def __init__(self, directory):
+        self.directory = directory
+        self.managed: Dict[tuple, Case] = {}
+        self.plain: Dict[tuple, Case] = {}
+        self.second: Dict[tuple, Case] = {}
+        self.transition: Dict[str, Case] = {}
+        self.devices = []
+
+    # --- starting -----------------------------------------------------------------------
+    def _node(self, name: str, package: str, executable: str, args, off: bool):
+        from truss_runtime.processes import NodeProcess, status_path_for
+        log = str(self.directory / f'{name}.log')
+        proc = NodeProcess(name, package, executable, list(args), log, status_path_for(log))
+        with discovery_off(off):
+            proc.start()
+        return proc
+
+    def _slow(self, name: str, slow: str, entry: str, args, status: bool = True,
+              release: str = ''):
+        from truss_runtime.processes import NodeProcess, status_path_for
+        log = str(self.directory / f'{name}.log')
+        mark = str(self.directory / f'{name}.mark.json')
+        command = [sys.executable, SLOW_STOP, '--slow', slow, '--main', entry, '--mark', mark,
+                   '--release', release, '--', *args]
+        proc = NodeProcess.from_command(name, command, log,
+                                        status_path_for(log) if status else None)
+        with discovery_off():
+            proc.start()
+        return proc, mark
+
+    def _device(self, name: str):
+        from udp_device import Device
+        device = Device(self.directory, name, 1.0)
+        self.devices.append(device)
+        return device
+
+    def start(self) -> None:
+        """Start every process; the UDP drivers once their devices listen."""
+        for kind, (package, executable, node, _) in MANAGED.items():
+            for state in STATES:
+                if kind == 'driver_udp_realtime' and state != 'unconfigured':
+                    continue
+                for sig in SIGNALS:
+                    self._managed(kind, state, sig)
+        for sig in SIGNALS:
+            name = f'recorder_node-{sig}'
+            output = str(self.directory / f'{name}.mcap')
+            proc = self._node(name, 'truss_recording', 'recorder_node',
+                              ['-r', f'__ns:=/recorder_{sig.lower()}', '-p',
+                               f'output:={output}'], off=True)
+            self.plain['recorder_node', sig] = Case(name, proc, output=output)
+            name = f'live_bridge-{sig}'
+            proc = self._node(name, 'truss_live', 'live_bridge',
+                              ['-r', f'__ns:=/live_{sig.lower()}', '-p', 'port:=0'], off=True)
+            self.plain['live_bridge', sig] = Case(name, proc)
+        for kind, first, second in SECOND:
+            slow, entry, args = SLOW[kind]
+            name = f'slow_{kind}-{first}-{second}'
+            if kind == 'truss_device':
+                status_path = str(self.directory / f'{name}.status.json')
+                args = ('--port', '0', '--params-file', PAPER_YAML, '--priority', '0',
+                        '--status-file', status_path)
+            elif kind == 'recorder_node':
+                args += ('-p', f"output:={self.directory / f'{name}.mcap'}")
+            proc, mark = self._slow(name, slow, entry, args, status=kind != 'truss_device')
+            self.second[kind, first, second] = Case(
+                name, proc, mark=mark, status_path=status_path if kind == 'truss_device' else '')
+        for sig in SIGNALS:             # autostart: the configure of the start is held
+            name = f'transition-{sig}'
+            release = str(self.directory / f'{name}.release')
+            proc, mark = self._slow(name, *TRANSITION, (
+                '--ros-args', '--params-file', PAPER_YAML, '-p', 'expected_subscribers:=0',
+                '-p', f'safe_force:={SAFE_FORCE}'), release=release)
+            self.transition[sig] = Case(name, proc, node='truss_plant', mark=mark,
+                                        release=release)
+        for sig in SIGNALS:
+            name = f'truss_device-{sig}'
+            device = self._device(name)
+            self.plain['truss_device', sig] = Case(name, device.proc,
+                                                   status_path=device.status_path)
+        for state in ('inactive', 'active'):
+            for sig in SIGNALS:
+                self._managed('driver_udp_realtime', state, sig,
+                              self._device(f'device-udp-{state}-{sig}'))
+
+    def _managed(self, kind: str, state: str, sig: str, device=None) -> None:
+        package, executable, node, _ = MANAGED[kind]
+        name = f'{kind}-{state}-{sig}'
+        namespace = f'/{kind}_{state}_{sig.lower()}'
+        proc = self._node(name, package, executable,
+                          _managed_args(kind, state, namespace, device),
+                          off=state == 'unconfigured')
+        self.managed[kind, state, sig] = Case(name, proc, namespace, node, device)
+
+    def bring_to_states(self, probe) -> None:
+        """Wait until each process runs in its state; configure the inactive ones."""
+        from lifecycle_client import change_state
+        for (kind, state, sig), case in self.managed.items():
+            first = 'active' if state == 'active' else 'unconfigured'
+            self._wait_state(case, first)
+        for (kind, state, sig), case in self.managed.items():
+            if state == 'inactive':
+                assert change_state(probe, f'{case.namespace[1:]}/{case.node}', 'configure',
+                                    timeout=30.0), case.name
+                self._wait_state(case, 'inactive')
+        running = {'recorder_node': 'output', 'live_bridge': 'address',
+                   'truss_device': 'address'}
+        for (kind, sig), case in self.plain.items():
+            wait_for(lambda: self._alive(case) and case.status().get(running[kind]), 60.0,
+                     f'{case.name} running')
+        for (kind, _, _), case in self.second.items():
+            key = 'lifecycle_state' if kind in MANAGED else running[kind]
+            wait_for(lambda: self._alive(case) and case.status().get(key), 60.0,
+                     f'{case.name} running')
+        for case in self.transition.values():
+            wait_for(lambda: self._alive(case) and os.path.exists(case.mark), 60.0,
+                     f'{case.name} configuring')
+
+    def _wait_state(self, case: Case, state: str) -> None:
+        wait_for(lambda: self._alive(case) and case.status().get('lifecycle_state') == state,
+                 60.0, f'{case.name} {state}')
+
+    @staticmethod
+    def _alive(case: Case) -> bool:
+        assert case.proc.poll() is None, f'{case.name} exited:\n{case.proc.log_tail()}'
+        return True
+
+    def all_cases(self):
+        """Return every case (devices included)."""
+        return [*self.managed.values(), *self.plain.values(), *self.second.values(),
+                *self.transition.values(), *(Case(d.proc.name, d.proc) for d in self.devices)]
+
+    def stop(self) -> None:
+        """Stop what the tests left running (a failed test's process), devices last."""
+        for case in self.all_cases():
+            if case.proc.process is not None and case.proc.poll() is None:
+                case.proc.stop()
+
+
+def wait_exit(proc, timeout: float, while_waiting=None) -> int:
+    """Wait at most ``timeout`` s for ``proc`` to end, calling ``while_waiting()`` meanwhile.
+
+    Returns its exit code; fails the test if it is still running.
+    """
+    deadline = time.monotonic() + timeout
+    while proc.poll() is None:
+        assert time.monotonic() < deadline, \
+            f'{proc.name} still running {timeout} s after the signal:\n{proc.log_tail()}'
+        if while_waiting is not None:
+            while_waiting()
+        else:
+            time.sleep(0.02)
+    return proc.poll()

@@ -1,0 +1,233 @@
+"""Every stop is clean, in every state: the stop matrix.
+
+SIGINT and SIGTERM end each process with exit code 0, no traceback, its final status record
+(``final``, the counters, a managed node ``finalized``) and the actuator safe:
+
+* the managed nodes (``plant_node`` in lockstep, ``driver_node`` on the simulated adapter in
+  both time modes and on UDP in realtime, ``controller_node`` in realtime) in each of
+  unconfigured, inactive and active: the plant side leaves ``safe_force`` as the last force
+  it wrote (``output_force``; here 0.05, told apart from the zero of ``close()``), a UDP
+  driver's device takes a zero-force packet as its last command (its ``command_force``);
+  an active controller's last command is its safe command (zero force, fault
+  ``controller_stopped``), which is not counted as a fault;
+* a stop that arrives during a transition (a configure, held by tests/slow_stop.py) lets
+  it end, then stops as cleanly;
+* the plain processes, while running: ``recorder_node`` (its file finished),
+  ``live_bridge``, ``truss_device``;
+* a second SIGINT or SIGTERM while a process stops (its shutdown held by
+  tests/slow_stop.py) ends it at once: exit code 128 + the signal (130, 143), one line
+  saying so, no traceback, and no final record (the rest was skipped).
+
+Each case is a process of its own; tests/stop_matrix.py starts them all at once and brings
+each to its state, and each test signals and checks its own.
+"""
+
+import os
+import signal
+
+import pytest
+from stop_matrix import (
+    COMMANDED,
+    MANAGED,
+    PLAIN,
+    SAFE_FORCE,
+    SECOND,
+    SIGNALS,
+    STATES,
+    Matrix,
+    wait_exit,
+)
+
+from conftest import spin_until, wait_for
+
+STOP_WAIT = 15.0           # s a stopping process is given: far above a clean stop
+COUNTERS = {'plant': {'published', 'commands_applied', 'timeouts', 'command_lapses'},
+            'controller': {'commands', 'safe_commands', 'state_lapses', 'late_cycles'},
+            'recorder_node': set(), 'live_bridge': {'relayed', 'clients_subscribed'},
+            'truss_device': {'steps', 'sent', 'commands', 'command_lapses'}}
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+@pytest.fixture(scope='module')
+def matrix(tmp_path_factory, module_ros_node):
+    """Every process of the matrix, each in its state (tests/stop_matrix.py)."""
+    cases = Matrix(tmp_path_factory.mktemp('stops'))
+    try:
+        cases.start()
+        cases.bring_to_states(module_ros_node)
+        yield cases
+    finally:
+        cases.stop()
+    for device in cases.devices:           # each outlived its driver: a clean stop too
+        assert device.proc.poll() == 0, device.proc.log_tail()
+
+
+class PlantPeer:
+    """The probe as the controller of one plant side: every state answered with COMMANDED."""
+
+    def __init__(self, probe, namespace: str, lockstep: bool):
+        from truss_msgs.msg import ForceCommand, TrussState
+        from truss_runtime.contract import COMMAND, STATE
+        self.probe, self.lockstep, self.command_class = probe, lockstep, ForceCommand
+        self.applied = 0                 # states whose applied force is COMMANDED
+        self.pub = probe.create_publisher(ForceCommand, f'{namespace}/{COMMAND.name}',
+                                          COMMAND.qos)
+        self.sub = probe.create_subscription(TrussState, f'{namespace}/{STATE.name}',
+                                             self._on_state, STATE.qos)
+
+    def _on_state(self, msg) -> None:
+        self.applied += msg.force == COMMANDED
+        if msg.command_requested or not self.lockstep:
+            self.pub.publish(self.command_class(header=msg.header, step=msg.step,
+                                                force=COMMANDED))
+
+    def engaged(self) -> bool:
+        return self.applied > 0
+
+    def spin(self) -> None:
+        self.probe.executor_for_test.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        self.probe.destroy_subscription(self.sub)
+        self.probe.destroy_publisher(self.pub)
+
+
+class ControllerPeer:
+    """The probe as the plant of one controller: a fresh state at every spin."""
+
+    def __init__(self, probe, namespace: str):
+        from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+        from truss_runtime.contract import COMMAND, STATE, STATUS
+        self.probe, self.state_class, self.step = probe, TrussState, 0
+        self.commands, self.statuses = [], []
+        self.pub = probe.create_publisher(TrussState, f'{namespace}/{STATE.name}', STATE.qos)
+        self.subs = [probe.create_subscription(ForceCommand, f'{namespace}/{COMMAND.name}',
+                                               self.commands.append, COMMAND.qos),
+                     probe.create_subscription(ControllerStatus, f'{namespace}/{STATUS.name}',
+                                               self.statuses.append, STATUS.qos)]
+
+    def engaged(self) -> bool:
+        return any(s.fault == '' and s.force != 0.0 for s in self.statuses)
+
+    def spin(self) -> None:
+        self.step += 5
+        msg = self.state_class(step=self.step, x=0.3)
+        msg.header.stamp = self.probe.get_clock().now().to_msg()
+        self.pub.publish(msg)
+        self.probe.executor_for_test.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        for sub in self.subs:
+            self.probe.destroy_subscription(sub)
+        self.probe.destroy_publisher(self.pub)
+
+
+def _engage(peer, what: str) -> None:
+    """Spin the peer until it takes part in the loop (30 s at most)."""
+    wait_for(lambda: (peer.spin(), peer.engaged())[1], 30.0,
+             f'{what}: the probe took part in the loop', interval=0.0)
+
+
+def _device_outage(device, lapses: int) -> dict:
+    """Wait for the device's next outage of commands after ``lapses``; its status then."""
+    def outage():
+        status = device.status()
+        return status if status.get('command_stale') and \
+            status['counters']['command_lapses'] > lapses else None
+    return wait_for(outage, 5.0, f'{device.proc.name} saw the commands end')
+
+
+def _stopped(case, code: int) -> dict:
+    """Check the exit code and the output of a stopped process; its final status."""
+    log = case.log()
+    assert code == 0, f'{case.name}: exit code {code}:\n{log}'
+    assert 'Traceback' not in log, f'{case.name}:\n{log}'
+    status = case.status()
+    assert status.get('final') is True, f'{case.name}: no final record: {status}'
+    return status
+
+
+@pytest.mark.parametrize('sig', SIGNALS)
+@pytest.mark.parametrize('state', STATES)
+@pytest.mark.parametrize('kind', MANAGED)
+def test_a_managed_node_stops_cleanly_in_each_state(matrix, module_ros_node, kind, state,
+                                                    sig):
+    case = matrix.managed[kind, state, sig]
+    assert case.status().get('lifecycle_state') == state, case.status()
+    controller = kind == 'controller_node'
+    peer = None
+    if state == 'active':                 # a peer, so that the output is not yet safe
+        peer = (ControllerPeer(module_ros_node, case.namespace) if controller else
+                PlantPeer(module_ros_node, case.namespace, 'realtime' not in kind))
+        _engage(peer, case.name)
+    lapses = case.device.counter('command_lapses') if case.device else 0
+    case.proc.process.send_signal(getattr(signal, sig))
+    code = wait_exit(case.proc, STOP_WAIT, peer.spin if peer else None)
+    status = _stopped(case, code)
+    assert status['exit_code'] == 0 and status['fault'] is None, status
+    assert status['lifecycle_state'] == 'finalized', status
+    counters = status['counters']
+    assert COUNTERS['controller' if controller else 'plant'] <= set(counters), counters
+    if controller and peer is not None:
+        assert spin_until(module_ros_node, lambda: peer.statuses[-1].fault != '', 5.0)
+        stop_commands = [s for s in peer.statuses if s.fault == 'controller_stopped']
+        assert len(stop_commands) == 1 and peer.statuses[-1] is stop_commands[0], \
+            [s.fault for s in peer.statuses[-5:]]
+        assert stop_commands[0].force == 0.0 and peer.commands[-1].force == 0.0
+        assert counters['safe_commands'] == sum(s.fault not in ('', 'controller_stopped')
+                                                for s in peer.statuses), counters
+    if not controller:
+        expected = None if state == 'unconfigured' else SAFE_FORCE
+        assert status.get('output_force') == expected, status
+        if peer is not None:
+            assert counters['commands_applied'] > 0, counters
+    if case.device is not None:           # the device applies the zero of close()
+        device = _device_outage(case.device, lapses)
+        assert device['command_force'] == 0.0, device
+    if peer is not None:
+        peer.close()
+
+
+@pytest.mark.parametrize('sig', SIGNALS)
+def test_a_stop_during_a_transition_lets_it_end_then_is_clean(matrix, sig):
+    case = matrix.transition[sig]
+    assert case.status().get('lifecycle_state') == 'unconfigured'     # configuring now
+    case.proc.process.send_signal(getattr(signal, sig))
+    open(case.release, 'w').close()                                   # the configure ends
+    status = _stopped(case, wait_exit(case.proc, STOP_WAIT))
+    assert status['lifecycle_state'] == 'finalized' and status['exit_code'] == 0, status
+    assert status['output_force'] == SAFE_FORCE, status      # configured, then made safe
+
+
+@pytest.mark.parametrize('sig', SIGNALS)
+@pytest.mark.parametrize('kind', PLAIN)
+def test_a_plain_process_stops_cleanly_while_running(matrix, kind, sig):
+    case = matrix.plain[kind, sig]
+    case.proc.process.send_signal(getattr(signal, sig))
+    status = _stopped(case, wait_exit(case.proc, STOP_WAIT))
+    assert COUNTERS[kind] <= set(status['counters']), status
+    if kind == 'recorder_node':
+        assert status['drain']['complete'], status
+        with open(case.output, 'rb') as f:
+            f.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            assert f.read() == MCAP_MAGIC, f'{case.output}: not finished'
+    if kind == 'truss_device':
+        assert status['counters']['steps'] > 0 and 'command_force' in status, status
+
+
+@pytest.mark.parametrize('kind,first,second', SECOND)
+def test_a_second_signal_while_stopping_ends_the_process_at_once(matrix, kind, first,
+                                                                 second):
+    case = matrix.second[kind, first, second]
+    case.proc.process.send_signal(getattr(signal, first))
+    wait_for(lambda: os.path.exists(case.mark) or case.proc.poll() is not None, STOP_WAIT,
+             f'{case.name}: its shutdown began')
+    assert case.proc.poll() is None, f'{case.name} ended on the first signal'
+    case.proc.process.send_signal(getattr(signal, second))
+    code = wait_exit(case.proc, STOP_WAIT)         # its shutdown would take 60 s more
+    log = case.log()
+    expected = 128 + getattr(signal, second)
+    assert code == expected, f'{case.name}: exit code {code}:\n{log}'
+    assert f'{second} again while stopping: exiting at once with code {expected}' in log, log
+    assert 'Traceback' not in log, log
+    assert not case.status().get('final'), case.status()     # the rest was skipped

@@ -68,6 +68,39 @@ def change_state(ros_node, node_name: str, transition: str, timeout: float = 10.
                  timeout).success
 
 
+def change_states(ros_node, node_names, transition: str, timeout: float = 30.0) -> dict:
+    """Trigger ``transition`` on every node of ``node_names`` at once; {name: success}.
+
+    The requests go out together and are answered in any order, so that many nodes take a
+    transition in the time of one. A node whose answer did not come within ``timeout``
+    seconds has None (an answer can be lost, ros2/rmw_fastrtps#390, see ``_call``; the
+    request was not): the caller learns from its status file what it did.
+    """
+    clients = {name: ros_node.create_client(ChangeState, f'/{name}/change_state')
+               for name in node_names}
+    try:
+        deadline = time.monotonic() + timeout
+        futures = {}
+        for name, client in clients.items():
+            if not client.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
+                raise AssertionError(f'service /{name}/change_state did not appear within '
+                                     f'{timeout:g} s')
+            request = ChangeState.Request()
+            request.transition.label = transition
+            futures[name] = client.call_async(request)
+        while not all(f.done() for f in futures.values()) and time.monotonic() < deadline:
+            ros_node.executor_for_test.spin_once(timeout_sec=0.05)
+        for name, future in futures.items():
+            if not future.done():
+                report_failed_attempt(f'/{name}/change_state', 1, 1, f'no answer within '
+                                      f'{timeout:g} s')
+        return {name: f.result().success if f.done() else None
+                for name, f in futures.items()}
+    finally:
+        for client in clients.values():
+            ros_node.destroy_client(client)
+
+
 def available_transitions(ros_node, node_name: str, timeout: float = 10.0) -> list:
     """Return the labels of the transitions available from the current state."""
     response = _call(ros_node, GetAvailableTransitions,

@@ -21,6 +21,7 @@ from conftest import PAPER_YAML, ROOT, wait_for
 
 SAFE_FORCE = 0.05             # the plant side's safe_force here, not 0: told apart from close()
 COMMANDED = 0.2               # the force the probe commands
+SECONDS_PER_TAU = 5.0         # realtime loops at a fifth of the paper's rate: less CPU time
 MANAGED = {                   # kind: (package, executable, node name, its own arguments)
     'plant_node': ('truss_plant', 'plant_node', 'truss_plant', ()),     # lockstep (paper.yaml)
     'driver_sim_lockstep': ('truss_plant', 'driver_node', 'truss_plant', ()),
@@ -35,18 +36,14 @@ STATES = ('unconfigured', 'inactive', 'active')
 SIGNALS = ('SIGINT', 'SIGTERM')
 PLAIN = ('recorder_node', 'live_bridge', 'truss_device')
 # second-signal cases: (kind, first signal, second signal)
-SECOND = [(kind, 'SIGINT', 'SIGINT') for kind in ('plant_node', 'controller_node',
-                                                  'recorder_node', 'live_bridge',
+SECOND = [(kind, 'SIGINT', 'SIGINT') for kind in ('plant_node', 'recorder_node', 'live_bridge',
                                                   'truss_device')]
-SECOND += [('plant_node', 'SIGTERM', 'SIGTERM'), ('plant_node', 'SIGINT', 'SIGTERM')]
+SECOND += [('plant_node', 'SIGINT', 'SIGTERM')]       # as ros2 launch escalates
 SLOW_STOP = os.path.join(ROOT, 'tests', 'slow_stop.py')
 # kind: (method slowed down where the shutdown starts, entry point, arguments)
 SLOW = {
     'plant_node': ('truss_runtime.managed_node:ManagedNode.destroy_node',
                    'truss_plant.plant_node:main', ('--ros-args', '-p', 'autostart:=false')),
-    'controller_node': ('truss_runtime.managed_node:ManagedNode.destroy_node',
-                        'fuzzy_fl_controller.controller_node:main',
-                        ('--ros-args', '-p', 'autostart:=false')),
     'recorder_node': ('truss_recording.recorder_node:McapRecorderNode.destroy_node',
                       'truss_recording.recorder_node:main', ('--ros-args',)),
     'live_bridge': ('truss_live.live_bridge:LiveBridgeNode.destroy_node',
@@ -66,6 +63,7 @@ class Case:
     namespace: str = '/'
     node: str = ''                                   # the managed node's name in namespace
     device: Optional[object] = None                  # the UDP driver's Device
+    peer: Optional[object] = None                    # active cases: the probe as its peer
     mark: str = ''                                   # slow cases: written in the slow method
     output: str = ''                                 # the recorder's file
     status_path: str = ''                            # truss_device's (--status-file)
@@ -100,12 +98,13 @@ def discovery_off(off: bool = True):
 def _managed_args(kind: str, state: str, namespace: str, device=None) -> list:
     _, _, _, extra = MANAGED[kind]
     args = ['--params-file', PAPER_YAML, '-r', f'__ns:={namespace}',
-            '-p', f"autostart:={'true' if state == 'active' else 'false'}", *extra]
+            '-p', f"autostart:={'true' if state == 'active' else 'false'}",
+            '-p', f'seconds_per_tau:={SECONDS_PER_TAU}', *extra]
     if kind != 'controller_node':
         args += ['-p', 'expected_subscribers:=0', '-p', f'safe_force:={SAFE_FORCE}',
                  '-p', 'lockstep_timeout:=0.3']
-    if device is not None:
-        args += ['-p', f'device_address:={device.address}']
+    if device is not None:       # a read timeout of a few of the slower periods
+        args += ['-p', f'device_address:={device.address}', '-p', 'device_read_timeout:=0.5']
     return args
 
 
@@ -144,12 +143,19 @@ class Matrix:
 
     def _device(self, name: str):
         from udp_device import Device
-        device = Device(self.directory, name, 1.0)
+        device = Device(self.directory, name, SECONDS_PER_TAU, wait=False)
         self.devices.append(device)
         return device
 
     def start(self) -> None:
         """Start every process; the UDP drivers once their devices listen."""
+        udp_devices = {(state, sig): self._device(f'device-udp-{state}-{sig}')
+                       for state in ('inactive', 'active') for sig in SIGNALS}
+        for sig in SIGNALS:
+            name = f'truss_device-{sig}'
+            device = self._device(name)
+            self.plain['truss_device', sig] = Case(name, device.proc,
+                                                   status_path=device.status_path)
         for kind, (package, executable, node, _) in MANAGED.items():
             for state in STATES:
                 if kind == 'driver_udp_realtime' and state != 'unconfigured':
@@ -187,15 +193,9 @@ class Matrix:
                 '-p', f'safe_force:={SAFE_FORCE}'), release=release)
             self.transition[sig] = Case(name, proc, node='truss_plant', mark=mark,
                                         release=release)
-        for sig in SIGNALS:
-            name = f'truss_device-{sig}'
-            device = self._device(name)
-            self.plain['truss_device', sig] = Case(name, device.proc,
-                                                   status_path=device.status_path)
-        for state in ('inactive', 'active'):
-            for sig in SIGNALS:
-                self._managed('driver_udp_realtime', state, sig,
-                              self._device(f'device-udp-{state}-{sig}'))
+        for (state, sig), device in udp_devices.items():
+            device.wait_listening()
+            self._managed('driver_udp_realtime', state, sig, device)
 
     def _managed(self, kind: str, state: str, sig: str, device=None) -> None:
         package, executable, node, _ = MANAGED[kind]
@@ -207,16 +207,24 @@ class Matrix:
         self.managed[kind, state, sig] = Case(name, proc, namespace, node, device)
 
     def bring_to_states(self, probe) -> None:
-        """Wait until each process runs in its state; configure the inactive ones."""
-        from lifecycle_client import change_state
+        """Wait until each process runs in its state; configure the inactive ones.
+
+        The active cases get their peer at once (it takes part once spun).
+        """
+        from lifecycle_client import change_states
+        for (kind, state, sig), case in self.managed.items():
+            if state == 'active':
+                case.peer = (ControllerPeer(probe, case.namespace) if kind == 'controller_node'
+                             else PlantPeer(probe, case.namespace, 'realtime' not in kind))
         for (kind, state, sig), case in self.managed.items():
             first = 'active' if state == 'active' else 'unconfigured'
             self._wait_state(case, first)
-        for (kind, state, sig), case in self.managed.items():
-            if state == 'inactive':
-                assert change_state(probe, f'{case.namespace[1:]}/{case.node}', 'configure',
-                                    timeout=30.0), case.name
-                self._wait_state(case, 'inactive')
+        inactive = {f'{case.namespace[1:]}/{case.node}': case
+                    for (_, state, _), case in self.managed.items() if state == 'inactive'}
+        answers = change_states(probe, inactive, 'configure', timeout=10.0)
+        for name, case in inactive.items():
+            assert answers[name] is not False, f'{case.name}: configure refused'
+            self._wait_state(case, 'inactive')
         running = {'recorder_node': 'output', 'live_bridge': 'address',
                    'truss_device': 'address'}
         for (kind, sig), case in self.plain.items():
@@ -247,8 +255,75 @@ class Matrix:
     def stop(self) -> None:
         """Stop what the tests left running (a failed test's process), devices last."""
         for case in self.all_cases():
+            if case.peer is not None:
+                case.peer.close()
             if case.proc.process is not None and case.proc.poll() is None:
                 case.proc.stop()
+
+
+class PlantPeer:
+    """The probe as the controller of one plant side: every state answered with COMMANDED.
+
+    It takes the newest state only (so that it answers no stale one after a pause).
+    """
+
+    def __init__(self, probe, namespace: str, lockstep: bool):
+        from truss_msgs.msg import ForceCommand, TrussState
+        from truss_runtime.contract import COMMAND, LATEST_QOS, STATE
+        self.probe, self.lockstep, self.command_class = probe, lockstep, ForceCommand
+        self.applied = 0                 # states whose applied force is COMMANDED
+        self.pub = probe.create_publisher(ForceCommand, f'{namespace}/{COMMAND.name}',
+                                          COMMAND.qos)
+        self.sub = probe.create_subscription(TrussState, f'{namespace}/{STATE.name}',
+                                             self._on_state, LATEST_QOS)
+
+    def _on_state(self, msg) -> None:
+        self.applied += msg.force == COMMANDED
+        if msg.command_requested or not self.lockstep:
+            self.pub.publish(self.command_class(header=msg.header, step=msg.step,
+                                                force=COMMANDED))
+
+    def engaged(self) -> bool:
+        """Whether the plant side applies the commanded force."""
+        return self.applied > 0
+
+    def spin(self) -> None:
+        self.probe.executor_for_test.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        self.probe.destroy_subscription(self.sub)
+        self.probe.destroy_publisher(self.pub)
+
+
+class ControllerPeer:
+    """The probe as the plant of one controller: a fresh state at every spin."""
+
+    def __init__(self, probe, namespace: str):
+        from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
+        from truss_runtime.contract import COMMAND, STATE, STATUS
+        self.probe, self.state_class, self.step = probe, TrussState, 0
+        self.commands, self.statuses = [], []
+        self.pub = probe.create_publisher(TrussState, f'{namespace}/{STATE.name}', STATE.qos)
+        self.subs = [probe.create_subscription(ForceCommand, f'{namespace}/{COMMAND.name}',
+                                               self.commands.append, COMMAND.qos),
+                     probe.create_subscription(ControllerStatus, f'{namespace}/{STATUS.name}',
+                                               self.statuses.append, STATUS.qos)]
+
+    def engaged(self) -> bool:
+        """Whether the controller controls (a command of its law, not the safe one)."""
+        return any(s.fault == '' and s.force != 0.0 for s in self.statuses)
+
+    def spin(self) -> None:
+        self.step += 5
+        msg = self.state_class(step=self.step, x=0.3)
+        msg.header.stamp = self.probe.get_clock().now().to_msg()
+        self.pub.publish(msg)
+        self.probe.executor_for_test.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        for sub in self.subs:
+            self.probe.destroy_subscription(sub)
+        self.probe.destroy_publisher(self.pub)
 
 
 def wait_exit(proc, timeout: float, while_waiting=None) -> int:

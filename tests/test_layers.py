@@ -10,6 +10,7 @@ import sys
 RCLPY_FREE = (
     'truss_runtime.params', 'truss_runtime.param_files', 'truss_runtime.timing',
     'truss_runtime.watchdog', 'truss_runtime.scheduling', 'truss_runtime.errors',
+    'truss_runtime.signals', 'truss_runtime.status',
     'truss_plant.core.model', 'truss_plant.core.integrator', 'truss_plant.core.batch',
     'truss_plant.core.chaos', 'truss_plant.hardware.adapter', 'truss_plant.hardware.udp',
     'truss_plant.hardware.protocol', 'truss_plant.hardware.device', 'truss_plant.parameters',

@@ -27,7 +27,6 @@ import signal
 
 import pytest
 from stop_matrix import (
-    COMMANDED,
     MANAGED,
     PLAIN,
     SAFE_FORCE,
@@ -60,66 +59,6 @@ def matrix(tmp_path_factory, module_ros_node):
         cases.stop()
     for device in cases.devices:           # each outlived its driver: a clean stop too
         assert device.proc.poll() == 0, device.proc.log_tail()
-
-
-class PlantPeer:
-    """The probe as the controller of one plant side: every state answered with COMMANDED."""
-
-    def __init__(self, probe, namespace: str, lockstep: bool):
-        from truss_msgs.msg import ForceCommand, TrussState
-        from truss_runtime.contract import COMMAND, STATE
-        self.probe, self.lockstep, self.command_class = probe, lockstep, ForceCommand
-        self.applied = 0                 # states whose applied force is COMMANDED
-        self.pub = probe.create_publisher(ForceCommand, f'{namespace}/{COMMAND.name}',
-                                          COMMAND.qos)
-        self.sub = probe.create_subscription(TrussState, f'{namespace}/{STATE.name}',
-                                             self._on_state, STATE.qos)
-
-    def _on_state(self, msg) -> None:
-        self.applied += msg.force == COMMANDED
-        if msg.command_requested or not self.lockstep:
-            self.pub.publish(self.command_class(header=msg.header, step=msg.step,
-                                                force=COMMANDED))
-
-    def engaged(self) -> bool:
-        return self.applied > 0
-
-    def spin(self) -> None:
-        self.probe.executor_for_test.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        self.probe.destroy_subscription(self.sub)
-        self.probe.destroy_publisher(self.pub)
-
-
-class ControllerPeer:
-    """The probe as the plant of one controller: a fresh state at every spin."""
-
-    def __init__(self, probe, namespace: str):
-        from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
-        from truss_runtime.contract import COMMAND, STATE, STATUS
-        self.probe, self.state_class, self.step = probe, TrussState, 0
-        self.commands, self.statuses = [], []
-        self.pub = probe.create_publisher(TrussState, f'{namespace}/{STATE.name}', STATE.qos)
-        self.subs = [probe.create_subscription(ForceCommand, f'{namespace}/{COMMAND.name}',
-                                               self.commands.append, COMMAND.qos),
-                     probe.create_subscription(ControllerStatus, f'{namespace}/{STATUS.name}',
-                                               self.statuses.append, STATUS.qos)]
-
-    def engaged(self) -> bool:
-        return any(s.fault == '' and s.force != 0.0 for s in self.statuses)
-
-    def spin(self) -> None:
-        self.step += 5
-        msg = self.state_class(step=self.step, x=0.3)
-        msg.header.stamp = self.probe.get_clock().now().to_msg()
-        self.pub.publish(msg)
-        self.probe.executor_for_test.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        for sub in self.subs:
-            self.probe.destroy_subscription(sub)
-        self.probe.destroy_publisher(self.pub)
 
 
 def _engage(peer, what: str) -> None:
@@ -155,10 +94,8 @@ def test_a_managed_node_stops_cleanly_in_each_state(matrix, module_ros_node, kin
     case = matrix.managed[kind, state, sig]
     assert case.status().get('lifecycle_state') == state, case.status()
     controller = kind == 'controller_node'
-    peer = None
-    if state == 'active':                 # a peer, so that the output is not yet safe
-        peer = (ControllerPeer(module_ros_node, case.namespace) if controller else
-                PlantPeer(module_ros_node, case.namespace, 'realtime' not in kind))
+    peer = case.peer                      # active: a peer, so that the output is not safe
+    if peer is not None:
         _engage(peer, case.name)
     lapses = case.device.counter('command_lapses') if case.device else 0
     case.proc.process.send_signal(getattr(signal, sig))
@@ -184,8 +121,6 @@ def test_a_managed_node_stops_cleanly_in_each_state(matrix, module_ros_node, kin
     if case.device is not None:           # the device applies the zero of close()
         device = _device_outage(case.device, lapses)
         assert device['command_force'] == 0.0, device
-    if peer is not None:
-        peer.close()
 
 
 @pytest.mark.parametrize('sig', SIGNALS)

@@ -14,10 +14,11 @@ DEVICE_PRIORITY = 60
 class Device:
     """truss_device as a process: its output in a log file, its events in a status file.
 
-    The status file is given with ``--status-file``; ``address`` once the device listens.
+    The status file is given with ``--status-file``; ``address`` once the device listens
+    (the constructor waits for it unless ``wait`` is false: then :meth:`wait_listening`).
     """
 
-    def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args):
+    def __init__(self, tmp_path, name, seconds_per_tau, port=0, *args, wait=True):
         from truss_runtime.processes import NodeProcess, find_executable
         self.status_path = str(tmp_path / f'{name}.status.json')
         # the emulator stands for firmware on hardware of its own: sharing two cores with
@@ -28,7 +29,12 @@ class Device:
                    '--priority', str(DEVICE_PRIORITY), '--status-file', self.status_path,
                    *args], str(tmp_path / f'{name}.log'))
         self.proc.start()
-        self.address = self.wait_for(lambda status: status.get('address'), 'listened', 15.0)
+        self.address = self.wait_listening() if wait else None
+
+    def wait_listening(self, timeout=15.0) -> str:
+        """Wait until the device listens; its address ('host:port')."""
+        self.address = self.wait_for(lambda status: status.get('address'), 'listened', timeout)
+        return self.address
 
     def status(self) -> dict:
         """Return what the device last wrote to its status file."""

@@ -20,7 +20,8 @@ written), ``release``, reports it and ends in ``unconfigured``.
 
 The fault path: :meth:`fault` (executor thread) is called for any exception of the adapter
 or a loop tick and when the heartbeat (a steady executor timer, every
-``HEARTBEAT_PERIOD``) finds a loop thread that stopped by itself. It logs the reason and
+``HEARTBEAT_PERIOD``, while the node is active: there are loops to check only then) finds a
+loop thread that stopped by itself. It logs the reason and
 the counters, publishes ``/diagnostics`` at level ERROR with the reason at once (and in
 every period until a configure succeeds), and takes the node through ``deactivate`` (which
 returns ERROR) to ``on_error``. The node's ``exit_code`` is 1 while such a fault was not
@@ -92,13 +93,14 @@ class ManagedNode(LifecycleNode):
         self._refusal: Optional[str] = None
         self._live: Callable[[], dict] = dict
         self._destroying = False
+        self._heartbeat_timer = None
         self.status = StatusFile(self.params.get('status_file', ''),
                                  self.get_fully_qualified_name())
         self.status.update(lifecycle_state='unconfigured', fault=None)
 
     def start_managed(self, counters: Dict[str, int], fault_keys: Sequence[str],
                       hardware_id: str = '', live: Callable[[], dict] = dict) -> None:
-        """Start diagnostics and the heartbeat and, with ``autostart``, configure and activate.
+        """Start diagnostics and, with ``autostart``, configure and activate.
 
         Parameters
         ----------
@@ -121,7 +123,6 @@ class ManagedNode(LifecycleNode):
         self.diagnostics = CounterDiagnostics(
             self, counters, fault_keys, hardware_id,
             live=lambda: dict(live(), lifecycle_state=self.lifecycle_state), status=self.status)
-        self.create_timer(HEARTBEAT_PERIOD, self._heartbeat, clock=steady_clock())
         if not self.params['autostart']:
             self.get_logger().info('autostart false: unconfigured, waiting for configure')
             return
@@ -197,7 +198,7 @@ class ManagedNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Call ``activate`` (transition activate).
+        """Call ``activate`` (transition activate) and start the heartbeat.
 
         Returns SUCCESS, or ERROR if ``activate`` raised (a fault).
         """
@@ -206,6 +207,8 @@ class ManagedNode(LifecycleNode):
         except Exception as exc:
             self._record_fault(f'activate: {type(exc).__name__}: {exc}', exc)
             return TransitionCallbackReturn.ERROR
+        self._heartbeat_timer = self.create_timer(HEARTBEAT_PERIOD, self._heartbeat,
+                                                  clock=steady_clock())
         self.status.update(lifecycle_state='active')
         self.get_logger().info('activated')
         return TransitionCallbackReturn.SUCCESS
@@ -216,6 +219,7 @@ class ManagedNode(LifecycleNode):
         Returns SUCCESS, or ERROR while the node has a fault, which leads on to
         ``on_error``.
         """
+        self._stop_heartbeat()
         self.deactivate()
         if self.fault_reason is not None:
             return TransitionCallbackReturn.ERROR      # the fault path: on to on_error
@@ -238,6 +242,7 @@ class ManagedNode(LifecycleNode):
 
         Returns SUCCESS.
         """
+        self._stop_heartbeat()
         self.deactivate()
         self.release()
         self.status.update(lifecycle_state='finalized')
@@ -268,6 +273,7 @@ class ManagedNode(LifecycleNode):
         TransitionCallbackReturn
             SUCCESS (the node goes to ``unconfigured``).
         """
+        self._stop_heartbeat()
         self.deactivate()
         self.release()
         self.get_logger().error(f'on_error: {self.fault_reason}; output made safe, '
@@ -333,6 +339,11 @@ class ManagedNode(LifecycleNode):
             except Exception as exc:
                 self.fault(f'{callback.__name__}: {type(exc).__name__}: {exc}', exc)
         return run
+
+    def _stop_heartbeat(self) -> None:
+        if self._heartbeat_timer is not None:
+            self.destroy_timer(self._heartbeat_timer)
+            self._heartbeat_timer = None
 
     def _heartbeat(self) -> None:
         if not self.active:

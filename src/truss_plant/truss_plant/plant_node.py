@@ -34,8 +34,10 @@ simulation time. Each mode is a strategy object (:mod:`truss_plant.stepping`:
 
 A lifecycle node (:mod:`truss_runtime.managed_node`): configure makes and opens the adapter,
 activate steps, deactivate writes ``safe_force`` and stops (the adapter is kept), cleanup
-closes it; any exception of the adapter or a tick is a fault (``safe_force`` where
-possible, ``/diagnostics`` ERROR, on_error).
+closes it; a stop (SIGINT, SIGTERM, shutdown) from any state does what deactivate and cleanup
+do; any exception of the adapter or a tick is a fault (``safe_force`` where possible,
+``/diagnostics`` ERROR, on_error). The status's ``output_force`` is the last force written
+to the adapter, after each deactivate and stop.
 
 Commands that are non-finite or above ``command_limit`` are rejected (counted as invalid)
 in both modes. The counters go to ``/diagnostics`` every second and to the log at shutdown.

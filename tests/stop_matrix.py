@@ -100,9 +100,9 @@ def _managed_args(kind: str, state: str, namespace: str, device=None) -> list:
     args = ['--params-file', PAPER_YAML, '-r', f'__ns:={namespace}',
             '-p', f"autostart:={'true' if state == 'active' else 'false'}",
             '-p', f'seconds_per_tau:={SECONDS_PER_TAU}', *extra]
-    if kind != 'controller_node':
+    if kind != 'controller_node':     # no timeout writes safe_force in a test: only a stop
         args += ['-p', 'expected_subscribers:=0', '-p', f'safe_force:={SAFE_FORCE}',
-                 '-p', 'lockstep_timeout:=0.3']
+                 '-p', 'lockstep_timeout:=0.5', '-p', 'command_timeout:=30.0']
     if device is not None:       # a read timeout of a few of the slower periods
         args += ['-p', f'device_address:={device.address}', '-p', 'device_read_timeout:=0.5']
     return args

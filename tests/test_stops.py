@@ -67,13 +67,18 @@ def _engage(peer, what: str) -> None:
              f'{what}: the probe took part in the loop', interval=0.0)
 
 
-def _device_outage(device, lapses: int) -> dict:
-    """Wait for the device's next outage of commands after ``lapses``; its status then."""
+def _zero_force_outage(device, lapses: int) -> None:
+    """Wait for an outage of the device's commands after ``lapses`` whose last command is 0.
+
+    That is: the last actuator packet the device took before the driver went silent
+    commanded zero force, and the device held it (a stall of the driver before its stop may
+    have made an outage of its own, with the force it commanded then).
+    """
     def outage():
         status = device.status()
-        return status if status.get('command_stale') and \
-            status['counters']['command_lapses'] > lapses else None
-    return wait_for(outage, 5.0, f'{device.proc.name} saw the commands end')
+        return (status.get('command_stale') and status.get('command_force') == 0.0
+                and status['counters']['command_lapses'] > lapses)
+    wait_for(outage, 5.0, f'{device.proc.name}: commands ending with a zero force')
 
 
 def _stopped(case, code: int) -> dict:
@@ -119,8 +124,7 @@ def test_a_managed_node_stops_cleanly_in_each_state(matrix, module_ros_node, kin
         if peer is not None:
             assert counters['commands_applied'] > 0, counters
     if case.device is not None:           # the device applies the zero of close()
-        device = _device_outage(case.device, lapses)
-        assert device['command_force'] == 0.0, device
+        _zero_force_outage(case.device, lapses)
 
 
 @pytest.mark.parametrize('sig', SIGNALS)

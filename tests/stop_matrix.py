@@ -21,7 +21,7 @@ from conftest import PAPER_YAML, ROOT, wait_for
 
 SAFE_FORCE = 0.05             # the plant side's safe_force here, not 0: told apart from close()
 COMMANDED = 0.2               # the force the probe commands
-SECONDS_PER_TAU = 5.0         # realtime loops at a fifth of the paper's rate: less CPU time
+SECONDS_PER_TAU = 10.0        # realtime loops at a tenth of the paper's rate: less CPU time
 MANAGED = {                   # kind: (package, executable, node name, its own arguments)
     'plant_node': ('truss_plant', 'plant_node', 'truss_plant', ()),     # lockstep (paper.yaml)
     'driver_sim_lockstep': ('truss_plant', 'driver_node', 'truss_plant', ()),
@@ -32,7 +32,7 @@ MANAGED = {                   # kind: (package, executable, node name, its own a
     'controller_node': ('fuzzy_fl_controller', 'controller_node', 'fuzzy_fl_controller',
                         ('-p', 'time_mode:=realtime')),
 }
-STATES = ('unconfigured', 'inactive', 'active')
+STATES = ('active', 'inactive', 'unconfigured')
 SIGNALS = ('SIGINT', 'SIGTERM')
 PLAIN = ('recorder_node', 'live_bridge', 'truss_device')
 # second-signal cases: (kind, first signal, second signal)
@@ -143,7 +143,9 @@ class Matrix:
 
     def _device(self, name: str):
         from udp_device import Device
-        device = Device(self.directory, name, SECONDS_PER_TAU, wait=False)
+        # a command timeout of a few of the slower periods
+        device = Device(self.directory, name, SECONDS_PER_TAU, 0, '--command-timeout', '0.5',
+                        wait=False)
         self.devices.append(device)
         return device
 

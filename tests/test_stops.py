@@ -92,8 +92,8 @@ def _stopped(case, code: int) -> dict:
 
 
 @pytest.mark.parametrize('sig', SIGNALS)
-@pytest.mark.parametrize('state', STATES)
 @pytest.mark.parametrize('kind', MANAGED)
+@pytest.mark.parametrize('state', STATES)       # the outer loop: the busy active ones first
 def test_a_managed_node_stops_cleanly_in_each_state(matrix, module_ros_node, kind, state,
                                                     sig):
     case = matrix.managed[kind, state, sig]

@@ -118,6 +118,7 @@ class Matrix:
         self.second: Dict[tuple, Case] = {}
         self.transition: Dict[str, Case] = {}
         self.devices = []
+        self.udp_devices: Dict[tuple, object] = {}     # (state, signal): a UDP driver's
 
     # --- starting -----------------------------------------------------------------------
     def _node(self, name: str, package: str, executable: str, args, off: bool):
@@ -150,16 +151,19 @@ class Matrix:
         return device
 
     def start(self) -> None:
-        """Start every process; the UDP drivers once their devices listen."""
-        udp_devices = {(state, sig): self._device(f'device-udp-{state}-{sig}')
-                       for state in ('inactive', 'active') for sig in SIGNALS}
+        """Start every process but the active ones (:meth:`start_active`).
+
+        The UDP drivers start once their devices listen.
+        """
+        self.udp_devices = {(state, sig): self._device(f'device-udp-{state}-{sig}')
+                            for state in ('inactive', 'active') for sig in SIGNALS}
         for sig in SIGNALS:
             name = f'truss_device-{sig}'
             device = self._device(name)
             self.plain['truss_device', sig] = Case(name, device.proc,
                                                    status_path=device.status_path)
-        for kind, (package, executable, node, _) in MANAGED.items():
-            for state in STATES:
+        for kind in MANAGED:
+            for state in ('inactive', 'unconfigured'):
                 if kind == 'driver_udp_realtime' and state != 'unconfigured':
                     continue
                 for sig in SIGNALS:
@@ -195,9 +199,20 @@ class Matrix:
                 '-p', f'safe_force:={SAFE_FORCE}'), release=release)
             self.transition[sig] = Case(name, proc, node='truss_plant', mark=mark,
                                         release=release)
-        for (state, sig), device in udp_devices.items():
+        for sig in SIGNALS:
+            device = self.udp_devices['inactive', sig]
             device.wait_listening()
-            self._managed('driver_udp_realtime', state, sig, device)
+            self._managed('driver_udp_realtime', 'inactive', sig, device)
+
+    def start_active(self) -> None:
+        """Start the active cases (last: they are the busy ones, and the first tested)."""
+        for kind in MANAGED:
+            for sig in SIGNALS:
+                device = None
+                if kind == 'driver_udp_realtime':
+                    device = self.udp_devices['active', sig]
+                    device.wait_listening()
+                self._managed(kind, 'active', sig, device)
 
     def _managed(self, kind: str, state: str, sig: str, device=None) -> None:
         package, executable, node, _ = MANAGED[kind]
@@ -209,24 +224,28 @@ class Matrix:
         self.managed[kind, state, sig] = Case(name, proc, namespace, node, device)
 
     def bring_to_states(self, probe) -> None:
-        """Wait until each process runs in its state; configure the inactive ones.
+        """Wait until each process runs in its state, and start the active ones.
 
-        The active cases get their peer at once (it takes part once spun).
+        The inactive ones are configured; the active cases get their peer at once (it takes
+        part once spun).
         """
         from lifecycle_client import change_states
+        for case in self.managed.values():
+            self._wait_state(case, 'unconfigured')
+        self.start_active()
         for (kind, state, sig), case in self.managed.items():
             if state == 'active':
                 case.peer = (ControllerPeer(probe, case.namespace) if kind == 'controller_node'
                              else PlantPeer(probe, case.namespace, 'realtime' not in kind))
-        for (kind, state, sig), case in self.managed.items():
-            first = 'active' if state == 'active' else 'unconfigured'
-            self._wait_state(case, first)
         inactive = {f'{case.namespace[1:]}/{case.node}': case
                     for (_, state, _), case in self.managed.items() if state == 'inactive'}
         answers = change_states(probe, inactive, 'configure', timeout=10.0)
         for name, case in inactive.items():
             assert answers[name] is not False, f'{case.name}: configure refused'
             self._wait_state(case, 'inactive')
+        for (_, state, _), case in self.managed.items():
+            if state == 'active':
+                self._wait_state(case, 'active')
         running = {'recorder_node': 'output', 'live_bridge': 'address',
                    'truss_device': 'address'}
         for (kind, sig), case in self.plain.items():

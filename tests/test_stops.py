@@ -57,8 +57,6 @@ def matrix(tmp_path_factory, module_ros_node):
         yield cases
     finally:
         cases.stop()
-    for device in cases.devices:           # each outlived its driver: a clean stop too
-        assert device.proc.poll() == 0, device.proc.log_tail()
 
 
 def _engage(peer, what: str) -> None:
@@ -125,6 +123,7 @@ def test_a_managed_node_stops_cleanly_in_each_state(matrix, module_ros_node, kin
             assert counters['commands_applied'] > 0, counters
     if case.device is not None:           # the device applies the zero of close()
         _zero_force_outage(case.device, lapses)
+        assert case.device.proc.stop() == 0, case.device.log()   # it outlived its driver
 
 
 @pytest.mark.parametrize('sig', SIGNALS)

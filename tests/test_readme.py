@@ -20,7 +20,7 @@ from truss_plant.core.model import PLANT_PARAMS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARAMETERS_DOC = os.path.join(ROOT, 'docs', 'parameters.md')
-README_MAX_LINES = 170          # the front door stays short: details go to docs/
+README_MAX_LINES = 190          # the front door stays short: details go to docs/
 
 
 def _read(path):

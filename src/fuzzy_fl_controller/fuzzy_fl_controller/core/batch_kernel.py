@@ -6,10 +6,12 @@
 :func:`fuzzy_fl_controller.core.batch.simulate_batch` is its one caller.
 
 Besides the metrics, the kernel finds where each scenario diverged, with the plant core's
-one test (:func:`truss_plant.core.divergence.within_bound`) after every RK4 step, branch-free:
-``diverged_at[i]`` = min(diverged_at[i], k + 1 + n within), n when it never did. A diverged
-scenario goes on stepping NaN (no branch in the loops); ``simulate_batch`` runs it again to
-its last sample before, for the metrics of the part before. Nothing here imports rclpy.
+one test (:func:`truss_plant.core.divergence.within_bound`) on every sample k, branch-free,
+in the loop that reads the states at the start of each step (the snap-through count; in the
+RK4 loop the same test costs some 15 % at M = 10,000): ``diverged_at[i]`` =
+min(diverged_at[i], k + n within), n when it never did. A diverged scenario goes on stepping
+NaN (no branch); ``simulate_batch`` runs it again to its last sample before, for the metrics
+of the part before. Nothing here imports rclpy.
 """
 
 import functools
@@ -115,7 +117,8 @@ def compiled_kernel():
         next_control = 0
         for k in range(n):
             for i in range(m):                 # snap-through count: sign changes, x != 0
-                xi_ = x[i]
+                xi_ = x[i]                     # and the divergence test of sample k
+                diverged_at[i] = min(diverged_at[i], k + n * within(xi_, v[i]))
                 if xi_ != 0.0:
                     neg = xi_ < 0.0
                     if seen[i] and neg != last_neg[i]:
@@ -175,7 +178,6 @@ def compiled_kernel():
                     p = truss(theta[i], gamma[i], xi[i], b[i], alpha2[i], alpha3[i])
                     g = gamma[i]
                     x[i], v[i] = rk4(x[i], v[i], u[i], h, p, g * s0, g * s1, g * s2)
-                    diverged_at[i] = min(diverged_at[i], k + 1 + n * within(x[i], v[i]))
         count = n - half
         for i in range(m):
             e_max[i] = max(e_max[i], -e_min[i])

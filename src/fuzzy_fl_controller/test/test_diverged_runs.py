@@ -96,10 +96,9 @@ def test_the_batch_engine_ends_diverged_runs_bit_for_bit_as_the_scalar_core():
                 assert abs(got[k] - ref[k]) <= 1e-12, (i, k, got[k], ref[k])
             else:
                 assert got[k] == ref[k], (i, k, got[k], ref[k])
-        if LAMBDA[i] < 1e300:   # Theorem 1 of a finite gain (lambda^2 overflows else)
-            theorem = theorem_numbers(traj, plants.config(i), cfg)
-            for k in THEOREM_KEYS:
-                assert got[k] == theorem[k], (i, k, got[k], theorem[k])
+        theorem = theorem_numbers(traj, plants.config(i), cfg)
+        for k in THEOREM_KEYS:
+            assert got[k] == theorem[k], (i, k, got[k], theorem[k])
         assert result.final_state[i].tolist() == [traj.x[-1], traj.x_dot[-1]], i
         assert all(_same(a, b) for a, b in zip(result.rule_outputs[i].tolist(),
                                                controller.rule_outputs())), i

@@ -72,8 +72,9 @@ def describe(path: str) -> str:
         lines.append(_line('Topic information', ''))
     lines += [_line('Service', '0'), _line('Service information', ''), '']
     warning = mcap_file.unfinished_warning()
-    lines.append(_line('File state', 'finished (summary, index and footer)' if warning is None
-                       else 'UNFINISHED: ' + warning))
+    state = ('finished (summary, index and footer)' if warning is None
+             else ('DAMAGED: ' if c.damage else 'UNFINISHED: ') + warning)
+    lines.append(_line('File state', state))
     run = dict(mcap_file.metadata.get('run', {}))
     lines.append(_line('Time mode', run.pop('time_mode', 'unknown (no run metadata)')))
     lines.append(_line('Git revision', run.pop('git_revision', 'unknown')))

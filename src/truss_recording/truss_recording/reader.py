@@ -1,13 +1,15 @@
 """The project's one MCAP reader, :class:`McapFile`.
 
 ``replay``, ``recheck``, ``analyze``, ``info`` and ``recover`` read recordings through it.
-A finished file (summary and footer, as the recorder writes on SIGINT/SIGTERM) is read through
-its index (``mcap.reader.SeekingReader``). An unfinished one (the recorder was killed: no
-summary, no footer, perhaps a torn last chunk) is read linearly, record by record, with the
-``mcap`` library's streaming reader, up to the last complete record: every message that
-reached the disk. :attr:`McapFile.complete` tells which, :attr:`McapFile.end_offset` where
-the readable part ends and :meth:`McapFile.unfinished_warning` what to tell the user.
-No rclpy here.
+A finished, intact file (summary and footer, as the recorder writes on SIGINT/SIGTERM; its
+summary CRC and every chunk's CRC matching) is read through its index
+(``mcap.reader.SeekingReader``). Any other file is read linearly, record by record
+(:mod:`truss_recording.salvage`): an unfinished one (the recorder was killed: no summary, no
+footer, perhaps a torn last chunk) up to the last complete record, every message that
+reached the disk; a damaged one (a bit flipped on disk) with every intact record, the damaged
+ones skipped and named. :attr:`McapFile.complete` tells which, ``contents.end_offset``
+where the readable part ends, ``contents.damage`` what was skipped and
+:meth:`McapFile.unfinished_warning` what to tell the user. No rclpy here.
 """
 
 from dataclasses import dataclass, field
@@ -17,28 +19,28 @@ from typing import Dict, Iterable, Iterator, List, Optional, Tuple
 
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+from mcap.records import (
+    Channel,
+    Chunk,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+    Statistics,
+)
+
+from truss_recording import salvage
+from truss_recording.salvage import MAGIC_SIZE
 
 MessageTuple = Tuple[Optional[Schema], Channel, Message]
-MCAP_MAGIC = b'\x89MCAP0\r\n'
+MCAP_MAGIC = salvage.MCAP_MAGIC
+DAMAGE_SHOWN = 3          # damaged parts a warning names
 
 
 class McapReadError(ValueError):
     """A file that cannot be read as MCAP at all; the message says why."""
-
-
-class _CountingStream:
-    """A binary stream that counts the bytes read from it (the offset in the file)."""
-
-    def __init__(self, stream):
-        self.stream = stream
-        self.offset = 0
-
-    def read(self, n: int = -1) -> bytes:
-        data = self.stream.read(n)
-        self.offset += len(data)
-        return data
 
 
 @dataclass
@@ -46,7 +48,8 @@ class McapContents:
     """What a file holds: its header, schemas, channels, message counts, time range, metadata.
 
     ``end_offset``: bytes of the file up to the end of its last complete record (the file
-    size for a finished file); ``end_reason``: how a linear read ended.
+    size for a finished file); ``end_reason``: how a linear read ended; ``damage``: what a
+    linear read skipped, one line per damaged part.
     """
 
     path: str
@@ -62,6 +65,7 @@ class McapContents:
     complete: bool = False
     end_offset: int = 0
     end_reason: str = ''
+    damage: List[str] = field(default_factory=list)    # what was skipped, 'byte N: ...'
     summary_range: Optional[Tuple[int, int]] = None   # a finished file's, from its statistics
 
     @property
@@ -92,6 +96,13 @@ class McapContents:
         self.last_ns[cid] = max(t, self.last_ns.get(cid, t))
 
 
+def damage_text(damage: List[str], shown: Optional[int] = None) -> str:
+    """Return the damaged parts joined by '; ', the first ``shown`` (DAMAGE_SHOWN) of them."""
+    shown = DAMAGE_SHOWN if shown is None else shown
+    more = len(damage) - shown
+    return '; '.join(damage[:shown]) + (f'; and {more} more' if more > 0 else '')
+
+
 def check_mcap_file(path: str) -> int:
     """Return the file's size in bytes; McapReadError if it is missing or not MCAP.
 
@@ -112,66 +123,76 @@ def check_mcap_file(path: str) -> int:
 
 def linear_records(path: str, contents: McapContents) -> Iterator[Tuple[object, Optional[Schema],
                                                                         Optional[Channel]]]:
-    """Every record of ``path`` in file order, chunks opened, up to the last complete one.
+    """Every intact record of ``path`` in file order, chunks opened, damage skipped.
 
     Yields (record, schema, channel) for messages and (record, None, None) for the others,
-    filling ``contents`` as it goes; a torn or cut-off record ends the iteration (its
-    offset and why in ``contents.end_offset`` and ``end_reason``), a footer ends it with
-    ``contents.complete`` unchanged. Works on any file from the recorder, finished or not.
+    filling ``contents`` as it goes, through :func:`truss_recording.salvage.scan`: a damaged
+    record is skipped and named in ``contents.damage``; the end of the file inside a record
+    ends the iteration (its offset and why in ``contents.end_offset`` and ``end_reason``); a
+    footer ends it with ``contents.complete`` unchanged. The summary section's schemas and
+    channels are not yielded again; when the file has an intact summary, they stand in for
+    those lost in a damaged chunk. Works on any file from the recorder, finished or not.
     """
-    with open(path, 'rb') as f:
-        stream = _CountingStream(f)
-        reader = StreamReader(stream, emit_chunks=True, validate_crcs=True)
-        records = reader.records
-        contents.end_offset = 0
-        while True:
-            try:
-                record = next(records)
-                inner = breakup_chunk(record, validate_crc=True) if isinstance(
-                    record, Chunk) else [record]
-            except StopIteration:
-                contents.end_reason = 'footer'
-                return
-            except (McapError, struct.error, EOFError, ValueError) as exc:
-                at = contents.end_offset
-                if at >= contents.size:
-                    contents.end_reason = 'the file ends after a complete record, without footer'
-                elif stream.offset >= contents.size:
-                    contents.end_reason = (f'the file ends inside the record at byte {at} '
-                                           f'({contents.size - at} bytes of it)')
-                else:
-                    contents.end_reason = f'a damaged record at byte {at} ({exc})'
-                return
-            contents.end_offset = stream.offset
-            if isinstance(record, Chunk):
-                contents.chunks += 1
-            for r in inner:
-                if isinstance(r, Header):
-                    contents.header = r
-                elif isinstance(r, Schema):
-                    contents.schemas[r.id] = r
-                elif isinstance(r, Channel):
-                    contents.channels[r.id] = r
-                elif isinstance(r, Metadata):
-                    contents.metadata[r.name] = dict(r.metadata)
-                elif isinstance(r, Message):
-                    contents.count_message(r)
-                    channel = contents.channels.get(r.channel_id)
-                    schema = contents.schemas.get(channel.schema_id) if channel else None
-                    yield r, schema, channel
+    result = salvage.Scan()
+    summary = salvage.intact_summary(path)
+    lost: Dict[int, int] = {}               # channel id -> messages without a channel record
+    in_summary = False
+    for _, record, inner in salvage.scan(path, result):
+        contents.end_offset = result.end_offset
+        if isinstance(record, Chunk):
+            contents.chunks += 1
+        for r in inner or [record]:
+            if isinstance(r, DataEnd):
+                in_summary = True
+            elif in_summary and not isinstance(r, Footer):
+                continue                    # the index of what was read already
+            if isinstance(r, Header):
+                contents.header = r
+            elif isinstance(r, Schema):
+                contents.schemas[r.id] = r
+            elif isinstance(r, Channel):
+                contents.channels[r.id] = r
+            elif isinstance(r, Metadata):
+                contents.metadata[r.name] = dict(r.metadata)
+            elif isinstance(r, Message):
+                channel = contents.channels.get(r.channel_id)
+                if channel is None and summary is not None and \
+                        r.channel_id in summary.channels:   # its record was in a damaged part
+                    channel = summary.channels[r.channel_id]
+                    schema = summary.schemas.get(channel.schema_id)
+                    if schema is not None and schema.id not in contents.schemas:
+                        contents.schemas[schema.id] = schema
+                        yield schema, None, None
+                    contents.channels[channel.id] = channel
+                    yield channel, None, None
+                if channel is None:
+                    lost[r.channel_id] = lost.get(r.channel_id, 0) + 1
                     continue
-                yield r, None, None
+                contents.count_message(r)
+                yield r, contents.schemas.get(channel.schema_id), channel
+                continue
+            yield r, None, None
+    contents.end_offset, contents.end_reason = result.end_offset, result.end_reason
+    contents.damage = result.damage + [
+        f'{n} messages of channel {cid}, whose channel record was in a damaged part: dropped'
+        for cid, n in sorted(lost.items())]
 
 
 def _indexed_contents(path: str, size: int) -> Optional[McapContents]:
-    """Contents from the summary of a finished file; None when it has no usable summary."""
+    """Contents from the summary of a finished, intact file; None without a usable summary.
+
+    Intact: the footer, end magic and summary CRC hold and every indexed chunk reads
+    (:func:`truss_recording.salvage.intact_summary`, :func:`~truss_recording.salvage.
+    damaged_chunks`); otherwise the file is read linearly, its damage named.
+    """
+    summary = salvage.intact_summary(path)
+    if summary is None or not summary.chunk_indexes or summary.statistics is None or \
+            salvage.damaged_chunks(path, summary):
+        return None
     try:
         with open(path, 'rb') as f:
             reader = SeekingReader(f, validate_crcs=True)
             header = reader.get_header()
-            summary = reader.get_summary()
-            if summary is None or not summary.chunk_indexes or summary.statistics is None:
-                return None
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     except (McapError, struct.error, EOFError, ValueError, OSError):
         return None
@@ -240,13 +261,22 @@ class McapFile:
         return c.first_ns, c.last_ns
 
     def unfinished_warning(self) -> Optional[str]:
-        """None for a finished file, else what is missing and what was read."""
+        """None for a finished, intact file, else what is missing or damaged and what was read.
+
+        At most :data:`DAMAGE_SHOWN` damaged parts are named (``contents.damage`` has all).
+        """
         if self.complete:
             return None
         c = self.contents
-        return (f'{self.path} is unfinished (no summary or footer: its recorder did not '
-                f'finish it); read {c.message_count} messages up to byte {c.end_offset} of '
-                f'{c.size} ({c.end_reason}); scripts/recover rewrites it as a complete file')
+        if c.end_reason != 'footer':
+            state = ('unfinished (no summary or footer: its recorder did not finish it)'
+                     + (' and damaged' if c.damage else ''))
+        else:
+            state = 'damaged' if c.damage else 'without a summary (no index)'
+        return (f'{self.path} is {state}; read {c.message_count} messages up to byte '
+                f'{c.end_offset} of {c.size} ({c.end_reason})'
+                + (f'; damage: {damage_text(c.damage)}' if c.damage else '')
+                + '; scripts/recover rewrites it as a complete file')
 
     def messages(self, topics: Optional[Iterable[str]] = None, start_ns: Optional[int] = None,
                  log_time_order: bool = True) -> Iterator[MessageTuple]:

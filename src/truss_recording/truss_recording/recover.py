@@ -2,9 +2,12 @@
 
 A recorder killed with SIGKILL (or a machine that lost power) leaves an MCAP file without
 summary and footer, perhaps with a torn last chunk; ``rosbags`` and the indexed ``mcap``
-reader refuse it ("File end magic is invalid"). :func:`recover` reads it with the streaming
-reader of :mod:`truss_recording.reader` up to its last complete record and writes
-every message found there into a new, complete file: chunked and indexed, with statistics,
+reader refuse it ("File end magic is invalid"). A file damaged on disk (a bit flipped) may
+have a chunk that no longer reads. :func:`recover` reads the input linearly
+(:func:`truss_recording.reader.linear_records`) up to its last complete record, skipping
+every damaged record (a damaged chunk's messages are lost; every other message is kept) and
+naming each in :attr:`RecoverReport.damage`, and writes every message found into a new,
+complete file: chunked and indexed, with statistics,
 summary and footer, the header, schemas, channels (with their ``offered_qos_profiles``) and
 metadata records of the input, and the ``rosbag2`` metadata record rebuilt from what was kept
 (topics, counts, time range, QoS, type hashes from the schema texts), as ``mcap recover``
@@ -13,7 +16,7 @@ does for rosbag2. A finished file is copied the same way (its statistics recompu
 
 from dataclasses import dataclass, field
 import os
-from typing import Dict
+from typing import Dict, List
 
 from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
@@ -23,6 +26,7 @@ from truss_recording import mcap_format
 from truss_recording.reader import McapContents, McapReadError, check_mcap_file, linear_records
 
 RECOVERED_BY = 'truss-fuzzy-fl recover'
+DAMAGE_LISTED = 50          # damaged parts the report lists
 
 
 @dataclass
@@ -39,9 +43,10 @@ class RecoverReport:
     kept_by_topic: Dict[str, int] = field(default_factory=dict)
     start_ns: int = 0
     end_ns: int = 0
+    damage: List[str] = field(default_factory=list)   # the damaged parts skipped
 
     def text(self) -> str:
-        """Return the report as printed."""
+        """Return the report as printed: what was kept, where the input ended, its damage."""
         lines = [f'recovered {self.source} -> {self.output}',
                  f'  kept {self.kept} messages: ' + ', '.join(
                      f'{t} {n}' for t, n in sorted(self.kept_by_topic.items())),
@@ -51,6 +56,12 @@ class RecoverReport:
                     f'({self.input_size - self.end_offset} bytes dropped; {self.end_reason})'),
                  f'  log time {self.start_ns} .. {self.end_ns} '
                  f'({(self.end_ns - self.start_ns) / 1e9:.3f} s)']
+        if self.damage:
+            lines.append(f'  damaged, skipped ({len(self.damage)}; the messages of a damaged '
+                         'chunk are lost):')
+            lines += [f'    {d}' for d in self.damage[:DAMAGE_LISTED]]
+            if len(self.damage) > DAMAGE_LISTED:
+                lines.append(f'    and {len(self.damage) - DAMAGE_LISTED} more')
         return '\n'.join(lines)
 
 
@@ -100,6 +111,7 @@ def recover(source: str, output: str, chunk_size: int = 1 << 20) -> RecoverRepor
             writer.start(profile='ros2', library=RECOVERED_BY)
         report.input_complete = contents.end_reason == 'footer'
         report.end_offset, report.end_reason = contents.end_offset, contents.end_reason
+        report.damage = list(contents.damage)
         report.start_ns, report.end_ns = contents.start_ns, contents.end_ns
         if contents.header is None or contents.header.profile == 'ros2':
             writer.add_metadata('rosbag2', {'serialized_metadata': _rosbag2_metadata(
@@ -121,7 +133,7 @@ def _rosbag2_metadata(file_name: str, contents: McapContents) -> str:
         msgtype = schema.name if schema else ''
         try:
             hash_ = mcap_format.type_hash(msgtype, schema.data.decode()) if schema else ''
-        except TypesysError:     # rosbags cannot parse the definition: leave it empty
+        except (TypesysError, UnicodeDecodeError):   # rosbags cannot parse it: leave it empty
             hash_ = ''
         topics.append({'name': channel.topic, 'type': msgtype, 'type_hash': hash_,
                        'qos': mcap_format.offers_from_yaml(

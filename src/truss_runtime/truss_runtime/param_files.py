@@ -37,6 +37,10 @@ _RosYamlLoader.add_implicit_resolver(
     list('-+0123456789.'))
 
 
+class YamlTooDeep(yaml.YAMLError):
+    """A YAML document nested deeper than Python's recursion limit lets PyYAML follow."""
+
+
 def read_yaml(text_or_stream):
     """Parse YAML with the number rules of ROS 2 parameter files (``1e6`` is a float).
 
@@ -53,9 +57,14 @@ def read_yaml(text_or_stream):
     Raises
     ------
     yaml.YAMLError
-        If it is not YAML.
+        If it is not YAML, or is nested deeper than the parser can follow.
     """
-    return yaml.load(text_or_stream, Loader=_RosYamlLoader)
+    try:
+        return yaml.load(text_or_stream, Loader=_RosYamlLoader)
+    except RecursionError:     # PyYAML recurses once per level of nesting
+        raise YamlTooDeep('nested too deeply (more levels than the YAML parser can '
+                          'follow)') from None
+
 
 
 class ParameterFileError(ValueError):
@@ -90,6 +99,33 @@ def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
     except yaml.YAMLError as exc:
         raise ParameterFileError(f'parameter file {path} is not valid YAML: {exc}') from None
     return parse_parameter_tree(data, source=path)
+
+
+def parse_parameter_text(text: str, source: str) -> Dict[str, dict]:
+    """Read the text of a parameter file (a recording's ``run_parameters``, say).
+
+    Parameters
+    ----------
+    text : str
+        The YAML text.
+    source : str
+        Where it came from, for the error messages.
+
+    Returns
+    -------
+    dict
+        As :func:`parse_parameter_tree`.
+
+    Raises
+    ------
+    ParameterFileError
+        If it is not YAML or not a parameter file.
+    """
+    try:
+        data = read_yaml(text)
+    except yaml.YAMLError as exc:
+        raise ParameterFileError(f'{source} is not valid YAML: {exc}') from None
+    return parse_parameter_tree(data, source)
 
 
 def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:

@@ -8,6 +8,7 @@ from it, so the three can never disagree. Nothing here imports rclpy.
 
 from dataclasses import dataclass
 import math
+import reprlib
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence
 
 DOUBLE = 'double'
@@ -16,6 +17,12 @@ STRING_ARRAY = 'string[]'
 INTEGER = 'integer'
 STRING = 'string'
 BOOL = 'bool'
+INT64 = (-2**63, 2**63 - 1)     # the range of a ROS integer parameter
+
+_VALUE_REPR = reprlib.Repr()    # a value in a message: a huge array or string shortened
+_VALUE_REPR.maxlist = _VALUE_REPR.maxtuple = _VALUE_REPR.maxdict = 8
+_VALUE_REPR.maxstring = _VALUE_REPR.maxother = 80
+_VALUE_REPR.maxlevel = 3
 
 
 class ParameterError(ValueError):
@@ -26,13 +33,14 @@ class ParameterError(ValueError):
     name : str
         The parameter.
     value : Any
-        The value given.
+        The value given (shortened in the message: a huge array shows its first elements).
     accepted : str
         What the parameter accepts (:meth:`ParamSpec.accepted`) or why the value is refused.
     """
 
     def __init__(self, name: str, value: Any, accepted: str):
-        super().__init__(f"parameter '{name}' = {value!r} is invalid: {accepted}")
+        super().__init__(f"parameter '{name}' = {_VALUE_REPR.repr(value)} is invalid: "
+                         f'{accepted}')
         self.name = name
         self.value = value
         self.accepted = accepted
@@ -106,7 +114,9 @@ class ParamSpec:
         ----------
         value : Any
             The value as given (a parameter file, a ROS parameter, a dict). Integers are
-            accepted for a double; booleans are never numbers.
+            accepted for a double (one too large for a double is refused); booleans are never
+            numbers; an integer must fit ROS's 64 bits; an array is a sequence (a list, a
+            tuple, an ``array.array``), never a map or a set.
 
         Returns
         -------
@@ -120,10 +130,13 @@ class ParamSpec:
         """
         try:
             result = self._coerce(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError) as exc:
             hint = ''
             if self.type == STRING and isinstance(value, bool):
                 hint = " (YAML reads unquoted off/on/yes/no as booleans: write 'off')"
+            elif isinstance(exc, OverflowError):
+                hint = (' (a ROS integer has 64 bits)' if self.type == INTEGER
+                        else ' (too large for a double)')
             raise ParameterError(self.name, value, self.accepted() + hint) from None
         self._check_range(result, value)
         return result
@@ -136,6 +149,8 @@ class ParamSpec:
         if self.type == INTEGER:
             if isinstance(value, bool) or not isinstance(value, int):
                 raise TypeError
+            if not INT64[0] <= value <= INT64[1]:
+                raise OverflowError
             return int(value)
         if self.type == STRING:
             if not isinstance(value, str):
@@ -146,14 +161,14 @@ class ParamSpec:
                 raise TypeError
             return value
         if self.type == STRING_ARRAY:
-            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+            if isinstance(value, (str, bytes, Mapping, set)) or not isinstance(value, Iterable):
                 raise TypeError
             items = list(value)
             if not all(isinstance(v, str) for v in items):
                 raise TypeError
             return items
         if self.type == DOUBLE_ARRAY:
-            if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+            if isinstance(value, (str, bytes, Mapping, set)) or not isinstance(value, Iterable):
                 raise TypeError
             items = list(value)
             if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in items):
@@ -228,9 +243,9 @@ def validate(specs: Sequence[ParamSpec], values: Mapping[str, Any],
         For an unknown name, or a value of the wrong type or out of range.
     """
     by_name = {spec.name: spec for spec in specs}
-    unknown = sorted(set(values) - set(by_name))
+    unknown = sorted(set(values) - set(by_name), key=str)    # a YAML key may be a number
     if unknown:
-        raise ParameterError(unknown[0], values[unknown[0]],
+        raise ParameterError(str(unknown[0]), values[unknown[0]],
                              f'not a parameter of {owner}; known: ' + ', '.join(sorted(by_name)))
     return {spec.name: spec.coerce(values.get(spec.name, spec.default)) for spec in specs}
 

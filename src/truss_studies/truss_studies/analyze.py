@@ -70,8 +70,7 @@ class AnalyzedRun:
 def _parameter_tree(log: RunLog, params_file: Optional[str]) -> dict:
     text = log.metadata.get('run_parameters', {}).get('yaml')
     if text is not None:
-        return param_files.parse_parameter_tree(param_files.read_yaml(text),
-                                             source=f'{log.path} run_parameters')
+        return param_files.parse_parameter_text(text, f'{log.path} run_parameters')
     return param_files.load_parameter_file(params_file)
 
 

@@ -39,8 +39,7 @@ def run_parameter_tree(log: RunLog, params_file: Optional[str],
         text = log.metadata.get('run_parameters', {}).get('yaml')
         if text is None:
             raise RecheckError(f"{log.path} has no 'run_parameters' metadata; give --params")
-        tree = param_files.parse_parameter_tree(param_files.read_yaml(text),
-                                             source=f'{log.path} run_parameters')
+        tree = param_files.parse_parameter_text(text, f'{log.path} run_parameters')
         source = f"{log.path} (metadata 'run_parameters')"
     if overrides:
         tree = param_files.apply_overrides(tree, overrides)

@@ -20,7 +20,7 @@ from truss_runtime.param_files import (
     node_parameters,
     to_parameter_yaml,
 )
-from truss_runtime.params import pick, validate
+from truss_runtime.params import ParameterError, pick, validate
 
 __all__ = ['CONTROLLER_NODE', 'PLANT_NODE', 'configs_from_tree', 'effective_parameters',
            'load_scenario']
@@ -41,6 +41,15 @@ def load_scenario(params_file: Optional[str], overrides: List[str]):
     tuple
         (PlantConfig, FuzzyFeedbackLinearization, dict), as :func:`configs_from_tree` plus
         the tree.
+
+    Raises
+    ------
+    ParameterFileError
+        For a file that cannot be read, is not YAML or not a parameter file (the message
+        names the file), or an override not of the form ``NODE.PARAM=VALUE``.
+    ParameterError
+        For a value that is not accepted (the message names the parameter), as
+        :func:`configs_from_tree`.
     """
     tree = apply_overrides(load_parameter_file(params_file), overrides)
     return configs_from_tree(tree) + (tree,)
@@ -66,9 +75,9 @@ def configs_from_tree(tree: dict, plant_specs=None):
     ------
     ParameterFileError
         For an entry of an unknown node.
-    ValueError
-        For an invalid value (ParameterError), or timing parameters on which the two nodes
-        disagree, or a plant and controller that do not fit together.
+    ParameterError
+        For an invalid value, timing parameters on which the two nodes disagree, or a plant
+        and controller that do not fit together (Omega, the rates).
     """
     if plant_specs is None:
         plant_specs = PLANT_NODE_PARAMS
@@ -84,8 +93,10 @@ def configs_from_tree(tree: dict, plant_specs=None):
     controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, controller_values))
     for name in ('control_rate_factor', 'time_mode', 'seconds_per_tau'):
         if plant_values[name] != controller_values[name]:
-            raise ValueError(f'{name} differs between the nodes ({plant_values[name]!r} and '
-                             f'{controller_values[name]!r}): set it once, under /**')
+            raise ParameterError(name, controller_values[name],
+                                 f'differs between the nodes ({PLANT_NODE}: '
+                                 f'{plant_values[name]!r}, {CONTROLLER_NODE}: '
+                                 f'{controller_values[name]!r}): set it once, under /**')
     check_compatible(plant, controller)
     return plant, controller
 

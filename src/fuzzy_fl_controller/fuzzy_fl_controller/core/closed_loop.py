@@ -23,6 +23,7 @@ from fuzzy_fl_controller.core.control_law import (
 from fuzzy_fl_controller.core.metrics import theorem_metrics
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PlantConfig, decimation, equation_of_motion, excitation
+from truss_runtime.params import ParameterError
 
 
 @dataclass
@@ -58,14 +59,14 @@ def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization)
 
     Raises
     ------
-    ValueError
+    ParameterError
         If the two Omega differ or the rates are not an integer multiple.
     """
     c = controller.config
     if c.omega != plant.truss.omega:
-        raise ValueError(f'controller omega = {c.omega:g} differs from plant omega = '
-                         f'{plant.truss.omega:g}: the control period is pi/(rate Omega), '
-                         'both nodes must use the same Omega')
+        raise ParameterError('omega', c.omega, f'the controller\'s differs from the plant\'s '
+                             f'omega = {plant.truss.omega:g}: the control period is '
+                             'pi/(rate Omega), both nodes must use the same Omega')
     return decimation(plant.plant_rate_factor, c.control_rate_factor)
 
 

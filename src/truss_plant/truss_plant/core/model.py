@@ -30,7 +30,7 @@ from typing import List, Tuple
 
 import numpy as np
 
-from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, ParamSpec, validate
+from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, ParameterError, ParamSpec, validate
 
 
 def sqrt(value):
@@ -376,12 +376,13 @@ def decimation(plant_rate_factor: float, control_rate_factor: float) -> int:
 
     Raises
     ------
-    ValueError
-        If the ratio is not a whole number >= 1.
+    ParameterError
+        For ``control_rate_factor``, if the ratio is not a whole number >= 1.
     """
     ratio = plant_rate_factor / control_rate_factor
-    n = int(round(ratio))
-    if n < 1 or abs(ratio - n) > 1e-9 * ratio:
-        raise ValueError(f'plant_rate_factor / control_rate_factor = {plant_rate_factor:g} / '
-                         f'{control_rate_factor:g} = {ratio:g} must be a whole number >= 1')
-    return n
+    if not math.isfinite(ratio) or round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ParameterError('control_rate_factor', control_rate_factor,
+                             f'plant_rate_factor / control_rate_factor = {plant_rate_factor:g} '
+                             f'/ {control_rate_factor:g} = {ratio:g} must be a whole number '
+                             '>= 1')
+    return int(round(ratio))

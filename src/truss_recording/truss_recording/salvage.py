@@ -124,8 +124,9 @@ def chunk_at(buf, pos: int, size: int, trust_frame: bool = True,
     size : int
         The file's size in bytes.
     trust_frame : bool
-        Require the frame's opcode to be a chunk's and its length to hold the fields; False
-        reads the fields whatever the frame says (a damaged opcode or length byte).
+        Require the frame's opcode to be a chunk's and its length to be that of the fields
+        (a chunk's data is its last field: the writers leave no bytes after it); False reads
+        the fields whatever the frame says (a damaged opcode or length byte).
     open_records : bool
         Also parse the records inside; False only decompresses and checks the CRC.
 
@@ -150,9 +151,8 @@ def chunk_at(buf, pos: int, size: int, trust_frame: bool = True,
         return None
     if trust_frame:
         opcode, length = struct.unpack_from('<BQ', buf, pos)
-        if opcode != Opcode.CHUNK or not record_end <= fields + length <= size:
+        if opcode != Opcode.CHUNK or fields + length != record_end:
             return None
-        record_end = fields + length       # a longer record holds fields of a later version
     chunk = Chunk(compression=compression, data=bytes(buf[name_end + 8:name_end + 8 +
                                                           data_length]),
                   message_end_time=end, message_start_time=start, uncompressed_crc=crc,
@@ -181,7 +181,7 @@ def _frame_at(buf, pos: int, size: int) -> bool:
 
 
 def _next_chunk(buf, pos: int, size: int) -> Optional[int]:
-    """Return the offset of the first chunk after ``pos`` that reads intact, or None."""
+    """Return the offset of the first chunk after byte ``pos`` that reads intact, or None."""
     at = pos
     while True:
         at = buf.find(bytes([Opcode.CHUNK]), at + 1)
@@ -218,7 +218,7 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
     """
     with open(path, 'rb') as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
         size = len(buf)
-        pos = result.end_offset = MAGIC_SIZE
+        pos = last = result.end_offset = MAGIC_SIZE
         while True:
             if pos == size:
                 result.end_reason = 'the file ends after a complete record, without footer'
@@ -259,6 +259,7 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
             if record is not None:
                 if isinstance(record, Chunk):
                     result.chunks += 1
+                last = pos
                 result.end_offset = end
                 yield pos, record, inner
                 if isinstance(record, Footer):
@@ -273,13 +274,15 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
                                      'skipped')
                 pos = end
                 continue
-            resume = _next_chunk(buf, pos, size)
+            # the framing is lost: the last record read may have had a damaged length, so the
+            # next chunk is searched from its start on
+            resume = _next_chunk(buf, last, size)
             if resume is None:
                 result.end_reason = (
                     f'the file ends inside the record at byte {pos} ({size - pos} bytes of it)'
                     if end > size else f'a damaged record at byte {pos}: {problem}')
                 return
-            result.damage.append(f'bytes {pos}..{resume}: unreadable ({problem}); reading '
+            result.damage.append(f'byte {pos}: {problem}; the framing is lost there: reading '
                                  f'resumed at the chunk at byte {resume}')
             pos = resume
 

@@ -26,8 +26,13 @@ import yaml
 WILDCARD = '/**'
 
 
-class _RosYamlLoader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e6`` and ``.5`` as floats, as rcl's parser does."""
+# libyaml's parser when PyYAML has it: fast, and it refuses more than 1000 levels of nesting
+# at once (PyYAML's own parser takes seconds to get that deep and then runs out of stack)
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+class _RosYamlLoader(_SAFE_LOADER):
+    """The safe loader, also reading ``1e6`` and ``.5`` as floats, as rcl's parser does."""
 
 
 _RosYamlLoader.add_implicit_resolver(
@@ -61,7 +66,7 @@ def read_yaml(text_or_stream):
     """
     try:
         return yaml.load(text_or_stream, Loader=_RosYamlLoader)
-    except RecursionError:     # PyYAML recurses once per level of nesting
+    except RecursionError:     # PyYAML's own parser recurses once per level of nesting
         raise YamlTooDeep('nested too deeply (more levels than the YAML parser can '
                           'follow)') from None
 
@@ -87,7 +92,8 @@ def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
     Raises
     ------
     ParameterFileError
-        If the file cannot be read, is not YAML, or is not a parameter file.
+        If the file cannot be read, is not UTF-8 text, is not YAML (nested too deeply among
+        them), or is not a parameter file.
     """
     if path is None:
         return {}
@@ -96,6 +102,9 @@ def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
             data = read_yaml(stream)
     except OSError as exc:
         raise ParameterFileError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except UnicodeDecodeError as exc:
+        raise ParameterFileError(f'parameter file {path} is not UTF-8 text (byte '
+                                 f'{exc.start}: {exc.reason})') from None
     except yaml.YAMLError as exc:
         raise ParameterFileError(f'parameter file {path} is not valid YAML: {exc}') from None
     return parse_parameter_tree(data, source=path)
@@ -238,13 +247,15 @@ def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str
     for item in overrides:
         target, sep, text = item.partition('=')
         node, dot, param = target.rpartition('.')
+        shown = item if len(item) <= 80 else item[:77] + '...'
         if not sep or not dot or not node or not param:
-            raise ParameterFileError(f"--set '{item}': expected NODE.PARAM=VALUE, e.g. "
+            raise ParameterFileError(f"--set '{shown}': expected NODE.PARAM=VALUE, e.g. "
                                      'fuzzy_fl_controller.mode=fl')
         try:
             value = read_yaml(text)
         except yaml.YAMLError as exc:
-            raise ParameterFileError(f"--set '{item}': VALUE is not valid YAML: {exc}") from None
+            raise ParameterFileError(f"--set '{shown}': VALUE is not valid YAML: {exc}") \
+                from None
         result.setdefault(_node_key(node), {})[param] = value
     return result
 

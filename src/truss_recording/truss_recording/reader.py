@@ -106,16 +106,17 @@ def damage_text(damage: List[str], shown: Optional[int] = None) -> str:
 def check_mcap_file(path: str) -> int:
     """Return the file's size in bytes; McapReadError if it is missing or not MCAP.
 
-    A file is taken as MCAP when it starts with the MCAP magic.
+    A file is taken as MCAP when it starts with the MCAP magic, or with a damaged magic
+    followed by an MCAP header record (:func:`truss_recording.salvage.header_follows`).
     """
     if not os.path.exists(path):
         raise McapReadError(f'{path}: no such file')
     try:
         with open(path, 'rb') as f:
-            magic = f.read(MAGIC_SIZE)
+            start = f.read(salvage.HEADER_PEEK)
     except OSError as exc:
         raise McapReadError(f'cannot read {path}: {exc.strerror}') from None
-    if magic != MCAP_MAGIC:
+    if start[:MAGIC_SIZE] != MCAP_MAGIC and not salvage.header_follows(start):
         raise McapReadError(f'{path} is not an MCAP file (it does not start with the MCAP '
                             'magic)')
     return os.path.getsize(path)

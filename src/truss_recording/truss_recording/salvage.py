@@ -57,6 +57,7 @@ FRAME = 9                      # opcode (1 byte) and length (8 bytes) before eve
 FOOTER_SIZE = FRAME + 20       # summary start, summary offset start, summary CRC
 _CHUNK_FIELDS = struct.Struct('<QQQII')   # start, end time, uncompressed size, CRC, len(comp)
 COMPRESSIONS = ('', 'zstd', 'lz4')
+HEADER_PEEK = 4096             # bytes enough for the magic and a header record
 MAX_UNCOMPRESSED = 1 << 32     # a chunk that claims more is damaged (the recorder's max: 1 GiB)
 _READERS = {Opcode.ATTACHMENT: Attachment.read, Opcode.ATTACHMENT_INDEX: AttachmentIndex.read,
             Opcode.CHANNEL: Channel.read, Opcode.CHUNK_INDEX: ChunkIndex.read,
@@ -193,11 +194,48 @@ def _next_chunk(buf, pos: int, size: int) -> Optional[int]:
             return at
 
 
+def header_follows(start: bytes) -> bool:
+    """Return whether a header record follows the 8 bytes of the magic in ``start``.
+
+    ``start``: the first :data:`HEADER_PEEK` bytes of a file (fewer if it is shorter). So a
+    file whose magic is damaged is still known as MCAP.
+    """
+    if len(start) < MAGIC_SIZE + FRAME:
+        return False
+    opcode, length = struct.unpack_from('<BQ', start, MAGIC_SIZE)
+    end = MAGIC_SIZE + FRAME + length
+    if opcode != Opcode.HEADER or end > len(start):
+        return False
+    try:
+        _, filled = _parse(opcode, start[MAGIC_SIZE + FRAME:end])
+    except Exception:        # noqa: BLE001 - the parsers fail in many ways
+        return False
+    return filled
+
+
 def _name(opcode: int) -> str:
     try:
         return f'{Opcode(opcode).name.lower()} record'
     except ValueError:
         return f'record of unknown opcode 0x{opcode:02x}'
+
+
+def _summary_damage(buf, footer_at: int, footer: Footer) -> List[str]:
+    """Return what is wrong with the summary section the footer at ``footer_at`` points to.
+
+    ``[]`` when it holds (its CRC matches, or it has none) or the file has no summary.
+    """
+    start = footer.summary_start
+    if start == 0:
+        return []
+    if not MAGIC_SIZE < start <= footer_at:
+        return [f'byte {footer_at}: the footer is damaged (it puts the summary at byte {start})']
+    crc_end = footer_at + FRAME + 16         # the CRC covers the footer up to its CRC field
+    if footer.summary_crc != 0 and zlib.crc32(memoryview(buf)[start:crc_end]) != \
+            footer.summary_crc:
+        return [f'bytes {start}..{crc_end}: the summary section or the footer is damaged (its '
+                'CRC does not match): the file is read without its index']
+    return []
 
 
 def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRecord]]]:
@@ -219,6 +257,8 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
     with open(path, 'rb') as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
         size = len(buf)
         pos = last = result.end_offset = MAGIC_SIZE
+        if bytes(buf[:MAGIC_SIZE]) != MCAP_MAGIC:
+            result.damage.append('byte 0: the start magic is damaged')
         while True:
             if pos == size:
                 result.end_reason = 'the file ends after a complete record, without footer'
@@ -264,6 +304,7 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
                 yield pos, record, inner
                 if isinstance(record, Footer):
                     result.end_reason = 'footer'
+                    result.damage += _summary_damage(buf, pos, record)
                     if bytes(buf[end:end + MAGIC_SIZE]) != MCAP_MAGIC:
                         result.damage.append(f'byte {end}: the end magic is damaged')
                     return

@@ -126,8 +126,8 @@ def test_nan_infinity_huge_numbers_maps_and_huge_arrays_name_the_parameter(tmp_p
     for node, spec in SPECS:
         if spec.type not in (DOUBLE, INTEGER, DOUBLE_ARRAY):
             continue
-        bad = ['.nan', '.inf', '-.inf', '1' + '0' * 400, '{a: 1.0}', '!!set {1.0}', 'x',
-               'true', '[[1.0]]', '~']
+        bad = ['.nan', '.inf', '-.inf', '1' + '0' * 400, '{a: 1.0}', '{0.5: 1, 0.25: 2}',
+               '!!set {0.5}', 'x', 'true', '[[1.0]]', '~']
         bad += [huge_array, '[.nan]', '[1e400]', '[true]'] if spec.type == DOUBLE_ARRAY else []
         bad += ['9223372036854775808', '1.5'] if spec.type == INTEGER else []
         for text in bad:
@@ -136,6 +136,19 @@ def test_nan_infinity_huge_numbers_maps_and_huge_arrays_name_the_parameter(tmp_p
                 load_scenario(path, [])
             assert raised.value.name == spec.name, (text[:40], str(raised.value))
             assert len(str(raised.value)) < 1000         # a huge value is shortened
+
+
+@pytest.mark.parametrize('override, name', [
+    (f'{PLANT_NODE}.control_rate_factor=100.0', 'control_rate_factor'),   # the nodes differ
+    (f'{PLANT_NODE}.omega=0.4', 'omega'),
+    (f'{PLANT_NODE}.plant_rate_factor=999.0', 'control_rate_factor'),     # no whole ratio
+    ('/**.control_rate_factor=1e-300', 'control_rate_factor'),            # an infinite one
+])
+def test_plant_and_controller_that_do_not_fit_are_parameter_errors(override, name):
+    with pytest.raises(ParameterError) as raised:
+        load_scenario(str(PAPER), [override, f'{PLANT_NODE}.plant_rate_factor=1e308']
+                      if override.startswith('/**') else [override])
+    assert raised.value.name == name, str(raised.value)
 
 
 def test_deep_nesting_and_a_number_as_name_are_clear_errors(tmp_path):

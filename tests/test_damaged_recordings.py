@@ -233,18 +233,24 @@ def test_flips_where_they_hurt_most_lose_only_the_chunk_they_hit(recorded, tmp_p
     size = len(recorded.data)
     footer = size - 8 - 29                   # the footer record, then the end magic
     _, _, summary, _, _ = struct.unpack_from('<BQQQI', recorded.data, footer)
+    index_length = struct.unpack_from('<Q', recorded.data, second_end + 1)[0]
+    bit = next(b for b in range(9, 24) if any(     # a message index's length now ends
+        a < second_end + 9 + (index_length ^ 1 << b) < e for a, e in chunks[2:]))  # in a chunk
     for offset, bit, what, keeps_all in [
             ((first + first_end) // 2, 3, 'the first chunk: schemas and channels', False),
             (second, 2, "a chunk's opcode (a chunk read as a footer)", True),
             (second + 1, 0, "a chunk's length, its lowest bit", True),
             (second + 6, 4, "a chunk's length, a high bit", True),
             (second_end + 2, 1, "a message index's length", True),
+            (second_end + 1 + bit // 8, bit % 8, "a message index's length, into a chunk", True),
+            (8 + 9 + 3, 7, "the header's profile: the metadata after it is read", True),
             (footer + 10, 0, 'the footer (where the summary starts)', True),
             (summary + 20, 5, 'the summary section', True),
             (size - 1, 0, 'the end magic', True)]:
         outcome = _check_flip(recorded, offset, bit, tmp_path, capsys)
         assert (outcome.kept == recorded.all()) == keeps_all, what
         assert 'damaged, skipped' in outcome.recover_out, what
+        assert 'Time mode:         lockstep' in outcome.info_out, what    # the run metadata
     parameters = bytearray(recorded.data)        # run_parameters no longer YAML: '{' -> 'z'
     at = parameters.index(b'ros__parameters: {')
     parameters[at + len('ros__parameters: ')] ^= 1

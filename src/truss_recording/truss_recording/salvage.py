@@ -75,13 +75,12 @@ class Scan:
 
     ``end_offset``: the end of the last intact record; ``end_reason``: ``'footer'`` when
     the footer was reached, else why reading stopped; ``damage``: one line per damaged part
-    that was skipped (``'byte N: ...'``), in file order; ``chunks``: chunks read intact.
+    that was skipped (``'byte N: ...'``), in file order.
     """
 
     end_offset: int = 0
     end_reason: str = ''
     damage: List[str] = field(default_factory=list)
-    chunks: int = 0
 
 
 class _Body:
@@ -281,10 +280,8 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
                     record, filled = _parse(opcode, bytes(buf[pos + FRAME:end]))
                 except Exception:   # noqa: BLE001 - the parsers fail in many ways
                     problem = f'a {_name(opcode)} that does not parse'
-                else:       # a footer ends the file; a chunk's opcode damaged may parse too
-                    if opcode == Opcode.FOOTER and end + MAGIC_SIZE != size:
-                        record, problem = None, 'a footer record before the end of the file'
-                    elif not filled and chunk_at(buf, pos, size, False) is not None:
+                else:       # a chunk whose opcode is damaged may parse, with bytes left
+                    if not filled and chunk_at(buf, pos, size, False) is not None:
                         record, problem = None, f'a {_name(opcode)}'
             elif opcode in KNOWN_OPCODES:
                 problem = f'a {_name(opcode)} longer than the rest of the file'
@@ -297,8 +294,6 @@ def scan(path: str, result: Scan) -> Iterator[Tuple[int, McapRecord, List[McapRe
                     result.damage.append(f'byte {pos}: the frame of a chunk is damaged; '
                                          'its contents read intact')
             if record is not None:
-                if isinstance(record, Chunk):
-                    result.chunks += 1
                 last = pos
                 result.end_offset = end
                 yield pos, record, inner

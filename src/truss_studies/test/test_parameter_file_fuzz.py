@@ -19,10 +19,10 @@ import pytest
 import yaml
 
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE, CONTROLLER_NODE_PARAMS
-from truss_plant.parameters import PLANT_NODE, PLANT_NODE_PARAMS
+from truss_plant.parameters import DRIVER_NODE_PARAMS, PLANT_NODE, PLANT_NODE_PARAMS
 from truss_runtime.param_files import ParameterFileError, load_parameter_file, to_parameter_yaml
 from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, INTEGER, ParameterError
-from truss_studies.scenario import load_scenario
+from truss_studies.scenario import configs_from_tree, load_scenario
 from truss_studies.tools import simulate
 
 PAPER = Path(__file__).resolve().parents[3] / 'config' / 'paper.yaml'
@@ -136,6 +136,9 @@ def test_nan_infinity_huge_numbers_maps_and_huge_arrays_name_the_parameter(tmp_p
                 load_scenario(path, [])
             assert raised.value.name == spec.name, (text[:40], str(raised.value))
             assert len(str(raised.value)) < 1000         # a huge value is shortened
+    path = _write(tmp_path, f'{PLANT_NODE}:\n  ros__parameters:\n    noise_seed: {2**63}\n')
+    with pytest.raises(ParameterError, match="'noise_seed'.* has 64 bits"):   # no maximum
+        configs_from_tree(load_parameter_file(path), DRIVER_NODE_PARAMS)      # (a driver's)
 
 
 @pytest.mark.parametrize('override, name', [
@@ -157,9 +160,10 @@ def test_deep_nesting_and_a_number_as_name_are_clear_errors(tmp_path):
     with pytest.raises(ParameterFileError, match='nested too deeply|nesting depth') as raised:
         load_scenario(deep, [])
     assert deep in str(raised.value)
-    with pytest.raises(ParameterFileError, match='nested too deeply|nesting depth'):
+    with pytest.raises(ParameterFileError, match='nested too deeply|nesting depth') as raised:
         load_scenario(None, [f'{PLANT_NODE}.gamma=' + '[' * 100_000])
-    number = _write(tmp_path, f'{PLANT_NODE}:\n  ros__parameters:\n    7: 1.0\n    b: 2.0\n')
+    assert len(str(raised.value)) < 1000           # the item is shortened
+    number = _write(tmp_path, f'{PLANT_NODE}:\n  ros__parameters:\n    7: 1.0\n    z: 2.0\n')
     with pytest.raises(ParameterError, match="parameter '7' = 1.0 is invalid: not a parameter"):
         load_scenario(number, [])
 

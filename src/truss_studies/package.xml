@@ -18,7 +18,9 @@
   <exec_depend>truss_recording</exec_depend>
   <exec_depend>truss_runtime</exec_depend>
 
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

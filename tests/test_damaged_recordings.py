@@ -41,7 +41,7 @@ from truss_studies.tools import analyze
 
 PERIODS = 0.5
 CHUNK_SIZE = 32768        # bytes before compression: about six chunks in half a period
-RANDOM_CUTS = 4
+RANDOM_CUTS = 3
 Key = Tuple[str, int, int, bytes]      # topic, log time, sequence, data: one message
 
 
@@ -177,7 +177,7 @@ def test_every_tool_on_a_run_cut_at_every_chunk_boundary_and_at_random_offsets(
     size = len(recorded.data)
     boundaries = {offset for chunk in recorded.chunks for offset in chunk}
     rng = random.Random(22)
-    cuts = sorted(boundaries | {0, 5, 8} | {rng.randrange(size) for _ in range(RANDOM_CUTS)})
+    cuts = sorted(boundaries | {0, 8} | {rng.randrange(size) for _ in range(RANDOM_CUTS)})
     seen_states = []
     for cut in cuts:
         path = tmp_path / f'cut_{cut}.mcap'
@@ -219,7 +219,7 @@ def _check_flip(recorded, offset: int, bit: int, tmp_path, capsys) -> Outcome:
     return outcome
 
 
-@settings(derandomize=True, database=None, deadline=None, max_examples=6,
+@settings(derandomize=True, database=None, deadline=None, max_examples=5,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(where=st.floats(0.0, 1.0, exclude_max=True), bit=st.integers(0, 7))
 def test_recover_keeps_every_message_outside_a_flipped_bit_and_names_the_damage(

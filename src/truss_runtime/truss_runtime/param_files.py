@@ -26,8 +26,13 @@ import yaml
 WILDCARD = '/**'
 
 
-class _RosYamlLoader(yaml.SafeLoader):
-    """SafeLoader that also reads ``1e6`` and ``.5`` as floats, as rcl's parser does."""
+# libyaml's parser when PyYAML has it: fast, and it refuses more than 1000 levels of nesting
+# at once (PyYAML's own parser takes seconds to get that deep and then runs out of stack)
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+class _RosYamlLoader(_SAFE_LOADER):
+    """The safe loader, also reading ``1e6`` and ``.5`` as floats, as rcl's parser does."""
 
 
 _RosYamlLoader.add_implicit_resolver(
@@ -35,6 +40,10 @@ _RosYamlLoader.add_implicit_resolver(
     re.compile(r'^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)$'
                r'|^[-+]?(?:[0-9]*\.[0-9]+|[0-9]+\.[0-9]*)$'),
     list('-+0123456789.'))
+
+
+class YamlTooDeep(yaml.YAMLError):
+    """A YAML document nested deeper than Python's recursion limit lets PyYAML follow."""
 
 
 def read_yaml(text_or_stream):
@@ -53,9 +62,14 @@ def read_yaml(text_or_stream):
     Raises
     ------
     yaml.YAMLError
-        If it is not YAML.
+        If it is not YAML, or is nested deeper than the parser can follow.
     """
-    return yaml.load(text_or_stream, Loader=_RosYamlLoader)
+    try:
+        return yaml.load(text_or_stream, Loader=_RosYamlLoader)
+    except RecursionError:     # PyYAML's own parser recurses once per level of nesting
+        raise YamlTooDeep('nested too deeply (more levels than the YAML parser can '
+                          'follow)') from None
+
 
 
 class ParameterFileError(ValueError):
@@ -78,7 +92,8 @@ def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
     Raises
     ------
     ParameterFileError
-        If the file cannot be read, is not YAML, or is not a parameter file.
+        If the file cannot be read, is not UTF-8 text, is not YAML (nested too deeply among
+        them), or is not a parameter file.
     """
     if path is None:
         return {}
@@ -87,9 +102,39 @@ def load_parameter_file(path: Optional[str]) -> Dict[str, dict]:
             data = read_yaml(stream)
     except OSError as exc:
         raise ParameterFileError(f'cannot read parameter file {path}: {exc.strerror}') from None
+    except UnicodeDecodeError as exc:
+        raise ParameterFileError(f'parameter file {path} is not UTF-8 text (byte '
+                                 f'{exc.start}: {exc.reason})') from None
     except yaml.YAMLError as exc:
         raise ParameterFileError(f'parameter file {path} is not valid YAML: {exc}') from None
     return parse_parameter_tree(data, source=path)
+
+
+def parse_parameter_text(text: str, source: str) -> Dict[str, dict]:
+    """Read the text of a parameter file (a recording's ``run_parameters``, say).
+
+    Parameters
+    ----------
+    text : str
+        The YAML text.
+    source : str
+        Where it came from, for the error messages.
+
+    Returns
+    -------
+    dict
+        As :func:`parse_parameter_tree`.
+
+    Raises
+    ------
+    ParameterFileError
+        If it is not YAML or not a parameter file.
+    """
+    try:
+        data = read_yaml(text)
+    except yaml.YAMLError as exc:
+        raise ParameterFileError(f'{source} is not valid YAML: {exc}') from None
+    return parse_parameter_tree(data, source)
 
 
 def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:
@@ -202,13 +247,15 @@ def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str
     for item in overrides:
         target, sep, text = item.partition('=')
         node, dot, param = target.rpartition('.')
+        shown = item if len(item) <= 80 else item[:77] + '...'
         if not sep or not dot or not node or not param:
-            raise ParameterFileError(f"--set '{item}': expected NODE.PARAM=VALUE, e.g. "
+            raise ParameterFileError(f"--set '{shown}': expected NODE.PARAM=VALUE, e.g. "
                                      'fuzzy_fl_controller.mode=fl')
         try:
             value = read_yaml(text)
         except yaml.YAMLError as exc:
-            raise ParameterFileError(f"--set '{item}': VALUE is not valid YAML: {exc}") from None
+            raise ParameterFileError(f"--set '{shown}': VALUE is not valid YAML: {exc}") \
+                from None
         result.setdefault(_node_key(node), {})[param] = value
     return result
 

@@ -26,6 +26,7 @@ from fuzzy_fl_controller.core.metrics import theorem_metrics
 from truss_plant.core.divergence import divergence_text, within_bound
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PlantConfig, decimation, equation_of_motion, excitation
+from truss_runtime.params import ParameterError
 from truss_runtime.resources import check_memory
 
 TRAJECTORY_BYTES_PER_STEP = 5 * 8      # tau, x, x_dot, force, disturbance_estimate: float64
@@ -67,14 +68,14 @@ def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization)
 
     Raises
     ------
-    ValueError
+    ParameterError
         If the two Omega differ or the rates are not an integer multiple.
     """
     c = controller.config
     if c.omega != plant.truss.omega:
-        raise ValueError(f'controller omega = {c.omega:g} differs from plant omega = '
-                         f'{plant.truss.omega:g}: the control period is pi/(rate Omega), '
-                         'both nodes must use the same Omega')
+        raise ParameterError('omega', c.omega, f'the controller\'s differs from the plant\'s '
+                             f'omega = {plant.truss.omega:g}: the control period is '
+                             'pi/(rate Omega), both nodes must use the same Omega')
     return decimation(plant.plant_rate_factor, c.control_rate_factor)
 
 

@@ -104,6 +104,13 @@ def wait_for(predicate, timeout: float, what: str, interval: float = 0.02):
 
 
 @pytest.fixture
+def blanked(monkeypatch):
+    """Blank the log messages of every process the test starts (tests/blanked_logs.py)."""
+    from blanked_logs import blanked_pythonpath
+    monkeypatch.setenv('PYTHONPATH', blanked_pythonpath())
+
+
+@pytest.fixture
 def node_processes(tmp_path):
     """Start installed node executables; on teardown stop them and check a clean exit.
 

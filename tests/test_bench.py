@@ -8,10 +8,9 @@ log messages blanked, as in test_rewording.py.
 import contextlib
 import io
 import json
-import os
 
+from blanked_logs import blanked_pythonpath
 import pytest
-from test_rewording import SITECUSTOMIZE_DIR
 
 from truss_bench.common import NODE_EXECUTOR
 from truss_bench.role_processes import bracket_replica
@@ -41,15 +40,14 @@ def test_replica_requests_as_the_plant_does():
 def smoke_run(tmp_path_factory):
     """One bench run of the ROS sections at tiny sizes; (results JSON, stdout).
 
-    Every process the bench starts runs with its log messages blanked (tests/rewording/,
-    see test_rewording.py): the figures below come from data, never from a log line.
+    Every process the bench starts runs with its log messages blanked
+    (tests/blanked_logs.py): the figures below come from data, never from a log line.
     """
     out = tmp_path_factory.mktemp('bench') / 'results.json'
     out.write_text(json.dumps({'sections': {'core': {'kept': True}}}))
     printed = io.StringIO()
     with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(printed):
-        path = os.environ.get('PYTHONPATH', '')
-        patch.setenv('PYTHONPATH', SITECUSTOMIZE_DIR + (os.pathsep + path if path else ''))
+        patch.setenv('PYTHONPATH', blanked_pythonpath())
         code = bench.main(['--sections', 'middleware', 'lockstep', 'realtime', 'soak',
                            '--round-trips', '60', '--messages', '500', '--periods', '0.5',
                            '--duration', '1', '--soak-states', '4000', '--out', str(out)])

@@ -97,7 +97,7 @@ def test_a_realtime_plant_conforms_with_the_mode_found_from_its_states(node_proc
 def test_a_plant_in_a_namespace_is_checked_there(node_processes, tmp_path, namespace_args):
     node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                    '-r', '__ns:=/rig_a', '-p', 'expected_subscribers:=1')
-    code, report, out = check_plant(tmp_path, '--duration', '2', *namespace_args)
+    code, report, out = check_plant(tmp_path, '--duration', '1', *namespace_args)
     assert code == 0, out
     assert report['mode'] == 'lockstep' and report['namespace'] == '/rig_a', out
     assert all(verdicts(report).values()), out
@@ -109,9 +109,9 @@ def test_a_plant_in_a_namespace_is_checked_there(node_processes, tmp_path, names
 def test_the_default_namespace_is_not_a_namespaced_plant(node_processes, tmp_path):
     node_processes('truss_plant', 'plant_node', '--params-file', PAPER_YAML,
                    '-r', '__ns:=/rig_a', '-p', 'expected_subscribers:=1')
-    code, report, out = check_plant(tmp_path, '--timeout', '2')
+    code, report, out = check_plant(tmp_path, '--timeout', '1')
     assert code == 1 and not any(verdicts(report).values()), out
-    assert f'no publisher on {STATE.resolve()} within 2 s' in out
+    assert f'no publisher on {STATE.resolve()} within 1 s' in out
 
 
 def test_the_namespace_is_given_once(tmp_path):

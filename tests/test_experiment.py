@@ -313,22 +313,22 @@ def test_the_namespace_is_taken_as_a_ros_argument_and_nothing_else():
 
 
 # ------------------------------------------------------------------------ a namespaced run
-@pytest.mark.parametrize('form', ['--namespace', '--ros-args'])
-def test_run_experiment_runs_the_whole_rig_in_a_namespace(tmp_path, form):
+def test_run_experiment_runs_the_whole_rig_in_a_namespace(blanked, tmp_path):
     """Run plant, controller and recorder in /rig_a, to the end of the run.
 
-    The run reproduces simulate for its own (non-default) parameters, and the recording's
-    run_parameters read back without --params.
+    The namespace given as for any ROS node (``--ros-args -r __ns:=/rig_a``; the parsing of
+    ``--namespace`` and of this form is tested above). The run reproduces simulate for its
+    own (non-default) parameters, and the recording's run_parameters read back without
+    --params. It runs with its progress display and blanked logs (test_rewording.py): what
+    the runner learns of its processes comes from their status files.
     """
+    from blanked_logs import assert_blanked
+
     from truss_studies.run_log import NamespaceNotFound, read_run
     from truss_studies.tools import recheck
     overrides = ['truss_plant.gamma=0.03', "fuzzy_fl_controller.mode='fl'"]
-    if form == '--namespace':
-        result = run_experiment(tmp_path, periods=2, overrides=overrides, namespace='/rig_a',
-                                timeout=120, wait=240)
-    else:
-        result = run_experiment(tmp_path, periods=2, overrides=overrides, timeout=120,
-                                wait=240, extra=['--ros-args', '-r', '__ns:=/rig_a'])
+    result = run_experiment(tmp_path, periods=2, overrides=overrides, timeout=120, wait=240,
+                            progress=True, extra=['--ros-args', '-r', '__ns:=/rig_a'])
     assert result.returncode == 0, result.stderr
     for name in ('mcap_recorder', 'fuzzy_fl_controller', 'truss_plant'):
         status = json.loads((tmp_path / f'{name}.status.json').read_text())
@@ -344,3 +344,6 @@ def test_run_experiment_runs_the_whole_rig_in_a_namespace(tmp_path, form):
         read_run(mcap)
     assert recheck.main([mcap, '--namespace', '/rig_a']) == 0
     assert (tmp_path / 'parameters.yaml').read_text().count('/rig_a/') == 2
+    assert (tmp_path / 'trajectory.csv').exists() and (tmp_path / 'metrics.json').exists()
+    for name in ('truss_plant', 'fuzzy_fl_controller', 'mcap_recorder'):
+        assert_blanked(tmp_path / f'{name}.log')

@@ -2,12 +2,13 @@
 
 What one process learns from another travels as data (status files, topics, services,
 /diagnostics), never as a parsed log line; logs are for people and may be reworded freely.
-Here every child process runs with tests/rewording/sitecustomize.py on its PYTHONPATH, which
-replaces the text of every message the nodes log (through rclpy, and truss_device's prints)
-with the placeholder ``LOG``, without touching production code. Under it:
+Here every child process runs with tests/rewording/sitecustomize.py on its PYTHONPATH
+(tests/blanked_logs.py), which replaces the text of every message the nodes log (through
+rclpy, and truss_device's prints) with the placeholder ``LOG``, without touching production
+code. Under it:
 
-* run_experiment in lockstep (with its progress display) and in realtime ends with its
-  recording;
+* run_experiment in realtime ends with its recording; in lockstep, with its progress
+  display, it runs test_experiment.py's namespaced run;
 * a run whose controller faults fails naming the controller and the reason of its fault;
 * the bench's ROS sections (lockstep with its replica, realtime, soak) report their figures
   (test_bench.py runs its smoke run this way);
@@ -15,47 +16,14 @@ with the placeholder ``LOG``, without touching production code. Under it:
   they wait for.
 
 Each test also checks that the logs really were blanked, so that it cannot pass by reading
-them. A prefix would not prove this (parsers match substrings): the whole text goes.
+them.
 """
 
-import os
 from pathlib import Path
-import re
 
-import pytest
+from blanked_logs import PLACEHOLDER, assert_blanked
 
-from conftest import PAPER_YAML, ROOT, run_experiment, wait_for
-
-SITECUSTOMIZE_DIR = os.path.join(ROOT, 'tests', 'rewording')
-PLACEHOLDER = 'LOG'
-# an rclpy log line: [SEVERITY] [time] [logger]: message
-ROS_LOG_LINE = re.compile(r'^\[(?:DEBUG|INFO|WARN|ERROR|FATAL)\] \[[\d.]+\] \[[^\]]*\]: (.*)$')
-
-
-@pytest.fixture
-def blanked(monkeypatch):
-    """Blank the log messages of every process the test starts (their PYTHONPATH)."""
-    path = os.environ.get('PYTHONPATH', '')
-    monkeypatch.setenv('PYTHONPATH', SITECUSTOMIZE_DIR + (os.pathsep + path if path else ''))
-
-
-def assert_blanked(log_path) -> None:
-    """Fail unless the node log at ``log_path`` has messages and each one is the placeholder."""
-    text = Path(log_path).read_text(encoding='utf-8', errors='replace')
-    messages = [m.group(1) for m in map(ROS_LOG_LINE.match, text.splitlines()) if m]
-    assert messages, f'{log_path}: no log message at all:\n{text}'
-    assert set(messages) == {PLACEHOLDER}, f'{log_path}: not blanked:\n{text}'
-
-
-def test_a_lockstep_run_ends_with_its_recording(blanked, tmp_path):
-    from truss_studies.run_log import read_run
-    result = run_experiment(tmp_path, mode='lockstep', periods=2, wait=300)
-    assert result.returncode == 0, result.stderr
-    log = read_run(str(tmp_path / 'run.mcap'))
-    assert log.steps_recorded() == (4000, 800)                  # every state and command
-    assert (tmp_path / 'trajectory.csv').exists() and (tmp_path / 'metrics.json').exists()
-    for name in ('truss_plant', 'fuzzy_fl_controller', 'mcap_recorder'):
-        assert_blanked(tmp_path / f'{name}.log')
+from conftest import PAPER_YAML, run_experiment, wait_for
 
 
 def test_a_realtime_run_ends_with_its_recording(blanked, tmp_path):

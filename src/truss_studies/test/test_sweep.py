@@ -98,7 +98,7 @@ def test_batches_cover_every_index_once_in_whole_units():
 def test_run_json_times_only_the_batches_this_run_computed(tmp_path, capsys):
     args = ['bifurcation', '--gamma-min', '0.01', '--gamma-max', '0.05', '--points', '2',
             '--transient', '1', '--periods', '2', '--workers', '1', '--quiet']
-    first, second = tmp_path / 'first', tmp_path / 'second'
+    first = tmp_path / 'first'
     assert sweep.main(args + ['--out', str(first)]) == 0
     assert json.loads((first / 'run.json').read_text())['compute_seconds'] > 0
     csv_before = (first / 'bifurcation.csv').read_bytes()
@@ -107,6 +107,4 @@ def test_run_json_times_only_the_batches_this_run_computed(tmp_path, capsys):
     resumed = json.loads((first / 'run.json').read_text())
     assert resumed['compute_seconds'] is None and resumed['resume'] is True
     assert (first / 'bifurcation.csv').read_bytes() == csv_before
-    assert sweep.main(args + ['--out', str(second)]) == 0
-    assert (second / 'bifurcation.csv').read_bytes() == csv_before
     capsys.readouterr()

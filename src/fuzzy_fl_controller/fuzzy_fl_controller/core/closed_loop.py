@@ -120,20 +120,22 @@ def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods
     d_hat = np.empty(n)
     held_d_hat = 0.0
     end, diverged_tau = n, None
-    for k in range(n):
-        x[k], v[k], u[k] = sim.x, sim.x_dot, sim.last_step_force
-        if k % n_dec == 0:
-            out = controller.compute(sim.x, sim.x_dot)
-            sim.apply_force(out.force)
-            held_d_hat = out.disturbance_estimate
-            if progress is not None and k % (100 * n_dec) == 0:
-                progress(k, n)
-        d_hat[k] = held_d_hat
-        if k + 1 < n:                  # the state after the last sample is never sampled
-            sim.step()
-            if not within_bound(sim.x, sim.x_dot):
-                end, diverged_tau = k + 1, sim.tau
-                break
+    # a diverging truss overflows (inf, NaN) in its last step; within_bound ends the run there
+    with np.errstate(over='ignore', invalid='ignore'):
+        for k in range(n):
+            x[k], v[k], u[k] = sim.x, sim.x_dot, sim.last_step_force
+            if k % n_dec == 0:
+                out = controller.compute(sim.x, sim.x_dot)
+                sim.apply_force(out.force)
+                held_d_hat = out.disturbance_estimate
+                if progress is not None and k % (100 * n_dec) == 0:
+                    progress(k, n)
+            d_hat[k] = held_d_hat
+            if k + 1 < n:                  # the state after the last sample is never sampled
+                sim.step()
+                if not within_bound(sim.x, sim.x_dot):
+                    end, diverged_tau = k + 1, sim.tau
+                    break
     if progress is not None:
         progress(n, n)
     return Trajectory(np.arange(end) * sim.h, x[:end], v[:end], u[:end], d_hat[:end],
@@ -200,21 +202,24 @@ def theorem_numbers(traj: Trajectory, plant: PlantConfig,
     """
     n_dec = decimation(plant.plant_rate_factor, config.control_rate_factor)
     n = len(traj.x)
-    controller = FuzzyFeedbackLinearization(config)
-    d_hat = np.empty(n)
-    for k in range(0, n, n_dec):
-        d_hat[k:k + n_dec] = controller.compute(float(traj.x[k]),
-                                                float(traj.x_dot[k])).disturbance_estimate
-    forcing = excitation(traj.tau, plant.truss)
-    error = traj.x - config.x_desired[0]
-    error_dot = traj.x_dot - config.x_desired[1]
-    u_next = np.append(traj.force[1:], np.nan)
-    k0, k1 = gains(config.lam)
-    x_ddot = equation_of_motion(forcing, traj.x, traj.x_dot, u_next, plant.truss)
-    d = disturbance(forcing, traj.x, traj.x_dot, plant.truss, config.xi, config.theta,
-                    config.alpha2_hat, config.alpha3_hat, config.b)
-    numbers = theorem_metrics(error, error_dot, d - d_hat,
-                              error_dynamics(x_ddot, error, error_dot, k0, k1), config.lam)
+    # gains or states beyond the floats (a diverged run) give inf and NaN, which the
+    # metrics skip
+    with np.errstate(over='ignore', invalid='ignore'):
+        controller = FuzzyFeedbackLinearization(config)
+        d_hat = np.empty(n)
+        for k in range(0, n, n_dec):
+            d_hat[k:k + n_dec] = controller.compute(float(traj.x[k]),
+                                                    float(traj.x_dot[k])).disturbance_estimate
+        forcing = excitation(traj.tau, plant.truss)
+        error = traj.x - config.x_desired[0]
+        error_dot = traj.x_dot - config.x_desired[1]
+        u_next = np.append(traj.force[1:], np.nan)
+        k0, k1 = gains(config.lam)
+        x_ddot = equation_of_motion(forcing, traj.x, traj.x_dot, u_next, plant.truss)
+        d = disturbance(forcing, traj.x, traj.x_dot, plant.truss, config.xi, config.theta,
+                        config.alpha2_hat, config.alpha3_hat, config.b)
+        numbers = theorem_metrics(error, error_dot, d - d_hat,
+                                  error_dynamics(x_ddot, error, error_dot, k0, k1), config.lam)
     if traj.diverged_tau is not None:
         numbers['theorem_holds'] = False
     return numbers

@@ -106,7 +106,8 @@ def theorem_bounds(epsilon, lam):
     tuple
         (bound on |x~|, bound on |x~'|).
     """
-    return epsilon / (lam * lam), 2.0 * epsilon / lam
+    with np.errstate(over='ignore'):         # lambda^2 beyond the floats: a bound of 0
+        return epsilon / (lam * lam), 2.0 * epsilon / lam
 
 
 def theorem_metrics(error: Sequence[float], error_dot: Sequence[float],

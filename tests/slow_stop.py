@@ -4,7 +4,7 @@
         --mark PATH [--seconds S] [--release PATH] -- ARGUMENTS...
 
 The process is the executable whose entry point is FUNCTION (``truss_plant.plant_node:main``,
-the ``truss_device`` of ``truss_plant.hardware.device:main``, ...), run with ARGUMENTS as its
+the ``truss_device`` of ``truss_plant.tools.truss_device:main``, ...), run with ARGUMENTS as its
 command line, exactly as installed, except that CLASS.METHOD (e.g.
 ``truss_runtime.managed_node:ManagedNode.destroy_node``, where a node's shutdown starts, or
 ``TrussPlantNode.configure``, a transition) first writes the mark (JSON: the method and the

@@ -49,7 +49,7 @@ SLOW = {
     'live_bridge': ('truss_live.live_bridge:LiveBridgeNode.destroy_node',
                     'truss_live.live_bridge:main', ('--ros-args', '-p', 'port:=0')),
     'truss_device': ('truss_plant.hardware.device:TrussDevice.close',
-                     'truss_plant.hardware.device:main', ()),
+                     'truss_plant.tools.truss_device:main', ()),
 }
 TRANSITION = ('truss_plant.plant_node:TrussPlantNode.configure', 'truss_plant.plant_node:main')
 

@@ -31,7 +31,7 @@ setup(
         'console_scripts': [
             'plant_node = truss_plant.plant_node:main',
             'driver_node = truss_plant.driver_node:main',
-            'truss_device = truss_plant.hardware.device:main',
+            'truss_device = truss_plant.tools.truss_device:main',
             'check_plant = truss_plant.tools.check_plant:main',
         ],
     },

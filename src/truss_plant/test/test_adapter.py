@@ -101,7 +101,8 @@ def test_the_rig_side_and_the_core_import_no_rclpy():
     modules = ('truss_plant.core.model', 'truss_plant.core.integrator', 'truss_plant.core.batch',
                'truss_plant.core.chaos', 'truss_plant.hardware.adapter', 'truss_runtime.watchdog',
                'truss_plant.hardware.protocol', 'truss_plant.hardware.udp',
-               'truss_runtime.scheduling', 'truss_plant.hardware.device')
+               'truss_runtime.scheduling', 'truss_plant.hardware.device',
+               'truss_plant.tools.truss_device')
     code = ('import sys\n' + ''.join(f'import {m}\n' for m in modules)
             + "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))")
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,

@@ -11,7 +11,8 @@ import pytest
 
 from truss_plant.core.model import PlantConfig
 from truss_plant.hardware import protocol
-from truss_plant.hardware.device import TrussDevice, build_parser, configure, main
+from truss_plant.hardware.device import TrussDevice
+from truss_plant.tools.truss_device import build_parser, configure, main
 
 PAPER_YAML = os.path.join(os.path.dirname(__file__), '..', '..', '..', 'config', 'paper.yaml')
 
@@ -96,7 +97,7 @@ def test_a_command_is_held_only_while_fresh_at_each_steps_own_time():
 
 def test_the_device_reads_a_parameter_file_with_the_rules_of_the_nodes(tmp_path):
     """Check that ``1.45e4`` is a float for the device as for a node, node entries win."""
-    from truss_plant.hardware.device import load_params_file
+    from truss_plant.tools.truss_device import load_params_file
     path = tmp_path / 'p.yaml'
     path.write_text('/**:\n  ros__parameters: {omega: 5e-1, gamma: 1.0}\n'
                     'truss_plant:\n  ros__parameters: {alpha3: 1.45e4, gamma: 2e-2}\n'

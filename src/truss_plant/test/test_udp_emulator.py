@@ -39,9 +39,10 @@ def truss_device(tmp_path):
     def start(*args):
         path = str(tmp_path / f'truss_device_{len(procs)}.status.json')
         proc = subprocess.Popen(
-            [sys.executable, '-m', 'truss_plant.hardware.device', '--port', '0', '--params-file',
-             PAPER_YAML, '--seconds-per-tau', repr(SECONDS_PER_TAU_1KHZ), '--status-file', path,
-             *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            [sys.executable, '-m', 'truss_plant.tools.truss_device', '--port', '0',
+             '--params-file', PAPER_YAML, '--seconds-per-tau', repr(SECONDS_PER_TAU_1KHZ),
+             '--status-file', path, *args],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         procs.append(proc)
         deadline = time.monotonic() + 15.0
         while not read_status(path).get('address'):

@@ -40,7 +40,7 @@ from truss_bringup.experiment import (
     prepare,
 )
 from truss_runtime.processes import NodeProcess, stop_run
-from truss_runtime.spin import raise_keyboard_interrupt
+from truss_runtime.signals import raise_keyboard_interrupt
 from truss_runtime.status import read_status
 from truss_studies.outputs import write_outputs
 from truss_studies.run_log import read_run

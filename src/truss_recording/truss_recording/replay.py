@@ -30,7 +30,7 @@ from truss_recording.parts import open_mcap
 from truss_recording.reader import McapReadError
 from truss_runtime import contract
 from truss_runtime.contract import CLOCK, LOOP_QOS, FlowControlledPublisher
-from truss_runtime.spin import raise_keyboard_interrupt
+from truss_runtime.signals import raise_keyboard_interrupt
 
 PUBLISH_GIVE_UP = 60.0    # seconds a message may wait for a full writer history
 

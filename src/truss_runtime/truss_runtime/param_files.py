@@ -71,7 +71,6 @@ def read_yaml(text_or_stream):
                           'follow)') from None
 
 
-
 class ParameterFileError(ValueError):
     """A parameter file or override that cannot be used; the message says where and why."""
 

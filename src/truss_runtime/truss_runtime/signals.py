@@ -13,6 +13,9 @@ SIGINT and SIGTERM (no rclpy, so the device, a plain Python process, shares it):
   recording left unfinished (``scripts/recover``), the actuator left to its own watchdog
   (``truss_device`` applies zero force once commands stop).
 
+The tools without a node (``run_experiment``, ``replay``) take SIGINT and SIGTERM as Ctrl-C
+instead: :func:`raise_keyboard_interrupt`.
+
 Python runs a signal handler in the main thread between two bytecodes: the second signal
 takes effect as soon as that thread is back in Python (at once while it sleeps or waits on
 a lock or a socket; a call into C such as a wait for acknowledgments returns first).
@@ -39,6 +42,24 @@ def forced_exit_code(signum: int) -> int:
         130 for SIGINT, 143 for SIGTERM.
     """
     return 128 + signum
+
+
+def raise_keyboard_interrupt(signum, frame):
+    """Signal handler: end the process's main loop as Ctrl-C does (tools without a node).
+
+    Parameters
+    ----------
+    signum : int
+        The signal.
+    frame : frame or None
+        The interrupted frame (unused).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Always.
+    """
+    raise KeyboardInterrupt
 
 
 class StopRequest:

@@ -41,24 +41,6 @@ class StartupError(RuntimeError):
     """Raised by a node constructor when it cannot start; main() exits non-zero."""
 
 
-def raise_keyboard_interrupt(signum, frame):
-    """Signal handler: end the process's main loop as Ctrl-C does (tools without a node).
-
-    Parameters
-    ----------
-    signum : int
-        The signal.
-    frame : frame or None
-        The interrupted frame (unused).
-
-    Raises
-    ------
-    KeyboardInterrupt
-        Always.
-    """
-    raise KeyboardInterrupt
-
-
 def spin_node(node_class: Callable[[], Node], name: str, args: Optional[list] = None,
               executor_class: Callable = EventsExecutor) -> int:
     """Run a node as the ``main()`` body of every node: init, spin, clean exit on a signal.

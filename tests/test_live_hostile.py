@@ -89,8 +89,12 @@ def test_hostile_clients_are_refused_counted_and_the_relay_goes_on(default_loop,
     assert evil.status == 101
     info = evil.wait_for(lambda m: m.get('op') == 'serverInfo', 'serverInfo')
     assert 'parameters' in info['capabilities']
-    channels = {c['topic']: c['id'] for c in evil.wait_for(
-        lambda m: m.get('op') == 'advertise', 'advertise')['channels']}
+    # the bridge advertises its channels as their topics appear, in one or more messages
+    evil.wait_for(lambda m: m.get('op') == 'advertise' and any(
+        c['topic'] == contract.DIAGNOSTICS.resolve() for c in m['channels']),
+        'the advertisement of /diagnostics')
+    channels = {c['topic']: c['id'] for m in evil.messages if m.get('op') == 'advertise'
+                for c in m['channels']}
     evil.send(text({'op': 'setParameters', 'id': 'evil',
                     'parameters': [{'name': LAMBDA, 'value': 0.9}]}))
     reply = evil.wait_for(lambda m: m.get('op') == 'parameterValues' and m.get('id') == 'evil',

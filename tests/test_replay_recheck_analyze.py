@@ -113,8 +113,17 @@ def test_replay_topics_filter_and_playback_clock(runs, ros_node):
     clock = [sec * 10**9 + nsec for sec, nsec in
              (struct.unpack_from('<iI', data, 4) for data in got[contract.CLOCK.name])]
     assert len(clock) >= 2
-    # the playback time (recorded log time), not the recorded simulation-time /clock
-    assert clock[0] == stats.message_start_time and clock[-1] == stats.message_end_time
+    # the playback time (recorded log time), not the recorded simulation-time /clock: a tick
+    # every 0.01 s wall = 0.5 s of log time at rate 50, from the start, and the end last.
+    # /clock is KEEP_LAST 1, so a tick may be superseded before this reader has matched the
+    # writer: the first one received is on the grid, not necessarily the start itself.
+    start, end = stats.message_start_time, stats.message_end_time
+    tick = 50 * 10**9 // 100
+    assert clock[-1] == end
+    for ns in clock[:-1]:
+        k = round((ns - start) / tick)
+        assert 0 <= k and abs(ns - start - k * tick) < 1000 and ns <= end, ns
+    assert clock[0] - start <= 4 * tick
     assert all(a <= b for a, b in zip(clock, clock[1:]))
 
 

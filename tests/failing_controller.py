@@ -5,7 +5,7 @@
 The node is the project's ``controller_node``
 (:class:`fuzzy_fl_controller.controller_node.FuzzyFLControllerNode`, the same parameters,
 both time modes) around :class:`FailingLaw`: the control law of the parameters
-(:class:`~fuzzy_fl_controller.core.control_law.FuzzyFeedbackLinearization`) whose ``compute``
+(:class:`~fuzzy_fl_controller.core.control_law.Controller`) whose ``compute``
 raises ``ZeroDivisionError`` once it has been called N times, as a bug in a control law
 would. Every force it computed and the failure go to PATH, one line each
 (``compute <force>``, ``fail <wall time>``), so the test knows when the fault happened.
@@ -16,13 +16,13 @@ import sys
 import time
 
 from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
-from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller, controller_params
 from fuzzy_fl_controller.core.safety import SafeController
 from truss_runtime.params import pick
 from truss_runtime.spin import spin_node
 
 
-class FailingLaw(FuzzyFeedbackLinearization):
+class FailingLaw(Controller):
     """The control law whose ``compute`` raises ZeroDivisionError after ``fail_after`` calls."""
 
     def __init__(self, config, fail_after: int, io_log):
@@ -57,8 +57,8 @@ class FailingControllerNode(FuzzyFLControllerNode):
 
     def configure(self, p: dict) -> None:
         super().configure(p)
-        law = FailingLaw(FuzzyFeedbackLinearization.from_dict(
-            pick(CONTROLLER_PARAMS, p)).config, self.fail_after, self.io_log)
+        law = FailingLaw(Controller.from_dict(
+            pick(controller_params(), p)).config, self.fail_after, self.io_log)
         self.controller = law
         self.safe = SafeController(law, p['state_bounds'])
 

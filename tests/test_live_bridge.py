@@ -15,7 +15,7 @@ from lifecycle_client import get_parameters, set_parameters
 import pytest
 
 from conftest import PAPER_YAML, ROOT, spin_until, start_experiment, wait_for
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.parameters import controller_node_params
 from truss_recording import mcap_format
 from truss_runtime import contract
 from truss_runtime.params import ParameterError
@@ -116,7 +116,7 @@ def test_client_lists_the_channels_decodes_the_state_and_sees_the_nominal_rate(l
 
 def _refusal(name: str, value) -> str:
     """Return the reason the controller gives for ``value`` (its ParamSpec's error text)."""
-    spec = next(s for s in CONTROLLER_NODE_PARAMS if s.name == name)
+    spec = next(s for s in controller_node_params() if s.name == name)
     with pytest.raises(ParameterError) as refused:
         spec.coerce(value)
     return str(refused.value)

@@ -88,8 +88,8 @@ def test_error_within_the_theorem_bound(runs, mode):
 
 def test_adaptive_rule_outputs_stay_projected(runs):
     _, controller, _, _ = runs['adaptive']
-    assert max(abs(d) for d in controller.adaptive_outputs) <= controller.config.output_bound
-    assert any(d != 0.0 for d in controller.adaptive_outputs)
+    assert max(abs(d) for d in controller.law.outputs) <= controller.config.output_bound
+    assert any(d != 0.0 for d in controller.law.outputs)
 
 
 def test_adaptation_without_projection_drifts_until_the_loop_fails():
@@ -98,5 +98,5 @@ def test_adaptation_without_projection_drifts_until_the_loop_fails():
                                                       'fuzzy_fl_controller.output_bound=1e6'])
     traj = simulate(plant, controller, 40)
     m = compute_metrics(traj.x, traj.force, 0.68)
-    assert max(abs(d) for d in controller.adaptive_outputs) > 1.0   # 20x past D_max
+    assert max(abs(d) for d in controller.law.outputs) > 1.0   # 20x past D_max
     assert m['max_abs_error'] > 0.1 and m['max_abs_force'] == controller.config.force_limit

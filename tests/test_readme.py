@@ -14,7 +14,7 @@ import subprocess
 import pytest
 import yaml
 
-from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS
+from fuzzy_fl_controller.core.controller import controller_params
 from truss_bringup.param_table import BEGIN, END, table
 from truss_plant.core.model import PLANT_PARAMS
 
@@ -91,11 +91,12 @@ def test_regenerating_the_table_replaces_only_the_block_and_a_failure_loses_noth
 
 
 def _all_node_specs():
-    from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+    from fuzzy_fl_controller.parameters import controller_node_params
     from truss_live.live_bridge import LIVE_BRIDGE_PARAMS
     from truss_plant.parameters import DRIVER_NODE_PARAMS
     from truss_recording.recorder_node import RECORDER_PARAMS
-    return DRIVER_NODE_PARAMS + CONTROLLER_NODE_PARAMS + RECORDER_PARAMS + LIVE_BRIDGE_PARAMS
+    return (DRIVER_NODE_PARAMS + controller_node_params(builtin_only=True) + RECORDER_PARAMS
+            + LIVE_BRIDGE_PARAMS)
 
 
 def test_every_nodes_parameters_are_in_the_table():
@@ -262,4 +263,4 @@ def test_paper_yaml_sets_every_model_and_controller_parameter():
     plant = {**doc['/**']['ros__parameters'], **doc['truss_plant']['ros__parameters']}
     ctl = {**doc['/**']['ros__parameters'], **doc['fuzzy_fl_controller']['ros__parameters']}
     assert {s.name for s in PLANT_PARAMS} <= set(plant)
-    assert {s.name for s in CONTROLLER_PARAMS} <= set(ctl)
+    assert {s.name for s in controller_params()} <= set(ctl)

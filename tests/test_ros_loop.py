@@ -20,7 +20,7 @@ from conftest import (
     wait_for,
 )
 from fuzzy_fl_controller.core.closed_loop import simulate
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller
 from truss_runtime.processes import find_executable, status_path_for
 from truss_runtime.status import read_status
 from truss_studies.scenario import load_scenario
@@ -199,7 +199,7 @@ def test_parameters_from_file_and_changes_at_run_time(ros_node, node_processes, 
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n'
                       '    mode: fl\n    lambda: 0.8\n    x_desired: [0.5, 0.0]\n')
     node_processes('fuzzy_fl_controller', 'controller_node', '--params-file', str(params))
-    core = FuzzyFeedbackLinearization.from_dict({'mode': 'fl', 'lambda': 0.8,
+    core = Controller.from_dict({'mode': 'fl', 'lambda': 0.8,
                                                  'x_desired': [0.5, 0.0]})
     loop = LockstepRequester(ros_node)
 
@@ -302,8 +302,8 @@ def test_adaptive_mode_adapts_once_per_request_over_ros(ros_node, node_processes
                                                           rel=1e-12, abs=1e-15), k
         repeated, none = loop.request(x, x_dot, step=command.step)   # the plant asks again
         assert repeated.force == command.force and none is None      # no new sample
-    assert any(d != 0.0 for d in core.adaptive_outputs)              # it did adapt
-    assert max(abs(d) for d in core.adaptive_outputs) < core.config.output_bound / 2
+    assert any(d != 0.0 for d in core.law.outputs)              # it did adapt
+    assert max(abs(d) for d in core.law.outputs) < core.config.output_bound / 2
 
 
 @pytest.mark.parametrize('package, executable, param, value, pattern', [

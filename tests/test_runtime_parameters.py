@@ -183,7 +183,7 @@ def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
     import rclpy
 
     from fuzzy_fl_controller.controller_node import FuzzyFLControllerNode
-    from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+    from fuzzy_fl_controller.core.controller import Controller
     from truss_msgs.msg import TrussState
     params = tmp_path / 'adaptive.yaml'             # after paper.yaml: its values win
     params.write_text('fuzzy_fl_controller:\n  ros__parameters:\n    mode: adaptive\n'
@@ -194,7 +194,7 @@ def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
     try:
         node = FuzzyFLControllerNode()
         assert node.controller.config.mode == 'adaptive'
-        core = FuzzyFeedbackLinearization(node.controller.config)
+        core = Controller(node.controller.config)
         x = core.config.x_desired[0] + 0.001    # a small s: one step stays below D_hat_max
         node.timing.on_state(TrussState(step=5, tau=0.03, x=x, x_dot=0.0))
         wait_for(lambda: node.counters['commands'] >= 10, 30.0,
@@ -202,8 +202,8 @@ def test_realtime_catch_up_does_not_adapt_twice_on_one_state(tmp_path):
         node.timing._on_period(5)                   # a late tick: five samples due at once
         core.compute(x, 0.0)                      # one control step of the core
         assert node.counters['commands'] >= 15
-        assert node.controller.adaptive_outputs == core.adaptive_outputs
-        adapted = [abs(d) for d in core.adaptive_outputs]
+        assert node.controller.law.outputs == core.law.outputs
+        adapted = [abs(d) for d in core.law.outputs]
         assert 0.0 < max(adapted) < 0.2 * core.config.output_bound, adapted
     finally:
         if node is not None:

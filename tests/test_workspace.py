@@ -53,6 +53,8 @@ EXPECTED_FIELDS = {
         'force': 'double',
         'saturated': 'boolean',
         'fault': 'string',
+        'term_names': 'sequence<string>',
+        'terms': 'sequence<double>',
     },
 }
 

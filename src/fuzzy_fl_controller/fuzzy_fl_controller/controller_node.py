@@ -47,14 +47,14 @@ import threading
 import time
 
 from fuzzy_fl_controller.control_timing import TIMING
-from fuzzy_fl_controller.core.control_law import (
-    CONTROLLER_PARAMS,
+from fuzzy_fl_controller.core.controller import (
+    Controller,
     ControllerConfig,
     ControlOutput,
-    FuzzyFeedbackLinearization,
+    controller_params,
 )
 from fuzzy_fl_controller.core.safety import SafeController
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.parameters import controller_node_params
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
 from truss_runtime.contract import (
     COMMAND,
@@ -76,7 +76,7 @@ FAULT_COUNTERS = ('states_non_finite', 'states_out_of_bounds', 'states_out_of_or
 
 
 def _check_controller(values: dict) -> None:
-    ControllerConfig.from_dict(pick(CONTROLLER_PARAMS, values))
+    ControllerConfig.from_dict(pick(controller_params(), values))
 
 
 
@@ -85,7 +85,7 @@ class FuzzyFLControllerNode(ManagedNode):
     """The controller, a lifecycle node; see the module docstring for the two time modes."""
 
     def __init__(self):
-        super().__init__('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS, _check_controller)
+        super().__init__('fuzzy_fl_controller', controller_node_params(), _check_controller)
         # realtime: held by the control thread for a sample, by the executor thread for a state
         # or a parameter change
         self.lock = threading.Lock()
@@ -104,7 +104,7 @@ class FuzzyFLControllerNode(ManagedNode):
     # --- lifecycle ----------------------------------------------------------------------
     def configure(self, p: dict) -> None:
         """Build the control law, its safety wrapper and the topics."""
-        self.controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, p))
+        self.controller = Controller.from_dict(pick(controller_params(), p))
         self.safe = SafeController(self.controller, p['state_bounds'])
         self.state_watchdog = Watchdog(p['state_timeout'])
         self.newest_step = -1
@@ -173,7 +173,7 @@ class FuzzyFLControllerNode(ManagedNode):
             self.parameter_generation += 1
             self.params.update(changes)
             if self.controller is not None:
-                self.controller.reconfigure(**pick(CONTROLLER_PARAMS, changes))
+                self.controller.reconfigure(**pick(controller_params(), changes))
                 self.safe.state_bounds = tuple(self.params['state_bounds'])
                 self.state_watchdog.timeout = self.params['state_timeout']
 
@@ -255,6 +255,8 @@ class FuzzyFLControllerNode(ManagedNode):
         msg.force = out.force
         msg.saturated = out.saturated
         msg.fault = out.fault
+        msg.term_names = list(out.term_names)
+        msg.terms = list(out.terms)
         return msg
 
 

@@ -1,6 +1,8 @@
 """Parameters of the controller node: the control law's, timing, safety (pure data)."""
 
-from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS
+from typing import List
+
+from fuzzy_fl_controller.core.controller import controller_params
 from fuzzy_fl_controller.core.safety import SAFETY_PARAMS
 from truss_runtime.params import INTEGER, ParamSpec
 from truss_runtime.status import STATUS_FILE
@@ -18,6 +20,17 @@ CONTROLLER_NODE_ONLY_PARAMS = [
     STATUS_FILE,
 ]
 
-CONTROLLER_NODE_PARAMS = CONTROLLER_PARAMS + [
-    spec for spec in TIMING_PARAMS if spec.name not in {s.name for s in CONTROLLER_PARAMS}
-] + SAFETY_PARAMS + CONTROLLER_NODE_ONLY_PARAMS
+
+
+def controller_node_params(builtin_only: bool = False) -> List[ParamSpec]:
+    """Return the node's parameters: the controller's (every registered law's), timing, safety.
+
+    Parameters
+    ----------
+    builtin_only : bool
+        Only the built-in laws' parameters (the docs tables); else the plugins' too.
+    """
+    law = controller_params(builtin_only)
+    names = {s.name for s in law}
+    return (law + [spec for spec in TIMING_PARAMS if spec.name not in names]
+            + SAFETY_PARAMS + CONTROLLER_NODE_ONLY_PARAMS)

@@ -6,7 +6,7 @@ import pytest
 
 from fuzzy_fl_controller.core import batch
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
-from fuzzy_fl_controller.core.control_law import ControllerConfig, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from fuzzy_fl_controller.core.metrics import (
     DIVERGENCE_KEYS,
     METRIC_KEYS,
@@ -58,7 +58,7 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
     worst = 0.0
     for i in range(len(plants)):
         cfg = ctls.config(i)
-        controller = FuzzyFeedbackLinearization(cfg)
+        controller = Controller(cfg)
         traj = simulate(plants.config(i), controller, periods)
         ref = compute_metrics(traj.x, traj.force, cfg.x_desired[0])
         got = result.row(i)
@@ -86,7 +86,7 @@ def test_theorem_numbers_of_the_batch_are_those_of_the_scalar_trajectory():
     assert set(THEOREM_KEYS) <= set(result.metrics)
     for i in range(len(plants)):
         cfg = ctls.config(i)
-        traj = simulate(plants.config(i), FuzzyFeedbackLinearization(cfg), 3)
+        traj = simulate(plants.config(i), Controller(cfg), 3)
         ref = theorem_numbers(traj, plants.config(i), cfg)
         got = result.row(i)
         for k in THEOREM_KEYS:          # maxima of the same numbers: to the last bit
@@ -105,9 +105,9 @@ def test_projection_keeps_the_adaptive_outputs_within_the_bound():
     bound = ctls.output_bound[:, None]
     assert np.all(np.abs(result.rule_outputs) <= bound)
     assert np.all(np.max(np.abs(result.rule_outputs), axis=1) == ctls.output_bound)
-    ctl = FuzzyFeedbackLinearization(ctls.config(2))
+    ctl = Controller(ctls.config(2))
     simulate(plants.config(2), ctl, 1)
-    np.testing.assert_allclose(result.rule_outputs[2], ctl.adaptive_outputs, rtol=0, atol=TOL)
+    np.testing.assert_allclose(result.rule_outputs[2], ctl.law.outputs, rtol=0, atol=TOL)
 
 
 def test_one_mode_per_batch_and_mixed_modes_agree():

@@ -2,11 +2,8 @@
 
 import pytest
 
-from fuzzy_fl_controller.core.control_law import (
-    ControllerConfig,
-    FuzzyFeedbackLinearization,
-    gains,
-)
+from fuzzy_fl_controller.core.control_law import gains
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from truss_plant.core.model import restoring_force
 from truss_runtime.params import ParameterError
 
@@ -16,7 +13,7 @@ def test_binomial_gains():
 
 
 def test_fl_law_is_minus_f_hat_minus_pd():
-    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'fl'})
+    ctl = Controller.from_dict({'mode': 'fl'})
     x, v = 0.62, -0.03
     out = ctl.compute(x, v)
     f_hat = -0.05 * v - restoring_force(x, 0.69, 100.0, 11500.0, 0.866)
@@ -27,8 +24,8 @@ def test_fl_law_is_minus_f_hat_minus_pd():
 
 
 def test_fuzzy_law_subtracts_d_hat():
-    fl = FuzzyFeedbackLinearization.from_dict({'mode': 'fl'})
-    fz = FuzzyFeedbackLinearization.from_dict({'mode': 'fuzzy'})
+    fl = Controller.from_dict({'mode': 'fl'})
+    fz = Controller.from_dict({'mode': 'fuzzy'})
     a, b = fl.compute(0.7, 0.01), fz.compute(0.7, 0.01)
     assert b.disturbance_estimate > 0.0           # s > 0 fires the positive rules
     assert b.force == pytest.approx(a.force - b.disturbance_estimate, rel=1e-14)
@@ -36,46 +33,52 @@ def test_fuzzy_law_subtracts_d_hat():
 
 
 def test_off_mode_gives_zero_force_but_reports_errors():
-    out = FuzzyFeedbackLinearization.from_dict({'mode': 'off'}).compute(0.3, 0.0)
+    out = Controller.from_dict({'mode': 'off'}).compute(0.3, 0.0)
     assert out.force == 0.0
     assert out.error == pytest.approx(0.3 - 0.68)
 
 
 def test_saturation_is_flagged():
-    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'fl', 'force_limit': 0.01})
+    ctl = Controller.from_dict({'mode': 'fl', 'force_limit': 0.01})
     out = ctl.compute(0.3, 0.0)
     assert out.saturated and out.force == 0.01 and out.force_unsaturated > 0.01
 
 
 def test_adaptation_starts_at_zero_and_follows_the_law():
-    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive'})
+    ctl = Controller.from_dict({'mode': 'adaptive'})
     first = ctl.compute(0.69, 0.0)
     assert first.rule_outputs == [0.0] * 6 and first.disturbance_estimate == 0.0
     s = first.s
     t_c = ctl.config.control_period
     expected = [50.0 * s * p * t_c for p in first.activations]
-    assert ctl.adaptive_outputs == pytest.approx(expected)
+    assert ctl.law.outputs == pytest.approx(expected)
 
 
 def test_projection_holds_the_rule_outputs_within_the_bound():
-    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive', 'adaptation_rate': 1e6,
+    ctl = Controller.from_dict({'mode': 'adaptive', 'adaptation_rate': 1e6,
                                                 'output_bound': 0.02})
     for x in (0.9, 0.4, 0.9, 0.75, 0.5):
         ctl.compute(x, 0.0)
-        assert max(abs(d) for d in ctl.adaptive_outputs) <= 0.02
-    assert max(abs(d) for d in ctl.adaptive_outputs) == 0.02
+        assert max(abs(d) for d in ctl.law.outputs) <= 0.02
+    assert max(abs(d) for d in ctl.law.outputs) == 0.02
 
 
-def test_reconfigure_keeps_adaptive_state_and_validates():
-    ctl = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive'})
+def test_reconfigure_keeps_the_law_state_and_a_mode_switch_resets_it():
+    ctl = Controller.from_dict({'mode': 'adaptive'})
     ctl.compute(0.75, 0.0)
-    learned = list(ctl.adaptive_outputs)
-    ctl.reconfigure(mode='fl', **{'lambda': 0.8})
-    assert ctl.config.mode == 'fl' and ctl.config.lam == 0.8
-    assert ctl.adaptive_outputs == learned
+    learned = list(ctl.law.outputs)
+    assert any(learned)
+    ctl.reconfigure(**{'lambda': 0.8})             # the same law: its state is kept
+    assert ctl.config.lam == 0.8 and ctl.law.outputs == learned
+    ctl.reconfigure(mode='fl')
+    ctl.reconfigure(mode='adaptive')               # a switch starts the law reset
+    assert ctl.config.mode == 'adaptive' and ctl.law.outputs == [0.0] * len(learned)
     with pytest.raises(ParameterError, match="'lambda' = 0.0"):
         ctl.reconfigure(**{'lambda': 0.0})
     assert ctl.config.lam == 0.8   # a rejected change leaves the config as it was
+    with pytest.raises(ParameterError, match="'mode' = 'nope'.*'fuzzy'"):
+        ctl.reconfigure(mode='nope')
+    assert ctl.config.mode == 'adaptive'
 
 
 @pytest.mark.parametrize('values, pattern', [

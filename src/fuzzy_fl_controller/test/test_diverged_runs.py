@@ -7,7 +7,7 @@ import pytest
 
 from fuzzy_fl_controller.core import batch, fuzzy
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
-from fuzzy_fl_controller.core.control_law import ControllerConfig, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from fuzzy_fl_controller.core.metrics import (
     DIVERGENCE_KEYS,
     METRIC_KEYS,
@@ -47,7 +47,7 @@ def test_the_scalar_core_ends_a_diverged_run_at_the_step_it_left_the_bound():
     plants, ctls = _scenarios()
     for i, end in enumerate(DIVERGED_AT):
         cfg = ctls.config(i)
-        traj = simulate(plants.config(i), FuzzyFeedbackLinearization(cfg), 1)
+        traj = simulate(plants.config(i), Controller(cfg), 1)
         m = compute_metrics(traj.x, traj.force, cfg.x_desired[0], traj.diverged_tau)
         if end is None:
             assert traj.diverged_tau is None and len(traj.x) == 2000 and not m['diverged']
@@ -65,7 +65,7 @@ def test_the_uncontrolled_truss_leaves_the_bound_at_the_step_the_run_ends():
     plants, ctls = _scenarios()
     end = DIVERGED_AT[UNCONTROLLED]
     traj = simulate(plants.config(UNCONTROLLED),
-                    FuzzyFeedbackLinearization(ctls.config(UNCONTROLLED)), 1)
+                    Controller(ctls.config(UNCONTROLLED)), 1)
     sim = TrussSimulator(plants.config(UNCONTROLLED))          # u = 0 throughout
     for k in range(end):
         assert (sim.x, sim.x_dot) == (traj.x[k], traj.x_dot[k]), k
@@ -87,7 +87,7 @@ def test_the_batch_engine_ends_diverged_runs_bit_for_bit_as_the_scalar_core():
     assert result.metrics['diverged'].tolist() == [e is not None for e in DIVERGED_AT]
     for i, end in enumerate(DIVERGED_AT):
         cfg = ctls.config(i)
-        controller = FuzzyFeedbackLinearization(cfg)
+        controller = Controller(cfg)
         traj = simulate(plants.config(i), controller, 1)
         ref = compute_metrics(traj.x, traj.force, cfg.x_desired[0], traj.diverged_tau)
         got = result.row(i)
@@ -106,7 +106,7 @@ def test_the_batch_engine_ends_diverged_runs_bit_for_bit_as_the_scalar_core():
 
 
 def test_runs_too_large_for_memory_are_refused_with_the_size_they_need():
-    controller = FuzzyFeedbackLinearization(CONTROLLER)
+    controller = Controller(CONTROLLER)
     with pytest.raises(TooLarge, match=r'2000000000000 plant steps\) needs 72.8 TiB'):
         simulate(PLANT, controller, 1e9)
     plants, ctls = _scenarios()

@@ -2,7 +2,7 @@
 
 import pytest
 
-from fuzzy_fl_controller.core.control_law import PAPER_CENTERS
+from fuzzy_fl_controller.core.controller import PAPER_CENTERS
 from fuzzy_fl_controller.core.fuzzy import activations, check_centers, infer
 
 

@@ -6,9 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from fuzzy_fl_controller.core.control_law import MODES, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller, law_names
 from fuzzy_fl_controller.core.safety import SafeController, state_fault
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.parameters import controller_node_params
 from truss_plant.parameters import DRIVER_NODE_PARAMS
 from truss_runtime.params import ParameterError, validate
 
@@ -26,31 +26,31 @@ def test_state_checks_name_the_fault():
 
 
 def test_a_rejected_state_gets_the_safe_command_and_leaves_adaptation_alone():
-    law = FuzzyFeedbackLinearization.from_dict({'mode': 'adaptive'})
+    law = Controller.from_dict({'mode': 'adaptive'})
     safe = SafeController(law, BOUNDS)
     law.compute(0.5, 0.0)
-    before = list(law.adaptive_outputs)
+    before = list(law.law.outputs)
     for x, v in ((float('nan'), 0.0), (1e300, 0.0), (0.0, float('inf'))):
         out = safe.compute(x, v)
         assert out.force == 0.0 and out.fault.startswith('state_')
         assert all(math.isfinite(f) for f in (out.error, out.error_dot, out.s))
-    assert law.adaptive_outputs == before
+    assert law.law.outputs == before
     assert safe.compute(0.5, 0.0).fault == ''
 
 
 def test_extreme_estimates_never_give_a_non_finite_force():
-    law = FuzzyFeedbackLinearization.from_dict({'alpha2_hat': 1e308, 'alpha3_hat': 1e308})
+    law = Controller.from_dict({'alpha2_hat': 1e308, 'alpha3_hat': 1e308})
     out = SafeController(law, BOUNDS).compute(1.4, 19.0)
     assert math.isfinite(out.force) and abs(out.force) <= law.config.force_limit
 
 
 @settings(max_examples=300, deadline=None)
-@given(state=finite_in_bounds, mode=st.sampled_from(MODES), lam=positive,
+@given(state=finite_in_bounds, mode=st.sampled_from(law_names()), lam=positive,
        limit=st.floats(1e-3, 1e3), alpha2=st.floats(0.0, 1e6), alpha3=st.floats(0.0, 1e8),
        theta=st.floats(1e-3, 10.0), b=st.floats(1e-3, 1.0), steps=st.integers(1, 5))
 def test_any_state_within_bounds_gives_a_finite_force_within_the_limit(
         state, mode, lam, limit, alpha2, alpha3, theta, b, steps):
-    law = FuzzyFeedbackLinearization.from_dict(
+    law = Controller.from_dict(
         {'mode': mode, 'lambda': lam, 'force_limit': limit, 'alpha2_hat': alpha2,
          'alpha3_hat': alpha3, 'theta': theta, 'b': b})
     safe = SafeController(law, BOUNDS)
@@ -70,7 +70,7 @@ def test_any_invalid_parameter_raises_an_error_that_names_it(data):
 
     Over every parameter of both nodes (the driver's too), with the error naming it.
     """
-    owner, specs = data.draw(st.sampled_from([('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS),
+    owner, specs = data.draw(st.sampled_from([('fuzzy_fl_controller', controller_node_params()),
                                               ('truss_plant', DRIVER_NODE_PARAMS)]))
     spec = data.draw(st.sampled_from(specs))
     candidates = [st.just('not a number') if spec.type != 'string' else st.just(12.5)]

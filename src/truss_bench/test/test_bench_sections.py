@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fuzzy_fl_controller.core.closed_loop import simulate
-from fuzzy_fl_controller.core.control_law import ControllerConfig, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from truss_plant.core.model import PlantConfig
 
 PLANT = PlantConfig.from_dict({})
@@ -16,8 +16,8 @@ CONTROLLER = ControllerConfig.from_dict({})
 def test_solve_ivp_peer_holds_the_force_per_interval_like_the_core():
     pytest.importorskip('scipy')
     from truss_bench.core import ivp_closed_loop
-    ref = simulate(PLANT, FuzzyFeedbackLinearization(CONTROLLER), 1)
-    x, v, force, nfev = ivp_closed_loop(PLANT, FuzzyFeedbackLinearization(CONTROLLER), 1,
+    ref = simulate(PLANT, Controller(CONTROLLER), 1)
+    x, v, force, nfev = ivp_closed_loop(PLANT, Controller(CONTROLLER), 1,
                                         'DOP853', 1e-12, 1e-14)
     assert nfev > 0
     held = force[1:1 + 5 * ((len(force) - 1) // 5)].reshape(-1, 5)   # u held per interval

@@ -7,7 +7,7 @@ from typing import Callable, Iterable, Optional, Tuple
 
 import numpy as np
 
-from fuzzy_fl_controller.core.control_law import ControllerConfig
+from fuzzy_fl_controller.core.controller import ControllerConfig
 from truss_plant.core.model import PlantConfig
 from truss_runtime import param_files
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from fuzzy_fl_controller.core import batch
 from fuzzy_fl_controller.core.closed_loop import check_compatible, simulate
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller
 from truss_bench.common import best_of, paper_case
 from truss_plant.core.model import PlantConfig, equation_of_motion, excitation
 
@@ -40,7 +40,7 @@ class Options:
     methods: Tuple[str, ...] = ('RK45', 'DOP853')
 
 
-def ivp_closed_loop(plant: PlantConfig, controller: FuzzyFeedbackLinearization,
+def ivp_closed_loop(plant: PlantConfig, controller: Controller,
                     periods: float, method: str, rtol: float, atol: float):
     """Simulate the sampled closed loop with scipy.integrate.solve_ivp as the plant integrator.
 
@@ -80,17 +80,17 @@ def ivp_section(opts: Options, plant: PlantConfig, cfg) -> dict:
     """solve_ivp at matched accuracy: loosest decade tolerance with error <= the RK4's."""
     ref_method, ref_tol = 'DOP853', 1e-13
     t0 = time.perf_counter()
-    ref = ivp_closed_loop(plant, FuzzyFeedbackLinearization(cfg), opts.periods, ref_method,
+    ref = ivp_closed_loop(plant, Controller(cfg), opts.periods, ref_method,
                           ref_tol, ref_tol * 1e-2)
     ref_seconds = time.perf_counter() - t0
 
     def error(x, v):
         return float(max(np.max(np.abs(x - ref[0])), np.max(np.abs(v - ref[1]))))
 
-    rk4 = simulate(plant, FuzzyFeedbackLinearization(cfg), opts.periods)
+    rk4 = simulate(plant, Controller(cfg), opts.periods)
     rk4_error = error(rk4.x, rk4.x_dot)
     fine_plant = PlantConfig(plant.truss, plant.initial_state, 8 * plant.plant_rate_factor)
-    fine = simulate(fine_plant, FuzzyFeedbackLinearization(cfg), opts.periods)
+    fine = simulate(fine_plant, Controller(cfg), opts.periods)
     out = {'reference': {'method': ref_method, 'rtol': ref_tol, 'atol': ref_tol * 1e-2,
                          'seconds': ref_seconds,
                          'error_of_rk4_at_h_over_8': error(fine.x[::8], fine.x_dot[::8])},
@@ -102,7 +102,7 @@ def ivp_section(opts: Options, plant: PlantConfig, cfg) -> dict:
         for exponent in range(1, 13):
             tol = 10.0 ** -exponent
             t0 = time.perf_counter()
-            x, v, _, nfev = ivp_closed_loop(plant, FuzzyFeedbackLinearization(cfg),
+            x, v, _, nfev = ivp_closed_loop(plant, Controller(cfg),
                                             opts.periods, method, tol, tol)
             seconds = time.perf_counter() - t0
             tried.append({'tol': tol, 'error': error(x, v), 'seconds': seconds, 'nfev': nfev})
@@ -110,7 +110,7 @@ def ivp_section(opts: Options, plant: PlantConfig, cfg) -> dict:
                 break
         match = tried[-1]
         seconds = min(match['seconds'], best_of(opts.repeat - 1, lambda: ivp_closed_loop(
-            plant, FuzzyFeedbackLinearization(cfg), opts.periods, method, match['tol'],
+            plant, Controller(cfg), opts.periods, method, match['tol'],
             match['tol']))) if opts.repeat > 1 else match['seconds']
         out['methods'][method] = {'rtol': match['tol'], 'atol': match['tol'],
                                   'error': match['error'], 'matched': match['error'] <= rk4_error,
@@ -123,7 +123,7 @@ def jit_warmup() -> dict:
     """Return the seconds of a new process's first simulate_batch call: cold, then cached."""
     code = ('import time; t = time.perf_counter(); from fuzzy_fl_controller.core import batch; '
             'from truss_plant.core.model import PlantConfig; '
-            'from fuzzy_fl_controller.core.control_law import ControllerConfig; '
+            'from fuzzy_fl_controller.core.controller import ControllerConfig; '
             'p = batch.PlantBatch.from_config(PlantConfig.from_dict({}), size=1); '
             'c = batch.ControllerBatch.from_config(ControllerConfig.from_dict({}), size=1); '
             'batch.simulate_batch(p, c, 0.01); print(time.perf_counter() - t)')
@@ -143,7 +143,7 @@ def run(opts: Options) -> dict:
     result = {'case': f'config/paper.yaml, mode fuzzy, {opts.periods:g} forcing periods '
                       f'({steps} RK4 steps, {steps // 5} control samples)',
               'periods': opts.periods, 'steps_per_run': steps, 'repeat': opts.repeat}
-    seconds = best_of(opts.repeat, lambda: simulate(plant, FuzzyFeedbackLinearization(cfg),
+    seconds = best_of(opts.repeat, lambda: simulate(plant, Controller(cfg),
                                                     opts.periods))
     result['scalar'] = {'seconds_per_run': seconds, 'runs_per_second': 1.0 / seconds}
     result['batch'] = []

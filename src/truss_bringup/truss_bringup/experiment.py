@@ -18,7 +18,7 @@ import os
 import re
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller
 from truss_live.access import ACCESS_PARAMS, check_bind
 from truss_plant.core.model import PlantConfig, decimation
 from truss_plant.parameters import DRIVER_NODE_PARAMS, PLANT_NODE_PARAMS
@@ -92,7 +92,7 @@ class Experiment:
     recording: str
     processes: Tuple[Process, ...]
     plant: PlantConfig
-    controller: FuzzyFeedbackLinearization
+    controller: Controller
     steps: int
     commands: int
 

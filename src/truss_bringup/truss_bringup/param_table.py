@@ -8,7 +8,7 @@ BEGIN to END).
 import os
 import sys
 
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.parameters import controller_node_params
 from truss_live.live_bridge import LIVE_BRIDGE_PARAMS
 from truss_plant.parameters import DRIVER_ADAPTER_PARAMS, PLANT_NODE_PARAMS
 from truss_recording.recorder_node import RECORDER_PARAMS
@@ -40,7 +40,7 @@ def table() -> str:
              'meaning |', '|---|---|---|---|---|---|---|---|']
     for node, specs in (('truss_plant', PLANT_NODE_PARAMS),
                         ('truss_plant (driver_node)', DRIVER_ADAPTER_PARAMS),
-                        ('fuzzy_fl_controller', CONTROLLER_NODE_PARAMS),
+                        ('fuzzy_fl_controller', controller_node_params(builtin_only=True)),
                         ('mcap_recorder', RECORDER_PARAMS),
                         ('live_bridge', LIVE_BRIDGE_PARAMS)):
         for s in specs:

@@ -6,7 +6,8 @@ std_msgs/Header header
 # Plant step index k of the TrussState sample this status refers to.
 uint64 step
 
-# Controller mode: one of "off", "fl", "fuzzy", "adaptive".
+# Control law in use: a registered law's name ("off", "fl", "fuzzy", "adaptive", "smc", "pid",
+# "fuzzy_smc", or a plugin's; docs/control_laws.md).
 string mode
 
 # Tracking error x~ = x - x_d.
@@ -15,7 +16,8 @@ float64 error
 # Tracking error rate d(x~)/dtau.
 float64 error_dot
 
-# Sliding variable s = k1 * error_dot + k0 * error.
+# The law's combined error (sliding variable): s = k1 * error_dot + k0 * error for the FL laws,
+# s = error_dot + lambda * error for smc and fuzzy_smc.
 float64 s
 
 # Disturbance estimate d^ used by the controller.
@@ -40,3 +42,8 @@ bool saturated
 # produced it. One of 'state_non_finite', 'state_out_of_bounds' (the state was rejected),
 # 'state_stale' (no valid state within state_timeout), 'force_non_finite'.
 string fault
+
+# The law's own terms, one value per name in term_names (smc: "switching"; pid: "integral";
+# each law's are listed in docs/control_laws.md); empty for the paper's laws.
+string[] term_names
+float64[] terms

@@ -175,8 +175,22 @@ def parse_parameter_tree(data, source: str = '<yaml>') -> Dict[str, dict]:
         params = entry['ros__parameters'] or {}
         if not isinstance(params, dict):
             raise ParameterFileError(f"{source}: '{node}.ros__parameters' must be a map")
-        result.setdefault(key, {}).update(params)
+        result.setdefault(key, {}).update(_flatten(params, f'{source}: {node}'))
     return result
+
+
+def _flatten(params: dict, where: str, prefix: str = '') -> dict:
+    """Return nested parameter maps as ROS names them: ``{pid: {kp: 1}}`` -> ``pid.kp``."""
+    flat = {}
+    for name, value in params.items():
+        full = f'{prefix}{name}'
+        if isinstance(value, dict):
+            if not value:
+                raise ParameterFileError(f"{where}: '{full}' is an empty map, not a value")
+            flat.update(_flatten(value, where, full + '.'))
+        else:
+            flat[full] = value
+    return flat
 
 
 def _split_node_name(name: str):
@@ -245,7 +259,9 @@ def apply_overrides(tree: Dict[str, dict], overrides: Iterable[str]) -> Dict[str
     result = {node: dict(params) for node, params in tree.items()}
     for item in overrides:
         target, sep, text = item.partition('=')
-        node, dot, param = target.rpartition('.')
+        head, slash, tail = target.rpartition('/')      # a node name holds no '.'; a
+        name, dot, param = tail.partition('.')          # parameter may: pid.kp
+        node = head + slash + name
         shown = item if len(item) <= 80 else item[:77] + '...'
         if not sep or not dot or not node or not param:
             raise ParameterFileError(f"--set '{shown}': expected NODE.PARAM=VALUE, e.g. "

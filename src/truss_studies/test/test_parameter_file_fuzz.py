@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE, CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE, controller_node_params
 from truss_plant.parameters import DRIVER_NODE_PARAMS, PLANT_NODE, PLANT_NODE_PARAMS
 from truss_runtime.param_files import ParameterFileError, load_parameter_file, to_parameter_yaml
 from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, INTEGER, ParameterError
@@ -27,7 +27,7 @@ from truss_studies.tools import simulate
 
 PAPER = Path(__file__).resolve().parents[3] / 'config' / 'paper.yaml'
 SPECS = [(PLANT_NODE, s) for s in PLANT_NODE_PARAMS] + \
-    [(CONTROLLER_NODE, s) for s in CONTROLLER_NODE_PARAMS]
+    [(CONTROLLER_NODE, s) for s in controller_node_params()]
 NAMES = sorted({s.name for _, s in SPECS})
 # the same examples on every run (no database): a failure in CI is a failure here
 FUZZ = settings(derandomize=True, database=None, deadline=None,

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.controller import law_names
 from truss_studies.sweep import figures, monte_carlo
 from truss_studies.sweep.options import MonteCarloStudy
 from truss_studies.sweep.table import COLUMNS
@@ -16,7 +16,7 @@ def _table(n: int, modes, diverged_rows) -> np.ndarray:
     table = np.zeros((n * len(modes), len(COLUMNS)))
     c = {k: i for i, k in enumerate(COLUMNS)}
     table[:, c['scenario']] = np.repeat(np.arange(n), len(modes))
-    table[:, c['mode']] = np.tile([MODES.index(m) for m in modes], n)
+    table[:, c['mode']] = np.tile([law_names().index(m) for m in modes], n)
     for k in ('max_abs_error', 'rms_error', 'rms_force', 'max_abs_force', 'bound_x'):
         table[:, c[k]] = rng.uniform(1e-4, 1e-2, len(table))
     table[:, c['diverged_tau']] = np.nan
@@ -35,7 +35,7 @@ def test_the_figures_count_diverged_runs_and_draw_the_others(tmp_path, monkeypat
                         lambda fig, out, dpi: drawn.__setitem__(out.rsplit('/', 1)[1], fig))
     study = MonteCarloStudy(scenarios=4, periods=2.0, modes=modes)
     figures.histograms_figure(str(tmp_path), study, [str(path)],
-                              np.tile([MODES.index(m) for m in modes], 4))
+                              np.tile([law_names().index(m) for m in modes], 4))
     figures.theorem_figure(str(tmp_path), study, [str(path)])
     for ax in drawn['montecarlo.png'].axes:
         assert [t.get_text() for t in ax.get_legend().get_texts()] == \

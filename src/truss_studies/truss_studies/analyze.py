@@ -24,7 +24,7 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from fuzzy_fl_controller.core.closed_loop import Trajectory, theorem_numbers
-from fuzzy_fl_controller.core.control_law import FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
 from truss_plant.core.model import PlantConfig, potential, unforced_equilibria
 from truss_plant.hardware.adapter import ADAPTER_PARAMS
@@ -46,7 +46,7 @@ class AnalyzedRun:
     mode: Optional[str]
     time_mode: str
     plant: PlantConfig
-    controller: FuzzyFeedbackLinearization
+    controller: Controller
     traj: Trajectory
     steps: np.ndarray
     metrics: Dict[str, float]

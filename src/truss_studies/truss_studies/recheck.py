@@ -2,7 +2,7 @@
 
 Every recorded state that a recorded command answers (the command's ``step`` names the state)
 goes, in the order of the commands, through
-:meth:`~fuzzy_fl_controller.core.control_law.FuzzyFeedbackLinearization.compute`, and the
+:meth:`~fuzzy_fl_controller.core.control_law.Controller.compute`, and the
 recomputed forces are compared with the recorded ones. The controller is built from the run's
 own parameters (MCAP metadata ``run_parameters``) or from another parameter file, plus
 overrides: so a log (from hardware, say) can be checked against a new tuning.

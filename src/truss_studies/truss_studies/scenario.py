@@ -8,8 +8,8 @@ the nodes validate them.
 from typing import List, Optional
 
 from fuzzy_fl_controller.core.closed_loop import check_compatible
-from fuzzy_fl_controller.core.control_law import CONTROLLER_PARAMS, FuzzyFeedbackLinearization
-from fuzzy_fl_controller.parameters import CONTROLLER_NODE, CONTROLLER_NODE_PARAMS
+from fuzzy_fl_controller.core.controller import Controller, controller_params
+from fuzzy_fl_controller.parameters import CONTROLLER_NODE, controller_node_params
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
 from truss_plant.parameters import PLANT_NODE, PLANT_NODE_PARAMS
 from truss_runtime.param_files import (
@@ -39,7 +39,7 @@ def load_scenario(params_file: Optional[str], overrides: List[str]):
     Returns
     -------
     tuple
-        (PlantConfig, FuzzyFeedbackLinearization, dict), as :func:`configs_from_tree` plus
+        (PlantConfig, Controller, dict), as :func:`configs_from_tree` plus
         the tree.
 
     Raises
@@ -69,7 +69,7 @@ def configs_from_tree(tree: dict, plant_specs=None):
     Returns
     -------
     tuple
-        (PlantConfig, FuzzyFeedbackLinearization).
+        (PlantConfig, Controller).
 
     Raises
     ------
@@ -87,10 +87,10 @@ def configs_from_tree(tree: dict, plant_specs=None):
             f"parameters for unknown node '{unknown[0]}'; nodes are "
             f'{PLANT_NODE}, {CONTROLLER_NODE} and {WILDCARD}')
     plant_values = validate(plant_specs, node_parameters(tree, PLANT_NODE), owner=PLANT_NODE)
-    controller_values = validate(CONTROLLER_NODE_PARAMS,
+    controller_values = validate(controller_node_params(),
                                  node_parameters(tree, CONTROLLER_NODE), owner=CONTROLLER_NODE)
     plant = PlantConfig.from_dict(pick(PLANT_PARAMS, plant_values))
-    controller = FuzzyFeedbackLinearization.from_dict(pick(CONTROLLER_PARAMS, controller_values))
+    controller = Controller.from_dict(pick(controller_params(), controller_values))
     for name in ('control_rate_factor', 'time_mode', 'seconds_per_tau'):
         if plant_values[name] != controller_values[name]:
             raise ParameterError(name, controller_values[name],
@@ -101,7 +101,7 @@ def configs_from_tree(tree: dict, plant_specs=None):
     return plant, controller
 
 
-def effective_parameters(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> str:
+def effective_parameters(plant: PlantConfig, controller: Controller) -> str:
     """Return the full parameter set of a run as the text of a ROS 2 parameter file."""
     return to_parameter_yaml({PLANT_NODE: plant.as_dict(),
                               CONTROLLER_NODE: controller.config.as_dict()})

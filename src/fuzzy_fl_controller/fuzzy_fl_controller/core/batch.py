@@ -13,7 +13,7 @@ with floats:
 
 * sampling: u is computed at every ``decimation``-th plant step from the sampled state and held
   (zero-order hold) over the next ``decimation`` steps (:func:`closed_loop.simulate`);
-* controller (:meth:`control_law.FuzzyFeedbackLinearization.compute`): in mode 'off' u = 0;
+* controller (:meth:`control_law.Controller.compute`): in mode 'off' u = 0;
   in 'fl' d_hat = 0; in 'fuzzy' the configured D_hat; in 'adaptive' D_hat(0) = 0, adapted
   after each sample;
 * metrics (:func:`metrics.compute_metrics`), streamed: over the samples k >= N // 2,
@@ -51,13 +51,11 @@ from fuzzy_fl_controller.core.batch_kernel import (
     compiled_kernel,
     excitation_table,
 )
-from fuzzy_fl_controller.core.closed_loop import simulate
-from fuzzy_fl_controller.core.control_law import (
-    MODES,
-    ControllerConfig,
-    FuzzyFeedbackLinearization,
-)
+from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from fuzzy_fl_controller.core.controller_batch import BatchResult, ControllerBatch
+from fuzzy_fl_controller.core.laws import registry
+from fuzzy_fl_controller.core.laws.paper import FuzzyFL
 from fuzzy_fl_controller.core.metrics import (
     DIVERGENCE_KEYS,
     METRIC_KEYS,
@@ -142,26 +140,29 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
     h = plant.step_size
     check_memory(n * EXCITATION_BYTES_PER_STEP,
                  f'the excitation table of {periods:g} periods ({n} plant steps)')
-    kernel = compiled_kernel()
+    codes = kernel_codes(controller)
     initial = np.zeros((m, len(controller.fuzzy_centers)))
-    fuzzy_mode = controller.mode == MODES.index('fuzzy')
+    fuzzy_mode = codes == FuzzyFL.KERNEL
     initial[fuzzy_mode] = controller.fuzzy_outputs[fuzzy_mode]
     outputs = initial.copy()
     pl = tuple(np.ascontiguousarray(a, dtype=float) for a in (
         plant.theta, plant.gamma, plant.xi, plant.b, plant.alpha2, plant.alpha3,
         plant.initial_state[:, 0], plant.initial_state[:, 1]))
     c = controller
-    ct = (c.mode.astype(np.int64),) + tuple(np.ascontiguousarray(a, dtype=float) for a in (
+    ct = (codes,) + tuple(np.ascontiguousarray(a, dtype=float) for a in (
         c.lam, c.x_desired[:, 0], c.x_desired[:, 1], c.xi, c.theta, c.alpha2_hat,
         c.alpha3_hat, c.b, c.control_period * c.adaptation_rate, c.output_bound,
         c.force_limit))
     centers = np.array(c.fuzzy_centers, dtype=float)
-    sines = excitation_table(plant.omega, h, n)
     # kernel outputs: sum_e -> mean_error, sum_e2 -> rms_error, sum_u2 -> rms_force, max_u,
     # e_max -> max_abs_error, e_min (work), snaps, x_final, and the three of the theorem
     out = tuple(np.empty(m) for _ in range(11))
     final = np.empty((m, 2))
-    diverged_at = np.empty(m, dtype=np.int64)
+    diverged_at = np.full(m, n, dtype=np.int64)
+    compiled = np.flatnonzero(codes >= 0)
+    if len(compiled):
+        kernel = compiled_kernel()
+        sines = excitation_table(plant.omega, h, n)
 
     def run(rows, steps: int) -> None:
         """Run the scenarios ``rows`` for ``steps`` samples; their results into the arrays."""
@@ -174,11 +175,11 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
         for o, r in zip(out, results[1]):
             o[rows] = r
 
-    for a in range(0, m, chunk):
-        b = min(a + chunk, m)
-        run(slice(a, b), n)
+    for a in range(0, len(compiled), chunk):
+        rows = compiled[a:a + chunk]
+        run(rows, n)
         if progress is not None:
-            progress(b, m)
+            progress(a + len(rows), m)
     diverged = diverged_at < n
     for end in np.unique(diverged_at[diverged]):   # stepped on in NaN: again, to the last
         rows = np.flatnonzero(diverged_at == end)   # sample before (the part before)
@@ -197,7 +198,38 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
         metrics.update(epsilon=eps, bound_x=bound_x, bound_x_dot=bound_x_dot,
                        max_abs_error_dot=e_dot_max, sampled_loop_residual=resid,
                        theorem_holds=(e_max <= bound_x) & (e_dot_max <= bound_x_dot))
+    for done, i in enumerate(np.flatnonzero(codes < 0), start=len(compiled) + 1):
+        _run_scalar(plant, controller, int(i), periods, theorem, metrics, final, outputs)
+        if progress is not None and (done % chunk == 0 or done == m):
+            progress(done, m)
     return BatchResult(metrics, final, outputs)
+
+
+def kernel_codes(controller: ControllerBatch) -> np.ndarray:
+    """Return each scenario's branch in the compiled kernel (``ControlLaw.KERNEL``), or -1.
+
+    -1: the scenario's law has no compiled form; it runs through the scalar core.
+    """
+    table = np.array([-1 if cls.KERNEL is None else cls.KERNEL
+                      for cls in registry.registered().values()], dtype=np.int64)
+    return table[controller.mode.astype(np.int64)]
+
+
+def _run_scalar(plant: PlantBatch, controller: ControllerBatch, i: int, periods: float,
+                theorem: bool, metrics: Dict[str, np.ndarray], final: np.ndarray,
+                outputs: np.ndarray) -> None:
+    """Run scenario ``i`` through the scalar core (its law's ``step``); results into row i."""
+    cfg = controller.config(i)
+    config = plant.config(i)
+    ctl = Controller(cfg)
+    traj = simulate(config, ctl, periods)
+    row = compute_metrics(traj.x, traj.force, cfg.x_desired[0], traj.diverged_tau)
+    if theorem:
+        row.update(theorem_numbers(traj, config, cfg))
+    for k, v in row.items():
+        metrics[k][i] = np.nan if v is None else v
+    final[i] = traj.x[-1], traj.x_dot[-1]
+    outputs[i] = ctl.rule_outputs()
 
 
 def scalar_reference(plant: PlantBatch, controller: ControllerBatch, i: int,
@@ -224,5 +256,5 @@ def scalar_reference(plant: PlantBatch, controller: ControllerBatch, i: int,
         The :data:`metrics.METRIC_KEYS` and :data:`metrics.DIVERGENCE_KEYS`.
     """
     cfg = controller.config(i)
-    traj = simulate(plant.config(i), FuzzyFeedbackLinearization(cfg), periods)
+    traj = simulate(plant.config(i), Controller(cfg), periods)
     return compute_metrics(traj.x, traj.force, cfg.x_desired[0], traj.diverged_tau)

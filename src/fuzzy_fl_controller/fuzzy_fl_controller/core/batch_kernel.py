@@ -24,7 +24,7 @@ from typing import NamedTuple, Tuple
 import numpy as np
 
 from fuzzy_fl_controller.core import fuzzy
-from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.laws import paper
 
 EXCITATION_BYTES_PER_STEP = 128    # excitation_table: 3 float64 + Python floats while built
 
@@ -48,7 +48,7 @@ def compiled_kernel():
     from fuzzy_fl_controller.core import closed_loop, control_law
     from truss_plant.core import divergence, integrator, model
     numba.config.CACHE_DIR = _cache_dir((model, integrator, divergence, control_law, fuzzy,
-                                         closed_loop, sys.modules[__name__]))
+                                         closed_loop, paper, sys.modules[__name__]))
 
     @overload(model.sqrt)
     def _sqrt(value):
@@ -86,7 +86,7 @@ def compiled_kernel():
     rule_interval = fuzzy.rule_interval
     within = divergence.within_bound
     truss = _ScenarioTruss
-    off, adaptive = MODES.index('off'), MODES.index('adaptive')
+    off, adaptive = paper.Off.KERNEL, paper.AdaptiveFuzzyFL.KERNEL
 
     @numba.njit(nogil=True, cache=True)
     def kernel(pl, ct, d, centers, sines, h, n, n_dec, theorem, out, final, diverged_at):

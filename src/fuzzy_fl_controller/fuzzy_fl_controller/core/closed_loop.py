@@ -15,13 +15,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from fuzzy_fl_controller.core.control_law import (
-    ControllerConfig,
-    FuzzyFeedbackLinearization,
-    error_dynamics,
-    gains,
-    nominal_dynamics,
-)
+from fuzzy_fl_controller.core.control_law import error_dynamics, gains, nominal_dynamics
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from fuzzy_fl_controller.core.metrics import theorem_metrics
 from truss_plant.core.divergence import divergence_text, within_bound
 from truss_plant.core.integrator import TrussSimulator
@@ -51,14 +46,14 @@ class Trajectory:
     diverged_tau: Optional[float] = None
 
 
-def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization) -> int:
+def check_compatible(plant: PlantConfig, controller: Controller) -> int:
     """Check that plant and controller agree on Omega and return the decimation.
 
     Parameters
     ----------
     plant : PlantConfig
         The plant.
-    controller : FuzzyFeedbackLinearization
+    controller : Controller
         The controller.
 
     Returns
@@ -79,7 +74,7 @@ def check_compatible(plant: PlantConfig, controller: FuzzyFeedbackLinearization)
     return decimation(plant.plant_rate_factor, c.control_rate_factor)
 
 
-def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods: float,
+def simulate(plant: PlantConfig, controller: Controller, periods: float,
              progress: Optional[Callable[[int, int], None]] = None) -> Trajectory:
     """Run the sampled closed loop for ``periods`` forcing periods from the initial state.
 
@@ -87,7 +82,7 @@ def simulate(plant: PlantConfig, controller: FuzzyFeedbackLinearization, periods
     ----------
     plant : PlantConfig
         The plant, its initial state and its step.
-    controller : FuzzyFeedbackLinearization
+    controller : Controller
         The controller; its adaptive state advances with the run.
     periods : float
         Forcing periods 2 pi / Omega to run.
@@ -169,7 +164,7 @@ def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat,
 
 
 def lumped_disturbance(traj: Trajectory, plant: PlantConfig,
-                       controller: FuzzyFeedbackLinearization) -> np.ndarray:
+                       controller: Controller) -> np.ndarray:
     """Return d(tau_k) of :func:`disturbance` at every sample of a trajectory."""
     c = controller.config
     return disturbance(excitation(traj.tau, plant.truss), traj.x, traj.x_dot, plant.truss,
@@ -205,7 +200,7 @@ def theorem_numbers(traj: Trajectory, plant: PlantConfig,
     # gains or states beyond the floats (a diverged run) give inf and NaN, which the
     # metrics skip
     with np.errstate(over='ignore', invalid='ignore'):
-        controller = FuzzyFeedbackLinearization(config)
+        controller = Controller(config)
         d_hat = np.empty(n)
         for k in range(0, n, n_dec):
             d_hat[k:k + n_dec] = controller.compute(float(traj.x[k]),

@@ -5,13 +5,13 @@ rejected if it is non-finite or outside ``state_bounds``; the answer is then the
 command, zero force, with the reason in ``ControlOutput.fault`` (published in the status).
 The control law's force is saturated at ``force_limit`` by the law itself; a non-finite
 force (only possible with extreme parameter values) is replaced by the safe command too.
-The law's state (the adaptive rule outputs) is not touched by a rejected state.
+The law's state (the adaptive rule outputs, an integral) is not touched by a rejected state.
 """
 
 import math
 from typing import Optional, Sequence
 
-from fuzzy_fl_controller.core.control_law import ControlOutput, FuzzyFeedbackLinearization
+from fuzzy_fl_controller.core.controller import Controller, ControlOutput
 from truss_runtime.params import DOUBLE, DOUBLE_ARRAY, ParamSpec
 
 SAFE_FORCE = 0.0
@@ -58,12 +58,12 @@ def state_fault(x: float, x_dot: float, bounds: Sequence[float]) -> Optional[str
     return None
 
 
-def safe_output(law: FuzzyFeedbackLinearization, fault: str) -> ControlOutput:
+def safe_output(law: Controller, fault: str) -> ControlOutput:
     """Return the safe command (zero force) with ``fault`` as the reason; no error terms.
 
     Parameters
     ----------
-    law : FuzzyFeedbackLinearization
+    law : Controller
         The law whose rule outputs D_hat the output reports.
     fault : str
         The reason, one of :data:`FAULTS`.
@@ -71,17 +71,18 @@ def safe_output(law: FuzzyFeedbackLinearization, fault: str) -> ControlOutput:
     Returns
     -------
     ControlOutput
-        Force 0, not saturated, zero activations.
+        Force 0, not saturated, zero activations and law terms.
     """
     n = len(law.config.fuzzy_centers)
     return ControlOutput(SAFE_FORCE, SAFE_FORCE, False, 0.0, 0.0, 0.0, 0.0, [0.0] * n,
-                         list(law.rule_outputs()), fault)
+                         list(law.rule_outputs()), fault, law.term_names,
+                         (0.0,) * len(law.term_names))
 
 
 class SafeController:
     """The control law behind the state checks: every output has a finite force."""
 
-    def __init__(self, law: FuzzyFeedbackLinearization, state_bounds: Sequence[float]):
+    def __init__(self, law: Controller, state_bounds: Sequence[float]):
         self.law = law
         self.state_bounds = tuple(state_bounds)
 

@@ -9,7 +9,7 @@ from typing import Dict, Sequence
 
 import numpy as np
 
-from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.controller import law_names
 from truss_studies.figures import pyplot, save_figure
 from truss_studies.sweep.options import GammaSweep, MonteCarloStudy
 from truss_studies.sweep.table import HISTOGRAM_KEYS, column
@@ -72,13 +72,14 @@ def histograms_figure(out: str, study: MonteCarloStudy, paths: Sequence[str],
     """Draw DIR/montecarlo.png.
 
     Per mode, histograms of the HISTOGRAM_KEYS metrics of the batch files ``paths`` (one
-    column read at a time; ``modes``: the MODES index of each run) over the runs that did
+    column read at a time; ``modes``: the law_names() index of each run) over the runs that did
     not diverge; the legend counts those that did.
     """
     plt = pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 7))
     kept = column(paths, 'diverged') == 0.0
-    labels = {mode: f'{mode} ({np.count_nonzero(~kept[modes == MODES.index(mode)])} diverged)'
+    names = law_names()
+    labels = {mode: f'{mode} ({np.count_nonzero(~kept[modes == names.index(mode)])} diverged)'
               for mode in study.modes}
     for ax, key in zip(axes.ravel(), HISTOGRAM_KEYS):
         values = np.abs(column(paths, key))
@@ -87,7 +88,7 @@ def histograms_figure(out: str, study: MonteCarloStudy, paths: Sequence[str],
         hi = max(values[kept].max(initial=0.0), lo * 10)
         bins = np.geomspace(lo, hi, 50)
         for mode in study.modes:
-            v = values[kept & (modes == MODES.index(mode))]
+            v = values[kept & (modes == law_names().index(mode))]
             ax.hist(np.clip(v, lo, hi), bins=bins, histtype='step', lw=1.4, label=labels[mode])
         ax.set_xscale('log')
         ax.set_xlabel(key + (' (last half)' if key != 'x_final' else ''))

@@ -20,7 +20,7 @@ from typing import Dict, Sequence
 import numpy as np
 
 from fuzzy_fl_controller.core import batch
-from fuzzy_fl_controller.core.control_law import MODES, ControllerConfig
+from fuzzy_fl_controller.core.controller import ControllerConfig, law_names
 from fuzzy_fl_controller.core.metrics import DIVERGENCE_KEYS, METRIC_KEYS, THEOREM_KEYS
 from truss_plant.core.model import PlantConfig
 from truss_studies.scenario import load_scenario
@@ -103,8 +103,8 @@ def _per_mode(paths: Sequence[str], modes: np.ndarray, study_modes: Sequence[str
     a snap-through. The client holds one or two columns at a time.
     """
     diverged = column(paths, 'diverged') != 0.0
-    selections = {mode: (modes == MODES.index(mode)) & ~diverged for mode in study_modes}
-    per_mode = {mode: {'runs_diverged': int(np.count_nonzero(diverged[modes == MODES.index(
+    selections = {mode: (modes == law_names().index(mode)) & ~diverged for mode in study_modes}
+    per_mode = {mode: {'runs_diverged': int(np.count_nonzero(diverged[modes == law_names().index(
         mode)]))} for mode in study_modes}
     for k in HISTOGRAM_KEYS:
         values = column(paths, k)
@@ -116,7 +116,7 @@ def _per_mode(paths: Sequence[str], modes: np.ndarray, study_modes: Sequence[str
     snap = column(paths, 'snap_through_count')
     for mode in study_modes:
         per_mode[mode]['runs_with_snap_through'] = int(np.count_nonzero(
-            snap[modes == MODES.index(mode)]))
+            snap[modes == law_names().index(mode)]))
     return per_mode
 
 
@@ -192,7 +192,7 @@ def check_against_scalar(study: MonteCarloStudy, plant: PlantConfig,
         for k in keys:
             dev[k] = max(dev[k], _deviation(float(values[k]), ref[k]))
     return {'rows': [int(i) for i in rows],
-            'modes': sorted({MODES[int(r[1])] for r in picked}),
+            'modes': sorted({law_names()[int(r[1])] for r in picked}),
             'max_abs_deviation': dev, 'max_abs_deviation_all': max(dev.values())}
 
 

@@ -8,7 +8,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.controller import law_names
 from fuzzy_fl_controller.core.metrics import DIVERGENCE_KEYS, METRIC_KEYS, THEOREM_KEYS
 
 DRAWN = ('alpha2', 'alpha3', 'gamma', 'xi')        # the plant parameters drawn per scenario
@@ -35,5 +35,5 @@ def csv_rows(table: np.ndarray) -> Iterator[list]:
     (every bit kept; ``diverged_tau`` is ``nan`` for a run that did not diverge).
     """
     for row in table:
-        yield [MODES[int(v)] if k == 'mode' else int(v) if k in INTEGER_COLUMNS
+        yield [law_names()[int(v)] if k == 'mode' else int(v) if k in INTEGER_COLUMNS
                else repr(float(v)) for k, v in zip(COLUMNS, row)]

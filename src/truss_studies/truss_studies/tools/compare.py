@@ -15,7 +15,7 @@ import time
 from typing import Dict, List, Optional
 
 from fuzzy_fl_controller.core.closed_loop import simulate
-from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.controller import law_names
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
 from truss_runtime.param_files import add_parameter_arguments
 from truss_studies.outputs import write_outputs
@@ -43,7 +43,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     add_parameter_arguments(parser)
     parser.add_argument('--periods', type=float, default=40.0,
                         help='forcing periods per run (default: 40, the paper case)')
-    parser.add_argument('--modes', nargs='+', choices=MODES, default=list(MODES))
+    parser.add_argument('--modes', nargs='+', choices=law_names(), default=list(law_names()))
     parser.add_argument('--out', metavar='DIR',
                         help='also write each run (simulate outputs) into DIR/<mode>/')
     args = parser.parse_args(argv)

@@ -5,7 +5,7 @@
 
 Feeds every recorded state that a recorded command answers (the command's ``step`` names the
 state), in the order of the commands, through
-:meth:`~fuzzy_fl_controller.core.control_law.FuzzyFeedbackLinearization.compute` and compares the
+:meth:`~fuzzy_fl_controller.core.control_law.Controller.compute` and compares the
 recomputed forces with the recorded ones. The controller is built from the run's own
 parameters (MCAP metadata ``run_parameters``), or from ``--params`` when given, plus the
 ``--set`` overrides: so a log (from hardware, say) can be checked against a new tuning.

@@ -30,7 +30,7 @@ import os
 import sys
 from typing import List, Optional
 
-from fuzzy_fl_controller.core.control_law import MODES
+from fuzzy_fl_controller.core.controller import law_names
 from truss_runtime.param_files import add_parameter_arguments
 from truss_studies.sweep import (
     GAMMA_BATCH,
@@ -99,7 +99,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help='gamma uniform within +-this fraction (default: 0, fixed)')
     p.add_argument('--xi-spread', type=float, default=MonteCarloStudy.xi_spread,
                    help='xi uniform within +-this fraction (default: 0, fixed)')
-    p.add_argument('--modes', nargs='+', choices=MODES, default=list(MonteCarloStudy.modes))
+    p.add_argument('--modes', nargs='+', choices=law_names(), default=list(MonteCarloStudy.modes))
     p.add_argument('--seed', type=int, default=MonteCarloStudy.seed)
     p.add_argument('--check', type=int, default=MonteCarloStudy.check, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')

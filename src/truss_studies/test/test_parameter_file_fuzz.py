@@ -121,20 +121,27 @@ def test_garbage_text_is_a_scenario_or_a_clear_error(text, tmp_path):
     _load(path, set())
 
 
+MAPS = ('{a: 1.0}', '{0.5: 1, 0.25: 2}')
+
+
 def test_nan_infinity_huge_numbers_maps_and_huge_arrays_name_the_parameter(tmp_path):
     huge_array = '[' + ', '.join(['0.5'] * 10_000) + ']'
     for node, spec in SPECS:
         if spec.type not in (DOUBLE, INTEGER, DOUBLE_ARRAY):
             continue
-        bad = ['.nan', '.inf', '-.inf', '1' + '0' * 400, '{a: 1.0}', '{0.5: 1, 0.25: 2}',
-               '!!set {0.5}', 'x', 'true', '[[1.0]]', '~']
+        bad = ['.nan', '.inf', '-.inf', '1' + '0' * 400, *MAPS, '!!set {0.5}', 'x', 'true',
+               '[[1.0]]', '~']
         bad += [huge_array, '[.nan]', '[1e400]', '[true]'] if spec.type == DOUBLE_ARRAY else []
         bad += ['9223372036854775808', '1.5'] if spec.type == INTEGER else []
         for text in bad:
             path = _write(tmp_path, f'{node}:\n  ros__parameters:\n    {spec.name}: {text}\n')
             with pytest.raises(ParameterError) as raised:
                 load_scenario(path, [])
-            assert raised.value.name == spec.name, (text[:40], str(raised.value))
+            # a map (a set is one) holds sub-parameters, as rcl reads it: theta: {a: 1} is
+            # theta.a, which is no parameter
+            expected = spec.name + '.' if text in MAPS else spec.name
+            assert (raised.value.name.startswith(expected) if text in MAPS
+                    else raised.value.name == expected), (text[:40], str(raised.value))
             assert len(str(raised.value)) < 1000         # a huge value is shortened
     path = _write(tmp_path, f'{PLANT_NODE}:\n  ros__parameters:\n    noise_seed: {2**63}\n')
     with pytest.raises(ParameterError, match="'noise_seed'.* has 64 bits"):   # no maximum

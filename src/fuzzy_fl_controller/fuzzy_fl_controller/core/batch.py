@@ -13,9 +13,10 @@ with floats:
 
 * sampling: u is computed at every ``decimation``-th plant step from the sampled state and held
   (zero-order hold) over the next ``decimation`` steps (:func:`closed_loop.simulate`);
-* controller (:meth:`control_law.Controller.compute`): in mode 'off' u = 0;
-  in 'fl' d_hat = 0; in 'fuzzy' the configured D_hat; in 'adaptive' D_hat(0) = 0, adapted
-  after each sample;
+* controller (:meth:`controller.Controller.compute`), each law's step in
+  :mod:`batch_laws`: in mode 'off' u = 0; in 'fl' d_hat = 0; in 'fuzzy' the configured
+  D_hat; in 'adaptive' and 'fuzzy_smc' D_hat(0) = 0, adapted after each sample; 'smc' and
+  'pid' without rules (D_hat = 0), 'pid' with its integral per scenario;
 * metrics (:func:`metrics.compute_metrics`), streamed: over the samples k >= N // 2,
   max_abs_error, rms_error, mean_error (e = x - x_d), rms_force, max_abs_force, with
   force[k] the force applied up to sample k (``TrussSimulator.last_step_force``); over the
@@ -145,15 +146,10 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
     fuzzy_mode = codes == FuzzyFL.KERNEL
     initial[fuzzy_mode] = controller.fuzzy_outputs[fuzzy_mode]
     outputs = initial.copy()
-    pl = tuple(np.ascontiguousarray(a, dtype=float) for a in (
-        plant.theta, plant.gamma, plant.xi, plant.b, plant.alpha2, plant.alpha3,
-        plant.initial_state[:, 0], plant.initial_state[:, 1]))
-    c = controller
-    ct = (codes,) + tuple(np.ascontiguousarray(a, dtype=float) for a in (
-        c.lam, c.x_desired[:, 0], c.x_desired[:, 1], c.xi, c.theta, c.alpha2_hat,
-        c.alpha3_hat, c.b, c.control_period * c.adaptation_rate, c.output_bound,
-        c.force_limit))
-    centers = np.array(c.fuzzy_centers, dtype=float)
+    pl = _columns(plant.theta, plant.gamma, plant.xi, plant.b, plant.alpha2, plant.alpha3,
+                  plant.initial_state[:, 0], plant.initial_state[:, 1])
+    ct = kernel_controls(controller, codes)
+    centers = np.array(controller.fuzzy_centers, dtype=float)
     # kernel outputs: sum_e -> mean_error, sum_e2 -> rms_error, sum_u2 -> rms_force, max_u,
     # e_max -> max_abs_error, e_min (work), snaps, x_final, and the three of the theorem
     out = tuple(np.empty(m) for _ in range(11))
@@ -169,7 +165,7 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
         results = (outputs[rows].copy(), tuple(o[rows].copy() for o in out),
                    final[rows].copy(), diverged_at[rows].copy())
         kernel(tuple(col[rows].copy() for col in pl),          # x, v are stepped in place
-               tuple(col[rows] for col in ct), results[0], centers,
+               _take(ct, rows), results[0], centers,
                tuple(t[:steps] for t in sines), h, steps, n_dec, theorem, *results[1:])
         outputs[rows], final[rows], diverged_at[rows] = results[0], results[2], results[3]
         for o, r in zip(out, results[1]):
@@ -203,6 +199,50 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
         if progress is not None and (done % chunk == 0 or done == m):
             progress(done, m)
     return BatchResult(metrics, final, outputs)
+
+
+def _columns(*arrays) -> tuple:
+    """Return the arrays as a tuple of contiguous float64 arrays (the kernel's columns)."""
+    return tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
+
+
+def _take(columns, rows):
+    """Return the nested tuple of columns ``columns`` at the scenarios ``rows``."""
+    return tuple(_take(c, rows) if isinstance(c, tuple) else c[rows] for c in columns)
+
+
+def kernel_controls(controller: ControllerBatch, codes: np.ndarray) -> tuple:
+    """Return the controllers' columns as the kernel reads them (its argument ``ct``).
+
+    (codes, shared, smc, pid, fuzzy_smc), each (M,) arrays: shared = (lambda, x_d, x_d',
+    xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat, T_c vartheta, D_max, u_max, T_c);
+    smc and fuzzy_smc = (kappa, phi); pid = (kp, kd, ki, integral_limit), from
+    ``controller.law_column``.
+
+    Parameters
+    ----------
+    controller : ControllerBatch
+        The M controllers.
+    codes : ndarray
+        Their kernel branches (:func:`kernel_codes`).
+
+    Returns
+    -------
+    tuple
+        The nested tuple of columns.
+    """
+    c = controller
+    m = len(c)
+    shared = _columns(c.lam, c.x_desired[:, 0], c.x_desired[:, 1], c.xi, c.theta,
+                      c.alpha2_hat, c.alpha3_hat, c.b, c.control_period * c.adaptation_rate,
+                      c.output_bound, c.force_limit, np.full(m, c.control_period))
+
+    def law(name: str, params) -> tuple:
+        return _columns(*(np.broadcast_to(c.law_column(f'{name}.{p}'), (m,)) for p in params))
+
+    return (codes, shared, law('smc', ('switching_gain', 'boundary_layer')),
+            law('pid', ('kp', 'kd', 'ki', 'integral_limit')),
+            law('fuzzy_smc', ('switching_gain', 'boundary_layer')))
 
 
 def kernel_codes(controller: ControllerBatch) -> np.ndarray:

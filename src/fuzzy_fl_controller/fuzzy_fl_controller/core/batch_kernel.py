@@ -23,8 +23,8 @@ from typing import NamedTuple, Tuple
 
 import numpy as np
 
-from fuzzy_fl_controller.core import fuzzy
-from fuzzy_fl_controller.core.laws import paper
+from fuzzy_fl_controller.core import batch_laws, fuzzy
+from fuzzy_fl_controller.core.laws import paper, peers
 
 EXCITATION_BYTES_PER_STEP = 128    # excitation_table: 3 float64 + Python floats while built
 
@@ -35,10 +35,12 @@ def compiled_kernel():
 
     The kernel does not re-write the arithmetic: numba compiles the very functions the
     scalar core runs (``register_jitable``): rk4_step_forced, equation_of_motion,
-    restoring_force, stress, gains, nominal_dynamics, feedback_force, adapt, within_bound.
-    Only the three
-    helpers that dispatch on the argument type in Python (model.sqrt, control_law.saturate,
-    fuzzy.rule_interval) get their float branch as the compiled implementation. No fastmath:
+    restoring_force, stress, within_bound, and the laws' arithmetic of :mod:`control_law`
+    (gains, nominal_dynamics, feedback_force, adapt, sliding_surface, switching_term,
+    sliding_force, pid_force, integrate_error), called through the control step of each law
+    in :mod:`batch_laws`. Only the three helpers that dispatch on the argument type in Python
+    (model.sqrt, control_law.saturate, fuzzy.rule_interval) get their float branch as the
+    compiled implementation. No fastmath:
     IEEE operations in the order written (no fused multiply-add), ``math.sin`` of libm for the
     table of the excitation; so every scenario reproduces the scalar core to the last bit.
     """
@@ -48,7 +50,8 @@ def compiled_kernel():
     from fuzzy_fl_controller.core import closed_loop, control_law
     from truss_plant.core import divergence, integrator, model
     numba.config.CACHE_DIR = _cache_dir((model, integrator, divergence, control_law, fuzzy,
-                                         closed_loop, paper, sys.modules[__name__]))
+                                         closed_loop, paper, peers, batch_laws,
+                                         sys.modules[__name__]))
 
     @overload(model.sqrt)
     def _sqrt(value):
@@ -75,18 +78,23 @@ def compiled_kernel():
     for f in (model.stress, model.restoring_force, model.equation_of_motion,
               integrator.rk4_step_forced, control_law.gains, control_law.nominal_dynamics,
               control_law.feedback_force, control_law.adapt, control_law.error_dynamics,
+              control_law.boundary_sat, control_law.sliding_surface,
+              control_law.switching_term, control_law.sliding_force, control_law.pid_force,
+              control_law.integrate_error, batch_laws.fuzzy_pair, batch_laws.adapt_pair,
+              batch_laws.paper_step, batch_laws.sliding_step, batch_laws.pid_step,
               closed_loop.disturbance, divergence.within_bound):
         register_jitable(f)
     disturbance_, eom_, error_dynamics_ = (closed_loop.disturbance, model.equation_of_motion,
                                            control_law.error_dynamics)
     rk4 = integrator.rk4_step_forced
-    gains_, f_hat_, force_, saturate_, adapt_ = (
-        control_law.gains, control_law.nominal_dynamics, control_law.feedback_force,
-        control_law.saturate, control_law.adapt)
-    rule_interval = fuzzy.rule_interval
+    gains_, f_hat_, saturate_ = control_law.gains, control_law.nominal_dynamics, \
+        control_law.saturate
+    paper_, sliding_, pid_ = batch_laws.paper_step, batch_laws.sliding_step, batch_laws.pid_step
     within = divergence.within_bound
     truss = _ScenarioTruss
     off, adaptive = paper.Off.KERNEL, paper.AdaptiveFuzzyFL.KERNEL
+    smc, pid, fuzzy_smc = peers.SlidingMode.KERNEL, peers.Pid.KERNEL, \
+        peers.FuzzySlidingMode.KERNEL
 
     @numba.njit(nogil=True, cache=True)
     def kernel(pl, ct, d, centers, sines, h, n, n_dec, theorem, out, final, diverged_at):
@@ -98,13 +106,15 @@ def compiled_kernel():
         bound, or n.
         """
         theta, gamma, xi, b, alpha2, alpha3, x, v = pl
-        mode, lam, x_d, x_d_dot, xi_h, th_h, a2_h, a3_h, b_h, rate, bound, limit = ct
+        mode, shared, (smc_gain, smc_layer), (kp, kd, ki, i_limit), (fs_gain, fs_layer) = ct
+        lam, x_d, x_d_dot, xi_h, th_h, a2_h, a3_h, b_h, rate, bound, limit, period = shared
         sin0, sin_mid, sin_end = sines
         sum_e, sum_e2, sum_u2, max_u, e_max, e_min, snaps, x_out, eps, e_dot_max, resid = out
         m = len(theta)
         half = n // 2
         u = np.zeros(m)
         d_hat_held = np.zeros(m)
+        integral = np.zeros(m)             # mode pid's I
         last_neg = np.empty(m, dtype=np.bool_)
         seen = np.empty(m, dtype=np.bool_)
         for i in range(m):
@@ -135,25 +145,31 @@ def compiled_kernel():
             if k == next_control:
                 next_control += n_dec
                 held = min(k + n_dec, n - 1) - max(k + 1, half) + 1
-                for i in range(m):
-                    k0, k1 = gains_(lam[i])
+                for i in range(m):             # the law's step (batch_laws), saturated
+                    code = mode[i]
                     error = x[i] - x_d[i]
                     error_dot = v[i] - x_d_dot[i]
-                    s = k1 * error_dot + k0 * error
-                    r, w = rule_interval(s, centers)
-                    psi_lo = 1.0 - w
-                    d_hat = psi_lo * d[i, r] + w * d[i, r + 1]
-                    if mode[i] == off:
-                        ui = 0.0
+                    if code == pid:
+                        ui, integral_next = pid_(error, error_dot, integral[i], kp[i], kd[i],
+                                                 ki[i], period[i], i_limit[i])
+                        integral[i] = integral_next
+                        d_hat = 0.0
                     else:
-                        ui = force_(f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i],
-                                           b_h[i]), error, error_dot, k0, k1, d_hat)
+                        f_hat = f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i], b_h[i])
+                        if code == smc:
+                            ui, d_hat = sliding_(False, error, error_dot, lam[i], f_hat,
+                                                 smc_gain[i], smc_layer[i], d[i], centers,
+                                                 rate[i], bound[i])
+                        elif code == fuzzy_smc:
+                            ui, d_hat = sliding_(True, error, error_dot, lam[i], f_hat,
+                                                 fs_gain[i], fs_layer[i], d[i], centers,
+                                                 rate[i], bound[i])
+                        else:
+                            ui, d_hat = paper_(code != off, code == adaptive, error, error_dot,
+                                               lam[i], f_hat, d[i], centers, rate[i], bound[i])
                     ui = saturate_(ui, limit[i])
                     u[i] = ui
                     d_hat_held[i] = d_hat
-                    if mode[i] == adaptive:
-                        d[i, r] = adapt_(d[i, r], rate[i], s, psi_lo, bound[i])
-                        d[i, r + 1] = adapt_(d[i, r + 1], rate[i], s, w, bound[i])
                     if held > 0:
                         sum_u2[i] += held * (ui * ui)
                         max_u[i] = max(max_u[i], abs(ui))

@@ -89,9 +89,38 @@ class AdaptiveFuzzyFL(PaperLaw):
 
     def advance(self, r: int, w: float, s: float, psi: List[float]) -> None:
         """Adapt the two rules that fired (psi_r = 0 elsewhere) over one control period."""
-        c = self.config
-        rate = c.control_period * c.adaptation_rate
-        adapted = list(self.outputs)
-        for j in (r, r + 1):
-            adapted[j] = adapt(adapted[j], rate, s, psi[j], c.output_bound)
-        self.outputs = adapted
+        self.outputs = adapt_fired(self.outputs, r, s, psi, self.config)
+
+
+def adapt_fired(outputs: Sequence[float], r: int, s: float, psi: Sequence[float],
+                config) -> List[float]:
+    """Return the rule outputs after one adaptation step of the two rules that fired.
+
+    D_hat_j <- proj(D_hat_j + T_c vartheta s psi_j) onto |D_hat_j| <= D_max for j = r, r + 1
+    (:func:`control_law.adapt`; psi_j = 0 elsewhere, so the others stay): the update of
+    modes ``adaptive`` and ``fuzzy_smc``, each on its own s.
+
+    Parameters
+    ----------
+    outputs : sequence of float
+        D_hat before the step, one per centre.
+    r : int
+        Left rule of the pair that fired (:func:`fuzzy.rule_interval`).
+    s : float
+        The law's combined error (sliding variable) at this control instant.
+    psi : sequence of float
+        The normalised activations Psi(s).
+    config : ControllerConfig
+        Gives T_c (``control_period``), vartheta (``adaptation_rate``) and D_max
+        (``output_bound``).
+
+    Returns
+    -------
+    list of float
+        The new D_hat (a new list; ``outputs`` is not changed).
+    """
+    rate = config.control_period * config.adaptation_rate
+    adapted = list(outputs)
+    for j in (r, r + 1):
+        adapted[j] = adapt(adapted[j], rate, s, psi[j], config.output_bound)
+    return adapted

@@ -25,6 +25,7 @@ from fuzzy_fl_controller.core.laws.paper import (
     FuzzyFL,
     Off,
 )
+from fuzzy_fl_controller.core.laws.peers import FuzzySlidingMode, Pid, SlidingMode
 from truss_runtime.params import ParameterError, ParamSpec
 
 ENTRY_POINT_GROUP = 'fuzzy_fl_controller.control_laws'
@@ -34,6 +35,9 @@ BUILTIN: Dict[str, Type[ControlLaw]] = {
     'fl': FeedbackLinearization,
     'fuzzy': FuzzyFL,
     'adaptive': AdaptiveFuzzyFL,
+    'smc': SlidingMode,
+    'pid': Pid,
+    'fuzzy_smc': FuzzySlidingMode,
 }
 
 _NAME = re.compile(r'[a-z][a-z0-9_]*\Z')     # a ROS parameter name token

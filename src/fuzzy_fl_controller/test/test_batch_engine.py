@@ -7,6 +7,7 @@ import pytest
 from fuzzy_fl_controller.core import batch
 from fuzzy_fl_controller.core.closed_loop import simulate, theorem_numbers
 from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
+from fuzzy_fl_controller.core.laws import registry
 from fuzzy_fl_controller.core.metrics import (
     DIVERGENCE_KEYS,
     METRIC_KEYS,
@@ -24,10 +25,17 @@ PLANT = PlantConfig.from_dict({})
 CONTROLLER = ControllerConfig.from_dict({})
 
 
-def _heterogeneous(m: int = 12):
-    """Return ``m`` scenarios differing in every per-scenario parameter; all four modes."""
+LAWS = list(registry.BUILTIN)           # off, fl, fuzzy, adaptive, smc, pid, fuzzy_smc
+PID_CLAMPED = 12                         # a pid scenario whose integral reaches the clamp
+
+
+def _heterogeneous(m: int = 2 * len(LAWS)):
+    """Return ``m`` scenarios differing in every per-scenario parameter; every built-in law.
+
+    The laws' own parameters too (``LAW.PARAM`` columns), in one batch of mixed modes.
+    """
     rng = np.random.default_rng(7)
-    modes = ['off', 'fl', 'fuzzy', 'adaptive'] * (m // 4)
+    modes = LAWS * (m // len(LAWS))
     x0 = rng.uniform(-0.8, 0.8, m)
     x0[0] = 0.0                        # snap_through_count must skip x = 0 samples
     plants = batch.PlantBatch.from_config(
@@ -39,6 +47,14 @@ def _heterogeneous(m: int = 12):
     force_limit[1] = 0.005             # an fl scenario that saturates (also in the last half)
     rate = rng.uniform(10, 100, m)
     rate[3] = 1e5                      # an adaptive scenario pinned at the projection bound
+    integral_limit = rng.uniform(0.5, 1.0, m)
+    integral_limit[PID_CLAMPED] = 1e-3
+    laws = {'smc.switching_gain': rng.uniform(0.01, 0.1, m),
+            'smc.boundary_layer': rng.uniform(0.005, 0.05, m),
+            'fuzzy_smc.switching_gain': rng.uniform(0.01, 0.1, m),
+            'fuzzy_smc.boundary_layer': rng.uniform(0.005, 0.05, m),
+            'pid.kp': rng.uniform(0.2, 0.6, m), 'pid.kd': rng.uniform(0.8, 1.6, m),
+            'pid.ki': rng.uniform(0.02, 0.2, m), 'pid.integral_limit': integral_limit}
     ctls = batch.ControllerBatch.from_config(
         CONTROLLER, mode=modes, lam=rng.uniform(0.4, 0.9, m),
         alpha2_hat=rng.uniform(90, 130, m), alpha3_hat=rng.uniform(1.1e4, 1.6e4, m),
@@ -47,7 +63,7 @@ def _heterogeneous(m: int = 12):
         x_desired=np.column_stack([rng.uniform(0.6, 0.75, m), np.zeros(m)]),
         fuzzy_outputs=np.sort(rng.uniform(-0.06, 0.06, (m, 6)), axis=1),
         adaptation_rate=rate, output_bound=rng.uniform(0.02, 0.06, m),
-        force_limit=force_limit)
+        force_limit=force_limit, **laws)
     return plants, ctls
 
 
@@ -55,7 +71,9 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
     plants, ctls = _heterogeneous()
     periods = 4
     result = batch.simulate_batch(plants, ctls, periods)
+    assert (batch.kernel_codes(ctls) >= 0).all()       # every built-in law in the kernel
     worst = 0.0
+    integrals = {}
     for i in range(len(plants)):
         cfg = ctls.config(i)
         controller = Controller(cfg)
@@ -72,11 +90,20 @@ def test_batch_reproduces_the_scalar_core_in_all_modes():
             worst = max(worst, abs(got[k] - ref[k]))
         assert result.final_state[i].tolist() == [traj.x[-1], traj.x_dot[-1]], (i, cfg.mode)
         assert result.rule_outputs[i].tolist() == list(controller.rule_outputs()), i
+        if cfg.mode == 'pid':
+            integrals[i] = controller.law.integral
     # the scenarios exercise what they are meant to
     snaps = result.metrics['snap_through_count']
     assert snaps[ctls.mode == 0].max() > 0, 'some uncontrolled truss should snap through'
     assert result.metrics['max_abs_force'][1] == 0.005
     assert np.max(np.abs(result.rule_outputs[3])) == ctls.output_bound[3]
+    adapted = result.rule_outputs[ctls.mode == LAWS.index('fuzzy_smc')]
+    assert (np.abs(adapted).max(axis=1) > 0).all()               # fuzzy_smc adapts D_hat
+    assert not result.rule_outputs[np.isin(ctls.mode, [LAWS.index('smc'),
+                                                       LAWS.index('pid')])].any()
+    assert abs(integrals[PID_CLAMPED]) == 1e-3                  # the anti-windup clamp
+    assert all(0 < abs(v) < ctls.law_column('pid.integral_limit')[i]
+               for i, v in integrals.items() if i != PID_CLAMPED)
     assert worst < TOL
 
 

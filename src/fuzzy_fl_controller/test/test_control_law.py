@@ -82,7 +82,8 @@ def test_reconfigure_keeps_the_law_state_and_a_mode_switch_resets_it():
 
 
 @pytest.mark.parametrize('values, pattern', [
-    ({'mode': 'pid'}, r"'mode' = 'pid'.*one of 'off', 'fl', 'fuzzy', 'adaptive'"),
+    ({'mode': 'lqr'}, r"'mode' = 'lqr'.*one of 'off', 'fl', 'fuzzy', 'adaptive', 'smc', 'pid', "
+                      r"'fuzzy_smc'"),
     ({'mode': False}, r"'mode' = False.*write 'off'"),
     ({'lambda': -0.1}, r"'lambda' = -0.1.*> 0"),
     ({'fuzzy_centers': [0.0, 0.1, 0.05]}, r"'fuzzy_centers'.*strictly increasing"),

@@ -24,11 +24,15 @@ CONTROLLER = ControllerConfig.from_dict({})
 SUMMED = ('rms_error', 'mean_error', 'rms_force')
 # x(0) beyond RK4's reach: diverges at step 1 (x = 7.8e9), or at step 11 (within the third
 # control interval) in every mode; x(0) = 2.0 stays; lambda = 1e308 makes k0 = inf and s NaN
-# at the first sample, the force NaN, the state NaN at step 1
-X0 = [5.0, 2.2, 2.2, 2.2, 2.0, 0.3, 0.3]
-MODES = ['fuzzy', 'off', 'fl', 'adaptive', 'fuzzy', 'fuzzy', 'adaptive']
-LAMBDA = [0.6] * 5 + [1e308] * 2
-DIVERGED_AT = [1, 11, 11, 11, None, 1, 1]
+# at the first sample, the force NaN, the state NaN at step 1 (the FL laws); in fuzzy_smc
+# lambda = 1e308 saturates the force, x goes to -0.47, until T_c vartheta s overflows: D_hat_1
+# is projected to -D_max, its neighbour adapts by -inf * 0 = NaN (as mode adaptive would),
+# d_hat and the force are NaN, the state at step 1556 (after adapting)
+X0 = [5.0, 2.2, 2.2, 2.2, 2.0, 0.3, 0.3, 2.2, 2.2, 2.2, 0.3]
+MODES = ['fuzzy', 'off', 'fl', 'adaptive', 'fuzzy', 'fuzzy', 'adaptive', 'smc', 'pid',
+         'fuzzy_smc', 'fuzzy_smc']
+LAMBDA = [0.6] * 5 + [1e308] * 2 + [0.6] * 3 + [1e308]
+DIVERGED_AT = [1, 11, 11, 11, None, 1, 1, 11, 11, 11, 1556]
 UNCONTROLLED = 1
 
 
@@ -103,6 +107,8 @@ def test_the_batch_engine_ends_diverged_runs_bit_for_bit_as_the_scalar_core():
         assert all(_same(a, b) for a, b in zip(result.rule_outputs[i].tolist(),
                                                controller.rule_outputs())), i
     assert math.isnan(result.metrics['diverged_tau'][DIVERGED_AT.index(None)])
+    adapted = result.rule_outputs[DIVERGED_AT.index(1556)]
+    assert adapted[0] == -CONTROLLER.output_bound and math.isnan(adapted[1])
 
 
 def test_runs_too_large_for_memory_are_refused_with_the_size_they_need():

@@ -36,3 +36,15 @@ fuzzy_fl_controller:
     adaptation_rate: 50.0
     output_bound: 0.05
     force_limit: 10.0
+    # the peer laws' own parameters (beyond the paper; docs/control_laws.md), as LAW.PARAM
+    smc:
+      switching_gain: 0.05      # kappa of u = ... - kappa sat(s/phi), s = e' + lambda e
+      boundary_layer: 0.01      # phi
+    pid:
+      kp: 0.36                  # u = -kp e - kd e' - ki I
+      kd: 1.2
+      ki: 0.0
+      integral_limit: 1.0       # |I| <= integral_limit (anti-windup)
+    fuzzy_smc:
+      switching_gain: 0.05
+      boundary_layer: 0.01

@@ -12,7 +12,6 @@ import re
 import subprocess
 
 import pytest
-import yaml
 
 from fuzzy_fl_controller.core.controller import controller_params
 from truss_bringup.param_table import BEGIN, END, table
@@ -20,7 +19,7 @@ from truss_plant.core.model import PLANT_PARAMS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARAMETERS_DOC = os.path.join(ROOT, 'docs', 'parameters.md')
-README_MAX_LINES = 190          # the front door stays short: details go to docs/
+README_MAX_LINES = 192          # the front door stays short (a demo row per law): details to docs/
 
 
 def _read(path):
@@ -228,12 +227,13 @@ def test_the_topic_table_is_the_contract():
 def test_the_demo_table_is_what_the_paper_case_computes():
     """The demo runs the paper case in lockstep, bit for bit the offline core's run."""
     from fuzzy_fl_controller.core.closed_loop import simulate
+    from fuzzy_fl_controller.core.laws import registry
     from fuzzy_fl_controller.core.metrics import compute_metrics
     from truss_studies.scenario import load_scenario
     from truss_studies.tools.compare import format_table
     text = _section(_readme(), '## Two commands')
     documented = {r[0]: r[1:] for r in _table_rows(text)}
-    assert list(documented) == ['off', 'fl', 'fuzzy', 'adaptive']
+    assert list(documented) == list(registry.BUILTIN)       # the demo runs every law
     metrics = {}
     for mode in documented:
         plant, controller, _ = load_scenario(os.path.join(ROOT, 'config', 'paper.yaml'),
@@ -258,9 +258,9 @@ def test_the_readme_is_a_front_door():
 
 
 def test_paper_yaml_sets_every_model_and_controller_parameter():
-    with open(os.path.join(ROOT, 'config', 'paper.yaml'), encoding='utf-8') as f:
-        doc = yaml.safe_load(f)
-    plant = {**doc['/**']['ros__parameters'], **doc['truss_plant']['ros__parameters']}
-    ctl = {**doc['/**']['ros__parameters'], **doc['fuzzy_fl_controller']['ros__parameters']}
-    assert {s.name for s in PLANT_PARAMS} <= set(plant)
-    assert {s.name for s in controller_params()} <= set(ctl)
+    """Every parameter, the laws' own too (nested maps: ``smc: {switching_gain: ...}``)."""
+    from truss_runtime.param_files import load_parameter_file, node_parameters
+    tree = load_parameter_file(os.path.join(ROOT, 'config', 'paper.yaml'))
+    assert {s.name for s in PLANT_PARAMS} <= set(node_parameters(tree, 'truss_plant'))
+    assert {s.name for s in controller_params(builtin_only=True)} <= \
+        set(node_parameters(tree, 'fuzzy_fl_controller'))

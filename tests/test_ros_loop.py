@@ -55,6 +55,41 @@ def test_lockstep_over_ros_reproduces_simulate(tmp_path, mode):
     assert counters['commands_applied'] == 4000 and counters['timeouts'] == 0, counters
 
 
+@pytest.mark.parametrize('mode, extra', [('smc', []),
+                                         ('pid', ['fuzzy_fl_controller.pid.ki=0.05']),
+                                         ('fuzzy_smc', [])])
+def test_lockstep_over_ros_is_the_offline_run_to_the_bit(tmp_path, mode, extra):
+    """Check the peer laws over ROS: states, forces and statuses bit for bit simulate's.
+
+    One short run per law (1 period, its integral gain on for pid); the recorded status at
+    each control instant has the s and d_hat of the offline controller replayed on the states.
+    """
+    from truss_recording.parts import open_mcap
+    from truss_studies.run_log import namespaced_topics, read_run
+    overrides = [f"fuzzy_fl_controller.mode='{mode}'", *extra]
+    result = run_experiment(tmp_path, mode='lockstep', periods=1, overrides=overrides)
+    assert result.returncode == 0, result.stderr
+    ros = np.loadtxt(tmp_path / 'trajectory.csv', delimiter=',', skiprows=1)
+    plant, controller, _ = load_scenario(PAPER_YAML, overrides)
+    ref = simulate(plant, controller, 1)
+    assert ros.shape == (2000, 4)
+    for column, offline in zip(ros.T, (ref.tau, ref.x, ref.x_dot, ref.force)):
+        np.testing.assert_array_equal(column, offline)
+    status = read_run(str(tmp_path / 'run.mcap')).status
+    steps, first = np.unique(status['step'], return_index=True)
+    assert steps.tolist() == list(range(0, 2000, 5))
+    replay = Controller(controller.config)
+    expected = [replay.compute(float(ref.x[k]), float(ref.x_dot[k])) for k in range(0, 2000, 5)]
+    assert status['s'][first].tolist() == [out.s for out in expected]
+    assert status['disturbance_estimate'][first].tolist() == \
+        [out.disturbance_estimate for out in expected]
+    assert status['force'][first].tolist() == [out.force for out in expected]
+    terms = {msg.step: (tuple(msg.term_names), tuple(msg.terms)) for _, _, msg in
+             open_mcap(str(tmp_path / 'run.mcap')).decoded_messages(namespaced_topics('/')[2:])}
+    assert [terms[k] for k in range(0, 2000, 5)] == \
+        [(out.term_names, out.terms) for out in expected]
+
+
 def test_runner_rejects_an_inconsistent_parameter_set_before_starting(tmp_path):
     result = run_experiment(tmp_path, periods=1,
                             overrides=['truss_plant.plant_rate_factor=999.0'])

@@ -3,9 +3,10 @@
     demo [--params FILE] [--set NODE.PARAM=VALUE ...] [--periods N] [--modes M ...]
          [--no-hardware] [--runs-dir DIR] [--live [PORT]]
 
-For each mode (off, fl, fuzzy, adaptive) runs the experiment of scripts/run_experiment in
-lockstep (:func:`truss_bringup.run_experiment.run_experiment`: plant, controller and
-recorder, each its own process) into a new ``runs/<timestamp>/<mode>/``;
+For each mode (``--modes``; by default every registered law: off, fl, fuzzy, adaptive, smc,
+pid, fuzzy_smc and any plugin's) runs the experiment of scripts/run_experiment in lockstep
+(:func:`truss_bringup.run_experiment.run_experiment`: plant, controller and recorder, each
+its own process) into a new ``runs/<timestamp>/<mode>/``;
 then, unless ``--no-hardware``, the fuzzy controller once more against ``driver_node``
 with the simulated hardware of ``HARDWARE`` (noisy, quantized sensing and a lagging
 actuator) into ``runs/<timestamp>/fuzzy_hw/``; then scripts/analyze over all recordings

@@ -17,7 +17,7 @@ float64 error
 float64 error_dot
 
 # The law's combined error (sliding variable): s = k1 * error_dot + k0 * error for the FL laws,
-# s = error_dot + lambda * error for smc and fuzzy_smc.
+# s = error_dot + lambda * error for smc and fuzzy_smc, s = kd * error_dot + kp * error for pid.
 float64 s
 
 # Disturbance estimate d^ used by the controller.
@@ -43,7 +43,7 @@ bool saturated
 # 'state_stale' (no valid state within state_timeout), 'force_non_finite'.
 string fault
 
-# The law's own terms, one value per name in term_names (smc: "switching"; pid: "integral";
-# each law's are listed in docs/control_laws.md); empty for the paper's laws.
+# The law's own terms, one value per name in term_names (smc, fuzzy_smc: "switching"; pid:
+# "integral"; each law's are listed in docs/control_laws.md); empty for the paper's laws.
 string[] term_names
 float64[] terms

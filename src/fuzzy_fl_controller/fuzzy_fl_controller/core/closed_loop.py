@@ -176,7 +176,7 @@ def theorem_numbers(traj: Trajectory, plant: PlantConfig,
     """Measure Theorem 1 on a closed-loop trajectory (:func:`metrics.theorem_metrics`).
 
     d_hat is the controller's, replayed on the samples at the control instants (a fresh
-    controller of ``config``: for 'adaptive' the same D_hat as in the run); x~'' is the
+    controller of ``config``: for an adaptive law the same D_hat as in the run); x~'' is the
     plant's acceleration with the force applied from the sample on, force[k + 1].
 
     Parameters

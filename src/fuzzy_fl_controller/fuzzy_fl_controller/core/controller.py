@@ -215,7 +215,7 @@ class Controller:
         Returns
         -------
         Controller
-            Its law reset (D_hat(0) = 0 for 'adaptive').
+            Its law reset (D_hat(0) = 0 for 'adaptive' and 'fuzzy_smc', I = 0 for 'pid').
         """
         return cls(ControllerConfig.from_dict(values or {}))
 

@@ -202,8 +202,8 @@ class BatchResult:
     diverged_tau NaN where the run did not diverge), and with ``theorem=True`` those of
     ``metrics.THEOREM_KEYS`` (theorem_holds as booleans). ``final_state``: (M, 2) state
     [x, x'] at the last sample N - 1. ``rule_outputs``: (M, N_rules) D_hat in use after the
-    run (the adapted ones in mode 'adaptive', the configured ones in 'fuzzy', zeros in 'off'
-    and 'fl').
+    run (the adapted ones in modes 'adaptive' and 'fuzzy_smc', the configured ones in 'fuzzy',
+    zeros in 'off', 'fl', 'smc' and 'pid').
     """
 
     metrics: Dict[str, np.ndarray]

@@ -24,11 +24,13 @@ CONTROLLER = ControllerConfig.from_dict({})
 SUMMED = ('rms_error', 'mean_error', 'rms_force')
 # x(0) beyond RK4's reach: diverges at step 1 (x = 7.8e9), or at step 11 (within the third
 # control interval) in every mode; x(0) = 2.0 stays; lambda = 1e308 makes k0 = inf and s NaN
-# at the first sample, the force NaN, the state NaN at step 1
+# at the first sample and the force NaN: the safe command, zero force, at every sample (the
+# node's rule, core/safety.py), so the truss runs uncontrolled and stays, while the adaptive
+# rule outputs go NaN, in both engines alike
 X0 = [5.0, 2.2, 2.2, 2.2, 2.0, 0.3, 0.3]
 MODES = ['fuzzy', 'off', 'fl', 'adaptive', 'fuzzy', 'fuzzy', 'adaptive']
 LAMBDA = [0.6] * 5 + [1e308] * 2
-DIVERGED_AT = [1, 11, 11, 11, None, 1, 1]
+DIVERGED_AT = [1, 11, 11, 11, None, None, None]
 UNCONTROLLED = 1
 
 

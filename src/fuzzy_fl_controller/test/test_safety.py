@@ -4,11 +4,16 @@ import math
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import numpy as np
 import pytest
 
-from fuzzy_fl_controller.core.controller import Controller, law_names
+from fuzzy_fl_controller.core import batch
+from fuzzy_fl_controller.core.closed_loop import simulate
+from fuzzy_fl_controller.core.controller import Controller, ControllerConfig, law_names
+from fuzzy_fl_controller.core.metrics import compute_metrics
 from fuzzy_fl_controller.core.safety import SafeController, state_fault
 from fuzzy_fl_controller.parameters import controller_node_params
+from truss_plant.core.model import PlantConfig
 from truss_plant.parameters import DRIVER_NODE_PARAMS
 from truss_runtime.params import ParameterError, validate
 
@@ -42,6 +47,34 @@ def test_extreme_estimates_never_give_a_non_finite_force():
     law = Controller.from_dict({'alpha2_hat': 1e308, 'alpha3_hat': 1e308})
     out = SafeController(law, BOUNDS).compute(1.4, 19.0)
     assert math.isfinite(out.force) and abs(out.force) <= law.config.force_limit
+
+
+def test_a_force_not_finite_is_the_safe_command_in_the_node_offline_and_in_the_kernel():
+    """With lambda = 1e200, k0 = inf: the FL force is +-inf (NaN at e = 0) at every sample.
+
+    The node's rule makes it the safe command (zero force, fault force_non_finite), not a
+    saturated +-force_limit; the offline loop and the batch kernel apply the same rule, so
+    the run is the uncontrolled one, bit for bit, in all three.
+    """
+    fl = ControllerConfig.from_dict({'mode': 'fl', 'lambda': 1e200})
+    safe = SafeController(Controller(fl), BOUNDS)
+    for x in (0.3, fl.x_desired[0]):                  # +-inf, and inf * 0 = NaN
+        out = safe.compute(x, 0.0)
+        assert (out.force, out.fault) == (0.0, 'force_non_finite')
+    plant = PlantConfig.from_dict({})
+    run = simulate(plant, Controller(fl), 1)
+    off = simulate(plant, Controller.from_dict({'mode': 'off'}), 1)
+    assert run.safe_commands == len(run.x) // 5 and off.safe_commands == 0
+    assert np.array_equal(run.x, off.x) and not run.force.any()
+    result = batch.simulate_batch(batch.PlantBatch.from_config(plant, size=2),
+                                  batch.ControllerBatch.from_config(
+                                      fl, mode=['fl', 'off'], lam=[1e200, 0.6]), 1)
+    for key, values in result.metrics.items():              # the kernel: fl is off
+        assert values[0] == values[1] or np.isnan(values[0]) and np.isnan(values[1]), key
+    assert result.final_state[0].tolist() == [off.x[-1], off.x_dot[-1]]
+    expected = compute_metrics(off.x, off.force, fl.x_desired[0])   # not the sums (order)
+    for key in ('max_abs_error', 'max_abs_force', 'snap_through_count', 'x_final'):
+        assert result.metrics[key][0] == expected[key], key
 
 
 @settings(max_examples=300, deadline=None)

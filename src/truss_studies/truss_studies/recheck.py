@@ -2,10 +2,12 @@
 
 Every recorded state that a recorded command answers (the command's ``step`` names the state)
 goes, in the order of the commands, through
-:meth:`~fuzzy_fl_controller.core.control_law.Controller.compute`, and the
-recomputed forces are compared with the recorded ones. The controller is built from the run's
-own parameters (MCAP metadata ``run_parameters``) or from another parameter file, plus
-overrides: so a log (from hardware, say) can be checked against a new tuning.
+:meth:`~fuzzy_fl_controller.core.controller.Controller.compute` and the node's rule for a
+force that is not finite (:func:`~fuzzy_fl_controller.core.safety.checked_output`: the safe
+command, zero force), and the recomputed forces are compared with the recorded ones. The
+controller is built from the run's own parameters (MCAP metadata ``run_parameters``) or from
+another parameter file, plus overrides: so a log (from hardware, say) can be checked against
+a new tuning. The node's state check (``state_bounds``) is not applied.
 
 Lockstep: a repeated request is answered with the same command without a control step, so a
 step that is commanded more than once is computed once (every copy is compared with it).
@@ -18,6 +20,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
+from fuzzy_fl_controller.core.safety import checked_output
 from truss_plant.parameters import DRIVER_NODE_PARAMS
 from truss_runtime import param_files
 from truss_studies import scenario
@@ -114,8 +117,8 @@ def recheck(path: str, params_file: Optional[str] = None, overrides: List[str] =
         if lockstep and step in computed:
             recomputed = computed[step]
         else:
-            recomputed = controller.compute(float(states['x'][i]),
-                                            float(states['x_dot'][i])).force
+            recomputed = checked_output(controller, controller.compute(
+                float(states['x'][i]), float(states['x_dot'][i]))).force
             computed[step] = recomputed
             calls += 1
         delta = abs(recomputed - recorded)

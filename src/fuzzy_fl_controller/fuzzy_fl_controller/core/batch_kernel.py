@@ -11,7 +11,9 @@ in the loop that reads the states at the start of each step (the snap-through co
 RK4 loop the same test costs some 15 % at M = 10,000): ``diverged_at[i]`` =
 min(diverged_at[i], k + n within), n when it never did. A diverged scenario goes on stepping
 NaN (no branch); ``simulate_batch`` runs it again to its last sample before, for the metrics
-of the part before. Nothing here imports rclpy.
+of the part before. A force that is not finite before saturation is the safe command, zero
+force, as in the node and the scalar core
+(:func:`fuzzy_fl_controller.core.safety.checked_output`). Nothing here imports rclpy.
 """
 
 import functools
@@ -148,7 +150,10 @@ def compiled_kernel():
                     else:
                         ui = force_(f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i],
                                            b_h[i]), error, error_dot, k0, k1, d_hat)
-                    ui = saturate_(ui, limit[i])
+                    if math.isfinite(ui):
+                        ui = saturate_(ui, limit[i])
+                    else:                      # the safe command (safety.checked_output)
+                        ui = 0.0
                     u[i] = ui
                     d_hat_held[i] = d_hat
                     if mode[i] == adaptive:

@@ -8,6 +8,11 @@ controller computes u from that state and the plant holds it (zero-order hold) o
 decimation steps. A run ends at the first state that is not within the divergence bound
 (:func:`truss_plant.core.divergence.within_bound`; the plant node takes its fault path there):
 its trajectory holds the samples before it and says where (``Trajectory.diverged_tau``).
+The controller's output goes through the node's rule for a force that is not finite
+(:func:`fuzzy_fl_controller.core.safety.checked_output`: the safe command, zero force), so a
+law that returns NaN or inf gets here what it gets over ROS; the samples so answered are
+counted (``Trajectory.safe_commands``). The node's state check (``state_bounds``) is not
+applied here: a state beyond it but within the divergence bound is controlled.
 """
 
 from dataclasses import dataclass
@@ -18,6 +23,7 @@ import numpy as np
 from fuzzy_fl_controller.core.control_law import error_dynamics, gains, nominal_dynamics
 from fuzzy_fl_controller.core.controller import Controller, ControllerConfig
 from fuzzy_fl_controller.core.metrics import theorem_metrics
+from fuzzy_fl_controller.core.safety import checked_output
 from truss_plant.core.divergence import divergence_text, within_bound
 from truss_plant.core.integrator import TrussSimulator
 from truss_plant.core.model import PlantConfig, decimation, equation_of_motion, excitation
@@ -36,6 +42,8 @@ class Trajectory:
     command that answers it. ``disturbance_estimate[k]`` is d_hat held over [tau_k, tau_k+1).
     ``diverged_tau``: None, or the tau of the first state that left the divergence bound
     (the run ended there: the samples are those before it, k < diverged_tau / h).
+    ``safe_commands``: the control samples answered with the safe command (zero force)
+    because the law's force was not finite.
     """
 
     tau: np.ndarray
@@ -44,6 +52,7 @@ class Trajectory:
     force: np.ndarray
     disturbance_estimate: np.ndarray
     diverged_tau: Optional[float] = None
+    safe_commands: int = 0
 
 
 def check_compatible(plant: PlantConfig, controller: Controller) -> int:
@@ -93,7 +102,9 @@ def simulate(plant: PlantConfig, controller: Controller, periods: float,
     -------
     Trajectory
         The samples of every plant step k = 0 .. N-1; or, if the state at step K left the
-        divergence bound, those of k = 0 .. K-1 with ``diverged_tau`` = K h.
+        divergence bound, those of k = 0 .. K-1 with ``diverged_tau`` = K h. A control
+        sample whose force is not finite applies the safe command, zero force, as the node
+        does (counted in ``safe_commands``).
 
     Raises
     ------
@@ -114,13 +125,14 @@ def simulate(plant: PlantConfig, controller: Controller, periods: float,
     u = np.empty(n)
     d_hat = np.empty(n)
     held_d_hat = 0.0
-    end, diverged_tau = n, None
+    end, diverged_tau, safe_commands = n, None, 0
     # a diverging truss overflows (inf, NaN) in its last step; within_bound ends the run there
     with np.errstate(over='ignore', invalid='ignore'):
         for k in range(n):
             x[k], v[k], u[k] = sim.x, sim.x_dot, sim.last_step_force
             if k % n_dec == 0:
-                out = controller.compute(sim.x, sim.x_dot)
+                out = checked_output(controller, controller.compute(sim.x, sim.x_dot))
+                safe_commands += bool(out.fault)
                 sim.apply_force(out.force)
                 held_d_hat = out.disturbance_estimate
                 if progress is not None and k % (100 * n_dec) == 0:
@@ -134,7 +146,7 @@ def simulate(plant: PlantConfig, controller: Controller, periods: float,
     if progress is not None:
         progress(n, n)
     return Trajectory(np.arange(end) * sim.h, x[:end], v[:end], u[:end], d_hat[:end],
-                      diverged_tau)
+                      diverged_tau, safe_commands)
 
 
 def disturbance(forcing, x, x_dot, p, xi_hat, theta_hat, alpha2_hat, alpha3_hat, b_hat):

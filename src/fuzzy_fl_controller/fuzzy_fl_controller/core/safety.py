@@ -3,9 +3,12 @@
 What the controller node calls instead of the bare control law. A sampled state is
 rejected if it is non-finite or outside ``state_bounds``; the answer is then the safe
 command, zero force, with the reason in ``ControlOutput.fault`` (published in the status).
-The control law's force is saturated at ``force_limit`` by the law itself; a non-finite
-force (only possible with extreme parameter values) is replaced by the safe command too.
-The law's state (the adaptive rule outputs, an integral) is not touched by a rejected state.
+The law's force is saturated at ``force_limit`` by the controller; a law whose force is
+not finite (NaN or infinite before saturation: a plugin's bug, or a built-in law with
+extreme parameter values) is answered with the safe command too, fault
+``force_non_finite`` (:func:`checked_output`; the offline loop, ``recheck`` and the batch
+kernel apply the same rule). The law's state (the adaptive rule outputs, an integral) is not
+touched by a rejected state; after a non-finite force it has advanced as after any step.
 """
 
 import math
@@ -79,6 +82,27 @@ def safe_output(law: Controller, fault: str) -> ControlOutput:
                          (0.0,) * len(law.term_names))
 
 
+def checked_output(law: Controller, out: ControlOutput) -> ControlOutput:
+    """Return ``out``, or the safe command if the law's force is not finite.
+
+    Parameters
+    ----------
+    law : Controller
+        The controller that computed ``out``.
+    out : ControlOutput
+        Its output for one sample.
+
+    Returns
+    -------
+    ControlOutput
+        ``out`` when its force before saturation is finite; else the safe command (zero
+        force) with fault ``force_non_finite``. Its force is finite either way.
+    """
+    if math.isfinite(out.force_unsaturated) and math.isfinite(out.force):
+        return out
+    return safe_output(law, 'force_non_finite')
+
+
 class SafeController:
     """The control law behind the state checks: every output has a finite force."""
 
@@ -101,16 +125,14 @@ class SafeController:
         Returns
         -------
         ControlOutput
-            With a finite force: for a rejected state (the law not called) or a non-finite
-            force, the safe command with the reason in ``fault``.
+            With a finite force: for a rejected state (the law not called) or a force not
+            finite before saturation (:func:`checked_output`), the safe command with the
+            reason in ``fault``.
         """
         fault = self.state_fault(x, x_dot)
         if fault is not None:
             return safe_output(self.law, fault)
-        out = self.law.compute(x, x_dot)
-        if not math.isfinite(out.force):
-            return safe_output(self.law, 'force_non_finite')
-        return out
+        return checked_output(self.law, self.law.compute(x, x_dot))
 
     def safe(self, fault: str) -> ControlOutput:
         """Return the safe command for a fault found outside the state check (a stale state)."""

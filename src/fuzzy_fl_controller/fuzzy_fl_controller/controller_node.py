@@ -40,7 +40,9 @@ tick or a callback, a control thread that died) publishes one safe command (zero
 
 ``mode``, ``lambda``, ``fuzzy_outputs``, ``state_bounds`` (and the adaptation and
 saturation parameters) can be changed while running; invalid values are rejected with the
-reason.
+reason. Every registered law's parameters are declared at start (``LAW.PARAM``); a control-law
+plugin that cannot be loaded ends the node there, exit code 2, with one line naming the
+plugin, its entry point and the reason (:class:`~fuzzy_fl_controller.core.laws.PluginError`).
 """
 
 import threading
@@ -53,6 +55,7 @@ from fuzzy_fl_controller.core.controller import (
     ControlOutput,
     controller_params,
 )
+from fuzzy_fl_controller.core.laws import PluginError
 from fuzzy_fl_controller.core.safety import SafeController
 from fuzzy_fl_controller.parameters import controller_node_params
 from truss_msgs.msg import ControllerStatus, ForceCommand, TrussState
@@ -67,7 +70,7 @@ from truss_runtime.contract import (
 )
 from truss_runtime.managed_node import ManagedNode
 from truss_runtime.params import pick
-from truss_runtime.spin import spin_node
+from truss_runtime.spin import StartupError, spin_node
 from truss_runtime.watchdog import Watchdog
 
 SAFE_COMMAND_ACK_TIMEOUT = 0.25  # s: the fault path's safe command waits for its readers
@@ -85,7 +88,11 @@ class FuzzyFLControllerNode(ManagedNode):
     """The controller, a lifecycle node; see the module docstring for the two time modes."""
 
     def __init__(self):
-        super().__init__('fuzzy_fl_controller', controller_node_params(), _check_controller)
+        try:
+            specs = controller_node_params()          # loads the plugins
+        except PluginError as exc:
+            raise StartupError(str(exc)) from None
+        super().__init__('fuzzy_fl_controller', specs, _check_controller)
         # realtime: held by the control thread for a sample, by the executor thread for a state
         # or a parameter change
         self.lock = threading.Lock()

@@ -22,9 +22,9 @@ import sys
 import time
 from typing import List, Optional
 
-from fuzzy_fl_controller.core.controller import law_names
 from truss_bringup.run_experiment import run_experiment
 from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.scenario import add_modes_argument
 from truss_studies.tools.compare import format_table
 
 ROOT = os.environ.get('TRUSS_FUZZY_FL_ROOT', os.getcwd())
@@ -54,7 +54,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     add_parameter_arguments(parser)
     parser.add_argument('--periods', type=float, default=40.0,
                         help='forcing periods per run (default: 40, the paper case)')
-    parser.add_argument('--modes', nargs='+', choices=law_names(), default=list(law_names()))
+    add_modes_argument(parser)
     parser.add_argument('--no-hardware', dest='hardware', action='store_false',
                         help='skip the fuzzy run against driver_node with simulated hardware')
     parser.add_argument('--runs-dir', default=os.path.join(ROOT, 'runs'),

@@ -5,10 +5,12 @@ into a :class:`PlantConfig` and a controller, with every node parameter validate
 the nodes validate them.
 """
 
-from typing import List, Optional
+import argparse
+from typing import List, Optional, Sequence
 
 from fuzzy_fl_controller.core.closed_loop import check_compatible
-from fuzzy_fl_controller.core.controller import Controller, controller_params
+from fuzzy_fl_controller.core.controller import Controller, controller_params, law_names
+from fuzzy_fl_controller.core.laws import PluginError
 from fuzzy_fl_controller.parameters import CONTROLLER_NODE, controller_node_params
 from truss_plant.core.model import PLANT_PARAMS, PlantConfig
 from truss_plant.parameters import PLANT_NODE, PLANT_NODE_PARAMS
@@ -22,8 +24,8 @@ from truss_runtime.param_files import (
 )
 from truss_runtime.params import ParameterError, pick, validate
 
-__all__ = ['CONTROLLER_NODE', 'PLANT_NODE', 'configs_from_tree', 'effective_parameters',
-           'load_scenario']
+__all__ = ['CONTROLLER_NODE', 'PLANT_NODE', 'add_modes_argument', 'configs_from_tree',
+           'effective_parameters', 'load_scenario']
 
 
 def load_scenario(params_file: Optional[str], overrides: List[str]):
@@ -105,3 +107,29 @@ def effective_parameters(plant: PlantConfig, controller: Controller) -> str:
     """Return the full parameter set of a run as the text of a ROS 2 parameter file."""
     return to_parameter_yaml({PLANT_NODE: plant.as_dict(),
                               CONTROLLER_NODE: controller.config.as_dict()})
+
+
+def add_modes_argument(parser: argparse.ArgumentParser,
+                       default: Optional[Sequence[str]] = None) -> None:
+    """Add ``--modes M ...``: the control laws to run, each a registered one.
+
+    The choices are the registered laws, plugins included (:func:`law_names`), read now: a
+    control-law plugin that cannot be loaded ends the command here, before anything starts,
+    with one line ``COMMAND: error: ...`` naming the plugin, its entry point and why, and exit
+    code 2 (``parser.exit``), as a bad parameter does later.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser; the value arrives as ``modes`` (a list).
+    default : sequence of str, optional
+        The modes run without the option (default: every registered law).
+    """
+    try:
+        names = law_names()
+    except PluginError as exc:
+        command = parser.prog.split()[0]             # 'sweep', not 'sweep montecarlo'
+        parser.exit(2, f'{command}: error: {exc}\n')
+    parser.add_argument('--modes', nargs='+', choices=names,
+                        default=list(names if default is None else default),
+                        help='control laws to run (the registered ones, docs/control_laws.md)')

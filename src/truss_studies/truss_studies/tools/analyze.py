@@ -34,7 +34,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             if run.warning:
                 print(f'analyze: warning: {run.warning}', file=sys.stderr)
         write_analysis(runs, args.out)
-    except ValueError as exc:   # unreadable run, bad parameters
+    except ValueError as exc:   # unreadable run, bad parameters, a bad plugin
         print(f'analyze: error: {exc}', file=sys.stderr)
         return 2
     print(metrics_table(runs))

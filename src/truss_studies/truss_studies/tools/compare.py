@@ -5,7 +5,8 @@
 
 Runs the closed loop offline once per mode (the parameters plus ``fuzzy_fl_controller.mode``)
 and prints the Markdown table of their metrics; with ``--out``, also writes each run into
-DIR/<mode>/ as scripts/simulate does. Exit 0, or 2 when the parameters cannot be used.
+DIR/<mode>/ as scripts/simulate does. Exit 0, or 2 when the parameters or a control-law
+plugin cannot be used.
 """
 
 import argparse
@@ -15,11 +16,10 @@ import time
 from typing import Dict, List, Optional
 
 from fuzzy_fl_controller.core.closed_loop import simulate
-from fuzzy_fl_controller.core.controller import law_names
 from fuzzy_fl_controller.core.metrics import METRIC_KEYS, compute_metrics
 from truss_runtime.param_files import add_parameter_arguments
 from truss_studies.outputs import write_outputs
-from truss_studies.scenario import effective_parameters, load_scenario
+from truss_studies.scenario import add_modes_argument, effective_parameters, load_scenario
 
 
 def format_table(rows: Dict[str, dict]) -> str:
@@ -43,7 +43,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     add_parameter_arguments(parser)
     parser.add_argument('--periods', type=float, default=40.0,
                         help='forcing periods per run (default: 40, the paper case)')
-    parser.add_argument('--modes', nargs='+', choices=law_names(), default=list(law_names()))
+    add_modes_argument(parser)
     parser.add_argument('--out', metavar='DIR',
                         help='also write each run (simulate outputs) into DIR/<mode>/')
     args = parser.parse_args(argv)

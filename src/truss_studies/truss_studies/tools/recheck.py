@@ -5,8 +5,9 @@
 
 Feeds every recorded state that a recorded command answers (the command's ``step`` names the
 state), in the order of the commands, through
-:meth:`~fuzzy_fl_controller.core.control_law.Controller.compute` and compares the
-recomputed forces with the recorded ones. The controller is built from the run's own
+:meth:`~fuzzy_fl_controller.core.controller.Controller.compute` (a force that is not finite
+becomes the safe command, zero force, as in the node) and compares the recomputed forces with
+the recorded ones. The controller is built from the run's own
 parameters (MCAP metadata ``run_parameters``), or from ``--params`` when given, plus the
 ``--set`` overrides: so a log (from hardware, say) can be checked against a new tuning.
 
@@ -17,7 +18,7 @@ twice), so each is computed.
 
 Prints the number of commands compared, max |Δu| and the first divergence above the
 tolerance (step, tau, recorded, recomputed); exit code 0 within the tolerance, 1 beyond it,
-2 when the file or the parameters cannot be used.
+2 when the file, the parameters or a control-law plugin cannot be used.
 """
 
 import argparse
@@ -46,7 +47,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         report = recheck(args.file, args.params, args.overrides, args.tolerance,
                          args.namespace)
-    except ValueError as exc:   # RecheckError, ParameterError, ParameterFileError
+    except ValueError as exc:   # RecheckError, Parameter(File)Error, PluginError
         print(f'recheck: error: {exc}', file=sys.stderr)
         return 2
     if report['warning']:

@@ -7,7 +7,9 @@ DIR/parameters.yaml (the effective parameters, a valid ROS 2 parameter file). A 
 diverges is a result: it ends at the first state beyond the divergence bound, its files hold
 the samples before, metrics.json says ``"diverged": true`` and the tau (a line on stderr
 too), exit 0. A run too large for this machine's memory is refused before it starts (exit 2,
-with the size it would need).
+with the size it would need), and so are bad parameters and a control-law plugin that cannot
+be loaded. A control sample whose force is not finite gets the safe command (zero force), as
+over ROS; their number goes to stderr.
 """
 
 import argparse
@@ -32,7 +34,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         plant, controller, _ = load_scenario(args.params, args.overrides)
         traj = simulate(plant, controller, args.periods)
-    except ValueError as exc:  # ParameterError and ParameterFileError are ValueErrors
+    except ValueError as exc:  # ParameterError, ParameterFileError, PluginError
         print(f'simulate: error: {exc}', file=sys.stderr)
         return 2
     metrics = compute_metrics(traj.x, traj.force, controller.config.x_desired[0],
@@ -40,6 +42,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     metrics.update(theorem_numbers(traj, plant, controller.config))      # docs/theorem.md
     write_outputs(args.out, traj, metrics, effective_parameters(plant, controller))
     print(json.dumps(metrics, indent=2))
+    if traj.safe_commands:
+        print(f'simulate: warning: {traj.safe_commands} control samples got the safe command '
+              "(zero force): the law's force was not finite (force_non_finite)",
+              file=sys.stderr)
     if traj.diverged_tau is not None:
         print(f'simulate: the run diverged at tau = {traj.diverged_tau:.9g} (step '
               f'{len(traj.x)}): metrics of the {len(traj.x)} samples before, max_abs_error '

@@ -30,8 +30,8 @@ import os
 import sys
 from typing import List, Optional
 
-from fuzzy_fl_controller.core.controller import law_names
 from truss_runtime.param_files import add_parameter_arguments
+from truss_studies.scenario import add_modes_argument
 from truss_studies.sweep import (
     GAMMA_BATCH,
     RANDOM_BLOCK,
@@ -99,7 +99,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help='gamma uniform within +-this fraction (default: 0, fixed)')
     p.add_argument('--xi-spread', type=float, default=MonteCarloStudy.xi_spread,
                    help='xi uniform within +-this fraction (default: 0, fixed)')
-    p.add_argument('--modes', nargs='+', choices=law_names(), default=list(MonteCarloStudy.modes))
+    add_modes_argument(p, MonteCarloStudy.modes)
     p.add_argument('--seed', type=int, default=MonteCarloStudy.seed)
     p.add_argument('--check', type=int, default=MonteCarloStudy.check, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')
@@ -120,7 +120,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         parser.error('--transient must be >= 0')
     try:
         summary = run_sweep(args.command, vars(args))
-    except (SchedulerUnreachable, ValueError) as exc:  # ParameterError, ParameterFileError
+    except (SchedulerUnreachable, ValueError) as exc:  # Parameter(File)Error, PluginError
         print(f'sweep: error: {exc}', file=sys.stderr)
         return 2
     print(summary)

@@ -8,8 +8,10 @@ A third-party package registers a law class under a name in the entry-point grou
 
 and ``mode: my_law`` selects it (docs/control_laws.md). The registry loads every plugin on
 first use; a plugin that fails to import, or that is not a valid law, is refused with
-:class:`PluginError`, so a controller never starts with part of its laws. Nothing here
-imports rclpy.
+:class:`PluginError`, so a controller never starts with part of its laws. Like a bad
+parameter (``ParameterError``) it is a ``ValueError``: every command answers it with one
+error line and exit code 2 before it starts anything, the controller node with a
+``StartupError``. Nothing here imports rclpy.
 """
 
 from dataclasses import replace
@@ -39,8 +41,12 @@ BUILTIN: Dict[str, Type[ControlLaw]] = {
 _NAME = re.compile(r'[a-z][a-z0-9_]*\Z')     # a ROS parameter name token
 
 
-class PluginError(RuntimeError):
-    """A control-law plugin that cannot be used: the message names it and why."""
+class PluginError(ValueError):
+    """A control-law plugin that cannot be used: the message names it, its entry point and why.
+
+    A ``ValueError``, as ``ParameterError`` and ``ParameterFileError`` are: the commands
+    refuse all three alike (exit code 2, nothing started).
+    """
 
 
 def check_law(name: str, cls, origin: str) -> None:

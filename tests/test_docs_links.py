@@ -3,7 +3,9 @@
 A link to a file must name an existing file or directory; a ``#anchor`` must be a heading of
 the target, spelled as GitHub spells heading anchors. A dotted name in backticks that starts
 with one of the packages (``truss_recording.reader``) must be an importable module or a
-name in one, so a module that moves or is renamed cannot leave the documents behind.
+name in one, so a module that moves or is renamed cannot leave the documents behind; or one
+of NOT_MODULES, dotted names that are not Python names (the entry-point group of the
+control-law plugins, which must be the registry's).
 """
 
 import importlib
@@ -17,6 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGES = sorted(p for p in os.listdir(os.path.join(ROOT, 'src'))
                   if os.path.isfile(os.path.join(ROOT, 'src', p, 'package.xml')))
 
+NOT_MODULES = ('fuzzy_fl_controller.control_laws',)     # registry.ENTRY_POINT_GROUP
 FENCE = re.compile(r'^(```|~~~).*?^\1', re.S | re.M)
 CODE_SPAN = re.compile(r'`[^`\n]*`')
 LINK = re.compile(r'!?\[(?:[^\]\n]|\n(?!\n))*\]\(([^)\s]+)\)')
@@ -108,8 +111,14 @@ def test_every_link_resolves(document):
 @pytest.mark.parametrize('document', documents())
 def test_every_module_named_exists(document):
     missing = [name for name in module_names(os.path.join(ROOT, document))
-               if not resolves(name)]
+               if not resolves(name) and name not in NOT_MODULES]
     assert missing == []
+
+
+def test_the_names_that_are_not_modules_are_what_the_code_calls_them():
+    from fuzzy_fl_controller.core.laws import registry
+    assert NOT_MODULES == (registry.ENTRY_POINT_GROUP,)
+    assert not any(resolves(name) for name in NOT_MODULES)
 
 
 def test_the_checks_find_a_broken_file_a_broken_anchor_and_a_moved_module(tmp_path):

@@ -2,7 +2,8 @@
 
 As ros2/demos runs ament_flake8 and ament_pep257 among its packages' tests: ``ruff check``
 (PEP 8 at 99 columns, import order, pyflakes, numpy-convention docstrings) over src/, tests/,
-scripts/ and the root conftest.py, and a file with known violations to show the check fails.
+scripts/, examples/ and the root conftest.py, and a file with known violations to show the
+check fails.
 """
 
 import os
@@ -13,7 +14,7 @@ import sys
 from conftest import ROOT
 
 CONFIG = os.path.join(ROOT, 'ruff.toml')
-CHECKED = ('src', 'tests', 'scripts', 'conftest.py')
+CHECKED = ('src', 'tests', 'scripts', 'examples', 'conftest.py')
 
 
 def _ruff() -> list:

@@ -72,5 +72,42 @@ def test_quick_options_shrink_every_section_and_keep_the_rest():
     quick = parse_options(['--quick', '--sections', 'core', '--sizes', '1', '1000'])
     assert quick == BenchOptions(sections=('core',), sizes=(1,), periods=2.0, repeat=1,
                                  round_trips=300, messages=3000, duration=3.0,
-                                 soak_states=20000, sweep_scenarios=200)
+                                 soak_states=20000, sweep_scenarios=200, law_scenarios=100)
     assert parse_options(['--methods']).methods == ()
+
+
+def test_the_laws_section_times_every_registered_law_through_kernel_and_fallback(monkeypatch):
+    """Give every registered law a row: kernel (if it has a branch there) and fallback.
+
+    A law without a branch in the kernel, as a plugin's, gets the fallback only.
+    """
+    from fuzzy_fl_controller.core.laws import ControlLaw, LawStep, registry
+    from truss_bench import laws
+
+    class Hold(ControlLaw):
+        """u = 0 without a kernel branch, as a plugin's law."""
+
+        def step(self, x, x_dot):
+            error = x - self.config.x_desired[0]
+            return LawStep(0.0, error, x_dot, error + x_dot)
+
+    table = dict(registry.BUILTIN, hold_bench=Hold)
+    monkeypatch.setattr(registry, 'registered', lambda: table)
+    result = laws.run(laws.Options(periods=0.2, scenarios=3, fallback_scenarios=1, repeat=1))
+    json.dumps(result)                                      # JSON-able, for results.json
+    assert result['steps_per_run'] == 400
+    assert [r['law'] for r in result['laws']] == list(table)
+    for r in result['laws']:
+        fallback, kernel = r['fallback'], r['kernel']
+        assert fallback['scenarios'] == 1 and fallback['ns_per_scenario_step'] > 0
+        if r['law'] == 'hold_bench':
+            assert kernel is None and r['fallback_over_kernel'] is None
+            assert 'no kernel branch' in fallback['how']
+            continue
+        assert kernel['scenarios'] == 3 and kernel['ns_per_scenario_step'] > 0
+        assert 'scalar_reference' in fallback['how']
+        assert r['fallback_over_kernel'] == pytest.approx(
+            fallback['ns_per_scenario_step'] / kernel['ns_per_scenario_step'])
+    text = laws.table(result)
+    assert '| hold_bench | no kernel branch | 1, ' in text
+    assert text.count(' x |') == len(registry.BUILTIN)

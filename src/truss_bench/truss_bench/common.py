@@ -24,7 +24,7 @@ def paper_file() -> Optional[str]:
 def paper_case(mode: str = 'fuzzy') -> Tuple[PlantConfig, ControllerConfig]:
     """Return the plant and controller configurations of config/paper.yaml in ``mode``."""
     from truss_studies.scenario import load_scenario
-    plant, controller, _ = load_scenario(paper_file(), [f'fuzzy_fl_controller.mode={mode}'])
+    plant, controller, _ = load_scenario(paper_file(), [f"fuzzy_fl_controller.mode='{mode}'"])
     return plant, controller.config
 
 

@@ -14,7 +14,7 @@ import os
 from types import ModuleType
 from typing import Callable, Dict, Tuple
 
-from truss_bench import core, lockstep, middleware, realtime, soak, sweep
+from truss_bench import core, laws, lockstep, middleware, realtime, soak, sweep
 from truss_bench.common import ROOT
 from truss_bench.machine import describe, machine_state, write_results
 
@@ -23,7 +23,8 @@ from truss_bench.machine import describe, machine_state, write_results
 class BenchOptions:
     """The options of a bench run (``scripts/bench --help``); each section takes its part."""
 
-    sections: Tuple[str, ...] = ('middleware', 'lockstep', 'realtime', 'core', 'sweep', 'soak')
+    sections: Tuple[str, ...] = ('middleware', 'lockstep', 'realtime', 'core', 'sweep', 'soak',
+                                 'laws')
     periods: float = 40.0                   # forcing periods per run (the paper case)
     round_trips: int = 2000                 # middleware: round trips per executor pair
     messages: int = 20000                   # middleware: messages per throughput run
@@ -32,6 +33,7 @@ class BenchOptions:
     sizes: Tuple[int, ...] = (1, 100, 1000, 10000)    # core: scenarios per batch call
     repeat: int = 3                         # core: best of
     sweep_scenarios: int = 10000            # sweep: paper-case runs per engine
+    law_scenarios: int = 1000               # laws: scenarios per kernel call
     methods: Tuple[str, ...] = ('RK45', 'DOP853')     # core: solve_ivp methods
     out: str = os.path.join(ROOT, 'bench', 'results.json')
 
@@ -42,7 +44,8 @@ class BenchOptions:
                        round_trips=min(self.round_trips, 300),
                        messages=min(self.messages, 3000), duration=min(self.duration, 3.0),
                        soak_states=min(self.soak_states, 20000),
-                       sweep_scenarios=min(self.sweep_scenarios, 200))
+                       sweep_scenarios=min(self.sweep_scenarios, 200),
+                       law_scenarios=min(self.law_scenarios, 100))
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,7 @@ SECTIONS = (   # in the order they run: lockstep takes section 1's floor from th
     Section(core, lambda o, done: core.Options(o.periods, o.sizes, o.repeat, o.methods)),
     Section(sweep, lambda o, done: sweep.Options(o.sweep_scenarios, o.periods)),
     Section(soak, lambda o, done: soak.Options(o.soak_states)),
+    Section(laws, lambda o, done: laws.Options(o.periods, o.law_scenarios, repeat=o.repeat)),
 )
 KEYS = tuple(s.key for s in SECTIONS)
 

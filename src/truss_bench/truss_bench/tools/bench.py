@@ -2,7 +2,7 @@
 
     bench [--sections KEY ...] [--periods P] [--round-trips N] [--messages M] [--duration S]
           [--soak-states N] [--sizes M ...] [--repeat R] [--sweep-scenarios N]
-          [--methods RK45 DOP853 ...] [--quick]
+          [--law-scenarios N] [--methods RK45 DOP853 ...] [--quick]
           [--out FILE]
 
 The sections (:mod:`truss_bench.sections`; one module each):
@@ -20,6 +20,9 @@ The sections (:mod:`truss_bench.sections`; one module each):
   LocalCluster against one process and a process pool.
 * ``soak`` (section 5, :mod:`truss_bench.soak`): 10^6 states through plant, controller and
   recorder, the memory of each process.
+* ``laws`` (section 7, :mod:`truss_bench.laws`): every registered control law in the batch
+  engine, ns per scenario-step through the compiled kernel and through the per-scenario
+  fallback of a law without a kernel branch, and how much slower the fallback is.
 """
 
 import argparse
@@ -50,18 +53,21 @@ def parse_options(argv: Optional[List[str]] = None) -> BenchOptions:
                         help='best of R (default: 3)')
     parser.add_argument('--sweep-scenarios', type=int, default=defaults.sweep_scenarios,
                         help='sweep: paper-case runs per engine (default: 10000)')
+    parser.add_argument('--law-scenarios', type=int, default=defaults.law_scenarios,
+                        help='laws: scenarios per kernel call (default: 1000)')
     parser.add_argument('--methods', nargs='*', default=list(defaults.methods),
                         help='solve_ivp methods (default: RK45 DOP853; none to skip)')
     parser.add_argument('--quick', action='store_true',
                         help='smoke run: 2 periods, M up to 100, once, 300 round trips, '
-                        '3000 messages, 3 s realtime, a soak of 20000 states')
+                        '3000 messages, 3 s realtime, a soak of 20000 states, 100 scenarios '
+                        'per law')
     parser.add_argument('--out', default=defaults.out)
     args = parser.parse_args(argv)
     options = BenchOptions(
         sections=tuple(args.sections), periods=args.periods, round_trips=args.round_trips,
         messages=args.messages, duration=args.duration, soak_states=args.soak_states,
         sizes=tuple(args.sizes), repeat=args.repeat, sweep_scenarios=args.sweep_scenarios,
-        methods=tuple(args.methods), out=args.out)
+        law_scenarios=args.law_scenarios, methods=tuple(args.methods), out=args.out)
     return options.quick() if args.quick else options
 
 

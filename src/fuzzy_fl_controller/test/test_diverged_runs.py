@@ -24,15 +24,17 @@ CONTROLLER = ControllerConfig.from_dict({})
 SUMMED = ('rms_error', 'mean_error', 'rms_force')
 # x(0) beyond RK4's reach: diverges at step 1 (x = 7.8e9), or at step 11 (within the third
 # control interval) in every mode; x(0) = 2.0 stays; lambda = 1e308 makes k0 = inf and s NaN
-# at the first sample, the force NaN, the state NaN at step 1 (the FL laws); in fuzzy_smc
-# lambda = 1e308 saturates the force, x goes to -0.47, until T_c vartheta s overflows: D_hat_1
-# is projected to -D_max, its neighbour adapts by -inf * 0 = NaN (as mode adaptive would),
-# d_hat and the force are NaN, the state at step 1556 (after adapting)
+# at the first sample and the force NaN: the safe command, zero force, at every sample (the
+# node's rule, core/safety.py), so the truss runs uncontrolled and stays, while the adaptive
+# rule outputs go NaN, in both engines alike; in fuzzy_smc lambda = 1e308 saturates the force,
+# x goes to -0.47, until T_c vartheta s overflows: D_hat_1 is projected to -D_max, its
+# neighbour adapts by -inf * 0 = NaN (as mode adaptive would), d_hat and the force are NaN,
+# and the safe command holds from there on
 X0 = [5.0, 2.2, 2.2, 2.2, 2.0, 0.3, 0.3, 2.2, 2.2, 2.2, 0.3]
 MODES = ['fuzzy', 'off', 'fl', 'adaptive', 'fuzzy', 'fuzzy', 'adaptive', 'smc', 'pid',
          'fuzzy_smc', 'fuzzy_smc']
 LAMBDA = [0.6] * 5 + [1e308] * 2 + [0.6] * 3 + [1e308]
-DIVERGED_AT = [1, 11, 11, 11, None, 1, 1, 11, 11, 11, 1556]
+DIVERGED_AT = [1, 11, 11, 11, None, None, None, 11, 11, 11, None]
 UNCONTROLLED = 1
 
 
@@ -107,7 +109,7 @@ def test_the_batch_engine_ends_diverged_runs_bit_for_bit_as_the_scalar_core():
         assert all(_same(a, b) for a, b in zip(result.rule_outputs[i].tolist(),
                                                controller.rule_outputs())), i
     assert math.isnan(result.metrics['diverged_tau'][DIVERGED_AT.index(None)])
-    adapted = result.rule_outputs[DIVERGED_AT.index(1556)]
+    adapted = result.rule_outputs[len(DIVERGED_AT) - 1]     # fuzzy_smc at lambda = 1e308
     assert adapted[0] == -CONTROLLER.output_bound and math.isnan(adapted[1])
 
 

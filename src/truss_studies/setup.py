@@ -25,7 +25,8 @@ setup(
     maintainer='truss-fuzzy-fl developers',
     maintainer_email='dev@truss-fuzzy-fl.invalid',
     description=('Offline studies and analysis of the truss loop: simulate, compare, sweeps '
-                 'on Dask, analysis and recheck of recorded runs.'),
+                 'and the comparison of the control laws on Dask, analysis and recheck of '
+                 'recorded runs.'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
@@ -35,6 +36,7 @@ setup(
             'analyze = truss_studies.tools.analyze:main',
             'recheck = truss_studies.tools.recheck:main',
             'sweep = truss_studies.tools.sweep:main',
+            'compare_laws = truss_studies.tools.compare_laws:main',
         ],
     },
 )

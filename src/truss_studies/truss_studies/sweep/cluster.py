@@ -182,11 +182,13 @@ def run_on_dask(setup: SweepSetup, name: str, func: Callable, args: tuple,
     return done._replace(wall_seconds=time.perf_counter() - t0)
 
 
-def write_run(setup: SweepSetup, command: str, timing: BatchRun, items: int) -> dict:
+def write_run(setup: SweepSetup, command: str, timing: BatchRun, items: int,
+              extra: Optional[dict] = None) -> dict:
     """Write DIR/run.json, how this run went, and return it.
 
     Wall and compute seconds, items per wall second, the cluster, the batch size and the
-    client's peak memory in MiB: no results.
+    client's peak memory in MiB, and the entries of ``extra`` (a sweep's phases): no
+    results.
     """
     run = {'command': command, 'wall_seconds': timing.wall_seconds,
            'items_per_second': items / timing.wall_seconds,
@@ -194,6 +196,7 @@ def write_run(setup: SweepSetup, command: str, timing: BatchRun, items: int) -> 
            'workers': setup.workers, 'scheduler': setup.scheduler,
            'batch_size': setup.batch_size, 'resume': setup.resume,
            'client_max_rss_mib': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    run.update(extra or {})
     os.makedirs(setup.out, exist_ok=True)
     with open(os.path.join(setup.out, 'run.json'), 'w', encoding='utf-8') as f:
         json.dump(run, f, indent=2)

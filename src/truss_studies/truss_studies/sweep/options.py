@@ -2,11 +2,12 @@
 
 Where it runs and what it writes (:class:`SweepSetup`, the options every ``scripts/sweep``
 command shares) and what it computes (:class:`GammaSweep` for bifurcation and lyapunov,
-:class:`MonteCarloStudy` for montecarlo). The defaults are the command line's.
+:class:`MonteCarloStudy` for montecarlo, :class:`CompareLawsStudy` for compare_laws). The
+defaults are the command line's.
 """
 
 from dataclasses import dataclass, fields
-from typing import Mapping, Optional, Sequence
+from typing import Mapping, Optional, Sequence, Tuple
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,33 @@ class MonteCarloStudy:
     modes: Sequence[str] = ('fl', 'fuzzy', 'adaptive')
     seed: int = 0
     check: int = 0
+
+
+@dataclass(frozen=True)
+class CompareLawsStudy:
+    """The control laws compared on one set of random scenarios (``scripts/compare-laws``).
+
+    ``scenarios`` plants drawn once (:func:`truss_studies.sweep.compare_laws.draw_unit`):
+    alpha2, alpha3 uniformly within +-``level`` (a fraction) of the controller's estimates,
+    for each of ``levels``; gamma uniform in ``gamma_range``; x(0) uniform in ``x0_range``
+    with x'(0) = 0; each run for ``periods`` forcing periods under each of ``laws`` (empty:
+    every law of the main-gain table that is registered), with its own defaults and with its
+    main gain matched to FL's rms force on the paper case (to a relative ``match_rtol``).
+    The Pareto sweep: ``pareto_points`` main-gain values per law (0: none) on the first
+    ``pareto_scenarios`` scenarios at +-``pareto_level``. The random streams from ``seed``.
+    """
+
+    laws: Sequence[str] = ()
+    scenarios: int = 10000
+    levels: Sequence[float] = (0.2, 0.4)
+    gamma_range: Tuple[float, float] = (0.01, 0.05)
+    x0_range: Tuple[float, float] = (-1.0, 1.0)
+    periods: float = 40.0
+    seed: int = 0
+    match_rtol: float = 1e-3
+    pareto_scenarios: int = 1000
+    pareto_points: int = 10
+    pareto_level: float = 0.2
 
 
 def from_options(cls, values: Mapping[str, object]):

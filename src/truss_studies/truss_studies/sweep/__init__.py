@@ -7,10 +7,10 @@ The engine is :mod:`fuzzy_fl_controller.core.batch`; ``scripts/sweep`` and
   forcing amplitude gamma (and the damping xi);
 * :func:`montecarlo` (:mod:`.monte_carlo`): random plants under each control mode, with
   Theorem 1 and its Corollary over the plants (:mod:`.theorem`);
-* :func:`compare_laws` (:mod:`.compare_laws`): the control laws on one set of random
+* :func:`compare_laws` (:mod:`.comparison`): the control laws on one set of random
   scenarios, at their defaults and with their main gains matched to one force budget
-  (:mod:`.law_gains`), with its table (:mod:`.compare_table`) and figures
-  (:mod:`.compare_figures`);
+  (:mod:`.law_gains`), with its table (:mod:`.comparison_table`) and figures
+  (:mod:`.comparison_figures`);
 * where each runs and what it computes (:mod:`.options`); the cluster, the batches and
   DIR/run.json (:mod:`.cluster`); the Monte Carlo table (:mod:`.table`); the figures
   (:mod:`.figures`).
@@ -22,7 +22,7 @@ prints. No rclpy.
 from typing import Mapping
 
 from truss_studies.sweep.cluster import SchedulerUnreachable, batches
-from truss_studies.sweep.compare_laws import compare_laws
+from truss_studies.sweep.comparison import compare_laws
 from truss_studies.sweep.gamma import GAMMA_BATCH, bifurcation, lyapunov
 from truss_studies.sweep.monte_carlo import (
     RANDOM_BLOCK,

@@ -91,7 +91,7 @@ class MonteCarloStudy:
 class CompareLawsStudy:
     """The control laws compared on one set of random scenarios (``scripts/compare-laws``).
 
-    ``scenarios`` plants drawn once (:func:`truss_studies.sweep.compare_laws.draw_unit`):
+    ``scenarios`` plants drawn once (:func:`truss_studies.sweep.comparison.draw_unit`):
     alpha2, alpha3 uniformly within +-``level`` (a fraction) of the controller's estimates,
     for each of ``levels``; gamma uniform in ``gamma_range``; x(0) uniform in ``x0_range``
     with x'(0) = 0; each run for ``periods`` forcing periods under each of ``laws`` (empty:

@@ -24,7 +24,7 @@ from typing import List, Optional
 
 from truss_runtime.param_files import add_parameter_arguments
 from truss_studies.sweep import CompareLawsStudy, SchedulerUnreachable, run_sweep
-from truss_studies.sweep.compare_laws import check_study
+from truss_studies.sweep.comparison import check_study
 from truss_studies.sweep.law_gains import MAIN_GAINS, check_registered
 from truss_studies.sweep.options import from_options
 from truss_studies.tools.cluster_options import add_cluster_arguments, check_cluster_arguments

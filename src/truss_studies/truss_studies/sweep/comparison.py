@@ -25,9 +25,9 @@ from fuzzy_fl_controller.core.controller import ControllerConfig, law_names
 from fuzzy_fl_controller.core.metrics import DIVERGENCE_KEYS, METRIC_KEYS, THEOREM_KEYS
 from truss_plant.core.model import PlantConfig
 from truss_studies.scenario import load_scenario
-from truss_studies.sweep import compare_figures
+from truss_studies.sweep import comparison_figures
 from truss_studies.sweep.cluster import BatchRun, batches, open_cluster, run_batches, write_run
-from truss_studies.sweep.compare_table import (
+from truss_studies.sweep.comparison_table import (
     RUN_COLUMNS,
     markdown,
     run_column,
@@ -321,8 +321,8 @@ def write_outputs(out: str, summary: dict, rows: List[dict], paths: Sequence[str
         json.dump(_no_nan(summary), f, indent=2)
         f.write('\n')
     if summary['pareto']['points']:
-        compare_figures.pareto_figure(out, summary)
-    compare_figures.robustness_figure(out, summary, paths, combos)
+        comparison_figures.pareto_figure(out, summary)
+    comparison_figures.robustness_figure(out, summary, paths, combos)
 
 
 def _no_nan(value):

@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from truss_studies.figures import pyplot, save_figure
-from truss_studies.sweep.compare_table import run_column
+from truss_studies.sweep.comparison_table import run_column
 
 DPI = 120
 MARKERS = {'default': ('o', 11, 'none'), 'matched': ('s', 9, 'none'), 'paper': ('*', 13, 'k')}

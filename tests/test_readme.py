@@ -121,7 +121,7 @@ def test_the_table_shows_integers_as_integers():
 def test_every_script_the_documents_show_exists():
     names = set()
     for text in _documents():
-        names |= set(re.findall(r'\bscripts/([\w.]+)', text))
+        names |= set(re.findall(r'\bscripts/([\w.-]+)', text))
     assert {'demo', 'test', 'setup', 'env.sh', 'check_plant'} <= names
     for name in names:
         path = os.path.join(ROOT, 'scripts', name)

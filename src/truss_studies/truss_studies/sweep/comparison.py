@@ -45,6 +45,7 @@ from truss_studies.sweep.law_gains import (
 from truss_studies.sweep.monte_carlo import RANDOM_BLOCK
 from truss_studies.sweep.options import CompareLawsStudy, SweepSetup
 
+COMPARE_BATCH = 250      # scenarios per task (each x every combination of level, pass, law)
 UNIT_DRAWN = ('u_alpha2', 'u_alpha3', 'gamma', 'x0')    # per scenario, in the order drawn
 PARETO_COLUMNS = ('point', 'runs', 'max_abs_error_median', 'max_abs_error_p95',
                   'rms_force_median', 'divergence_rate', 'snap_through_rate')
@@ -266,13 +267,13 @@ def compare_laws(setup: SweepSetup, study: CompareLawsStudy) -> str:
         combos = _robustness_combos(laws, config, study.levels, matched)
         t = time.perf_counter()
         robust = run_batches(cluster, _robustness_task, (plant, config, tuple(combos), study),
-                             batches(n, setup.batch_size or RANDOM_BLOCK), setup.out,
+                             batches(n, setup.batch_size or COMPARE_BATCH), setup.out,
                              'compare', setup.resume, not setup.quiet, 'scenario')
         phases['robustness_seconds'] = time.perf_counter() - t
         points, info = ([], []) if not study.pareto_points else _pareto_points(
             laws, config, study, matched)
         t = time.perf_counter()
-        per_task = max(1, -(-(setup.batch_size or RANDOM_BLOCK) // study.pareto_scenarios))
+        per_task = max(1, -(-(setup.batch_size or COMPARE_BATCH) // study.pareto_scenarios))
         pareto = (run_batches(cluster, _pareto_task, (plant, config, tuple(points), study),
                               batches(len(points), per_task), setup.out, 'pareto',
                               setup.resume, not setup.quiet, 'point') if points else None)
@@ -334,5 +335,5 @@ def _no_nan(value):
     return None if isinstance(value, float) and value != value else value
 
 
-__all__ = ['RUN_COLUMNS', 'UNIT_DRAWN', 'check_study', 'compare_laws', 'draw_unit',
-           'plant_parameters', 'run_combos']
+__all__ = ['COMPARE_BATCH', 'RUN_COLUMNS', 'UNIT_DRAWN', 'check_study', 'compare_laws',
+           'draw_unit', 'plant_parameters', 'run_combos']

@@ -15,7 +15,7 @@ then a Pareto sweep of each law's main gain (K gains, on the first --pareto-scen
 scenarios at +---pareto-level). Writes DIR/compare_laws.md, compare_laws.csv, summary.json
 (the matched gains and their search traces), pareto.png, robustness.png and run.json
 (docs/studies.md). The work goes to Dask in batches of --batch-size scenarios (default
-1000), as for ``sweep``; the results are the same bits for any workers and batch size.
+250), as for ``sweep``; the results are the same bits for any workers and batch size.
 """
 
 import argparse
@@ -24,7 +24,7 @@ from typing import List, Optional
 
 from truss_runtime.param_files import add_parameter_arguments
 from truss_studies.sweep import CompareLawsStudy, SchedulerUnreachable, run_sweep
-from truss_studies.sweep.comparison import check_study
+from truss_studies.sweep.comparison import COMPARE_BATCH, check_study
 from truss_studies.sweep.law_gains import MAIN_GAINS, check_registered
 from truss_studies.sweep.options import from_options
 from truss_studies.tools.cluster_options import add_cluster_arguments, check_cluster_arguments
@@ -65,8 +65,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                         'Pareto sweep)')
     parser.add_argument('--pareto-level', type=float, default=d.pareto_level, metavar='F',
                         help=f'the level of the Pareto sweep (default: {d.pareto_level:g})')
-    add_cluster_arguments(parser, 'scenarios per task (default: 1000); Pareto points per '
-                          'task: B / --pareto-scenarios, at least one')
+    add_cluster_arguments(parser, f'scenarios per task (default: {COMPARE_BATCH}); Pareto '
+                          'points per task: B / --pareto-scenarios, at least one')
     args = parser.parse_args(argv)
     check_cluster_arguments(parser, args)
     try:

@@ -165,8 +165,8 @@ def _pareto_points(laws: Sequence[str], config: ControllerConfig, study: Compare
     """Return the Pareto points (combos) and what each is (law, gain, kinds).
 
     Per law with a main gain: ``pareto_points`` gains log-spaced over its range, its default
-    gain, its matched gain and, for fl and fuzzy, the paper's lambda = 0.6; per law without
-    one, its defaults.
+    gain (run with the law's own defaults, a coupled parameter too), its matched gain and,
+    for fl and fuzzy, the paper's lambda = 0.6; per law without one, its defaults.
     """
     points, info = [], []
     for law in laws:
@@ -183,8 +183,9 @@ def _pareto_points(laws: Sequence[str], config: ControllerConfig, study: Compare
         if law in ('fl', 'fuzzy'):
             kinds.setdefault(0.6, set()).add('paper')
         for g in sorted(kinds):
-            points.append((study.pareto_level, int('matched' in kinds[g]), law, g,
-                           tuple((k, float(v)) for k, v in gain.overrides(g).items())))
+            over = () if 'default' in kinds[g] else tuple(       # the law's own defaults
+                (k, float(v)) for k, v in gain.overrides(g).items())
+            points.append((study.pareto_level, int('matched' in kinds[g]), law, g, over))
             info.append({'law': law, 'gain': g, 'kinds': sorted(kinds[g])})
     return points, info
 
@@ -194,6 +195,8 @@ def check_study(study: CompareLawsStudy) -> None:
     for f in tuple(study.levels) + (study.pareto_level,):
         if not 0.0 <= f < 1.0:
             raise ValueError(f'a level of {f} is not in [0, 1) (--levels, --pareto-level)')
+    if not study.levels or len(set(study.levels)) != len(study.levels):
+        raise ValueError(f'--levels {list(study.levels)}: one or more levels, each once')
     if not 0.0 <= study.gamma_range[0] <= study.gamma_range[1]:
         raise ValueError(f'--gamma-range {study.gamma_range}: need 0 <= low <= high')
     if not study.x0_range[0] <= study.x0_range[1]:

@@ -167,5 +167,9 @@ def markdown(summary: dict, rows: Sequence[Mapping[str, object]]) -> str:
                              ('matched', "main gain matched to the force budget")):
             chosen = [r for r in rows if r['level'] == level and r['gains'] == gains]
             if chosen:
-                lines += ['', f'## +-{100 * level:g} %, {title}', ''] + _table(chosen)
+                lines += ['', f'## +-{100 * level:g} %, {title}', '']
+                if gains == 'matched':
+                    lines += ['off and fl are not matched (fl sets the budget): their rows are '
+                              'those of the defaults.', '']
+                lines += _table(chosen)
     return '\n'.join(lines) + '\n'

@@ -110,6 +110,7 @@ def test_the_main_gain_table_knows_the_laws_to_come(paper, monkeypatch):
      + ', '.join(law_names()) + ')'),
     (['--laws', 'fl', 'fl'], 'a law is named twice'),
     (['--levels', '0.2', '1.5'], 'a level of 1.5 is not in [0, 1)'),
+    (['--levels', '0.2', '0.2'], 'each once'),
     (['--pareto-points', '1'], '--pareto-points must be 0 (no Pareto sweep) or at least 2'),
     (['--gamma-range', '0.05', '0.01'], '--gamma-range'),
 ])

@@ -153,8 +153,15 @@ def markdown(summary: dict, rows: Sequence[Mapping[str, object]]) -> str:
              f"paper case, {b['rms_force']:.6g}; each matched law's main gain was searched on "
              f"the paper case to within {100 * s['match_rtol']:g} % of it (summary.json: the "
              'search trace).', '',
-             '| law | main gain | default | matched | rms force (paper case) | max \\|e\\| '
-             '(paper case) | other roots | note |', '|---|---|---|---|---|---|---|---|']
+             '| law (paper case, defaults) | max \\|e\\| | rms force | max \\|force\\| | '
+             'snap-throughs | diverged |', '|---|---|---|---|---|---|']
+    for law, m in s['paper_case'].items():
+        lines.append(f"| {law} | {_g(m['max_abs_error'])} | {_g(m['rms_force'])} | "
+                     f"{_g(m['max_abs_force'])} | {m['snap_through_count']} | "
+                     f"{'yes' if m['diverged'] else 'no'} |")
+    lines += ['',
+              '| law | main gain | default | matched | rms force (paper case) | max \\|e\\| '
+              '(paper case) | other roots | note |', '|---|---|---|---|---|---|---|---|']
     for law, m in s['matched'].items():
         others = ', '.join(_g(r['gain'], 4) if r['reached'] else
                            f"jump at {_g(r['bracket'][0], 4)}" for r in m['roots']

@@ -165,3 +165,26 @@ def test_the_outputs_are_the_same_bits_for_any_workers_and_batch_size(tmp_path, 
     assert run['robustness_runs'] == sum(int(r['runs']) for r in by.values())
     assert set(run['phases']) == {'cluster_start_seconds', 'search_seconds',
                                   'robustness_seconds', 'pareto_seconds'}
+
+
+def test_the_pareto_figure_puts_inf_on_the_top_edge_and_counts_what_it_leaves_out(
+        tmp_path, monkeypatch):
+    from truss_studies.sweep import comparison_figures
+    drawn = {}
+    monkeypatch.setattr(comparison_figures, 'save_figure',
+                        lambda fig, out, dpi: drawn.__setitem__('fig', fig))
+
+    def point(law, gain, error, force, kinds=('grid',)):
+        return {'law': law, 'gain': gain, 'kinds': list(kinds), 'max_abs_error_p95': error,
+                'rms_force_median': force}
+    summary = {'laws': ['off', 'fl'], 'periods': 2.0,
+               'main_gains': {'off': None, 'fl': {'param': 'lambda'}},
+               'pareto': {'scenarios': 10, 'level': 0.2, 'points': [
+                   point('off', None, 1.4, 0.0, ['default']),
+                   point('fl', 0.1, math.inf, 0.02), point('fl', 0.6, 0.03, 0.015, ['default']),
+                   point('fl', 5.0, 0.5, math.nan)]}}
+    comparison_figures.pareto_figure(str(tmp_path), summary)
+    ax = drawn['fig'].axes[0]
+    assert '1 points with p95 = inf' in ax.get_title() and '1 left out' in ax.get_title()
+    ys = [y for line in ax.lines for y in line.get_ydata()]
+    assert all(math.isfinite(y) for y in ys) and max(ys) == pytest.approx(2 * 1.4)

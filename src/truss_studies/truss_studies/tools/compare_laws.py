@@ -12,7 +12,7 @@ estimates (each of --levels; the controller keeps the estimates), gamma uniform 
 Every law runs every scenario with its own defaults and with its main gain matched to FL's
 rms force on the paper case (a scan and bisection on log gain to a relative --match-rtol);
 then a Pareto sweep of each law's main gain (K gains, on the first --pareto-scenarios
-scenarios at +---pareto-level). Writes DIR/compare_laws.md, compare_laws.csv, summary.json
+scenarios at the level --pareto-level). Writes DIR/compare_laws.md, compare_laws.csv, summary.json
 (the matched gains and their search traces), pareto.png, robustness.png and run.json
 (docs/studies.md). The work goes to Dask in batches of --batch-size scenarios (default
 250), as for ``sweep``; the results are the same bits for any workers and batch size.

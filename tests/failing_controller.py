@@ -5,7 +5,7 @@
 The node is the project's ``controller_node``
 (:class:`fuzzy_fl_controller.controller_node.FuzzyFLControllerNode`, the same parameters,
 both time modes) around :class:`FailingLaw`: the control law of the parameters
-(:class:`~fuzzy_fl_controller.core.control_law.Controller`) whose ``compute``
+(:class:`~fuzzy_fl_controller.core.controller.Controller`) whose ``compute``
 raises ``ZeroDivisionError`` once it has been called N times, as a bug in a control law
 would. Every force it computed and the failure go to PATH, one line each
 (``compute <force>``, ``fail <wall time>``), so the test knows when the fault happened.

@@ -103,6 +103,10 @@ def test_the_main_gain_table_knows_the_laws_to_come(paper, monkeypatch):
     monkeypatch.setitem(MAIN_GAINS, 'fuzzy', MainGain('fuzzy.nosuch', 'k', 0.1, 1.0))
     with pytest.raises(ValueError, match="fuzzy.nosuch of law 'fuzzy'"):
         law_gains.resolve_laws(['fuzzy'], config)
+    from dataclasses import replace
+    zero = replace(config, law_values={**config.law_values, 'pid.kp': 0.0})   # k_p >= 0 is valid
+    with pytest.raises(ValueError, match="main gain pid.kp of law 'pid' is 0: .* must be > 0"):
+        law_gains.resolve_laws(['pid'], zero)
 
 
 @pytest.mark.parametrize('args,message', [

@@ -153,7 +153,7 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
     centers = np.array(controller.fuzzy_centers, dtype=float)
     # kernel outputs: sum_e -> mean_error, sum_e2 -> rms_error, sum_u2 -> rms_force, max_u,
     # e_max -> max_abs_error, e_min (work), snaps, x_final, and the three of the theorem
-    out = tuple(np.empty(m) for _ in range(11))
+    out = tuple(np.zeros(m) for _ in range(11))
     final = np.empty((m, 2))
     diverged_at = np.full(m, n, dtype=np.int64)
     compiled = np.flatnonzero(codes >= 0)
@@ -249,10 +249,11 @@ def kernel_controls(controller: ControllerBatch, codes: np.ndarray) -> tuple:
 def kernel_codes(controller: ControllerBatch) -> np.ndarray:
     """Return each scenario's branch in the compiled kernel (``ControlLaw.KERNEL``), or -1.
 
-    -1: the scenario's law has no compiled form; it runs through the scalar core.
+    -1: the scenario's law has no compiled form; it runs through the scalar core. Only the
+    built-in laws have one (a plugin's KERNEL is refused by the registry).
     """
-    table = np.array([-1 if cls.KERNEL is None else cls.KERNEL
-                      for cls in registry.registered().values()], dtype=np.int64)
+    table = np.array([cls.KERNEL if registry.BUILTIN.get(name) is cls else -1
+                      for name, cls in registry.registered().items()], dtype=np.int64)
     return table[controller.mode.astype(np.int64)]
 
 

@@ -78,7 +78,8 @@ def compiled_kernel():
         return impl
 
     for f in (model.stress, model.restoring_force, model.equation_of_motion,
-              integrator.rk4_step_forced, control_law.gains, control_law.nominal_dynamics,
+              integrator.rk4_step_forced, control_law.gains, control_law.combined_error,
+              control_law.nominal_dynamics,
               control_law.feedback_force, control_law.adapt, control_law.error_dynamics,
               control_law.boundary_sat, control_law.sliding_surface,
               control_law.switching_term, control_law.sliding_force, control_law.pid_force,

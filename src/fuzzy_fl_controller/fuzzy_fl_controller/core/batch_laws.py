@@ -14,6 +14,7 @@ saturation and what the law reports as d_hat. Nothing here imports rclpy.
 from fuzzy_fl_controller.core import fuzzy
 from fuzzy_fl_controller.core.control_law import (
     adapt,
+    combined_error,
     feedback_force,
     gains,
     integrate_error,
@@ -85,7 +86,7 @@ def paper_step(feedback, adaptive, error, error_dot, lam, f_hat, d_row, centers,
         (u before saturation, d_hat).
     """
     k0, k1 = gains(lam)
-    s = k1 * error_dot + k0 * error
+    s = combined_error(error, error_dot, k0, k1)
     r, w, d_hat = fuzzy_pair(s, d_row, centers)
     u = feedback_force(f_hat, error, error_dot, k0, k1, d_hat) if feedback else 0.0
     if adaptive:

@@ -1,4 +1,4 @@
-"""Feedback linearization with optional TSK fuzzy compensation (the paper's controller).
+"""The arithmetic of every built-in control law: the paper's FL laws and the peer laws.
 
 The truss is written as x'' = f(x) + u + d (paper eq. system with n = 2 and b(x) = 1), with
 the nominal model f_hat(x, x') = -xi x' - g_hat(x), g_hat the restoring force evaluated with
@@ -21,7 +21,8 @@ The peer laws (beyond the paper, :mod:`fuzzy_fl_controller.core.laws.peers`):
 * PID: u = -kp e - kd e' - ki I, I <- clamp(I + e T_c, -I_max, I_max) after each sample.
 
 The arithmetic of the laws is written once, in the module functions below (:func:`gains`,
-:func:`nominal_dynamics`, :func:`feedback_force`, :func:`saturate`, :func:`adapt`,
+:func:`combined_error`, :func:`nominal_dynamics`, :func:`feedback_force`, :func:`saturate`,
+:func:`adapt`,
 :func:`sliding_surface`, :func:`switching_term`, :func:`sliding_force`, :func:`pid_force`,
 :func:`integrate_error`), on floats or numpy arrays alike: the laws of
 :mod:`fuzzy_fl_controller.core.laws` call them with the floats of one controller, the batch
@@ -148,7 +149,8 @@ def adapt(outputs, rate, s, psi, bound):
     rate : float or ndarray
         T_c vartheta.
     s : float or ndarray
-        Combined tracking error s = k1 e' + k0 e.
+        The law's combined error (s = k1 e' + k0 e for ``adaptive``, s = e' + lambda e for
+        ``fuzzy_smc``).
     psi : float or ndarray
         Normalised activations psi_r(s), like ``outputs``.
     bound : float or ndarray
@@ -160,6 +162,24 @@ def adapt(outputs, rate, s, psi, bound):
         The new D_hat_r.
     """
     return saturate(outputs + rate * s * psi, bound)
+
+
+def combined_error(error, error_dot, k0, k1):
+    """Return the combined tracking error s = k1 e' + k0 e of the FL laws (the paper's s).
+
+    Parameters
+    ----------
+    error, error_dot : float or ndarray
+        Tracking error e = x - x_d and its derivative e'.
+    k0, k1 : float or ndarray
+        Gains (:func:`gains`).
+
+    Returns
+    -------
+    float or ndarray
+        s, the input of the fuzzy inference.
+    """
+    return k1 * error_dot + k0 * error
 
 
 def sliding_surface(error, error_dot, lam):

@@ -242,10 +242,6 @@ class Controller:
             law.configure(config, config.law_params())
         self.config, self.law = config, law
 
-    def reset(self) -> None:
-        """Clear the law's state (as after a mode switch)."""
-        self.law.reset()
-
     @property
     def term_names(self) -> Tuple[str, ...]:
         """The names of the law's status terms (``ControlLaw.TERMS``)."""

@@ -27,7 +27,7 @@ def _controller_specs() -> dict:
 
 @dataclass(frozen=True)
 class ControllerBatch:
-    """M controllers (field names as :class:`control_law.ControllerConfig`).
+    """M controllers (field names as :class:`controller.ControllerConfig`).
 
     mode: shape (M,) integer index into :func:`controller.law_names` (the registered laws);
     lam (lambda), alpha2_hat, alpha3_hat, theta, b, xi (the estimates used in f_hat),

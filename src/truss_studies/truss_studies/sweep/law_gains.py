@@ -2,8 +2,10 @@
 
 :data:`MAIN_GAINS` names, per law, the one gain a comparison turns (:class:`MainGain`): lambda
 for the FL family, the switching gain kappa for the sliding-mode laws, k_p for PID (with
-k_d = 2 sqrt(k_p): the error dynamics critically damped). It lists laws that may not be
-registered yet (``smc``, ``pid``, ``fuzzy_smc``): :func:`resolve_laws` takes those that are.
+k_d = 2 sqrt(k_p): the double root of s^2 + k_d s + k_p, critical damping if the truss were
+a bare mass; its own stiffness and damping stay in this model-free loop). It lists laws that
+may not be registered (``smc``, ``pid``, ``fuzzy_smc``): :func:`resolve_laws` takes those
+that are.
 
 :func:`match_gain` finds the main gain at which a law's rms force on one scenario (the paper
 case) equals a budget: a scan of the gain range on a log grid, then bisection on log gain in
@@ -76,8 +78,9 @@ def resolve_laws(requested: Sequence[str], config: ControllerConfig) -> List[str
     Raises
     ------
     ValueError
-        For a law that is not registered or named twice, or a main gain (or coupled
-        parameter) of the table that the registered law does not declare.
+        For a law that is not registered or named twice, a main gain (or coupled
+        parameter) of the table that the registered law does not declare, or a main gain
+        that is not > 0.
     """
     laws = list(requested) or default_laws()
     check_registered(laws)
@@ -87,6 +90,12 @@ def resolve_laws(requested: Sequence[str], config: ControllerConfig) -> List[str
             if p != 'lambda' and p not in config.law_values:
                 raise ValueError(f"the main-gain table turns {p} of law '{law}', which the "
                                  'registered law does not declare')
+        if gain is not None:
+            value = config.lam if gain.param == 'lambda' else config.law_values[gain.param]
+            if not value > 0.0:
+                raise ValueError(f"the main gain {gain.param} of law '{law}' is {value:g}: "
+                                 'the comparison searches it on a log scale around its '
+                                 'value, which must be > 0')
     return laws
 
 

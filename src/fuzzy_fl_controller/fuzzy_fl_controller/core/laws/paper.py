@@ -17,7 +17,13 @@ Their parameters are the paper's, top-level ones of the controller (``lambda``,
 from typing import List, Sequence
 
 from fuzzy_fl_controller.core import fuzzy
-from fuzzy_fl_controller.core.control_law import adapt, feedback_force, gains, nominal_dynamics
+from fuzzy_fl_controller.core.control_law import (
+    adapt,
+    combined_error,
+    feedback_force,
+    gains,
+    nominal_dynamics,
+)
 from fuzzy_fl_controller.core.laws.interface import ControlLaw, LawStep
 
 
@@ -36,7 +42,7 @@ class PaperLaw(ControlLaw):
         k0, k1 = gains(c.lam)
         error = x - c.x_desired[0]
         error_dot = x_dot - c.x_desired[1]
-        s = k1 * error_dot + k0 * error
+        s = combined_error(error, error_dot, k0, k1)
         r, w = fuzzy.rule_interval(s, c.fuzzy_centers)
         psi = fuzzy.pair_activations(r, w, len(c.fuzzy_centers))
         outputs = list(self.rule_outputs())

@@ -18,7 +18,8 @@ from dataclasses import replace
 import functools
 from importlib import metadata
 import re
-from typing import Dict, List, Tuple, Type
+from types import MappingProxyType
+from typing import Dict, List, Mapping, Tuple, Type
 
 from fuzzy_fl_controller.core.laws.interface import ControlLaw
 from fuzzy_fl_controller.core.laws.paper import (
@@ -64,15 +65,29 @@ def check_law(name: str, cls, origin: str) -> None:
                           'fuzzy_fl_controller.core.laws.ControlLaw')
     if cls.step is ControlLaw.step:
         raise PluginError(f"control law '{name}' ({origin}): {cls.__name__} has no step()")
+    if isinstance(cls.PARAMS, (str, bytes)) or not isinstance(cls.PARAMS, (list, tuple)):
+        raise PluginError(f"control law '{name}' ({origin}): PARAMS must be a list or tuple "
+                          f'of ParamSpecs, not {cls.PARAMS!r}')
     for spec in cls.PARAMS:
         if not isinstance(spec, ParamSpec) or not _NAME.match(spec.name):
             raise PluginError(f"control law '{name}' ({origin}): PARAMS must be ParamSpecs "
                               f'with plain lower-case names, not {spec!r}')
+    names = [spec.name for spec in cls.PARAMS]
+    if len(set(names)) != len(names):
+        raise PluginError(f"control law '{name}' ({origin}): PARAMS names a parameter twice: "
+                          + ', '.join(sorted({n for n in names if names.count(n) > 1})))
+    if isinstance(cls.TERMS, (str, bytes)) or not all(isinstance(t, str) for t in cls.TERMS):
+        raise PluginError(f"control law '{name}' ({origin}): TERMS must be a list or tuple "
+                          f'of names, not {cls.TERMS!r}')
+    if cls.KERNEL is not None and BUILTIN.get(name) is not cls:
+        raise PluginError(f"control law '{name}' ({origin}): KERNEL is for the built-in laws "
+                          '(their branch of the compiled kernel); a plugin sets KERNEL = None '
+                          '(a subclass of a built-in law too) and runs through step()')
 
 
 @functools.lru_cache(maxsize=None)
-def registered() -> Dict[str, Type[ControlLaw]]:
-    """Return {name: law class}: the built-in laws, then the plugins sorted by name.
+def registered() -> Mapping[str, Type[ControlLaw]]:
+    """Return {name: law class} (read-only): the built-in laws, then the plugins by name.
 
     Raises
     ------
@@ -93,7 +108,7 @@ def registered() -> Dict[str, Type[ControlLaw]]:
                               f'{type(exc).__name__}: {exc}') from exc
         check_law(ep.name, cls, origin)
         laws[ep.name] = cls
-    return laws
+    return MappingProxyType(laws)
 
 
 def names() -> Tuple[str, ...]:

@@ -92,7 +92,9 @@ def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processe
     """Check that a realtime controller takes a new control law at run time.
 
     A realtime controller fed a constant state: after lambda and fuzzy_outputs change, its
-    commands are the core's for the new values.
+    commands are the core's for the new values; then it takes another law with one of that
+    law's parameters, a switch to pid starts from a zero integral, and an unknown law is
+    refused naming the registered ones.
     """
     from truss_msgs.msg import ControllerStatus, TrussState
     from truss_runtime.contract import LOOP_QOS, STATE, STATUS
@@ -126,6 +128,24 @@ def test_realtime_controller_takes_a_new_law_at_run_time(ros_node, node_processe
     assert after.force == pytest.approx(expected.force, rel=1e-12)
     assert after.disturbance_estimate == pytest.approx(expected.disturbance_estimate, rel=1e-12)
     assert after.force != before.force
+    # another law and one of its own parameters (LAW.PARAM), as ros2 param set sets them
+    _set(ros_node, 'fuzzy_fl_controller', **{'mode': 'smc', 'smc.switching_gain': 0.2})
+    core.reconfigure(**{'mode': 'smc', 'smc.switching_gain': 0.2})
+    expected = core.compute(x, 0.0)
+    smc = feed_until(lambda s: s.mode == 'smc' and s.force == pytest.approx(expected.force,
+                                                                             rel=1e-12),
+                     10.0, 'no smc status with the new switching gain')
+    assert list(smc.term_names) == ['switching'] and smc.s == pytest.approx(expected.s)
+    # a switch starts the new law reset: pid's first integral is 0, then it grows
+    first = len(statuses)
+    _set(ros_node, 'fuzzy_fl_controller', **{'mode': 'pid', 'pid.ki': 0.5})
+    feed_until(lambda s: s.mode == 'pid' and s.terms[0] != 0.0, 10.0, 'no pid integral')
+    pid = [s for s in statuses[first:] if s.mode == 'pid']
+    assert list(pid[0].term_names) == ['integral'] and pid[0].terms[0] == 0.0
+    from lifecycle_client import set_parameters
+    from rclpy.parameter import Parameter
+    refused = set_parameters(ros_node, 'fuzzy_fl_controller', [Parameter('mode', value='nope')])
+    assert not refused[0].successful and "'pid'" in refused[0].reason, refused[0].reason
 
 
 def test_driver_refuses_lockstep_with_a_hardware_adapter():

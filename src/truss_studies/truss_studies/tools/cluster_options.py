@@ -1,8 +1,8 @@
-"""The command-line options of where a sweep runs, shared by ``compare_laws``.
+"""The command-line options of where a sweep runs, for ``sweep`` and ``compare_laws``.
 
 ``--workers`` or ``--scheduler`` (default $DASK_SCHEDULER_ADDRESS), ``--connect-timeout``,
 ``--batch-size``, ``--resume``, ``--out``, ``--quiet``: the fields of
-:class:`truss_studies.sweep.SweepSetup` (``sweep`` declares the same options itself).
+:class:`truss_studies.sweep.SweepSetup`.
 """
 
 import argparse

@@ -26,7 +26,6 @@ to DIR/run.json (the result files hold results only).
 """
 
 import argparse
-import os
 import sys
 from typing import List, Optional
 
@@ -38,9 +37,9 @@ from truss_studies.sweep import (
     GammaSweep,
     MonteCarloStudy,
     SchedulerUnreachable,
-    SweepSetup,
     run_sweep,
 )
+from truss_studies.tools.cluster_options import add_cluster_arguments, check_cluster_arguments
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -49,25 +48,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     def common(p):
         add_parameter_arguments(p)
-        where = p.add_mutually_exclusive_group()
-        where.add_argument('--workers', type=int, default=None,
-                           help='worker processes of the LocalCluster on 127.0.0.1 '
-                           '(default: the number of CPUs)')
-        where.add_argument('--scheduler', metavar='ADDRESS', default=None,
-                           help='run on the Dask cluster of this scheduler, e.g. '
-                           'tcp://10.0.0.5:8786 (default: $DASK_SCHEDULER_ADDRESS, unless '
-                           '--workers is given)')
-        p.add_argument('--connect-timeout', type=float, default=SweepSetup.connect_timeout,
-                       metavar='S', help='seconds the --scheduler gets to answer '
-                       f'(default: {SweepSetup.connect_timeout:g})')
-        p.add_argument('--batch-size', type=int, default=None, metavar='B',
-                       help=f'items per task (Monte Carlo: scenarios, rounded up to a multiple '
-                       f'of {RANDOM_BLOCK}, default {10 * RANDOM_BLOCK}; gamma sweeps: gamma '
-                       f'values, default {GAMMA_BATCH})')
-        p.add_argument('--resume', action='store_true',
-                       help='keep the batch files in DIR/batches and compute only the missing')
-        p.add_argument('--out', required=True, metavar='DIR', help='output directory')
-        p.add_argument('--quiet', action='store_true', help='no progress bar')
+        add_cluster_arguments(p, f'items per task (Monte Carlo: scenarios, rounded up to a '
+                              f'multiple of {RANDOM_BLOCK}, default {10 * RANDOM_BLOCK}; gamma '
+                              f'sweeps: gamma values, default {GAMMA_BATCH})')
 
     for name, doc, periods in (('bifurcation', 'Poincare x against gamma', 30),
                                ('lyapunov', 'largest Lyapunov exponent against gamma', 50)):
@@ -104,15 +87,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--check', type=int, default=MonteCarloStudy.check, metavar='N',
                    help='rerun N random runs with the scalar core; report the max deviation')
     args = parser.parse_args(argv)
-    if args.scheduler is None and args.workers is None:
-        args.scheduler = os.environ.get('DASK_SCHEDULER_ADDRESS') or None
-    if args.scheduler is None:
-        if args.workers is None:
-            args.workers = os.cpu_count() or 1
-        if args.workers < 1:
-            parser.error('--workers must be >= 1')
-    if args.batch_size is not None and args.batch_size < 1:
-        parser.error('--batch-size must be >= 1')
+    check_cluster_arguments(parser, args)
     for name in ('points', 'periods', 'scenarios'):
         if getattr(args, name, 1) <= 0:
             parser.error(f'--{name} must be > 0')

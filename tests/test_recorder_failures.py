@@ -29,7 +29,10 @@ from truss_studies.analyze import load_run
 from truss_studies.run_log import read_run
 from truss_studies.tools import recheck
 
-RECORDER_LIMIT = 256 * 1024   # bytes a file of the recorder may hold (ulimit -f 256)
+# bytes a file of the recorder may hold (ulimit -f 2048): above its largest chunk
+# (chunk_size 1 MiB before compression), so the first chunk is kept however many messages
+# the plant sends within the first flush_period, and about a third of a 40-period run
+RECORDER_LIMIT = 2048 * 1024
 RUNNER_LIMIT = 64 * 1024      # the runner's: less than trajectory.csv needs
 STATUS_FILES = (RECORDER_NODE, 'fuzzy_fl_controller', 'truss_plant')
 

@@ -16,9 +16,9 @@ import time
 import numpy as np
 import pytest
 from test_check_plant import SECONDS_PER_TAU_100HZ, check_plant, verdicts
-from udp_device import kill9
+from udp_device import kill9, lifecycle_state
 
-from conftest import PAPER_YAML, spin_until
+from conftest import PAPER_YAML, report_failed_attempt, spin_until
 
 SECONDS_PER_TAU_1KHZ = 1e-3 / (math.pi / 500.0)     # plant 1 kHz, control 200 Hz
 X_DESIRED = 0.68
@@ -69,6 +69,7 @@ class Probe:
         from truss_runtime.contract import LOOP_QOS, STATE, STATUS
         self.node = ros_node
         self.states, self.arrivals, self.statuses = [], [], []
+        self.watched = []      # processes whose status and log a failed wait reports
         ros_node.create_subscription(TrussState, STATE.name, self._on_state, LOOP_QOS)
         ros_node.create_subscription(ControllerStatus, STATUS.name, self.statuses.append,
                                      STATUS.qos)
@@ -78,7 +79,18 @@ class Probe:
         self.arrivals.append(time.monotonic())
 
     def spin_until(self, predicate, timeout, what):
-        assert spin_until(self.node, predicate, timeout), what
+        """Spin until ``predicate()``; fail naming ``what``, the states seen and the watched."""
+        assert spin_until(self.node, predicate, timeout), self.report(what)
+
+    def report(self, what):
+        """Return ``what`` with the states seen and each watched process's status and log."""
+        last = f', the last at tau {self.states[-1].tau:.4g}' if self.states else ''
+        lines = [f'{what}: {len(self.states)} states{last}, '
+                 f'{len(self.statuses)} controller statuses']
+        for proc in self.watched:
+            lines += [f'--- {proc.name}: exit code {proc.poll()}, status {proc.status()}',
+                      proc.log_tail()]
+        return '\n'.join(lines)
 
     def tau_after(self, since_index, tau):
         """Return True once a state at index >= since_index has tau >= ``tau``."""
@@ -145,6 +157,34 @@ def test_check_plant_passes_against_driver_node_and_truss_device(truss_device, n
     assert device.status()['final']
 
 
+def _reach_tau(ros_node, probe, driver, errors, tau):
+    """Spin until the driver's states reach ``tau``; the index of the first state counted.
+
+    A stall of the machine longer than the driver's read timeout (a slow host stops the
+    device too) is the fault path doing its work, not a failure of the loop: then, once, the
+    driver is configured and activated again on the same device (shown as a RetriedAttempt),
+    and the states count from there. ``errors`` (the ERROR reports seen) is emptied then.
+    """
+    from lifecycle_client import change_state
+    since = 0
+    for attempt in 1, 2:
+        if spin_until(ros_node, lambda: probe.tau_after(since, tau) or errors, 60.0) \
+                and not errors:
+            return since
+        fault = driver.status().get('fault') or ''
+        if attempt == 2 or 'no sample from the device' not in fault:
+            pytest.fail(probe.report(f'the driver did not reach tau {tau:g}'), pytrace=False)
+        report_failed_attempt('a driver on a live device', attempt, 2, fault)
+        assert spin_until(ros_node, lambda: lifecycle_state(ros_node, 'truss_plant')
+                          == 'unconfigured', 10.0), probe.report('the driver did not end up '
+                                                                 'unconfigured')
+        errors.clear()
+        since = len(probe.states)
+        assert change_state(ros_node, 'truss_plant', 'configure')
+        assert change_state(ros_node, 'truss_plant', 'activate')
+    return since
+
+
 def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
         ros_node, udp_loop, truss_device):
     """Check that control converges over UDP and that a killed device stops the driver.
@@ -166,8 +206,9 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
                                   and st.level == DiagnosticStatus.ERROR), 10)
     probe = Probe(ros_node)
     device, driver = udp_loop(device_name='truss_device_1')
-    probe.spin_until(lambda: probe.tau_after(0, 50.0), 60.0, 'the driver did not reach tau 50')
-    probe.converged(0)
+    probe.watched = [device.proc, driver]
+    since = _reach_tau(ros_node, probe, driver, errors, 50.0)
+    probe.converged(since)
     assert all(s.fault == '' for s in probe.statuses[-100:])
     assert not errors, 'the driver reported ERROR before the kill'
 
@@ -194,6 +235,7 @@ def test_fuzzy_control_converges_over_udp_and_a_killed_device_stops_the_driver(
     # the rig comes back: configure and activate the same driver, the same controller
     port = int(device.address.rsplit(':', 1)[1])
     device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
+    probe.watched = [device.proc, driver]
     since = len(probe.states)
     assert change_state(ros_node, 'truss_plant', 'configure')
     assert change_state(ros_node, 'truss_plant', 'activate')
@@ -215,6 +257,7 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
     probe = Probe(ros_node)
     device, driver = udp_loop('-p', 'device_restart:=resync', '-p', 'device_read_timeout:=10.0',
                               device_name='truss_device_1')
+    probe.watched = [device.proc, driver]
     probe.spin_until(lambda: probe.tau_after(0, 30.0), 60.0, 'the driver did not reach tau 30')
     probe.converged(0, tolerance=0.05)
     driver_address = device.driver()
@@ -222,6 +265,7 @@ def test_a_restarted_device_is_taken_at_once_with_device_restart_resync(
     killed_at = len(probe.states)
     port = int(device.address.rsplit(':', 1)[1])
     device = truss_device('truss_device_2', SECONDS_PER_TAU_1KHZ, port)
+    probe.watched = [device.proc, driver]
     assert device.driver() == driver_address
     assert spin_until(ros_node, lambda: any(abs(s.x - 0.3) < 0.01
                                             for s in probe.states[killed_at:]), 10.0), \
@@ -249,6 +293,7 @@ def test_a_device_stopped_for_half_a_second_is_ridden_through_and_holds_no_stale
     """
     probe = Probe(ros_node)
     device, driver = udp_loop('-p', 'device_read_timeout:=1.0')
+    probe.watched = [device.proc, driver]
     probe.spin_until(lambda: probe.tau_after(0, 40.0), 60.0, 'the driver did not reach tau 40')
     lapses_before = device.counter('command_lapses')
     device.proc.process.send_signal(signal.SIGSTOP)

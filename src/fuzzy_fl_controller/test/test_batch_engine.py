@@ -176,3 +176,13 @@ def test_poincare_map_and_lyapunov_exponent_match_truss_plant_chaos():
     ref = chaos.largest_lyapunov_exponent(plants.config(1), periods=3, transient_periods=1)
     assert abs(lle[1] - ref) <= TOL, (lle[1], ref)
     assert lle[0] != lle[1]
+
+
+def test_the_compiled_excitation_table_is_that_of_math_sin_bit_for_bit():
+    """The sin of numba is libm's, as math.sin (no vector library such as SVML in between)."""
+    import math
+
+    from fuzzy_fl_controller.core.batch_kernel import excitation_table, excitation_values
+    for omega, h, n in ((1.0, math.pi / 100, 20000), (0.73, 0.0123, 5000), (2.9, 1e-3, 3000)):
+        compiled, python = excitation_table(omega, h, n), excitation_values(omega, h, n)
+        assert all(np.array_equal(c, p) for c, p in zip(compiled, python)), (omega, h)

@@ -1,5 +1,7 @@
 """Feedback linearization, fuzzy compensation, adaptation with projection, validation."""
 
+from hypothesis import given
+from hypothesis import strategies as st
 import pytest
 
 from fuzzy_fl_controller.core.control_law import gains
@@ -121,3 +123,31 @@ def test_law_functions_take_floats_and_arrays_alike():
     assert saturate(u, 1.0).tolist() == [saturate(float(v), 1.0) for v in u] == [-1.0, 0.5, 1.0]
     assert adapt(np.array([0.04, 0.0]), 2.0, 0.01, np.array([1.0, 0.3]), 0.05).tolist() == \
         [adapt(0.04, 2.0, 0.01, 1.0, 0.05), adapt(0.0, 2.0, 0.01, 0.3, 0.05)]
+
+
+def _bisect_interval(s, centers):
+    """rule_interval as the piecewise definition reads: the reference of rule_pair."""
+    import bisect
+    n = len(centers)
+    if s <= centers[0]:
+        return 0, 0.0
+    if s >= centers[-1]:
+        return n - 2, 1.0
+    if s != s:                          # NaN sorts after every centre
+        return n - 2, s
+    r = min(bisect.bisect_right(centers, s) - 1, n - 2)
+    return r, (s - centers[r]) / (centers[r + 1] - centers[r])
+
+
+@given(st.lists(st.floats(-1.0, 1.0, allow_subnormal=False), min_size=2, max_size=9,
+                unique=True).map(sorted),
+       st.floats(allow_nan=True, allow_infinity=True))
+def test_the_branch_free_rule_pair_is_the_piecewise_rule_interval_bit_for_bit(centers, s):
+    import math
+
+    from fuzzy_fl_controller.core import fuzzy
+    for value in (s, *centers, math.nextafter(centers[0], -2.0), math.nan, math.inf):
+        got, want = fuzzy.rule_pair(value, centers), _bisect_interval(value, centers)
+        assert got[0] == want[0], (value, centers)
+        assert math.copysign(1.0, got[1]) == math.copysign(1.0, want[1]) or want[1] != want[1]
+        assert got[1] == want[1] or (got[1] != got[1] and want[1] != want[1]), (value, centers)

@@ -28,7 +28,7 @@ import numpy as np
 from fuzzy_fl_controller.core import batch_laws, fuzzy
 from fuzzy_fl_controller.core.laws import paper, peers
 
-EXCITATION_BYTES_PER_STEP = 128    # excitation_table: 3 float64 + Python floats while built
+EXCITATION_BYTES_PER_STEP = 24     # excitation_table: 3 float64
 
 
 @functools.cache
@@ -40,11 +40,15 @@ def compiled_kernel():
     restoring_force, stress, within_bound, and the laws' arithmetic of :mod:`control_law`
     (gains, nominal_dynamics, feedback_force, adapt, sliding_surface, switching_term,
     sliding_force, pid_force, integrate_error), called through the control step of each law
-    in :mod:`batch_laws`. Only the three helpers that dispatch on the argument type in Python
-    (model.sqrt, control_law.saturate, fuzzy.rule_interval) get their float branch as the
-    compiled implementation. No fastmath:
-    IEEE operations in the order written (no fused multiply-add), ``math.sin`` of libm for the
-    table of the excitation; so every scenario reproduces the scalar core to the last bit.
+    in :mod:`batch_laws`, with the rules' pair of :func:`fuzzy.rule_pair`. Only the two helpers
+    that dispatch on the argument type in Python (model.sqrt, control_law.saturate) get their
+    float branch as the compiled implementation. No fastmath: IEEE operations in the order
+    written (no fused multiply-add, no reassociation), ``math.sin`` of libm for the table of
+    the excitation; so every scenario reproduces the scalar core to the last bit.
+    ``error_model='numpy'``: a division by zero gives inf or NaN as IEEE (and numpy) does,
+    instead of a test and a Python exception, so the loops over the scenarios have no branch
+    out and LLVM vectorizes them (the plant's RK4, the model part f_hat of the laws, the
+    snap-through and divergence tests, written as selects).
     """
     import numba
     from numba.extending import overload, register_jitable
@@ -63,27 +67,14 @@ def compiled_kernel():
     def _saturate(value, limit):
         return lambda value, limit: min(max(value, -limit), limit)
 
-    @overload(fuzzy.rule_interval)
-    def _rule_interval(s, centers):
-        def impl(s, centers):
-            n = len(centers)
-            if s <= centers[0]:
-                return 0, 0.0
-            if s >= centers[n - 1]:
-                return n - 2, 1.0
-            r = 0
-            while r < n - 2 and not s < centers[r + 1]:   # min(bisect_right - 1, n - 2)
-                r += 1
-            return r, (s - centers[r]) / (centers[r + 1] - centers[r])
-        return impl
-
     for f in (model.stress, model.restoring_force, model.equation_of_motion,
               integrator.rk4_step_forced, control_law.gains, control_law.combined_error,
               control_law.nominal_dynamics,
               control_law.feedback_force, control_law.adapt, control_law.error_dynamics,
               control_law.boundary_sat, control_law.sliding_surface,
               control_law.switching_term, control_law.sliding_force, control_law.pid_force,
-              control_law.integrate_error, batch_laws.fuzzy_pair, batch_laws.adapt_pair,
+              control_law.integrate_error, fuzzy.rule_pair, batch_laws.fuzzy_pair,
+              batch_laws.adapt_pair,
               batch_laws.paper_step, batch_laws.sliding_step, batch_laws.pid_step,
               closed_loop.disturbance, divergence.within_bound):
         register_jitable(f)
@@ -99,7 +90,7 @@ def compiled_kernel():
     smc, pid, fuzzy_smc = peers.SlidingMode.KERNEL, peers.Pid.KERNEL, \
         peers.FuzzySlidingMode.KERNEL
 
-    @numba.njit(nogil=True, cache=True)
+    @numba.njit(nogil=True, cache=True, error_model='numpy')
     def kernel(pl, ct, d, centers, sines, h, n, n_dec, theorem, out, final, diverged_at):
         """Run the closed loop of the scenarios in ``pl``, ``ct``; results into ``out``.
 
@@ -118,6 +109,7 @@ def compiled_kernel():
         u = np.zeros(m)
         d_hat_held = np.zeros(m)
         integral = np.zeros(m)             # mode pid's I
+        f_hats = np.empty(m)               # f_hat(x, x') at the control instant (pid: unused)
         last_neg = np.empty(m, dtype=np.bool_)
         seen = np.empty(m, dtype=np.bool_)
         for i in range(m):
@@ -130,14 +122,13 @@ def compiled_kernel():
         next_control = 0
         for k in range(n):
             for i in range(m):                 # snap-through count: sign changes, x != 0
-                xi_ = x[i]                     # and the divergence test of sample k
-                diverged_at[i] = min(diverged_at[i], k + n * within(xi_, v[i]))
-                if xi_ != 0.0:
-                    neg = xi_ < 0.0
-                    if seen[i] and neg != last_neg[i]:
-                        snaps[i] += 1.0
-                    last_neg[i] = neg
-                    seen[i] = True
+                xi_ = x[i]                     # and the divergence test of sample k, as
+                diverged_at[i] = min(diverged_at[i], k + n * within(xi_, v[i]))   # selects
+                nonzero = xi_ != 0.0
+                neg = xi_ < 0.0
+                snaps[i] += 1.0 if nonzero and seen[i] and neg != last_neg[i] else 0.0
+                last_neg[i] = neg if nonzero else last_neg[i]
+                seen[i] = seen[i] or nonzero
             if k >= half:
                 for i in range(m):
                     e = x[i] - x_d[i]
@@ -148,6 +139,8 @@ def compiled_kernel():
             if k == next_control:
                 next_control += n_dec
                 held = min(k + n_dec, n - 1) - max(k + 1, half) + 1
+                for i in range(m):             # the model-based part of every law, vectorized
+                    f_hats[i] = f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i], b_h[i])
                 for i in range(m):             # the law's step (batch_laws), saturated
                     code = mode[i]
                     error = x[i] - x_d[i]
@@ -158,7 +151,7 @@ def compiled_kernel():
                         integral[i] = integral_next
                         d_hat = 0.0
                     else:
-                        f_hat = f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i], b_h[i])
+                        f_hat = f_hats[i]
                         if code == smc:
                             ui, d_hat = sliding_(False, error, error_dot, lam[i], f_hat,
                                                  smc_gain[i], smc_layer[i], d[i], centers,
@@ -240,11 +233,13 @@ class _ScenarioTruss(NamedTuple):
     alpha3: float
 
 
-def excitation_table(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
+def excitation_values(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
     """Return sin(Omega tau) at rk4_step's stage times tau = k h, k h + h/2, k h + h.
 
-    Computed with ``math.sin`` and the expressions of rk4_step (tau = k h; tau + 0.5 h;
-    tau + h), shared by all scenarios of a batch.
+    The expressions of rk4_step (tau = k h; tau + 0.5 h; tau + h) with ``math.sin``, shared
+    by all scenarios of a batch. Plain Python, and compiled as it stands by
+    :func:`compiled_excitation` (numba calls the same libm ``sin``: the suite checks the two
+    agree bit for bit).
 
     Parameters
     ----------
@@ -260,7 +255,24 @@ def excitation_table(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
     tuple of ndarray
         Three arrays of shape (n,): at the start, the middle and the end of each step.
     """
-    taus = [k * h for k in range(n)]
+    start, mid, end = np.empty(n), np.empty(n), np.empty(n)
     hh = 0.5 * h
-    return tuple(np.array([math.sin(omega * t) for t in ts]) for ts in
-                 (taus, [t + hh for t in taus], [t + h for t in taus]))
+    for k in range(n):
+        tau = k * h
+        start[k] = math.sin(omega * tau)
+        mid[k] = math.sin(omega * (tau + hh))
+        end[k] = math.sin(omega * (tau + h))
+    return start, mid, end
+
+
+@functools.cache
+def compiled_excitation():
+    """Return :func:`excitation_values` compiled by numba (cached beside the kernel)."""
+    import numba
+    compiled_kernel()                   # sets numba's cache directory
+    return numba.njit(cache=True, error_model='numpy')(excitation_values)
+
+
+def excitation_table(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
+    """Return the table of :func:`excitation_values`, computed by the compiled loop."""
+    return compiled_excitation()(float(omega), float(h), int(n))

@@ -40,9 +40,9 @@ def fuzzy_pair(s, d_row, centers):
     Returns
     -------
     tuple
-        (r, w, d_hat) with (r, w) of :func:`fuzzy.rule_interval`.
+        (r, w, d_hat) with (r, w) of :func:`fuzzy.rule_pair`.
     """
-    r, w = fuzzy.rule_interval(s, centers)
+    r, w = fuzzy.rule_pair(s, centers)
     psi_lo = 1.0 - w
     return r, w, psi_lo * d_row[r] + w * d_row[r + 1]
 

@@ -6,8 +6,7 @@ trapezoids that stay at 1 beyond the outer centres. Neighbouring sets cross at t
 so the memberships sum to 1 and the normalised activations psi_r = w_r / sum(w) equal w_r.
 """
 
-import bisect
-from typing import List, Sequence
+from typing import List, Sequence, Tuple
 
 import numpy as np
 
@@ -45,12 +44,36 @@ def rule_interval(s, centers: Sequence[float]):
         np.clip(r, 0, n - 2, out=r)
         w = (s - c[r]) / (c[r + 1] - c[r])
         return r, np.clip(w, 0.0, 1.0, out=w)
-    if s <= centers[0]:
-        return 0, 0.0
-    if s >= centers[-1]:
-        return n - 2, 1.0
-    r = min(bisect.bisect_right(centers, s) - 1, n - 2)
-    return r, (s - centers[r]) / (centers[r + 1] - centers[r])
+    return rule_pair(s, centers)
+
+
+def rule_pair(s: float, centers) -> Tuple[int, float]:
+    """Return (r, w) of :func:`rule_interval` for a float s, without a branch on s.
+
+    r = #{j = 2 .. N-1 : not s < C_j} and w = (s - C_r)/(C_r+1 - C_r) held to [0, 1], which
+    is rule_interval's value everywhere, bit for bit: 0 and 0.0 up to C_1, N - 2 and 1.0 from
+    C_N on (the quotient is exact at the centres, and rounding keeps it within [0, 1] between
+    them), r = N - 2 and w = NaN for a NaN s. Written as selects so that the batch engine's
+    kernel, which compiles this very function, keeps the scenarios' loop free of branches.
+
+    Parameters
+    ----------
+    s : float
+        Combined tracking error s = k1 e' + k0 e.
+    centers : sequence of float
+        Centres C_1 < ... < C_N, N >= 2.
+
+    Returns
+    -------
+    tuple
+        (r, w).
+    """
+    r = 0
+    for j in range(1, len(centers) - 1):
+        if not s < centers[j]:
+            r += 1
+    w = (s - centers[r]) / (centers[r + 1] - centers[r])
+    return r, (0.0 if w < 0.0 else (1.0 if w > 1.0 else w))
 
 
 def activations(s: float, centers: Sequence[float]) -> List[float]:

@@ -10,6 +10,7 @@ import io
 import json
 
 from blanked_logs import blanked_pythonpath
+import numpy as np
 import pytest
 
 from truss_bench.common import NODE_EXECUTOR
@@ -150,3 +151,27 @@ def test_soak_measures_every_process_and_records_every_message(smoke_run):
     assert set(r['memory']) == {'truss_plant', 'fuzzy_fl_controller', 'mcap_recorder'}
     for m in r['memory'].values():
         assert m['samples'] > 0 and 10.0 < m['start_mib'] <= m['max_mib'] < 2000.0
+
+
+@pytest.mark.parametrize('floor', [False, True], ids=['peer', 'floor'])
+def test_the_fair_c_peers_agree_with_the_engine_bit_for_bit_on_drawn_scenarios(floor):
+    """Every scenario's x_final, x'_final, max |e|, snaps and divergence equal; sums 1e-12."""
+    from fuzzy_fl_controller.core import batch
+    from truss_bench import compiled_peer
+    from truss_bench.common import paper_case
+    if compiled_peer.compiler() is None:
+        pytest.skip('no C compiler on PATH')
+    plant, cfg = paper_case('fuzzy')
+    drawn = compiled_peer.draw(plant, 40, seed=3)
+    drawn['initial_state'] = np.tile([0.3, 0.0], (40, 1))
+    drawn['initial_state'][7] = [5.0, 0.0]    # beyond RK4's reach: diverges at sample 1
+    result = batch.simulate_batch(batch.PlantBatch.from_config(plant, **drawn),
+                                  batch.ControllerBatch.from_config(cfg, size=40), 3.0)
+    assert result.metrics['diverged'][7] and not result.metrics['diverged'][:7].any()
+    engine = compiled_peer.engine_outputs(result, plant, 3.0)
+    with compiled_peer.built(compiled_peer.FAIR_FLAGS, floor) as peer:
+        outputs = peer.run(plant, cfg, 3.0, drawn)['outputs']
+    differing = compiled_peer.disagreements(engine, outputs, plant.steps_for_periods(3.0))
+    assert set(differing) == ({'x_final', 'x_dot_final', 'max_abs_error'}
+                              if floor else set(compiled_peer.OUTPUTS))
+    assert not any(differing.values()), differing

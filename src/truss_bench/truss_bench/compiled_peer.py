@@ -1,23 +1,40 @@
-"""The compiled reference of the bench: the fuzzy FL closed loop as a C loop.
+"""The compiled peers of the bench: the fuzzy FL closed loop of the batch engine as C loops.
 
-A peer, not part of the engine: a structure-of-arrays C program of the same closed loop as
-the batch engine (RK4 plant with the excitation from a table of sin(Omega tau), controller
-every ``decimation`` steps: s = k1 e' + k0 e, branch-free rule interpolation
-r = sum_j [s >= C_j], w = clamp((s - C_r) / (C_r+1 - C_r), 0, 1),
-d_hat = (1 - w) D_r + w D_r+1, u = sat(-f_hat - k0 e - k1 e' - d_hat), max |e| streamed over
-the last half), built at bench time with the system ``cc -O3 -march=native`` into a
-temporary directory and run on one core. It prints the nanoseconds per scenario-step of the
-loop and x_final of every scenario (to compare with the engine: -O3 may contract a*b + c
-into fused multiply-adds, so the last bits may differ).
+Peers, not part of the engine. Two structure-of-arrays C programs of the loop the batch
+kernel runs on the paper's fuzzy case (RK4 plant with the excitation from a table of
+sin(Omega tau), the controller every ``decimation`` steps, every operation in the order of
+the scalar core, so that every scenario agrees with the engine bit for bit):
+
+- the **peer** does the kernel's work: distinct scenarios (gamma, alpha2, alpha3 per
+  scenario, drawn as the Monte Carlo study draws them), the divergence test of every sample
+  and the same metrics (max |e|, the snap-through count, rms error, rms and max force);
+- the **floor** keeps only what the law needs and max |e|: the lower reference, written for
+  the compiler.
+
+Both are built at bench time with the system C compiler into a temporary directory and run
+on one core; each times the whole computation, its sin table and arrays included (no file
+I/O), as the bench times the engine's whole ``simulate_batch`` call. :data:`FAIR_FLAGS`
+let the compiler vectorize (``-fno-math-errno``: sqrt need not set errno) and keep IEEE
+rounding as numpy's (``-ffp-contract=off``: no fused multiply-add); :data:`UNFAIR_FLAGS`,
+the bench's earlier build, is kept as a labelled extra row.
 """
 
+import contextlib
+from dataclasses import dataclass
 import os
 import shutil
 import subprocess
 import tempfile
-from typing import Optional, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
+
+FAIR_FLAGS = ('-O3', '-march=native', '-fno-math-errno', '-ffp-contract=off')
+UNFAIR_FLAGS = ('-O3', '-march=native')
+SPREADS = {'alpha2': 0.2, 'alpha3': 0.2, 'gamma': 0.2, 'xi': 0.0}   # the drawn parameters
+OUTPUTS = ('x_final', 'x_dot_final', 'max_abs_error', 'snap_through_count', 'rms_error',
+           'rms_force', 'max_abs_force', 'diverged_at')
+EXACT = ('x_final', 'x_dot_final', 'max_abs_error', 'snap_through_count', 'diverged_at')
 
 C_SOURCE = r'''
 #include <math.h>
@@ -25,74 +42,142 @@ C_SOURCE = r'''
 #include <stdlib.h>
 #include <time.h>
 
-static double g(double x, double th1, double a2, double a3, double bb) {
+/* g(x) of truss_plant.core.model.restoring_force, in its order of operations */
+static inline double g(double x, double th1, double a2, double a3, double bb) {
     double r = sqrt(x * x + bb), eps = r - 1.0, e2 = eps * eps;
     return x * (eps * (th1 + e2 * (-a2 + a3 * e2))) / r;
 }
 
-int main(int argc, char **argv) {
-    /* M N n_dec h omega theta gamma xi b a2 a3 x0 v0 lam th_h a2_h a3_h b_h xi_h x_d u_max
-       then n_rules, centres, outputs */
-    int a = 1;
-    long M = atol(argv[a++]), N = atol(argv[a++]), n_dec = atol(argv[a++]);
-    double h = atof(argv[a++]), om = atof(argv[a++]), th = atof(argv[a++]);
-    double gam = atof(argv[a++]), xi = atof(argv[a++]), b = atof(argv[a++]);
-    double a2 = atof(argv[a++]), a3 = atof(argv[a++]), x0 = atof(argv[a++]);
-    double v0 = atof(argv[a++]), lam = atof(argv[a++]), th_h = atof(argv[a++]);
-    double a2_h = atof(argv[a++]), a3_h = atof(argv[a++]), b_h = atof(argv[a++]);
-    double xi_h = atof(argv[a++]), x_d = atof(argv[a++]), u_max = atof(argv[a++]);
-    int R = atoi(argv[a++]);
-    double C[64], D[64];
-    for (int j = 0; j < R; j++) C[j] = atof(argv[a++]);
-    for (int j = 0; j < R; j++) D[j] = atof(argv[a++]);
-    double *x = malloc(M * sizeof *x), *v = malloc(M * sizeof *v), *u = malloc(M * sizeof *u);
-    double *gm = malloc(M * sizeof *gm), *emax = malloc(M * sizeof *emax);
+static double now_ns(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e9 + t.tv_nsec;
+}
+
+/* hot: GCC takes main for code run once and would leave its loops scalar */
+__attribute__((hot)) int main(int argc, char **argv) {
+    if (argc != 3) { fprintf(stderr, "usage: peer INPUT OUTPUT\n"); return 2; }
+    FILE *in = fopen(argv[1], "rb");
+    if (!in) { perror(argv[1]); return 2; }
+    long hd[4];         /* M, N, n_dec, R */
+    double sh[13];      /* h omega theta xi b lam th_h a2_h a3_h b_h xi_h x_d u_max */
+    if (fread(hd, sizeof hd, 1, in) != 1 || fread(sh, sizeof sh, 1, in) != 1) return 2;
+    long M = hd[0], N = hd[1], n_dec = hd[2], R = hd[3];
+    double h = sh[0], om = sh[1], th = sh[2], xi = sh[3], b = sh[4], lam = sh[5];
+    double th_h = sh[6], a2_h = sh[7], a3_h = sh[8], b_h = sh[9], xi_h = sh[10];
+    double x_d = sh[11], u_max = sh[12];
+    double *C = malloc(R * sizeof *C), *D = malloc(R * sizeof *D);
+    double *gm = malloc(M * sizeof *gm), *a2 = malloc(M * sizeof *a2);
+    double *a3 = malloc(M * sizeof *a3), *x = malloc(M * sizeof *x), *v = malloc(M * sizeof *v);
+    if (fread(C, sizeof *C, R, in) != (size_t)R || fread(D, sizeof *D, R, in) != (size_t)R
+        || fread(gm, sizeof *gm, M, in) != (size_t)M || fread(a2, sizeof *a2, M, in) != (size_t)M
+        || fread(a3, sizeof *a3, M, in) != (size_t)M || fread(x, sizeof *x, M, in) != (size_t)M
+        || fread(v, sizeof *v, M, in) != (size_t)M) return 2;
+    fclose(in);
+
+    double t0 = now_ns();                   /* the whole computation: tables included */
     double *s0 = malloc(N * sizeof *s0), *s1 = malloc(N * sizeof *s1);
-    double *s2 = malloc(N * sizeof *s2);
-    for (long k = 0; k < N; k++) {
+    double *s2 = malloc(N * sizeof *s2), *u = malloc(M * sizeof *u);
+    double *emax = malloc(M * sizeof *emax);
+#ifndef FLOOR
+    double *emin = malloc(M * sizeof *emin), *se = malloc(M * sizeof *se);
+    double *se2 = malloc(M * sizeof *se2), *su2 = malloc(M * sizeof *su2);
+    double *umax = malloc(M * sizeof *umax), *snaps = malloc(M * sizeof *snaps);
+    long *div = malloc(M * sizeof *div);
+    unsigned char *neg0 = malloc(M), *seen = malloc(M);
+#endif
+    double hh = 0.5 * h, h6 = h / 6.0;
+    for (long k = 0; k < N; k++) {          /* excitation_values */
         double t = k * h;
-        s0[k] = sin(om * t); s1[k] = sin(om * (t + 0.5 * h)); s2[k] = sin(om * (t + h));
+        s0[k] = sin(om * t); s1[k] = sin(om * (t + hh)); s2[k] = sin(om * (t + h));
     }
-    for (long i = 0; i < M; i++) { x[i] = x0; v[i] = v0; u[i] = 0; gm[i] = gam; emax[i] = 0; }
+    for (long i = 0; i < M; i++) {
+        u[i] = 0.0;
+#ifdef FLOOR
+        emax[i] = 0.0;
+#else
+        emax[i] = -INFINITY; emin[i] = INFINITY; se[i] = se2[i] = su2[i] = umax[i] = 0.0;
+        snaps[i] = 0.0; div[i] = N; neg0[i] = x[i] < 0.0; seen[i] = x[i] != 0.0;
+#endif
+    }
     double k0 = lam * lam, k1 = 2.0 * lam, th1 = th - 1.0, bb = b * b;
-    double th1_h = th_h - 1.0, bb_h = b_h * b_h, hh = 0.5 * h, h6 = h / 6.0;
-    struct timespec t0, t1;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
+    double th1_h = th_h - 1.0, bb_h = b_h * b_h;
+    long half = N / 2;
     for (long k = 0; k < N; k++) {
-        if (k >= N / 2)
+#ifdef FLOOR
+        if (k >= half)
             for (long i = 0; i < M; i++) emax[i] = fmax(emax[i], fabs(x[i] - x_d));
-        if (k % n_dec == 0)
+#else
+        for (long i = 0; i < M; i++) {      /* divergence test and snap-through count */
+            double X = x[i];
+            long cand = k + N * (long)(fabs(X) <= 100.0 && fabs(v[i]) <= 1.0e4);
+            div[i] = div[i] < cand ? div[i] : cand;
+            int nz = X != 0.0, ng = X < 0.0;
+            snaps[i] += (nz && seen[i] && ng != neg0[i]) ? 1.0 : 0.0;
+            neg0[i] = nz ? ng : neg0[i];
+            seen[i] = seen[i] | nz;
+        }
+        if (k >= half)
             for (long i = 0; i < M; i++) {
-                double e = x[i] - x_d, ed = v[i], s = k1 * ed + k0 * e;
-                int r = 0;
-                for (int j = 1; j < R - 1; j++) r += s >= C[j];
+                double e = x[i] - x_d;
+                se[i] += e; emax[i] = fmax(emax[i], e); emin[i] = fmin(emin[i], e);
+                se2[i] += e * e;
+            }
+#endif
+        if (k % n_dec == 0) {
+#ifndef FLOOR
+            long last = k + n_dec < N - 1 ? k + n_dec : N - 1;
+            double held = (double)(last - (k + 1 > half ? k + 1 : half) + 1);
+#endif
+            for (long i = 0; i < M; i++) {  /* fuzzy FL: eq. lawfuzzy, saturated */
+                double e = x[i] - x_d, ed = v[i] - 0.0, s = k1 * ed + k0 * e;
+                long r = 0;
+                for (long j = 1; j < R - 1; j++) r += !(s < C[j]);
                 double w = (s - C[r]) / (C[r + 1] - C[r]);
-                w = fmin(fmax(w, 0.0), 1.0);
+                w = w < 0.0 ? 0.0 : (w > 1.0 ? 1.0 : w);
                 double d_hat = (1.0 - w) * D[r] + w * D[r + 1];
                 double f_hat = -xi_h * v[i] - g(x[i], th1_h, a2_h, a3_h, bb_h);
                 double ui = -f_hat - k0 * e - k1 * ed - d_hat;
-                u[i] = fmin(fmax(ui, -u_max), u_max);
+                ui = isfinite(ui) ? fmin(fmax(ui, -u_max), u_max) : 0.0;
+                u[i] = ui;
+#ifndef FLOOR
+                if (held > 0) { su2[i] += held * (ui * ui); umax[i] = fmax(umax[i], fabs(ui)); }
+#endif
             }
-        if (k < N - 1) {
+        }
+        if (k < N - 1) {                    /* rk4_step_forced */
             double f0 = s0[k], f1 = s1[k], f2 = s2[k];
             for (long i = 0; i < M; i++) {
-                double X = x[i], V = v[i], U = u[i], G = gm[i];
-                double k1v = G * f0 - xi * V - g(X, th1, a2, a3, bb) + U;
+                double X = x[i], V = v[i], U = u[i], G = gm[i], A2 = a2[i], A3 = a3[i];
+                double k1v = G * f0 - xi * V - g(X, th1, A2, A3, bb) + U;
                 double x2 = X + hh * V, v2 = V + hh * k1v;
-                double k2v = G * f1 - xi * v2 - g(x2, th1, a2, a3, bb) + U;
+                double k2v = G * f1 - xi * v2 - g(x2, th1, A2, A3, bb) + U;
                 double x3 = X + hh * v2, v3 = V + hh * k2v;
-                double k3v = G * f1 - xi * v3 - g(x3, th1, a2, a3, bb) + U;
+                double k3v = G * f1 - xi * v3 - g(x3, th1, A2, A3, bb) + U;
                 double x4 = X + h * v3, v4 = V + h * k3v;
-                double k4v = G * f2 - xi * v4 - g(x4, th1, a2, a3, bb) + U;
+                double k4v = G * f2 - xi * v4 - g(x4, th1, A2, A3, bb) + U;
                 x[i] = X + h6 * (V + 2.0 * v2 + 2.0 * v3 + v4);
                 v[i] = V + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
             }
         }
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / ((double)M * N);
-    printf("%.6f\n", ns);
-    for (long i = 0; i < M; i++) printf("%.17g %.17g\n", x[i], emax[i]);
+    double count = (double)(N - half);
+    double *res = malloc(M * 8 * sizeof *res);
+    for (long i = 0; i < M; i++) {
+        double *o = res + 8 * i;
+        o[0] = x[i]; o[1] = v[i];
+#ifdef FLOOR
+        o[2] = emax[i]; o[3] = o[4] = o[5] = o[6] = o[7] = NAN;
+#else
+        o[2] = fmax(emax[i], -emin[i]); o[3] = snaps[i]; o[4] = sqrt(se2[i] / count);
+        o[5] = sqrt(su2[i] / count); o[6] = umax[i]; o[7] = (double)div[i];
+#endif
+    }
+    double t1 = now_ns();
+    printf("%.6f\n", (t1 - t0) / ((double)M * N));
+    FILE *out = fopen(argv[2], "wb");
+    if (!out || fwrite(res, sizeof *res, 8 * M, out) != (size_t)(8 * M)) return 2;
+    fclose(out);
     return 0;
 }
 '''
@@ -107,35 +192,120 @@ def compiler() -> Optional[str]:
     return None
 
 
-def run_reference(plant, controller, periods: float, scenarios: int,
-                  flags: Sequence[str] = ('-O3', '-march=native')) -> dict:
-    """Build the C loop in a temporary directory and run ``scenarios`` copies of the case.
+def draw(plant, scenarios: int, seed: int = 1) -> Dict[str, np.ndarray]:
+    """Return gamma, alpha2, alpha3 of ``scenarios`` scenarios, as the Monte Carlo draws them.
 
-    Returns ns_per_scenario_step (the loop alone, one core), the compiler and flags, and
-    x_final, max_abs_error of scenario 0 (to set beside the engine's).
+    :func:`truss_studies.sweep.monte_carlo.draw_scenarios` with +-20 % on alpha2, alpha3 and
+    gamma around the paper case (xi kept).
     """
-    from truss_plant.core.model import decimation
+    from truss_studies.sweep.monte_carlo import draw_scenarios
+    drawn = draw_scenarios(plant, SPREADS, seed, scenarios, slice(0, scenarios))
+    return {k: drawn[k] for k in ('gamma', 'alpha2', 'alpha3')}
+
+
+@contextlib.contextmanager
+def built(flags: Sequence[str] = FAIR_FLAGS, floor: bool = False):
+    """Build a C peer (the floor with ``floor``) in a temporary directory; yield a Peer.
+
+    Raises RuntimeError without a C compiler, CalledProcessError if the build fails.
+    """
     cc = compiler()
     if cc is None:
         raise RuntimeError('no C compiler (cc, gcc or clang) on PATH')
-    t, c = plant.truss, controller
-    n = plant.steps_for_periods(periods)
-    n_dec = decimation(plant.plant_rate_factor, c.control_rate_factor)
+    flags = list(flags) + (['-DFLOOR'] if floor else [])
     with tempfile.TemporaryDirectory(prefix='truss_c_peer_') as tmp:
         src, exe = os.path.join(tmp, 'loop.c'), os.path.join(tmp, 'loop')
         with open(src, 'w', encoding='utf-8') as f:
             f.write(C_SOURCE)
         subprocess.run([cc, *flags, '-o', exe, src, '-lm'], check=True, capture_output=True,
                        timeout=120)
-        values = [scenarios, n, n_dec, plant.step_size, t.omega, t.theta, t.gamma, t.xi, t.b,
-                  t.alpha2, t.alpha3, *plant.initial_state, c.lam, c.theta, c.alpha2_hat,
-                  c.alpha3_hat, c.b, c.xi, c.x_desired[0], c.force_limit,
-                  len(c.fuzzy_centers), *c.fuzzy_centers, *c.fuzzy_outputs]
-        proc = subprocess.run(
-            [exe, *(repr(float(v)) if isinstance(v, float) else str(v) for v in values)],
-            capture_output=True, text=True, check=True, timeout=3600)
-    lines = proc.stdout.split('\n')
-    finals = np.array([[float(v) for v in line.split()] for line in lines[1:] if line])
-    return {'ns_per_scenario_step': float(lines[0]), 'compiler': cc, 'flags': list(flags),
-            'scenarios': scenarios, 'steps': n, 'x_final_0': float(finals[0, 0]),
-            'max_abs_error_0': float(finals[0, 1])}
+        yield Peer(exe, cc, flags, tmp)
+
+
+@dataclass(frozen=True)
+class Peer:
+    """A built C peer: its executable, the compiler and flags, a directory for its files."""
+
+    exe: str
+    compiler: str
+    flags: List[str]
+    workdir: str
+
+    def run(self, plant, controller, periods: float, drawn: Dict[str, np.ndarray]) -> dict:
+        """Run the peer on the scenarios ``drawn`` of the case.
+
+        Parameters
+        ----------
+        plant, controller : PlantConfig, ControllerConfig
+            The case (mode fuzzy); each scenario takes gamma, alpha2, alpha3 from ``drawn``.
+        periods : float
+            Forcing periods.
+        drawn : dict of ndarray
+            gamma, alpha2, alpha3, shape (M,) each (:func:`draw`); optionally
+            initial_state, shape (M, 2) (else the case's).
+
+        Returns
+        -------
+        dict
+            ``ns_per_scenario_step`` (the whole computation, one core) and ``outputs``: an
+            array per name of :data:`OUTPUTS` (NaN where the floor does not compute it).
+        """
+        from truss_plant.core.model import decimation
+        t, c = plant.truss, controller
+        m = len(drawn['gamma'])
+        n = plant.steps_for_periods(periods)
+        n_dec = decimation(plant.plant_rate_factor, c.control_rate_factor)
+        header = np.array([m, n, n_dec, len(c.fuzzy_centers)], dtype=np.int64)
+        shared = np.array([plant.step_size, t.omega, t.theta, t.xi, t.b, c.lam, c.theta,
+                           c.alpha2_hat, c.alpha3_hat, c.b, c.xi, c.x_desired[0],
+                           c.force_limit])
+        columns = [np.asarray(c.fuzzy_centers, dtype=float),
+                   np.asarray(c.fuzzy_outputs, dtype=float),
+                   drawn['gamma'], drawn['alpha2'], drawn['alpha3'],
+                   *np.broadcast_to(drawn.get('initial_state', plant.initial_state),
+                                    (m, 2)).T.astype(float)]
+        inp, outp = os.path.join(self.workdir, 'in.bin'), os.path.join(self.workdir, 'out.bin')
+        with open(inp, 'wb') as f:
+            for a in [header, shared, *columns]:
+                f.write(np.ascontiguousarray(a, dtype=a.dtype).tobytes())
+        proc = subprocess.run([self.exe, inp, outp], capture_output=True, text=True,
+                              check=True, timeout=3600)
+        result = np.fromfile(outp, dtype=np.float64).reshape(m, len(OUTPUTS))
+        return {'ns_per_scenario_step': float(proc.stdout.split()[0]),
+                'outputs': dict(zip(OUTPUTS, result.T))}
+
+
+def engine_outputs(result, plant, periods: float) -> Dict[str, np.ndarray]:
+    """Return the values of :data:`OUTPUTS` of the batch engine's BatchResult of a run.
+
+    As the peers report them: diverged_at is the first sample beyond the divergence bound,
+    else the number of samples of ``periods``.
+    """
+    m = result.metrics
+    steps = np.round(np.nan_to_num(m['diverged_tau']) / plant.step_size)
+    values = dict(m, x_dot_final=result.final_state[:, 1],
+                  diverged_at=np.where(m['diverged'], steps, plant.steps_for_periods(periods)))
+    return {k: np.asarray(values[k], dtype=float) for k in OUTPUTS}
+
+
+def disagreements(engine: Dict[str, np.ndarray], peer: Dict[str, np.ndarray],
+                  steps: int) -> dict:
+    """Return, per output, how many scenarios differ (bit for bit: :data:`EXACT`; sums: 1e-12).
+
+    diverged_at over every scenario; the other outputs over those that did not diverge (for
+    one that did, the engine reports the part before, the peers step on in NaN). Outputs a
+    peer does not compute (all NaN) are left out.
+    """
+    kept = engine['diverged_at'] == steps
+    counts = {}
+    for k in OUTPUTS:
+        if np.isnan(peer[k]).all():
+            continue
+        rows = slice(None) if k == 'diverged_at' else kept
+        a, b = engine[k][rows], peer[k][rows]
+        if k in EXACT:
+            same = (a == b) | (np.isnan(a) & np.isnan(b))
+        else:
+            same = np.isclose(a, b, rtol=1e-12, atol=0.0)
+        counts[k] = int((~same).sum())
+    return counts

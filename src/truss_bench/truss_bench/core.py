@@ -1,16 +1,17 @@
-"""Section 4, the core alone: paper runs per second.
+"""Section 4, the core alone: paper runs per second, and the engine beside compiled peers.
 
 Paper runs per second (config/paper.yaml, mode fuzzy, ``periods`` forcing periods) of the
-scalar core (closed_loop.simulate), of the batch engine (the numba kernel, JIT warm-up
-measured apart: cold and from the cache) at M = ``sizes`` scenarios per call, of the compiled
-C reference peer (:mod:`truss_bench.compiled_peer`: the same loop in C, cc -O3
--march=native, over max(``sizes``) scenarios, one core) with the engine's ns per
-scenario-step over it, and of scipy.integrate.solve_ivp closed loops (the force held over
+scalar core (closed_loop.simulate); of the batch engine (the numba kernel, JIT warm-up
+measured apart: cold and from the cache) at M = ``sizes`` scenarios per call, each beside
+the fair C peer on the same scenarios (:mod:`truss_bench.compiled_peer`: the kernel's work
+in C, one core; every scenario checked bit for bit); the peer's earlier build and the
+structure-of-arrays floor; and scipy.integrate.solve_ivp closed loops (the force held over
 each control interval, so integrated interval by interval) at the tolerance that matches the
 RK4's trajectory error.
 """
 
 from dataclasses import dataclass
+import math
 import os
 import subprocess
 import sys
@@ -35,7 +36,7 @@ class Options:
     """What section 4 measures: run length, batch sizes, repetitions, solve_ivp methods."""
 
     periods: float = 40.0
-    sizes: Tuple[int, ...] = (1, 100, 1000, 10000)
+    sizes: Tuple[int, ...] = (1, 10, 100, 1000, 10000, 100000)
     repeat: int = 3             # best of
     methods: Tuple[str, ...] = ('RK45', 'DOP853')
 
@@ -135,42 +136,88 @@ def jit_warmup() -> dict:
     return {'cold_seconds': times[0], 'cached_seconds': times[1]}
 
 
+def _engine_and_peer(plant, cfg, periods: float, m: int, repeat: int, peer) -> dict:
+    """Time the batch engine and the fair C peer on the same M drawn scenarios.
+
+    Both: the best of ``repeat`` whole calls (tables included); the disagreements of every
+    scenario between the two (:func:`compiled_peer.disagreements`).
+    """
+    from truss_bench import compiled_peer
+    steps = plant.steps_for_periods(periods)
+    drawn = compiled_peer.draw(plant, m)
+    plants = batch.PlantBatch.from_config(plant, **drawn)
+    ctls = batch.ControllerBatch.from_config(cfg, size=m)
+    best, result = math.inf, None
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        result = batch.simulate_batch(plants, ctls, periods)
+        best = min(best, time.perf_counter() - t0)
+    row = {'M': m, 'seconds': best, 'runs_per_second': m / best,
+           'ns_per_scenario_step': best / (m * steps) * 1e9}
+    if peer is not None:
+        runs = [peer.run(plant, cfg, periods, drawn) for _ in range(max(1, repeat))]
+        ns = min(r['ns_per_scenario_step'] for r in runs)
+        row.update(peer_ns_per_scenario_step=ns,
+                   engine_over_peer=row['ns_per_scenario_step'] / ns,
+                   disagreements=compiled_peer.disagreements(
+                       compiled_peer.engine_outputs(result, plant, periods),
+                       runs[0]['outputs'], steps))
+    return row
+
+
+def _extra_builds(plant, cfg, periods: float, m: int, repeat: int) -> list:
+    """Return the unfair build of the peer and the floor at M scenarios, with their checks."""
+    from truss_bench import compiled_peer
+    drawn = compiled_peer.draw(plant, m)
+    engine = compiled_peer.engine_outputs(
+        batch.simulate_batch(batch.PlantBatch.from_config(plant, **drawn),
+                             batch.ControllerBatch.from_config(cfg, size=m), periods),
+        plant, periods)
+    rows = []
+    for name, flags, floor in (('peer, the earlier build', compiled_peer.UNFAIR_FLAGS, False),
+                               ('structure-of-arrays floor', compiled_peer.FAIR_FLAGS, True)):
+        with compiled_peer.built(flags, floor) as peer:
+            runs = [peer.run(plant, cfg, periods, drawn) for _ in range(max(1, repeat))]
+            rows.append({'name': name, 'flags': peer.flags, 'M': m,
+                         'ns_per_scenario_step': min(r['ns_per_scenario_step'] for r in runs),
+                         'disagreements': compiled_peer.disagreements(
+                             engine, runs[0]['outputs'], plant.steps_for_periods(periods))})
+    return rows
+
+
 def run(opts: Options) -> dict:
-    """Measure the scalar core, the batch engine (M = sizes), the C peer and solve_ivp."""
-    from truss_bench.compiled_peer import run_reference
+    """Measure the scalar core, the engine beside the fair C peer, the extra builds, solve_ivp.
+
+    The engine and the fair peer at M = ``sizes`` on the same drawn scenarios; the earlier
+    (unfair) peer build and the floor at the largest M up to 10,000.
+    """
+    from truss_bench import compiled_peer
     plant, cfg = paper_case('fuzzy')
     steps = plant.steps_for_periods(opts.periods)
     result = {'case': f'config/paper.yaml, mode fuzzy, {opts.periods:g} forcing periods '
-                      f'({steps} RK4 steps, {steps // 5} control samples)',
-              'periods': opts.periods, 'steps_per_run': steps, 'repeat': opts.repeat}
+                      f'({steps} RK4 steps, {steps // 5} control samples), gamma, alpha2, '
+                      'alpha3 drawn per scenario (+-20 %, as the Monte Carlo study)',
+              'periods': opts.periods, 'steps_per_run': steps, 'repeat': opts.repeat,
+              'timing': 'best of repeat whole calls, tables included: the engine\'s '
+                        'simulate_batch from Python; the peers\' sin table, arrays and loops '
+                        '(no process start, no file I/O); one core each'}
     seconds = best_of(opts.repeat, lambda: simulate(plant, Controller(cfg),
                                                     opts.periods))
     result['scalar'] = {'seconds_per_run': seconds, 'runs_per_second': 1.0 / seconds}
-    result['batch'] = []
     batch.simulate_batch(batch.PlantBatch.from_config(plant, size=1),     # JIT warm-up,
                          batch.ControllerBatch.from_config(cfg, size=1), 0.01)  # see 'jit'
-    for m in opts.sizes:
-        plants = batch.PlantBatch.from_config(plant, size=m)
-        ctls = batch.ControllerBatch.from_config(cfg, size=m)
-        seconds = best_of(opts.repeat if m < 10000 else 1,
-                          lambda: batch.simulate_batch(plants, ctls, opts.periods))
-        result['batch'].append({'M': m, 'seconds': seconds, 'runs_per_second': m / seconds,
-                                'ns_per_scenario_step': seconds / (m * steps) * 1e9})
-    result['jit'] = jit_warmup()
-    m = max(opts.sizes)
     try:
-        ref = run_reference(plant, cfg, opts.periods, m)
-        engine = next(b for b in result['batch'] if b['M'] == m)
-        plants = batch.PlantBatch.from_config(plant, size=1)
-        ctls = batch.ControllerBatch.from_config(cfg, size=1)
-        x_final = float(batch.simulate_batch(plants, ctls, opts.periods).metrics['x_final'][0])
-        ref.update(engine_ns_per_scenario_step=engine['ns_per_scenario_step'],
-                   engine_over_reference=engine['ns_per_scenario_step']
-                   / ref['ns_per_scenario_step'],
-                   x_final_difference=abs(x_final - ref['x_final_0']))
+        with compiled_peer.built(compiled_peer.FAIR_FLAGS) as peer:
+            result['peer'] = {'compiler': peer.compiler, 'flags': peer.flags}
+            result['batch'] = [_engine_and_peer(plant, cfg, opts.periods, m, opts.repeat,
+                                                peer) for m in opts.sizes]
+        m = max(s for s in opts.sizes if s <= 10000)
+        result['extra_builds'] = _extra_builds(plant, cfg, opts.periods, m, opts.repeat)
     except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
-        ref = {'error': f'not run: {exc}'}
-    result['compiled_reference'] = ref
+        result['peer'] = {'error': f'not run: {exc}'}
+        result['batch'] = [_engine_and_peer(plant, cfg, opts.periods, m, opts.repeat, None)
+                           for m in opts.sizes]
+    result['jit'] = jit_warmup()
     if opts.methods:
         result['solve_ivp'] = ivp_section(opts, plant, cfg)
     return result
@@ -188,18 +235,25 @@ def table(r: dict) -> str:
                      f'{seconds / (m * steps) * 1e9:.3g} |')
 
     row('scalar core (closed_loop.simulate)', 1, r['scalar']['seconds_per_run'])
+    peer = r.get('peer', {})
+    lines += ['', f"batch engine (numba kernel, 1 process) beside the fair C peer "
+                  f"({' '.join(peer.get('flags', []))}, 1 core); {r.get('timing', '')}",
+              '| M | engine s per call | engine ns per scenario-step | peer ns | engine / peer '
+              '| scenarios differing (x_final, max abs e, snaps, divergence: bit for bit) |',
+              '|---|---|---|---|---|---|']
     for b in r['batch']:
-        row('batch engine (numba kernel), 1 process', b['M'], b['seconds'])
-    ref = r.get('compiled_reference')
-    if ref and 'ns_per_scenario_step' in ref:
-        m = ref['scenarios']
-        row(f"C reference peer ({' '.join(ref['flags'])}), 1 core", m,
-            ref['ns_per_scenario_step'] * 1e-9 * m * steps)
-        lines.append(f"engine / C reference at M = {m}: {ref['engine_over_reference']:.2f} x "
-                     f"(same run, target <= 2; |x_final engine - C| of scenario 0: "
-                     f"{ref['x_final_difference']:.1g}, -O3 may fuse multiply-adds)")
-    elif ref:
-        lines.append(f"C reference peer: {ref['error']}")
+        differ = b.get('disagreements')
+        lines.append(f"| {b['M']} | {b['seconds']:.3g} | {b['ns_per_scenario_step']:.3g} | "
+                     + (f"{b['peer_ns_per_scenario_step']:.3g} | {b['engine_over_peer']:.2f} "
+                        f"| {sum(differ.values())} |" if differ is not None else '- | - | - |'))
+    for x in r.get('extra_builds', []):
+        lines.append(f"{x['name']} ({' '.join(x['flags'])}) at M = {x['M']}: "
+                     f"{x['ns_per_scenario_step']:.3g} ns per scenario-step, "
+                     f"{sum(x['disagreements'].values())} scenario values differing from the "
+                     "engine" + (' (fused multiply-adds round differently)'
+                                 if '-ffp-contract=off' not in x['flags'] else ''))
+    if 'error' in peer:
+        lines.append(f"C peer: {peer['error']}")
     jit = r.get('jit')
     if jit:
         lines.append(f"JIT warm-up (first call in a new process, counted in no row above): "

@@ -30,7 +30,7 @@ class BenchOptions:
     messages: int = 20000                   # middleware: messages per throughput run
     duration: float = 10.0                  # realtime: seconds measured
     soak_states: int = 1_000_000            # soak: plant steps of the run
-    sizes: Tuple[int, ...] = (1, 100, 1000, 10000)    # core: scenarios per batch call
+    sizes: Tuple[int, ...] = (1, 10, 100, 1000, 10000, 100000)   # core: scenarios per call
     repeat: int = 3                         # core: best of
     sweep_scenarios: int = 10000            # sweep: paper-case runs per engine
     law_scenarios: int = 1000               # laws: scenarios per kernel call

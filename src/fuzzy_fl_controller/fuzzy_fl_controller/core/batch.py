@@ -157,6 +157,7 @@ def simulate_batch(plant: PlantBatch, controller: ControllerBatch, periods: floa
     final = np.empty((m, 2))
     diverged_at = np.full(m, n, dtype=np.int64)
     compiled = np.flatnonzero(codes >= 0)
+    compiled = compiled[np.argsort(codes[compiled], kind='stable')]   # runs of one law
     if len(compiled):
         kernel = compiled_kernel()
         sines = excitation_table(plant.omega, h, n)

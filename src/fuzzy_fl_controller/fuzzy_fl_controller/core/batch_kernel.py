@@ -110,6 +110,14 @@ def compiled_kernel():
         d_hat_held = np.zeros(m)
         integral = np.zeros(m)             # mode pid's I
         f_hats = np.empty(m)               # f_hat(x, x') at the control instant (pid: unused)
+        u_raw = np.empty(m)                # the laws' forces before saturation
+        starts = [0]                       # runs of scenarios of one law (simulate_batch
+        for i in range(1, m):              # orders them by law)
+            if mode[i] != mode[i - 1]:
+                starts.append(i)
+        starts.append(m)
+        group_start = np.array(starts)
+        group_code = mode[group_start[:-1]]
         last_neg = np.empty(m, dtype=np.bool_)
         seen = np.empty(m, dtype=np.bool_)
         for i in range(m):
@@ -141,34 +149,43 @@ def compiled_kernel():
                 held = min(k + n_dec, n - 1) - max(k + 1, half) + 1
                 for i in range(m):             # the model-based part of every law, vectorized
                     f_hats[i] = f_hat_(x[i], v[i], xi_h[i], th_h[i], a2_h[i], a3_h[i], b_h[i])
-                for i in range(m):             # the law's step (batch_laws), saturated
-                    code = mode[i]
-                    error = x[i] - x_d[i]
-                    error_dot = v[i] - x_d_dot[i]
-                    if code == pid:
-                        ui, integral_next = pid_(error, error_dot, integral[i], kp[i], kd[i],
-                                                 ki[i], period[i], i_limit[i])
-                        integral[i] = integral_next
-                        d_hat = 0.0
-                    else:
-                        f_hat = f_hats[i]
-                        if code == smc:
-                            ui, d_hat = sliding_(False, error, error_dot, lam[i], f_hat,
-                                                 smc_gain[i], smc_layer[i], d[i], centers,
-                                                 rate[i], bound[i])
-                        elif code == fuzzy_smc:
-                            ui, d_hat = sliding_(True, error, error_dot, lam[i], f_hat,
-                                                 fs_gain[i], fs_layer[i], d[i], centers,
-                                                 rate[i], bound[i])
-                        else:
-                            ui, d_hat = paper_(code != off, code == adaptive, error, error_dot,
-                                               lam[i], f_hat, d[i], centers, rate[i], bound[i])
-                    if math.isfinite(ui):
-                        ui = saturate_(ui, limit[i])
-                    else:                      # the safe command (safety.checked_output)
-                        ui = 0.0
+                for g in range(len(group_code)):   # the law's step (batch_laws), per run
+                    code, lo, hi = group_code[g], group_start[g], group_start[g + 1]
+                    if code == pid:                    # of scenarios of one law: loops that
+                        for i in range(lo, hi):        # LLVM compiles for that law alone
+                            u_raw[i], integral[i] = pid_(x[i] - x_d[i], v[i] - x_d_dot[i],
+                                                         integral[i], kp[i], kd[i], ki[i],
+                                                         period[i], i_limit[i])
+                            d_hat_held[i] = 0.0
+                    elif code == smc:
+                        for i in range(lo, hi):
+                            u_raw[i], d_hat_held[i] = sliding_(
+                                False, x[i] - x_d[i], v[i] - x_d_dot[i], lam[i], f_hats[i],
+                                smc_gain[i], smc_layer[i], d[i], centers, rate[i], bound[i])
+                    elif code == fuzzy_smc:
+                        for i in range(lo, hi):
+                            u_raw[i], d_hat_held[i] = sliding_(
+                                True, x[i] - x_d[i], v[i] - x_d_dot[i], lam[i], f_hats[i],
+                                fs_gain[i], fs_layer[i], d[i], centers, rate[i], bound[i])
+                    elif code == adaptive:
+                        for i in range(lo, hi):
+                            u_raw[i], d_hat_held[i] = paper_(
+                                True, True, x[i] - x_d[i], v[i] - x_d_dot[i], lam[i],
+                                f_hats[i], d[i], centers, rate[i], bound[i])
+                    elif code == off:
+                        for i in range(lo, hi):
+                            u_raw[i], d_hat_held[i] = paper_(
+                                False, False, x[i] - x_d[i], v[i] - x_d_dot[i], lam[i],
+                                f_hats[i], d[i], centers, rate[i], bound[i])
+                    else:                              # fl and fuzzy
+                        for i in range(lo, hi):
+                            u_raw[i], d_hat_held[i] = paper_(
+                                True, False, x[i] - x_d[i], v[i] - x_d_dot[i], lam[i],
+                                f_hats[i], d[i], centers, rate[i], bound[i])
+                for i in range(m):             # saturated; not finite: the safe command
+                    ui = u_raw[i]              # (safety.checked_output)
+                    ui = saturate_(ui, limit[i]) if math.isfinite(ui) else 0.0
                     u[i] = ui
-                    d_hat_held[i] = d_hat
                     if held > 0:
                         sum_u2[i] += held * (ui * ui)
                         max_u[i] = max(max_u[i], abs(ui))

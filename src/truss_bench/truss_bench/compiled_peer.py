@@ -42,6 +42,8 @@ C_SOURCE = r'''
 #include <stdlib.h>
 #include <time.h>
 
+#define RMAX 16     /* rules at most: the rule loop has a fixed trip count, unrolled */
+
 /* g(x) of truss_plant.core.model.restoring_force, in its order of operations */
 static inline double g(double x, double th1, double a2, double a3, double bb) {
     double r = sqrt(x * x + bb), eps = r - 1.0, e2 = eps * eps;
@@ -66,7 +68,8 @@ __attribute__((hot)) int main(int argc, char **argv) {
     double h = sh[0], om = sh[1], th = sh[2], xi = sh[3], b = sh[4], lam = sh[5];
     double th_h = sh[6], a2_h = sh[7], a3_h = sh[8], b_h = sh[9], xi_h = sh[10];
     double x_d = sh[11], u_max = sh[12];
-    double *C = malloc(R * sizeof *C), *D = malloc(R * sizeof *D);
+    if (R < 2 || R > RMAX) { fprintf(stderr, "peer: 2 to %d rules\n", RMAX); return 2; }
+    double C[RMAX], D[RMAX];
     double *gm = malloc(M * sizeof *gm), *a2 = malloc(M * sizeof *a2);
     double *a3 = malloc(M * sizeof *a3), *x = malloc(M * sizeof *x), *v = malloc(M * sizeof *v);
     if (fread(C, sizeof *C, R, in) != (size_t)R || fread(D, sizeof *D, R, in) != (size_t)R
@@ -83,8 +86,8 @@ __attribute__((hot)) int main(int argc, char **argv) {
     double *emin = malloc(M * sizeof *emin), *se = malloc(M * sizeof *se);
     double *se2 = malloc(M * sizeof *se2), *su2 = malloc(M * sizeof *su2);
     double *umax = malloc(M * sizeof *umax), *snaps = malloc(M * sizeof *snaps);
-    long *div = malloc(M * sizeof *div);
-    unsigned char *neg0 = malloc(M), *seen = malloc(M);
+    double *div = malloc(M * sizeof *div), *neg0 = malloc(M * sizeof *neg0);
+    double *seen = malloc(M * sizeof *seen);
 #endif
     double hh = 0.5 * h, h6 = h / 6.0;
     for (long k = 0; k < N; k++) {          /* excitation_values */
@@ -97,7 +100,7 @@ __attribute__((hot)) int main(int argc, char **argv) {
         emax[i] = 0.0;
 #else
         emax[i] = -INFINITY; emin[i] = INFINITY; se[i] = se2[i] = su2[i] = umax[i] = 0.0;
-        snaps[i] = 0.0; div[i] = N; neg0[i] = x[i] < 0.0; seen[i] = x[i] != 0.0;
+        snaps[i] = 0.0; div[i] = (double)N; neg0[i] = x[i] < 0.0; seen[i] = x[i] != 0.0;
 #endif
     }
     double k0 = lam * lam, k1 = 2.0 * lam, th1 = th - 1.0, bb = b * b;
@@ -106,21 +109,28 @@ __attribute__((hot)) int main(int argc, char **argv) {
     for (long k = 0; k < N; k++) {
 #ifdef FLOOR
         if (k >= half)
-            for (long i = 0; i < M; i++) emax[i] = fmax(emax[i], fabs(x[i] - x_d));
+            for (long i = 0; i < M; i++) {
+                double a = fabs(x[i] - x_d);
+                emax[i] = a > emax[i] ? a : emax[i];
+            }
 #else
+        double kd = (double)k;
         for (long i = 0; i < M; i++) {      /* divergence test and snap-through count */
             double X = x[i];
-            long cand = k + N * (long)(fabs(X) <= 100.0 && fabs(v[i]) <= 1.0e4);
+            double within = (fabs(X) <= 100.0) & (fabs(v[i]) <= 1.0e4);
+            double cand = kd + N * within;
             div[i] = div[i] < cand ? div[i] : cand;
-            int nz = X != 0.0, ng = X < 0.0;
-            snaps[i] += (nz && seen[i] && ng != neg0[i]) ? 1.0 : 0.0;
-            neg0[i] = nz ? ng : neg0[i];
-            seen[i] = seen[i] | nz;
+            double nz = X != 0.0, ng = X < 0.0;
+            snaps[i] += nz * seen[i] * (ng != neg0[i]);
+            neg0[i] = nz != 0.0 ? ng : neg0[i];
+            seen[i] = nz != 0.0 ? 1.0 : seen[i];
         }
         if (k >= half)
             for (long i = 0; i < M; i++) {
                 double e = x[i] - x_d;
-                se[i] += e; emax[i] = fmax(emax[i], e); emin[i] = fmin(emin[i], e);
+                se[i] += e;
+                emax[i] = e > emax[i] ? e : emax[i];
+                emin[i] = e < emin[i] ? e : emin[i];
                 se2[i] += e * e;
             }
 #endif
@@ -132,16 +142,20 @@ __attribute__((hot)) int main(int argc, char **argv) {
             for (long i = 0; i < M; i++) {  /* fuzzy FL: eq. lawfuzzy, saturated */
                 double e = x[i] - x_d, ed = v[i] - 0.0, s = k1 * ed + k0 * e;
                 long r = 0;
-                for (long j = 1; j < R - 1; j++) r += !(s < C[j]);
+#pragma GCC unroll 16
+                for (long j = 1; j < RMAX - 1; j++) r += (j < R - 1) & !(s < C[j]);
                 double w = (s - C[r]) / (C[r + 1] - C[r]);
                 w = w < 0.0 ? 0.0 : (w > 1.0 ? 1.0 : w);
                 double d_hat = (1.0 - w) * D[r] + w * D[r + 1];
                 double f_hat = -xi_h * v[i] - g(x[i], th1_h, a2_h, a3_h, bb_h);
                 double ui = -f_hat - k0 * e - k1 * ed - d_hat;
-                ui = isfinite(ui) ? fmin(fmax(ui, -u_max), u_max) : 0.0;
+                double sat = ui < -u_max ? -u_max : (ui > u_max ? u_max : ui);
+                ui = ui - ui == 0.0 ? sat : 0.0;          /* not finite: the safe command */
                 u[i] = ui;
 #ifndef FLOOR
-                if (held > 0) { su2[i] += held * (ui * ui); umax[i] = fmax(umax[i], fabs(ui)); }
+                double a = fabs(ui);
+                su2[i] += held > 0 ? held * (ui * ui) : 0.0;
+                umax[i] = held > 0 && a > umax[i] ? a : umax[i];
 #endif
             }
         }
@@ -170,7 +184,7 @@ __attribute__((hot)) int main(int argc, char **argv) {
         o[2] = emax[i]; o[3] = o[4] = o[5] = o[6] = o[7] = NAN;
 #else
         o[2] = fmax(emax[i], -emin[i]); o[3] = snaps[i]; o[4] = sqrt(se2[i] / count);
-        o[5] = sqrt(su2[i] / count); o[6] = umax[i]; o[7] = (double)div[i];
+        o[5] = sqrt(su2[i] / count); o[6] = umax[i]; o[7] = div[i];
 #endif
     }
     double t1 = now_ns();

@@ -97,7 +97,9 @@ def test_killed_controller_plant_goes_on_safely_and_a_new_controller_takes_over(
     while _plant_tau(plant) < 25.0:               # 4 periods: the error has settled
         assert time.monotonic() < deadline and plant.poll() is None, plant.log_tail()
         ros_node.executor_for_test.spin_once(timeout_sec=0.05)
-    assert ros_node.count_subscribers(STATE.name) == 2         # controller, recorder
+    # controller and recorder, once this probe's own discovery has seen both
+    assert spin_until(ros_node, lambda: ros_node.count_subscribers(STATE.name) == 2, 10.0), \
+        f'{ros_node.count_subscribers(STATE.name)} subscribers of the states, not 2'
     _kill9(controller)
     killed = time.monotonic()
     # 12 control instants with safe_force, as the plant reports them on /diagnostics

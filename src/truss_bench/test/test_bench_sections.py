@@ -41,7 +41,13 @@ def test_bench_writes_sections_and_machine_state(tmp_path, capsys):
     assert [b['M'] for b in core['batch']] == [1]
     assert {'load_average', 'cpu_count', 'python', 'numpy'} <= set(doc['machine'])
     printed = capsys.readouterr().out
-    assert 'runs/s' in printed and 'C reference peer' in printed
+    assert 'runs/s' in printed and 'beside the fair C peer' in printed
+    assert core['peer']['flags'] == ['-O3', '-march=native', '-fno-math-errno',
+                                     '-ffp-contract=off']
+    assert core['batch'][0]['disagreements'] and not any(core['batch'][0]['disagreements']
+                                                         .values())
+    assert [x['name'] for x in core['extra_builds']] == ['peer, the earlier build',
+                                                          'structure-of-arrays floor']
     assert core['jit']['cold_seconds'] > 0
     sweep_section = doc['sections']['sweep']
     assert sweep_section['ratio_dask_to_best_in_process'] > 0

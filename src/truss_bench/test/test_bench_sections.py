@@ -78,7 +78,8 @@ def test_quick_options_shrink_every_section_and_keep_the_rest():
     quick = parse_options(['--quick', '--sections', 'core', '--sizes', '1', '1000'])
     assert quick == BenchOptions(sections=('core',), sizes=(1,), periods=2.0, repeat=1,
                                  round_trips=300, messages=3000, duration=3.0,
-                                 soak_states=20000, sweep_scenarios=200, law_scenarios=100)
+                                 soak_states=20000, sweep_scenarios=200, law_scenarios=100,
+                                 ceiling_rates=(1000.0,), ceiling_duration=1.0, hogs=0)
     assert parse_options(['--methods']).methods == ()
 
 
@@ -117,3 +118,37 @@ def test_the_laws_section_times_every_registered_law_through_kernel_and_fallback
     text = laws.table(result)
     assert '| hold_bench | no kernel branch | 1, ' in text
     assert text.count(' x |') == len(registry.BUILTIN)
+
+
+def test_period_figures_count_late_periods_losses_and_the_rule():
+    import numpy as np
+
+    from truss_bench import ceiling
+    period_ns = 1_000_000                                  # 1 kHz
+    stamps = np.arange(0, 1000) * period_ns
+    stamps[500:] += 2 * period_ns                          # one interval of 3 periods: late
+    steps = np.delete(np.arange(1002), [500, 501])         # the two steps of the gap lost
+    f = ceiling.period_figures(stamps, steps, 1e-3)
+    assert f['count'] == 1000 and f['lost'] == 2
+    assert f['late_share'] == 1 / 999 and f['max_us'] == 2000.0 and f['p50_us'] == 0.0
+    assert not ceiling.held(f, 1e-3)                       # 0.1 % late at most
+    even = ceiling.period_figures(np.arange(0, 5000) * period_ns, np.arange(5000), 1e-3)
+    assert even['late_share'] == 0.0 and ceiling.held(even, 1e-3)
+    assert abs(even['rate_hz'] - 1000.0) < 1e-9
+    assert ceiling.period_figures(stamps[:1], steps[:1], 1e-3)['rate_hz'] is None
+
+
+def test_the_ceiling_section_measures_from_the_recording(tmp_path, capsys):
+    from truss_bench.tools import bench
+    out = tmp_path / 'results.json'
+    assert bench.main(['--sections', 'ceiling', '--ceiling-rates', '1000',
+                       '--ceiling-duration', '1.5', '--hogs', '0', '--out', str(out)]) == 0
+    section = json.loads(out.read_text())['sections']['ceiling']
+    assert list(section['conditions']) == ['quiet']                 # no hogs asked for
+    run = section['conditions']['quiet']['runs'][0]
+    assert run['exit_code'] == 0 and run['rate_hz'] == 1000.0
+    states = run['state']['publish']
+    assert 800 <= states['count'] <= 1100 and states['lost'] >= 0   # 1 s after the warm-up
+    assert 900 < states['rate_hz'] < 1100 and run['command']['publish']['count'] > 150
+    assert set(run['cpu_seconds']) == {'truss_plant', 'fuzzy_fl_controller', 'mcap_recorder'}
+    assert 'ceiling quiet: ' in capsys.readouterr().out

@@ -14,7 +14,7 @@ import os
 from types import ModuleType
 from typing import Callable, Dict, Tuple
 
-from truss_bench import core, laws, lockstep, middleware, realtime, soak, sweep
+from truss_bench import ceiling, core, laws, lockstep, middleware, realtime, soak, sweep
 from truss_bench.common import ROOT
 from truss_bench.machine import describe, machine_state, write_results
 
@@ -24,7 +24,7 @@ class BenchOptions:
     """The options of a bench run (``scripts/bench --help``); each section takes its part."""
 
     sections: Tuple[str, ...] = ('middleware', 'lockstep', 'realtime', 'core', 'sweep', 'soak',
-                                 'laws')
+                                 'laws', 'ceiling')
     periods: float = 40.0                   # forcing periods per run (the paper case)
     round_trips: int = 2000                 # middleware: round trips per executor pair
     messages: int = 20000                   # middleware: messages per throughput run
@@ -35,6 +35,9 @@ class BenchOptions:
     sweep_scenarios: int = 10000            # sweep: paper-case runs per engine
     law_scenarios: int = 1000               # laws: scenarios per kernel call
     methods: Tuple[str, ...] = ('RK45', 'DOP853')     # core: solve_ivp methods
+    ceiling_rates: Tuple[float, ...] = ceiling.Options.rates   # ceiling: state rates, Hz
+    ceiling_duration: float = ceiling.Options.duration         # ceiling: seconds per run
+    hogs: int = ceiling.Options.hogs        # ceiling: CPU hogs beside the loaded runs
     out: str = os.path.join(ROOT, 'bench', 'results.json')
 
     def quick(self) -> 'BenchOptions':
@@ -45,7 +48,9 @@ class BenchOptions:
                        messages=min(self.messages, 3000), duration=min(self.duration, 3.0),
                        soak_states=min(self.soak_states, 20000),
                        sweep_scenarios=min(self.sweep_scenarios, 200),
-                       law_scenarios=min(self.law_scenarios, 100))
+                       law_scenarios=min(self.law_scenarios, 100),
+                       ceiling_rates=self.ceiling_rates[1:2] or self.ceiling_rates,
+                       ceiling_duration=min(self.ceiling_duration, 1.0), hogs=0)
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,8 @@ SECTIONS = (   # in the order they run: lockstep takes section 1's floor from th
     Section(sweep, lambda o, done: sweep.Options(o.sweep_scenarios, o.periods)),
     Section(soak, lambda o, done: soak.Options(o.soak_states)),
     Section(laws, lambda o, done: laws.Options(o.periods, o.law_scenarios, repeat=o.repeat)),
+    Section(ceiling, lambda o, done: ceiling.Options(o.ceiling_rates, o.ceiling_duration,
+                                                     o.hogs)),
 )
 KEYS = tuple(s.key for s in SECTIONS)
 

@@ -145,12 +145,13 @@ def read_run(path: str, namespace: Optional[str] = None) -> RunLog:
             rows[channel.topic].append((msg.step, msg.tau, msg.x, msg.x_dot, msg.force,
                                         message.log_time, message.publish_time))
         elif channel.topic == command_topic:
-            rows[channel.topic].append((msg.step, msg.force, message.log_time))
+            rows[channel.topic].append((msg.step, msg.force, message.log_time,
+                                        message.publish_time))
         else:
             rows[channel.topic].append((msg.step, msg.error, msg.s, msg.disturbance_estimate,
                                         msg.force, float(msg.saturated), msg.mode))
     states = _columns(rows[state_topic], STATE_FIELDS + ('log_time', 'publish_time'))
-    commands = _columns(rows[command_topic], ('step', 'force', 'log_time'))
+    commands = _columns(rows[command_topic], ('step', 'force', 'log_time', 'publish_time'))
     status = _columns(rows[status_topic],
                       ('step', 'error', 's', 'disturbance_estimate', 'force', 'saturated',
                        'mode'))

@@ -48,7 +48,8 @@ def parse_options(argv: Optional[List[str]] = None) -> BenchOptions:
     parser.add_argument('--soak-states', type=int, default=defaults.soak_states,
                         help='soak: plant steps (= state messages) of the run (default: 10^6)')
     parser.add_argument('--sizes', type=int, nargs='+', default=list(defaults.sizes),
-                        help='scenarios per batch call (default: 1 100 1000 10000)')
+                        help='core: scenarios per batch call (default: 1 10 100 1000 10000 '
+                        '100000)')
     parser.add_argument('--repeat', type=int, default=defaults.repeat,
                         help='best of R (default: 3)')
     parser.add_argument('--sweep-scenarios', type=int, default=defaults.sweep_scenarios,
@@ -57,17 +58,27 @@ def parse_options(argv: Optional[List[str]] = None) -> BenchOptions:
                         help='laws: scenarios per kernel call (default: 1000)')
     parser.add_argument('--methods', nargs='*', default=list(defaults.methods),
                         help='solve_ivp methods (default: RK45 DOP853; none to skip)')
+    parser.add_argument('--ceiling-rates', type=float, nargs='+',
+                        default=list(defaults.ceiling_rates),
+                        help='ceiling: state rates in Hz (default: 159.155 1000 2000 4000 8000)')
+    parser.add_argument('--ceiling-duration', type=float, default=defaults.ceiling_duration,
+                        help='ceiling: seconds per run (default: 5)')
+    parser.add_argument('--hogs', type=int, default=defaults.hogs,
+                        help='ceiling: CPU hogs beside the loaded runs (default: 2; 0: quiet '
+                        'only)')
     parser.add_argument('--quick', action='store_true',
                         help='smoke run: 2 periods, M up to 100, once, 300 round trips, '
                         '3000 messages, 3 s realtime, a soak of 20000 states, 100 scenarios '
-                        'per law')
+                        'per law, the ceiling at 1 kHz for 1 s quiet')
     parser.add_argument('--out', default=defaults.out)
     args = parser.parse_args(argv)
     options = BenchOptions(
         sections=tuple(args.sections), periods=args.periods, round_trips=args.round_trips,
         messages=args.messages, duration=args.duration, soak_states=args.soak_states,
         sizes=tuple(args.sizes), repeat=args.repeat, sweep_scenarios=args.sweep_scenarios,
-        law_scenarios=args.law_scenarios, methods=tuple(args.methods), out=args.out)
+        law_scenarios=args.law_scenarios, methods=tuple(args.methods),
+        ceiling_rates=tuple(args.ceiling_rates), ceiling_duration=args.ceiling_duration,
+        hogs=args.hogs, out=args.out)
     return options.quick() if args.quick else options
 
 

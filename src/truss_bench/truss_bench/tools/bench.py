@@ -2,8 +2,8 @@
 
     bench [--sections KEY ...] [--periods P] [--round-trips N] [--messages M] [--duration S]
           [--soak-states N] [--sizes M ...] [--repeat R] [--sweep-scenarios N]
-          [--law-scenarios N] [--methods RK45 DOP853 ...] [--quick]
-          [--out FILE]
+          [--law-scenarios N] [--methods RK45 DOP853 ...] [--ceiling-rates HZ ...]
+          [--ceiling-duration S] [--hogs N] [--quick] [--out FILE]
 
 The sections (:mod:`truss_bench.sections`; one module each):
 
@@ -15,7 +15,8 @@ The sections (:mod:`truss_bench.sections`; one module each):
 * ``realtime`` (section 3, :mod:`truss_bench.realtime`): plant at 1 kHz, control at 200 Hz:
   rates, period jitter, state-to-command latency, late cycles.
 * ``core`` (section 4, :mod:`truss_bench.core`): paper runs per second of the scalar core,
-  the batch engine, a compiled C peer and solve_ivp.
+  the batch engine at M = 1 ... 100,000 beside the fair compiled C peer (every scenario
+  checked bit for bit), the peer's earlier build, the structure-of-arrays floor, solve_ivp.
 * ``sweep`` (section 6, :mod:`truss_bench.sweep`): ``scripts/sweep montecarlo`` on a Dask
   LocalCluster against one process and a process pool.
 * ``soak`` (section 5, :mod:`truss_bench.soak`): 10^6 states through plant, controller and
@@ -23,6 +24,9 @@ The sections (:mod:`truss_bench.sections`; one module each):
 * ``laws`` (section 7, :mod:`truss_bench.laws`): every registered control law in the batch
   engine, ns per scenario-step through the compiled kernel and through the per-scenario
   fallback of a law without a kernel branch, and how much slower the fallback is.
+* ``ceiling`` (section 8, :mod:`truss_bench.ceiling`): the realtime loop with the recorder at
+  159 Hz to 8 kHz state rate, quiet and beside CPU hogs, figures from the recording; the
+  highest rate held.
 """
 
 import argparse

@@ -146,7 +146,8 @@ def test_the_branch_free_rule_pair_is_the_piecewise_rule_interval_bit_for_bit(ce
     import math
 
     from fuzzy_fl_controller.core import fuzzy
-    for value in (s, *centers, math.nextafter(centers[0], -2.0), math.nan, math.inf):
+    for value in (s, *centers, math.nextafter(centers[0], -2.0), math.nan, math.inf, -0.0,
+                  0.0):
         got, want = fuzzy.rule_pair(value, centers), _bisect_interval(value, centers)
         assert got[0] == want[0], (value, centers)
         assert math.copysign(1.0, got[1]) == math.copysign(1.0, want[1]) or want[1] != want[1]

@@ -7,9 +7,10 @@ seconds (the first :data:`WARMUP` seconds left out), quiet and beside ``hogs`` C
 recording, by the writers' publish stamps and, beside them, by the recorder's receive times,
 but CPU per node, which comes from /proc, sampled while the run goes (with whether any thread
 of the node ran SCHED_FIFO: ``thread_priority`` granted). A rate is held when at most
-:data:`LATE_LIMIT` of the state periods are late (over 1.5 x nominal) and the p99 period
-error (|interval - nominal|) is at most :data:`P99_LIMIT` of the period, both by the publish
-stamps; the ceiling is the highest rate measured that is held.
+:data:`LATE_LIMIT` of the state periods are late (over 1.5 x nominal), the p99 period error
+(|interval - nominal|) is at most :data:`P99_LIMIT` of the period, both by the publish
+stamps, the achieved rate is within :data:`RATE_TOLERANCE` of nominal and no state is lost;
+the ceiling is the highest rate measured that is held.
 """
 
 from dataclasses import dataclass
@@ -30,9 +31,11 @@ TITLE = '8. The realtime ceiling: the highest state rate held'
 SECONDS_PER_TAU_1KHZ = 0.159155     # s per tau at 1 kHz state rate (plant step h = pi/500)
 LATE_LIMIT = 0.001                  # at most 0.1 % of periods over 1.5 x nominal
 P99_LIMIT = 0.25                    # p99 |interval - nominal| at most 25 % of the period
+RATE_TOLERANCE = 0.01               # the achieved rate within 1 % of nominal
 NODES = ('truss_plant', 'fuzzy_fl_controller', 'mcap_recorder')
 STEPS_PER_PERIOD = 2000             # plant steps per forcing period (plant_rate_factor 1000)
 WARMUP = 0.5                        # s of each run's start left out of its figures
+RUN_MARGIN = 120.0                  # s a run may take beyond its duration (start, stop)
 
 
 @dataclass(frozen=True)
@@ -50,7 +53,7 @@ def period_figures(stamps_ns: np.ndarray, steps: np.ndarray, nominal_s: float) -
     Parameters
     ----------
     stamps_ns : ndarray
-        Times of the messages in ns (publish stamps or receive times), in step order.
+        Times of the messages in ns (publish stamps or receive times), ascending.
     steps : ndarray or None
         Their step indices, in the same order (a gap is a message lost or never sent).
     nominal_s : float
@@ -78,9 +81,15 @@ def period_figures(stamps_ns: np.ndarray, steps: np.ndarray, nominal_s: float) -
 
 
 def held(state: dict, nominal_s: float) -> bool:
-    """Return whether a rate is held by the rule of this section (publish stamps)."""
+    """Return whether a rate is held by the rule of this section (publish stamps).
+
+    At most LATE_LIMIT late and the p99 period error at most P99_LIMIT of the period, the
+    achieved rate within RATE_TOLERANCE of nominal and no state lost.
+    """
     return (state['late_share'] is not None and state['late_share'] <= LATE_LIMIT
-            and state['p99_us'] <= P99_LIMIT * nominal_s * 1e6)
+            and state['p99_us'] <= P99_LIMIT * nominal_s * 1e6
+            and abs(state['rate_hz'] * nominal_s - 1.0) <= RATE_TOLERANCE
+            and state['lost'] == 0)
 
 
 class CpuSampler:
@@ -113,7 +122,8 @@ def _run(out: str, rate: float, duration: float) -> dict:
     periods = max(duration * rate / STEPS_PER_PERIOD, 0.05)
     cmd = [sys.executable, '-m', 'truss_bringup.tools.run_experiment', '--out', out,
            '--params', PAPER_YAML, '--mode', 'realtime', '--periods', repr(periods),
-           '--set', f'/**.seconds_per_tau={seconds_per_tau!r}', '--no-progress']
+           '--set', f'/**.seconds_per_tau={seconds_per_tau!r}', '--no-progress',
+           '--timeout', repr(duration + RUN_MARGIN)]
     sampler = CpuSampler()
     started = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -159,8 +169,9 @@ def _hogs(count: int) -> list:
 def run(opts: Options) -> dict:
     """Measure every rate quiet and beside the hogs; the ceiling of each condition."""
     ros_environment()
-    result = {'rule': f'held: at most {LATE_LIMIT:.1%} of state periods over 1.5 x nominal '
-                      f'and p99 |interval - nominal| <= {P99_LIMIT:.0%} of the period, by the '
+    result = {'rule': f'held: at most {LATE_LIMIT:.1%} of state periods over 1.5 x nominal, '
+                      f'p99 |interval - nominal| <= {P99_LIMIT:.0%} of the period, the rate '
+                      f'within {RATE_TOLERANCE:.0%} of nominal and no state lost, by the '
                       'publish stamps of the recording',
               'duration': opts.duration, 'conditions': {}}
     for condition, hogs in (('quiet', 0), (f'beside {opts.hogs} CPU hogs', opts.hogs)):

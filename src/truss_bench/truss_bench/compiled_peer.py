@@ -33,8 +33,7 @@ FAIR_FLAGS = ('-O3', '-march=native', '-fno-math-errno', '-ffp-contract=off')
 UNFAIR_FLAGS = ('-O3', '-march=native')
 SPREADS = {'alpha2': 0.2, 'alpha3': 0.2, 'gamma': 0.2, 'xi': 0.0}   # the drawn parameters
 OUTPUTS = ('x_final', 'x_dot_final', 'max_abs_error', 'snap_through_count', 'rms_error',
-           'rms_force', 'max_abs_force', 'diverged_at')
-EXACT = ('x_final', 'x_dot_final', 'max_abs_error', 'snap_through_count', 'diverged_at')
+           'rms_force', 'max_abs_force', 'diverged_at', 'mean_error')
 
 C_SOURCE = r'''
 #include <math.h>
@@ -43,6 +42,7 @@ C_SOURCE = r'''
 #include <time.h>
 
 #define RMAX 16     /* rules at most: the rule loop has a fixed trip count, unrolled */
+#define BLOCK 1024  /* scenarios run together, as the engine's chunk of simulate_batch */
 
 /* g(x) of truss_plant.core.model.restoring_force, in its order of operations */
 static inline double g(double x, double th1, double a2, double a3, double bb) {
@@ -69,7 +69,7 @@ __attribute__((hot)) int main(int argc, char **argv) {
     double th_h = sh[6], a2_h = sh[7], a3_h = sh[8], b_h = sh[9], xi_h = sh[10];
     double x_d = sh[11], u_max = sh[12];
     if (R < 2 || R > RMAX) { fprintf(stderr, "peer: 2 to %d rules\n", RMAX); return 2; }
-    double C[RMAX], D[RMAX];
+    double C[RMAX] = {0}, D[RMAX] = {0};
     double *gm = malloc(M * sizeof *gm), *a2 = malloc(M * sizeof *a2);
     double *a3 = malloc(M * sizeof *a3), *x = malloc(M * sizeof *x), *v = malloc(M * sizeof *v);
     if (fread(C, sizeof *C, R, in) != (size_t)R || fread(D, sizeof *D, R, in) != (size_t)R
@@ -106,91 +106,95 @@ __attribute__((hot)) int main(int argc, char **argv) {
     double k0 = lam * lam, k1 = 2.0 * lam, th1 = th - 1.0, bb = b * b;
     double th1_h = th_h - 1.0, bb_h = b_h * b_h;
     long half = N / 2;
-    for (long k = 0; k < N; k++) {
+    for (long b0 = 0; b0 < M; b0 += BLOCK) {   /* the engine's chunks (simulate_batch) */
+    long b1 = b0 + BLOCK < M ? b0 + BLOCK : M;
+        for (long k = 0; k < N; k++) {
 #ifdef FLOOR
-        if (k >= half)
-            for (long i = 0; i < M; i++) {
-                double a = fabs(x[i] - x_d);
-                emax[i] = a > emax[i] ? a : emax[i];
-            }
+            if (k >= half)
+                for (long i = b0; i < b1; i++) {
+                    double a = fabs(x[i] - x_d);
+                    emax[i] = a > emax[i] ? a : emax[i];
+                }
 #else
-        double kd = (double)k;
-        for (long i = 0; i < M; i++) {      /* divergence test and snap-through count */
-            double X = x[i];
-            double within = (fabs(X) <= 100.0) & (fabs(v[i]) <= 1.0e4);
-            double cand = kd + N * within;
-            div[i] = div[i] < cand ? div[i] : cand;
-            double nz = X != 0.0, ng = X < 0.0;
-            snaps[i] += nz * seen[i] * (ng != neg0[i]);
-            neg0[i] = nz != 0.0 ? ng : neg0[i];
-            seen[i] = nz != 0.0 ? 1.0 : seen[i];
-        }
-        if (k >= half)
-            for (long i = 0; i < M; i++) {
-                double e = x[i] - x_d;
-                se[i] += e;
-                emax[i] = e > emax[i] ? e : emax[i];
-                emin[i] = e < emin[i] ? e : emin[i];
-                se2[i] += e * e;
+            double kd = (double)k;
+            for (long i = b0; i < b1; i++) {      /* divergence test and snap-through count */
+                double X = x[i];
+                double within = (fabs(X) <= 100.0) & (fabs(v[i]) <= 1.0e4);
+                double cand = kd + N * within;
+                div[i] = div[i] < cand ? div[i] : cand;
+                double nz = X != 0.0, ng = X < 0.0;
+                snaps[i] += nz * seen[i] * (ng != neg0[i]);
+                neg0[i] = nz != 0.0 ? ng : neg0[i];
+                seen[i] = nz != 0.0 ? 1.0 : seen[i];
             }
+            if (k >= half)
+                for (long i = b0; i < b1; i++) {
+                    double e = x[i] - x_d;
+                    se[i] += e;
+                    emax[i] = e > emax[i] ? e : emax[i];
+                    emin[i] = e < emin[i] ? e : emin[i];
+                    se2[i] += e * e;
+                }
 #endif
-        if (k % n_dec == 0) {
+            if (k % n_dec == 0) {
 #ifndef FLOOR
-            long last = k + n_dec < N - 1 ? k + n_dec : N - 1;
-            double held = (double)(last - (k + 1 > half ? k + 1 : half) + 1);
+                long last = k + n_dec < N - 1 ? k + n_dec : N - 1;
+                double held = (double)(last - (k + 1 > half ? k + 1 : half) + 1);
 #endif
-            for (long i = 0; i < M; i++) {  /* fuzzy FL: eq. lawfuzzy, saturated */
-                double e = x[i] - x_d, ed = v[i] - 0.0, s = k1 * ed + k0 * e;
-                long r = 0;
+                for (long i = b0; i < b1; i++) {  /* fuzzy FL: eq. lawfuzzy, saturated */
+                    double e = x[i] - x_d, ed = v[i] - 0.0, s = k1 * ed + k0 * e;
+                    long r = 0;
 #pragma GCC unroll 16
-                for (long j = 1; j < RMAX - 1; j++) r += (j < R - 1) & !(s < C[j]);
-                double w = (s - C[r]) / (C[r + 1] - C[r]);
-                w = w < 0.0 ? 0.0 : (w > 1.0 ? 1.0 : w);
-                double d_hat = (1.0 - w) * D[r] + w * D[r + 1];
-                double f_hat = -xi_h * v[i] - g(x[i], th1_h, a2_h, a3_h, bb_h);
-                double ui = -f_hat - k0 * e - k1 * ed - d_hat;
-                double sat = ui < -u_max ? -u_max : (ui > u_max ? u_max : ui);
-                ui = ui - ui == 0.0 ? sat : 0.0;          /* not finite: the safe command */
-                u[i] = ui;
+                    for (long j = 1; j < RMAX - 1; j++) r += (j < R - 1) & !(s < C[j]);
+                    double w = (s - C[r]) / (C[r + 1] - C[r]);
+                    w = w < 0.0 || (r == 0 && w == 0.0) ? 0.0 : (w > 1.0 ? 1.0 : w);
+                    double d_hat = (1.0 - w) * D[r] + w * D[r + 1];
+                    double f_hat = -xi_h * v[i] - g(x[i], th1_h, a2_h, a3_h, bb_h);
+                    double ui = -f_hat - k0 * e - k1 * ed - d_hat;
+                    double sat = ui < -u_max ? -u_max : (ui > u_max ? u_max : ui);
+                    ui = ui - ui == 0.0 ? sat : 0.0;          /* not finite: the safe command */
+                    u[i] = ui;
 #ifndef FLOOR
-                double a = fabs(ui);
-                su2[i] += held > 0 ? held * (ui * ui) : 0.0;
-                umax[i] = held > 0 && a > umax[i] ? a : umax[i];
+                    double a = fabs(ui);
+                    su2[i] += held > 0 ? held * (ui * ui) : 0.0;
+                    umax[i] = held > 0 && a > umax[i] ? a : umax[i];
 #endif
+                }
             }
-        }
-        if (k < N - 1) {                    /* rk4_step_forced */
-            double f0 = s0[k], f1 = s1[k], f2 = s2[k];
-            for (long i = 0; i < M; i++) {
-                double X = x[i], V = v[i], U = u[i], G = gm[i], A2 = a2[i], A3 = a3[i];
-                double k1v = G * f0 - xi * V - g(X, th1, A2, A3, bb) + U;
-                double x2 = X + hh * V, v2 = V + hh * k1v;
-                double k2v = G * f1 - xi * v2 - g(x2, th1, A2, A3, bb) + U;
-                double x3 = X + hh * v2, v3 = V + hh * k2v;
-                double k3v = G * f1 - xi * v3 - g(x3, th1, A2, A3, bb) + U;
-                double x4 = X + h * v3, v4 = V + h * k3v;
-                double k4v = G * f2 - xi * v4 - g(x4, th1, A2, A3, bb) + U;
-                x[i] = X + h6 * (V + 2.0 * v2 + 2.0 * v3 + v4);
-                v[i] = V + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+            if (k < N - 1) {                    /* rk4_step_forced */
+                double f0 = s0[k], f1 = s1[k], f2 = s2[k];
+                for (long i = b0; i < b1; i++) {
+                    double X = x[i], V = v[i], U = u[i], G = gm[i], A2 = a2[i], A3 = a3[i];
+                    double k1v = G * f0 - xi * V - g(X, th1, A2, A3, bb) + U;
+                    double x2 = X + hh * V, v2 = V + hh * k1v;
+                    double k2v = G * f1 - xi * v2 - g(x2, th1, A2, A3, bb) + U;
+                    double x3 = X + hh * v2, v3 = V + hh * k2v;
+                    double k3v = G * f1 - xi * v3 - g(x3, th1, A2, A3, bb) + U;
+                    double x4 = X + h * v3, v4 = V + h * k3v;
+                    double k4v = G * f2 - xi * v4 - g(x4, th1, A2, A3, bb) + U;
+                    x[i] = X + h6 * (V + 2.0 * v2 + 2.0 * v3 + v4);
+                    v[i] = V + h6 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+                }
             }
         }
     }
     double count = (double)(N - half);
-    double *res = malloc(M * 8 * sizeof *res);
+    double *res = malloc(M * 9 * sizeof *res);
     for (long i = 0; i < M; i++) {
-        double *o = res + 8 * i;
+        double *o = res + 9 * i;
         o[0] = x[i]; o[1] = v[i];
 #ifdef FLOOR
-        o[2] = emax[i]; o[3] = o[4] = o[5] = o[6] = o[7] = NAN;
+        o[2] = emax[i]; o[3] = o[4] = o[5] = o[6] = o[7] = o[8] = NAN;
+        (void)count;
 #else
         o[2] = fmax(emax[i], -emin[i]); o[3] = snaps[i]; o[4] = sqrt(se2[i] / count);
-        o[5] = sqrt(su2[i] / count); o[6] = umax[i]; o[7] = div[i];
+        o[5] = sqrt(su2[i] / count); o[6] = umax[i]; o[7] = div[i]; o[8] = se[i] / count;
 #endif
     }
     double t1 = now_ns();
     printf("%.6f\n", (t1 - t0) / ((double)M * N));
     FILE *out = fopen(argv[2], "wb");
-    if (!out || fwrite(res, sizeof *res, 8 * M, out) != (size_t)(8 * M)) return 2;
+    if (!out || fwrite(res, sizeof *res, 9 * M, out) != (size_t)(9 * M)) return 2;
     fclose(out);
     return 0;
 }
@@ -304,8 +308,9 @@ def engine_outputs(result, plant, periods: float) -> Dict[str, np.ndarray]:
 
 def disagreements(engine: Dict[str, np.ndarray], peer: Dict[str, np.ndarray],
                   steps: int) -> dict:
-    """Return, per output, how many scenarios differ (bit for bit: :data:`EXACT`; sums: 1e-12).
+    """Return, per output of :data:`OUTPUTS`, how many scenarios differ, bit for bit.
 
+    The peers sum in the kernel's order, so the sums (rms, mean) agree to the last bit too.
     diverged_at over every scenario; the other outputs over those that did not diverge (for
     one that did, the engine reports the part before, the peers step on in NaN). Outputs a
     peer does not compute (all NaN) are left out.
@@ -317,9 +322,5 @@ def disagreements(engine: Dict[str, np.ndarray], peer: Dict[str, np.ndarray],
             continue
         rows = slice(None) if k == 'diverged_at' else kept
         a, b = engine[k][rows], peer[k][rows]
-        if k in EXACT:
-            same = (a == b) | (np.isnan(a) & np.isnan(b))
-        else:
-            same = np.isclose(a, b, rtol=1e-12, atol=0.0)
-        counts[k] = int((~same).sum())
+        counts[k] = int((~((a == b) | (np.isnan(a) & np.isnan(b)))).sum())
     return counts

@@ -136,11 +136,12 @@ def jit_warmup() -> dict:
     return {'cold_seconds': times[0], 'cached_seconds': times[1]}
 
 
-def _engine_and_peer(plant, cfg, periods: float, m: int, repeat: int, peer) -> dict:
+def _engine_and_peer(plant, cfg, periods: float, m: int, repeat: int, peer):
     """Time the batch engine and the fair C peer on the same M drawn scenarios.
 
     Both: the best of ``repeat`` whole calls (tables included); the disagreements of every
-    scenario between the two (:func:`compiled_peer.disagreements`).
+    scenario between the two (:func:`compiled_peer.disagreements`). Returns the row, the
+    engine's outputs (:func:`compiled_peer.engine_outputs`) and the scenarios drawn.
     """
     from truss_bench import compiled_peer
     steps = plant.steps_for_periods(periods)
@@ -152,6 +153,7 @@ def _engine_and_peer(plant, cfg, periods: float, m: int, repeat: int, peer) -> d
         t0 = time.perf_counter()
         result = batch.simulate_batch(plants, ctls, periods)
         best = min(best, time.perf_counter() - t0)
+    engine = compiled_peer.engine_outputs(result, plant, periods)
     row = {'M': m, 'seconds': best, 'runs_per_second': m / best,
            'ns_per_scenario_step': best / (m * steps) * 1e9}
     if peer is not None:
@@ -159,26 +161,20 @@ def _engine_and_peer(plant, cfg, periods: float, m: int, repeat: int, peer) -> d
         ns = min(r['ns_per_scenario_step'] for r in runs)
         row.update(peer_ns_per_scenario_step=ns,
                    engine_over_peer=row['ns_per_scenario_step'] / ns,
-                   disagreements=compiled_peer.disagreements(
-                       compiled_peer.engine_outputs(result, plant, periods),
-                       runs[0]['outputs'], steps))
-    return row
+                   disagreements=compiled_peer.disagreements(engine, runs[0]['outputs'],
+                                                             steps))
+    return row, engine, drawn
 
 
-def _extra_builds(plant, cfg, periods: float, m: int, repeat: int) -> list:
-    """Return the unfair build of the peer and the floor at M scenarios, with their checks."""
+def _extra_builds(plant, cfg, periods: float, drawn, engine, repeat: int) -> list:
+    """Return the earlier build of the peer and the floor on ``drawn``, with their checks."""
     from truss_bench import compiled_peer
-    drawn = compiled_peer.draw(plant, m)
-    engine = compiled_peer.engine_outputs(
-        batch.simulate_batch(batch.PlantBatch.from_config(plant, **drawn),
-                             batch.ControllerBatch.from_config(cfg, size=m), periods),
-        plant, periods)
     rows = []
     for name, flags, floor in (('peer, the earlier build', compiled_peer.UNFAIR_FLAGS, False),
                                ('structure-of-arrays floor', compiled_peer.FAIR_FLAGS, True)):
         with compiled_peer.built(flags, floor) as peer:
             runs = [peer.run(plant, cfg, periods, drawn) for _ in range(max(1, repeat))]
-            rows.append({'name': name, 'flags': peer.flags, 'M': m,
+            rows.append({'name': name, 'flags': peer.flags, 'M': len(drawn['gamma']),
                          'ns_per_scenario_step': min(r['ns_per_scenario_step'] for r in runs),
                          'disagreements': compiled_peer.disagreements(
                              engine, runs[0]['outputs'], plant.steps_for_periods(periods))})
@@ -189,7 +185,7 @@ def run(opts: Options) -> dict:
     """Measure the scalar core, the engine beside the fair C peer, the extra builds, solve_ivp.
 
     The engine and the fair peer at M = ``sizes`` on the same drawn scenarios; the earlier
-    (unfair) peer build and the floor at the largest M up to 10,000.
+    (unfair) peer build and the floor at the largest M up to 10,000 (else the smallest).
     """
     from truss_bench import compiled_peer
     plant, cfg = paper_case('fuzzy')
@@ -199,24 +195,33 @@ def run(opts: Options) -> dict:
                       'alpha3 drawn per scenario (+-20 %, as the Monte Carlo study)',
               'periods': opts.periods, 'steps_per_run': steps, 'repeat': opts.repeat,
               'timing': 'best of repeat whole calls, tables included: the engine\'s '
-                        'simulate_batch from Python; the peers\' sin table, arrays and loops '
+                        'simulate_batch from Python (1024 scenarios per kernel call), the '
+                        'peers\' sin table, arrays and loops over blocks of 1024 scenarios '
                         '(no process start, no file I/O); one core each'}
     seconds = best_of(opts.repeat, lambda: simulate(plant, Controller(cfg),
                                                     opts.periods))
     result['scalar'] = {'seconds_per_run': seconds, 'runs_per_second': 1.0 / seconds}
     batch.simulate_batch(batch.PlantBatch.from_config(plant, size=1),     # JIT warm-up,
                          batch.ControllerBatch.from_config(cfg, size=1), 0.01)  # see 'jit'
+    m_extra = max((m for m in opts.sizes if m <= 10000), default=min(opts.sizes))
     try:
         with compiled_peer.built(compiled_peer.FAIR_FLAGS) as peer:
             result['peer'] = {'compiler': peer.compiler, 'flags': peer.flags}
-            result['batch'] = [_engine_and_peer(plant, cfg, opts.periods, m, opts.repeat,
-                                                peer) for m in opts.sizes]
-        m = max(s for s in opts.sizes if s <= 10000)
-        result['extra_builds'] = _extra_builds(plant, cfg, opts.periods, m, opts.repeat)
+            rows = [_engine_and_peer(plant, cfg, opts.periods, m, opts.repeat, peer)
+                    for m in opts.sizes]
     except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
         result['peer'] = {'error': f'not run: {exc}'}
-        result['batch'] = [_engine_and_peer(plant, cfg, opts.periods, m, opts.repeat, None)
-                           for m in opts.sizes]
+        rows = [_engine_and_peer(plant, cfg, opts.periods, m, opts.repeat, None)
+                for m in opts.sizes]
+    result['batch'] = [row for row, _, _ in rows]
+    if 'error' not in result['peer']:
+        _, engine, drawn = rows[list(opts.sizes).index(m_extra)]
+        try:
+            result['extra_builds'] = _extra_builds(plant, cfg, opts.periods, drawn, engine,
+                                                   opts.repeat)
+        except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+            result['extra_builds_error'] = f'not run: {exc}'
+    del rows
     result['jit'] = jit_warmup()
     if opts.methods:
         result['solve_ivp'] = ivp_section(opts, plant, cfg)
@@ -239,7 +244,7 @@ def table(r: dict) -> str:
     lines += ['', f"batch engine (numba kernel, 1 process) beside the fair C peer "
                   f"({' '.join(peer.get('flags', []))}, 1 core); {r.get('timing', '')}",
               '| M | engine s per call | engine ns per scenario-step | peer ns | engine / peer '
-              '| scenarios differing (x_final, max abs e, snaps, divergence: bit for bit) |',
+              '| scenario values differing from the engine (bit for bit) |',
               '|---|---|---|---|---|---|']
     for b in r['batch']:
         differ = b.get('disagreements')
@@ -254,6 +259,8 @@ def table(r: dict) -> str:
                                  if '-ffp-contract=off' not in x['flags'] else ''))
     if 'error' in peer:
         lines.append(f"C peer: {peer['error']}")
+    if 'extra_builds_error' in r:
+        lines.append(f"the extra builds: {r['extra_builds_error']}")
     jit = r.get('jit')
     if jit:
         lines.append(f"JIT warm-up (first call in a new process, counted in no row above): "

@@ -9,7 +9,7 @@ The arithmetic is not repeated here: the plant steps with
 :func:`truss_plant.core.integrator.rk4_step` on arrays of shape (M,), and the controller
 calls the functions of :mod:`control_law` (gains, nominal_dynamics, feedback_force, saturate,
 adapt, and the peer laws' sliding_surface, switching_term, sliding_force, pid_force,
-integrate_error) and :func:`fuzzy.rule_interval`, the same functions the scalar core calls
+integrate_error) and :func:`fuzzy.rule_pair`, the same functions the scalar core calls
 with floats:
 
 * sampling: u is computed at every ``decimation``-th plant step from the sampled state and held

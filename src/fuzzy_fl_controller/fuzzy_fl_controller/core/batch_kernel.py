@@ -46,9 +46,11 @@ def compiled_kernel():
     written (no fused multiply-add, no reassociation), ``math.sin`` of libm for the table of
     the excitation; so every scenario reproduces the scalar core to the last bit.
     ``error_model='numpy'``: a division by zero gives inf or NaN as IEEE (and numpy) does,
-    instead of a test and a Python exception, so the loops over the scenarios have no branch
-    out and LLVM vectorizes them (the plant's RK4, the model part f_hat of the laws, the
-    snap-through and divergence tests, written as selects).
+    instead of a test and a Python exception (the parameters' checks keep every divisor of
+    the model and the laws from zero, so the scalar core never gets there either), and the
+    loops over the scenarios have no branch out, so LLVM vectorizes them (the plant's RK4,
+    the model part f_hat of the laws, the snap-through and divergence tests, written as
+    selects).
     """
     import numba
     from numba.extending import overload, register_jitable
@@ -255,8 +257,8 @@ def excitation_values(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
 
     The expressions of rk4_step (tau = k h; tau + 0.5 h; tau + h) with ``math.sin``, shared
     by all scenarios of a batch. Plain Python, and compiled as it stands by
-    :func:`compiled_excitation` (numba calls the same libm ``sin``: the suite checks the two
-    agree bit for bit).
+    :func:`compiled_excitation` (numba calls libm's ``sin``, as ``math.sin`` does, unless it
+    uses SVML: the suite checks the two agree bit for bit).
 
     Parameters
     ----------
@@ -284,8 +286,14 @@ def excitation_values(omega: float, h: float, n: int) -> Tuple[np.ndarray, ...]:
 
 @functools.cache
 def compiled_excitation():
-    """Return :func:`excitation_values` compiled by numba (cached beside the kernel)."""
+    """Return :func:`excitation_values` compiled by numba (cached beside the kernel).
+
+    Where numba uses Intel's SVML, LLVM may vectorize the loop with SVML's ``sin``, which is
+    not libm's to the last bit: there the plain Python loop is returned instead.
+    """
     import numba
+    if numba.config.USING_SVML:
+        return excitation_values
     compiled_kernel()                   # sets numba's cache directory
     return numba.njit(cache=True, error_model='numpy')(excitation_values)
 

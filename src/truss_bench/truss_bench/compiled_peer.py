@@ -147,7 +147,7 @@ __attribute__((hot)) int main(int argc, char **argv) {
 #pragma GCC unroll 16
                     for (long j = 1; j < RMAX - 1; j++) r += (j < R - 1) & !(s < C[j]);
                     double w = (s - C[r]) / (C[r + 1] - C[r]);
-                    w = w < 0.0 || (r == 0 && w == 0.0) ? 0.0 : (w > 1.0 ? 1.0 : w);
+                    w = w < 0.0 ? 0.0 : (w > 1.0 ? 1.0 : w);
                     double d_hat = (1.0 - w) * D[r] + w * D[r + 1];
                     double f_hat = -xi_h * v[i] - g(x[i], th1_h, a2_h, a3_h, bb_h);
                     double ui = -f_hat - k0 * e - k1 * ed - d_hat;

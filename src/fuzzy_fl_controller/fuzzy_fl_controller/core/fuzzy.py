@@ -50,9 +50,10 @@ def rule_interval(s, centers: Sequence[float]):
 def rule_pair(s: float, centers) -> Tuple[int, float]:
     """Return (r, w) of :func:`rule_interval` for a float s, without a branch on s.
 
-    r = #{j = 2 .. N-1 : not s < C_j} and w = (s - C_r)/(C_r+1 - C_r) held to [0, 1] (+0.0
-    at C_1, where s may be -0.0 and C_1 +0.0), which is rule_interval's piecewise value
-    everywhere, bit for bit, signed zeros included: 0 and 0.0 up to C_1, N - 2 and 1.0 from
+    r = #{j = 2 .. N-1 : not s < C_j} and w = (s - C_r)/(C_r+1 - C_r) held to [0, 1], which
+    is rule_interval's piecewise value everywhere, bit for bit (but at s = -0.0 with C_1 =
+    +0.0, where w is -0.0, not +0.0: equal numbers; the scalar core and the kernel both take
+    this function, so they agree on the sign too): 0 and 0.0 up to C_1, N - 2 and 1.0 from
     C_N on (the quotient is exact at the centres, and rounding keeps it within [0, 1] between
     them), r = N - 2 and w = NaN for a NaN s. Written as selects so that the batch engine's
     kernel, which compiles this very function, keeps the scenarios' loop free of branches.
@@ -74,7 +75,7 @@ def rule_pair(s: float, centers) -> Tuple[int, float]:
         if not s < centers[j]:
             r += 1
     w = (s - centers[r]) / (centers[r + 1] - centers[r])
-    return r, (0.0 if w < 0.0 or (r == 0 and w == 0.0) else (1.0 if w > 1.0 else w))
+    return r, (0.0 if w < 0.0 else (1.0 if w > 1.0 else w))
 
 
 def activations(s: float, centers: Sequence[float]) -> List[float]:

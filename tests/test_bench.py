@@ -160,7 +160,8 @@ def test_the_fair_c_peers_agree_with_the_engine_bit_for_bit_on_drawn_scenarios(f
     from truss_bench import compiled_peer
     from truss_bench.common import paper_case
     if compiled_peer.compiler() is None:
-        pytest.skip('no C compiler on PATH')
+        pytest.skip('no C compiler (cc, gcc or clang) on PATH: the peers are C programs built '
+                    'at bench time, and the bench reports them as not run there')
     plant, cfg = paper_case('fuzzy')
     drawn = compiled_peer.draw(plant, 40, seed=3)
     drawn['initial_state'] = np.tile([0.3, 0.0], (40, 1))

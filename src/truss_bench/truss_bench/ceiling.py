@@ -23,7 +23,7 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 
-from truss_bench.common import PAPER_YAML, fmt, ros_environment
+from truss_bench.common import PAPER_YAML, fmt, percentiles_us, ros_environment
 from truss_runtime.status import read_status
 
 KEY = 'ceiling'
@@ -71,13 +71,13 @@ def period_figures(stamps_ns: np.ndarray, steps: np.ndarray, nominal_s: float) -
         return {'count': int(len(stamps_ns)), 'rate_hz': None, 'late_share': None,
                 'p50_us': None, 'p99_us': None, 'max_us': None, 'lost': None}
     intervals = np.diff(stamps_ns.astype(np.int64)) * 1e-9
-    error = np.abs(intervals - nominal_s) * 1e6
+    error = percentiles_us(np.abs(intervals - nominal_s) * 1e9)
     lost = None if steps is None else int(steps[-1] - steps[0]) + 1 - len(stamps_ns)
     return {'count': int(len(stamps_ns)),
             'rate_hz': (len(stamps_ns) - 1) / max(intervals.sum(), 1e-12),
             'late_share': float(np.mean(intervals > 1.5 * nominal_s)),
-            'p50_us': float(np.percentile(error, 50)), 'p99_us': float(np.percentile(error, 99)),
-            'max_us': float(error.max()), 'lost': lost}
+            'p50_us': error['p50_us'], 'p99_us': error['p99_us'], 'max_us': error['max_us'],
+            'lost': lost}
 
 
 def held(state: dict, nominal_s: float) -> bool:
